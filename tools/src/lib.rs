@@ -1,0 +1,8 @@
+//! `tools`: the library behind the `lsdppo` command line, so tests can call what the
+//! binary does.
+//!
+//! What it is for: argument parsing, subcommands that drive the other crates, progress
+//! bars, `--json` summaries, reports and plots. What it is not for: any algorithm — those
+//! live in the crates it calls. It may depend on every crate of the workspace.
+
+pub mod cli;

@@ -1,0 +1,12 @@
+//! `train`: the std trainer of the spiking diffusion policy.
+//!
+//! What it is for: layers with forward and backward passes (BPTT through LIF neurons),
+//! optimizers, DDPM behaviour-cloning pretraining, DPPO fine-tuning with state-dependent
+//! latency injection (SDLI), the paper's baselines, evaluation, and export of quantized
+//! weights into `infer-core` model blobs.
+//!
+//! What it is not for: the device-side forward pass (that is `infer-core`, which this
+//! crate writes blobs for) or the physics (that is `sim`). It may depend on `infer-core`,
+//! `sim`, nalgebra and rayon, and never on `expert` or `tools`.
+//!
+//! Status: arrives with the pretraining issue; nothing is implemented yet.
