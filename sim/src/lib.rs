@@ -8,9 +8,20 @@
 //! What it is not for: choosing actions (that is `expert` and `train`) or running a
 //! network. It may depend on rapier3d, nalgebra and serde, and never on `expert`, `train`
 //! or `tools`.
-//!
-//! Status: the world and tasks arrive with the sim issue; until then this crate holds only
-//! the task names every other crate agrees on.
+
+pub mod controller;
+pub mod env;
+pub mod error;
+pub mod grasp;
+pub mod params;
+pub mod robot;
+pub mod tasks;
+pub mod world;
+
+pub use env::{Env, Obs, Step, StepInfo};
+pub use error::{Result, SimError};
+pub use params::Params;
+pub use tasks::TaskSpec;
 
 /// The command-line and file names of the five tasks, in the paper's order (I–V).
 pub const TASK_NAMES: [&str; 5] = ["hatch", "stow", "cap", "panel", "drawer"];

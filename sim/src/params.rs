@@ -1,0 +1,123 @@
+//! Simulation parameters: physics step, substeps, controller gains and force limits.
+//!
+//! What it is for: one place, with units, for every number that shapes the physics and the
+//! low-level controller, shared by all tasks. What it is not for: task-specific numbers
+//! (object sizes, reset ranges), which live in each task module.
+//!
+//! The defaults were chosen by measurement (see `lsdppo bench sim` and the controller
+//! tests): dt = 1/200 s with 10 physics steps per 20 Hz control step and 2 solver
+//! iterations keeps grasps and joint limits stable while leaving a large margin over the
+//! 1000 control steps/s floor.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, SimError};
+
+/// Physics and controller parameters. Field docs give units and defaults.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Params {
+    /// Physics time step, s; default 0.005 (200 Hz).
+    pub dt: f32,
+    /// Physics steps per control step; default 10, so control runs at 1/(dt·substeps) = 20 Hz.
+    pub substeps: usize,
+    /// Rapier solver iterations per physics step; default 2.
+    pub solver_iterations: usize,
+    /// Action scale for the position part, m per unit action; default 0.05.
+    pub pos_scale: f32,
+    /// Action scale for the rotation part (axis-angle), rad per unit action; default 0.5.
+    pub rot_scale: f32,
+    /// Resolved-rate position gain, 1/s; default 20.
+    pub k_pos: f32,
+    /// Resolved-rate orientation gain, 1/s; default 15.
+    pub k_rot: f32,
+    /// Cap on the commanded end-effector speed, m/s; default 1.0.
+    pub max_lin_speed: f32,
+    /// Cap on the commanded end-effector angular speed, rad/s; default 3.0.
+    pub max_ang_speed: f32,
+    /// Damping of the damped least-squares inverse, (m or rad); default 0.05.
+    pub dls_damping: f32,
+    /// Null-space gain pulling the joints toward the home posture, 1/s; default 1.0.
+    pub k_null: f32,
+    /// Margin kept from every joint limit, rad; default 0.05.
+    pub limit_margin: f32,
+    /// Gain of the joint-limit velocity barrier, 1/s; default 10.
+    pub k_limit: f32,
+    /// Finger closing/opening speed, m/s; default 0.15.
+    pub finger_speed: f32,
+    /// Force cap of each finger motor, N; default 15.
+    pub finger_force: f32,
+    /// Friction coefficient of finger pads and graspable parts; default 1.0.
+    pub friction: f32,
+    /// Whether the grasp-stabilising constraint may engage (only while both fingers touch
+    /// the object and the gripper closes); default true.
+    pub grasp_assist: bool,
+    /// Scale of the seeded air-flow disturbance impulses on free objects, N·s per
+    /// control step (0 disables); default 0.
+    pub disturbance: f32,
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Self {
+            dt: 0.005,
+            substeps: 10,
+            solver_iterations: 2,
+            pos_scale: 0.05,
+            rot_scale: 0.5,
+            k_pos: 20.0,
+            k_rot: 15.0,
+            max_lin_speed: 1.0,
+            max_ang_speed: 3.0,
+            dls_damping: 0.05,
+            k_null: 1.0,
+            limit_margin: 0.05,
+            k_limit: 10.0,
+            finger_speed: 0.15,
+            finger_force: 15.0,
+            friction: 1.0,
+            grasp_assist: true,
+            disturbance: 0.0,
+        }
+    }
+}
+
+impl Params {
+    /// Control period, s: `dt · substeps` (0.05 by default).
+    pub fn control_dt(&self) -> f32 {
+        self.dt * self.substeps as f32
+    }
+
+    /// Checks that the numbers make sense before a world is built from them.
+    pub fn validate(&self) -> Result<()> {
+        let positive = [
+            ("dt", self.dt),
+            ("pos_scale", self.pos_scale),
+            ("rot_scale", self.rot_scale),
+            ("k_pos", self.k_pos),
+            ("k_rot", self.k_rot),
+            ("max_lin_speed", self.max_lin_speed),
+            ("max_ang_speed", self.max_ang_speed),
+            ("finger_speed", self.finger_speed),
+            ("finger_force", self.finger_force),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(SimError::InvalidParams(format!(
+                    "{name} must be > 0, got {v}"
+                )));
+            }
+        }
+        if self.substeps == 0 || self.solver_iterations == 0 {
+            return Err(SimError::InvalidParams(
+                "substeps and solver_iterations must be at least 1".into(),
+            ));
+        }
+        if !(self.disturbance.is_finite() && self.disturbance >= 0.0) {
+            return Err(SimError::InvalidParams(format!(
+                "disturbance must be >= 0, got {}",
+                self.disturbance
+            )));
+        }
+        Ok(())
+    }
+}
