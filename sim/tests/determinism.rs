@@ -56,7 +56,7 @@ fn same_seed_and_actions_give_bit_identical_observations_after_200_steps() {
 
 /// Golden hashes of `rollout(task, 7, 50)`. Regenerate (after an intended physics change)
 /// with `SIM_PRINT_GOLDEN=1 cargo test -p sim --test determinism golden -- --nocapture`.
-const GOLDEN: [(&str, u64); 1] = [("hatch", 0x850123a30a5a3f43)];
+const GOLDEN: [(&str, u64); 2] = [("hatch", 0x850123a30a5a3f43), ("panel", 0x3f5f672ac1c35223)];
 
 #[test]
 fn golden_hash_per_task_matches_the_stored_value() {

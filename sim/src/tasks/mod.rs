@@ -15,6 +15,7 @@ use crate::error::{Result, SimError};
 use crate::world::Cabin;
 
 pub mod hatch;
+pub mod panel;
 
 /// Length of the robot part of every observation: eef position 3, quaternion 4, fingers 2.
 pub const ROBOT_OBS: usize = 9;
@@ -76,6 +77,7 @@ pub(crate) trait Task: Send + std::fmt::Debug {
 pub(crate) fn make(name: &str) -> Result<Box<dyn Task>> {
     match name {
         "hatch" => Ok(Box::new(hatch::Hatch::default())),
+        "panel" => Ok(Box::new(panel::Panel::default())),
         _ => Err(SimError::UnknownTask {
             name: name.to_owned(),
         }),
