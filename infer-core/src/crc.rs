@@ -1,6 +1,5 @@
 //! CRC-32 (IEEE 802.3, reflected polynomial 0xEDB88320) over byte slices: the checksum
-//! that closes every model blob. Table-free bitwise form: blobs are checked once at load,
-//! so a 1 KiB table in flash is not worth its space.
+//! that closes every model blob. Byte-at-a-time with a 1 KiB table built at compile time.
 
 /// CRC-32/ISO-HDLC of `bytes` (the zlib / PNG / Ethernet CRC).
 pub const fn crc32(bytes: &[u8]) -> u32 {
@@ -12,17 +11,29 @@ pub const fn crc32(bytes: &[u8]) -> u32 {
 pub const fn crc32_update(mut state: u32, bytes: &[u8]) -> u32 {
     let mut i = 0;
     while i < bytes.len() {
-        state ^= bytes[i] as u32;
-        let mut bit = 0;
-        while bit < 8 {
-            let mask = (state & 1).wrapping_neg();
-            state = (state >> 1) ^ (0xEDB8_8320 & mask);
-            bit += 1;
-        }
+        state = TABLE[((state ^ bytes[i] as u32) & 0xFF) as usize] ^ (state >> 8);
         i += 1;
     }
     state
 }
+
+/// CRC of every byte value, one bit at a time (the table the byte loop reads).
+const TABLE: [u32; 256] = {
+    let mut table = [0u32; 256];
+    let mut n = 0;
+    while n < 256 {
+        let mut c = n as u32;
+        let mut bit = 0;
+        while bit < 8 {
+            let mask = (c & 1).wrapping_neg();
+            c = (c >> 1) ^ (0xEDB8_8320 & mask);
+            bit += 1;
+        }
+        table[n] = c;
+        n += 1;
+    }
+    table
+};
 
 #[cfg(test)]
 mod tests {

@@ -4,13 +4,237 @@
 //! What it is for: reading and validating a model blob once, then running the denoising
 //! chain in integer fixed point (and in `f32` as the reference) with no heap, no `unsafe`
 //! and no panics after validation, while counting every multiply-accumulate (MAC) and
-//! spike-triggered accumulate (AC) it executes so energy is measured, not estimated.
+//! spike-triggered accumulate (AC) it executes so energy is measured, not estimated. It
+//! also runs the ANN diffusion MLP of the baselines from a blob of that kind, so SNN and
+//! ANN energy come from one counting kernel.
 //!
 //! What it is not for: training, file I/O, threads or anything that needs `std` or
 //! `alloc`. It depends on no crate of this workspace; only on no_std crates (`fixed`,
 //! `libm`). CI proves the no_std claim by linking a bare-metal binary against it.
+//!
+//! # Use
+//!
+//! ```
+//! use infer_core::{act, blob_len, write_blob, ActOptions, Model, ModelSpec, NoiseMode, OpCounts, Workspace};
+//! use infer_core::synthetic::SyntheticSource;
+//!
+//! // A trainer exports a blob; here a small model with seeded synthetic weights.
+//! let mut spec = ModelSpec::cpu_default(9, 7);
+//! (spec.hidden, spec.cond_hidden, spec.k_steps, spec.k_finetune) = (32, 32, 4, 2);
+//! let mut blob = vec![0u8; blob_len(&spec)?];
+//! write_blob(&spec, &SyntheticSource::new(spec, 7), &mut blob)?;
+//!
+//! let model = Model::from_bytes(&blob)?; // validates once, borrows the weights
+//! let size = model.workspace_size();
+//! let (mut values, mut spikes) = (vec![0.0f32; size.values], vec![0u8; size.spikes]);
+//! let mut ws = Workspace::new(&mut values, &mut spikes);
+//! let mut counts = OpCounts::default();
+//! let obs = [0.1f32; 9];
+//! let mut chunk = [0.0f32; 4 * 7];
+//! act(&model, &obs, ActOptions { seed: 1, noise: NoiseMode::MeanPath }, &mut ws, &mut counts, &mut chunk)?;
+//! assert!(counts.macs() > 0);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
+//! The same call with `I16F16` observations, workspace and output runs the fixed path
+//! (`act::<I16F16>`); it executes no floating-point instruction.
+//!
+//! # The network (ARCHITECTURE.md, "The SDP network")
+//!
+//! Per denoising step t: `e_k = TimeMLP(sin_emb(t))` (Linear→Mish→Linear), `e_s =
+//! CondMLP(s)` (Linear→Mish→Linear), `c = LN(W_in [x, e_k, e_s] + b)`; for τ = 1..T the
+//! encoding LIF turns `c` into spikes `h`, each of the M blocks computes `S1 =
+//! LIF(LN(W1 h + b1))`, `S2 = LIF(LN(W2 S1 + b2))`, `h ← h + S2` (multi-level spikes);
+//! `z̄ = (1/T) Σ_τ h`, `ε̂ = W_out z̄ + b`. Block synapses only ever see spike counts and
+//! are executed spike by spike (ACs); the time, condition, input and output layers are
+//! dense (MACs). Membranes start at 0 every step; soft reset subtracts the threshold.
+//! With SDLI the state entering the condition MLP at timestep τ is `s ⊙ gate_τ`, so the
+//! condition MLP and the input projection run once per timestep (and are counted so).
+//! An ANN blob replaces everything after the time and condition MLPs by a Mish MLP body.
+//!
+//! # Sampler
+//!
+//! DDPM with the blob's tables: `x0 = c0·x − c1·ε̂` clipped to [−1, 1], `x ← m0·x0 +
+//! m1·x + σ_t·z` with z ~ N(0, 1) clipped to ±3 (σ_0 = 0: no noise after the last step),
+//! the final chunk clipped to [−1, 1] and un-normalised with the action statistics.
+//! Noise comes from SplitMix64 through a 256-segment inverse CDF: integer-only, the same
+//! bits on every platform, and the same draws for both paths. The initial x^K is drawn the
+//! same way (so it is clipped to ±3 too). [`NoiseMode::MeanPath`] drops the per-step noise.
+//!
+//! # Fixed-point arithmetic
+//!
+//! Values are `I16F16` (Q16.16 in an i32); weights are i8 or i16 with a per-tensor
+//! power-of-two scale (`frac` fractional bits, chosen by the writer as the most that fit
+//! the largest weight, at most 24); biases, LayerNorm parameters and tables are Q16.16.
+//!
+//! | operation | accumulator | overflow argument | on overflow |
+//! |---|---|---|---|
+//! | dense (MAC) row | i64 | \|x\| < 2³¹, \|w\| < 2¹⁵, fan-in ≤ 2¹² ⇒ \|Σ\| < 2⁵⁸; bias·2^frac < 2⁵⁵ | cannot; result rounded once, saturated to i32 |
+//! | synaptic (AC) row | i32 | counts ≤ M+1 ≤ 5, \|w\| < 2¹⁵, fan-in ≤ 2¹² ⇒ \|Σ\| < 6.8·10⁸ < 2³¹ | cannot; rescaled in i64, saturated |
+//! | LayerNorm | i64 / u64 | deviations pre-shifted so Σd² < 2⁶²; \|d·rstd\| < 2⁴⁰ | cannot; output saturated |
+//! | LIF membrane | i64 then i32 | β·u rounded once | saturates |
+//! | sampler | i64 | coefficients validated ≤ 4096 ⇒ products < 2⁶⁰ | saturates to i32 |
+//! | Mish, sigmoid | table + i64 lerp | indices clamped to the table | saturates |
+//! | spike counts | u8 | ≤ M+1 per timestep, ≤ T·(M+1) ≤ 80 summed | saturating add |
+//!
+//! Mish is a 769-entry table on [−16, 8] (step 1/32, linear interpolation, measured worst
+//! error 1.2e-4 over [−20, 12]); the sigmoid a 513-entry table on [0, 16] used
+//! symmetrically (worst error 4e-5). LayerNorm uses the integer square root
+//! ([`fixed_math::isqrt`]) and an integer reciprocal.
+//!
+//! # The model blob (format version 1)
+//!
+//! All integers little-endian. A blob is a 128-byte header, a table of 16-byte tensor
+//! descriptors, the tensors (each starting at a 16-byte-aligned offset, zero padding
+//! between), and a CRC-32 (ISO-HDLC) of every byte before it.
+//!
+//! | bytes | type | field |
+//! |---|---|---|
+//! | 0–7 | `[u8; 8]` | magic `LSDPMODL` |
+//! | 8–9 | u16 | format version (1) |
+//! | 10–11 | u16 | header length (128) |
+//! | 12–15 | u32 | total blob length, CRC included |
+//! | 16 | u8 | model kind: 1 SNN, 2 ANN |
+//! | 17 | u8 | task: 0 hatch, 1 stow, 2 cap, 3 panel, 4 drawer, 255 none |
+//! | 18 | u8 | weight bits: 8 or 16 |
+//! | 19 | u8 | flags: bit 0 f32 weights present, bit 1 SDLI, bit 2 inverted SDLI gate |
+//! | 20–45 | 13 × u16 | obs_dim, action_dim, horizon, K, K', T, M (ANN: body layers), time_dim, time_hidden, time_out, cond_hidden, cond_out, hidden |
+//! | 46–47 | u16 | number of tensor descriptors |
+//! | 48–83 | 9 × f32 | LIF β, LIF threshold, LayerNorm ε, SDLI T_min, T_max, ψ, κ, η, sampler std floor |
+//! | 84–95 | i32, i32, u32 | β and threshold in Q16.16, ε in Q0.32 |
+//! | 96–115 | 5 × i32 | SDLI T_min, T_max − T_min, ψ, 1/κ, η in Q16.16 |
+//! | 116–127 | | zero |
+//!
+//! SDLI fields are zero when flag bit 1 is clear. The fixed-point header constants must
+//! equal what [`format::FixedParams::of`] computes from the f32 fields.
+//!
+//! Descriptor (16 bytes): u16 tensor id, u8 dtype (0 f32, 1 i8, 2 i16, 3 i32), u8
+//! fractional bits (weights only, ≤ 24; else 0), u32 element count, u32 byte offset from
+//! the blob start, u32 zero. The descriptors appear in exactly the order
+//! [`format::TensorList::of`] gives, at exactly the offsets it implies:
+//!
+//! 1. tables: observation min and max (f32, obs_dim), action min and max (f32,
+//!    action_dim), sampler rows `[K][5]` = (√(1/ᾱ_t), √(1/ᾱ_t − 1), μ-coefficient of x0,
+//!    μ-coefficient of x_t, σ_t) (f32), ᾱ_t and β_t (f32, K), the sinusoidal time
+//!    embedding `[K][time_dim]` (f32); then in Q16.16 (i32): observation min, observation
+//!    scale 2/(max − min + 10⁻⁶), action min, action half-range (max − min + 10⁻⁶)/2,
+//!    sampler rows, time embedding;
+//! 2. per weighted layer in execution order (time.fc1, time.fc2, cond.fc1, cond.fc2,
+//!    input_proj, block m fc1/fc2 …, decoder; ANN: body.fc1 … instead of input_proj and
+//!    blocks): if flag bit 0, f32 weights, f32 bias and (layers followed by LayerNorm) f32
+//!    gain and shift; then quantized weights (i8/i16), Q16.16 bias and Q16.16 gain and
+//!    shift. Dense weights are `[out][in]`; synaptic (block) weights are `[in][out]` so a
+//!    spike reads one contiguous row.
+//!
+//! Tensor ids: tables 0x01–0x08 (f32) and 0x11–0x15, 0x18 (Q16.16) in the order above;
+//! layer l, item j: `0x1000 | l << 4 | j` with j = 0 weight, 1 bias, 2 quantized weight,
+//! 3 Q16 bias, 4 LN gain, 5 LN shift, 6 Q16 LN gain, 7 Q16 LN shift.
+//!
+//! [`Model::from_bytes`] checks the magic, version, lengths, CRC, every header range, the
+//! whole descriptor table against the header's shape, and the stored values (finite
+//! floats, ordered normalisation ranges, positive scales, bounded sampler coefficients),
+//! then borrows every tensor in place; bytes past the stated length are ignored.
 #![no_std]
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
+#![cfg_attr(
+    not(test),
+    deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
+)]
 
+#[cfg(test)]
+extern crate std;
+
+mod act_tables;
+pub mod counts;
 pub mod crc;
+pub mod error;
+pub mod fixed_math;
+pub mod format;
+mod forward;
+mod gauss_table;
+mod kernels;
+pub mod rng;
+pub mod schedule;
+pub mod spec;
+pub mod synthetic;
+pub mod writer;
+
+#[cfg(test)]
+mod tests;
+
+pub use counts::{EnergyModel, LayerCounts, OpCounts};
+pub use error::{ActError, ModelError, WriteError};
+pub use fixed::types::I16F16;
+pub use format::{FORMAT_VERSION, MAGIC, Model};
+pub use forward::{ActOptions, NoiseMode, Workspace, WorkspaceSize};
+pub use spec::{LayerGeom, ModelKind, ModelSpec, SdliParams};
+pub use writer::{SourceTensor, TensorSource, blob_len, write_blob};
+
+impl Model<'_> {
+    /// The caller-owned memory [`act`] needs for this model.
+    pub const fn workspace_size(&self) -> WorkspaceSize {
+        WorkspaceSize::of(self.spec())
+    }
+}
+
+/// A number type with an inference path: `f32` (the reference) or `I16F16` (fixed point).
+pub trait Numeric: Copy + Default + sealed::Sealed {
+    #[doc(hidden)]
+    fn run_chain(
+        model: &Model<'_>,
+        obs: &[Self],
+        opts: ActOptions,
+        ws: &mut Workspace<'_, Self>,
+        counts: &mut OpCounts,
+        out: &mut [Self],
+    ) -> Result<(), ActError>;
+}
+
+mod sealed {
+    pub trait Sealed {}
+    impl Sealed for f32 {}
+    impl Sealed for fixed::types::I16F16 {}
+}
+
+impl Numeric for f32 {
+    fn run_chain(
+        model: &Model<'_>,
+        obs: &[f32],
+        opts: ActOptions,
+        ws: &mut Workspace<'_, f32>,
+        counts: &mut OpCounts,
+        out: &mut [f32],
+    ) -> Result<(), ActError> {
+        forward::run::<forward::F32>(model, obs, opts, ws, counts, out)
+    }
+}
+
+impl Numeric for I16F16 {
+    fn run_chain(
+        model: &Model<'_>,
+        obs: &[I16F16],
+        opts: ActOptions,
+        ws: &mut Workspace<'_, I16F16>,
+        counts: &mut OpCounts,
+        out: &mut [I16F16],
+    ) -> Result<(), ActError> {
+        forward::run::<forward::Fixed>(model, obs, opts, ws, counts, out)
+    }
+}
+
+/// Runs the whole denoising chain for one observation and writes the un-normalised action
+/// chunk (`horizon × action_dim`, step-major) into `out`, adding every executed operation
+/// to `counts`. `V = f32` runs the reference path, `V = I16F16` the integer path. Errors
+/// only for wrong lengths, a non-finite observation, a short workspace, or the f32 path on
+/// a blob without f32 weights; it never panics on a validated model.
+pub fn act<V: Numeric>(
+    model: &Model<'_>,
+    obs: &[V],
+    opts: ActOptions,
+    ws: &mut Workspace<'_, V>,
+    counts: &mut OpCounts,
+    out: &mut [V],
+) -> Result<(), ActError> {
+    V::run_chain(model, obs, opts, ws, counts, out)
+}

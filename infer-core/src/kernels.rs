@@ -1,0 +1,372 @@
+//! Layer kernels of both numeric paths over a validated model's borrowed tensors: dense
+//! (MAC) and spike-driven (AC) products with bias, LayerNorm, Mish, LIF, and the small
+//! per-element maps (normalisation, sampler step, SDLI gate). Each kernel increments the
+//! counters for the work it executes. Not for the order of layers (see `forward`).
+//!
+//! Slices passed in have the lengths the validated geometry implies; the kernels zip
+//! them, so a shorter slice would only shorten the loop, never index out of bounds.
+
+use fixed::types::I16F16;
+
+use crate::counts::LayerCounts;
+use crate::fixed_math::{ONE, isqrt, mish_q16, mul_q16, sat32, shr_round, sigmoid_q16};
+use crate::format::LayerView;
+
+#[inline]
+fn f32_at(c: &[u8]) -> f32 {
+    f32::from_le_bytes([c[0], c[1], c[2], c[3]])
+}
+
+#[inline]
+fn i32_at(c: &[u8]) -> i32 {
+    i32::from_le_bytes([c[0], c[1], c[2], c[3]])
+}
+
+/// Iterates the f32 values of a little-endian byte tensor.
+pub(crate) fn f32s(b: &[u8]) -> impl Iterator<Item = f32> + '_ {
+    b.chunks_exact(4).map(f32_at)
+}
+
+/// Iterates the i32 values of a little-endian byte tensor.
+pub(crate) fn i32s(b: &[u8]) -> impl Iterator<Item = i32> + '_ {
+    b.chunks_exact(4).map(i32_at)
+}
+
+// ---------------------------------------------------------------- f32 path
+
+/// Mish in f32: x · tanh(softplus(x)), softplus taken as x above 20.
+#[inline]
+pub(crate) fn mish_f32(x: f32) -> f32 {
+    let sp = if x > 20.0 {
+        x
+    } else {
+        libm::log1pf(libm::expf(x))
+    };
+    x * libm::tanhf(sp)
+}
+
+/// `out = W x + b` (then Mish or LayerNorm as the layer says), dense, f32.
+pub(crate) fn dense_f32(
+    l: &LayerView<'_>,
+    eps: f32,
+    x: &[f32],
+    out: &mut [f32],
+    c: &mut LayerCounts,
+) {
+    let n = l.geom.fan_in;
+    for ((o, row), b) in out
+        .iter_mut()
+        .zip(l.w_f32.chunks_exact(4 * n))
+        .zip(f32s(l.b_f32))
+    {
+        // Eight partial sums let the compiler vectorise without reassociating one sum.
+        let mut acc = [0.0f32; 8];
+        let mut wc = row.chunks_exact(32);
+        let mut xc = x.chunks_exact(8);
+        for (w8, x8) in (&mut wc).zip(&mut xc) {
+            for ((a, w), xi) in acc.iter_mut().zip(w8.chunks_exact(4)).zip(x8) {
+                *a += f32_at(w) * xi;
+            }
+        }
+        let mut tail = 0.0f32;
+        for (w, xi) in wc.remainder().chunks_exact(4).zip(xc.remainder()) {
+            tail += f32_at(w) * xi;
+        }
+        *o = ((acc[0] + acc[4]) + (acc[1] + acc[5]))
+            + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
+            + tail
+            + b;
+        c.macs += n as u64;
+    }
+    post_f32(l, eps, out, c);
+}
+
+/// `out = Σ_j spikes[j] · W[j, :] + b` (then LayerNorm), spike-driven, f32. A spike count
+/// c adds the row c times: c · fan_out accumulates.
+pub(crate) fn synaptic_f32(
+    l: &LayerView<'_>,
+    eps: f32,
+    spikes: &[u8],
+    out: &mut [f32],
+    c: &mut LayerCounts,
+) {
+    let n = l.geom.fan_out;
+    out.fill(0.0);
+    for (&s, row) in spikes.iter().zip(l.w_f32.chunks_exact(4 * n)) {
+        for _ in 0..s {
+            for (o, w) in out.iter_mut().zip(row.chunks_exact(4)) {
+                *o += f32_at(w);
+            }
+            c.acs += n as u64;
+        }
+        c.spikes_in += u64::from(s);
+    }
+    for (o, b) in out.iter_mut().zip(f32s(l.b_f32)) {
+        *o += b;
+    }
+    post_f32(l, eps, out, c);
+}
+
+fn post_f32(l: &LayerView<'_>, eps: f32, out: &mut [f32], c: &mut LayerCounts) {
+    c.calls += 1;
+    if l.geom.mish {
+        for o in out.iter_mut() {
+            *o = mish_f32(*o);
+        }
+        c.activation_evals += out.len() as u64;
+    }
+    if l.geom.layer_norm {
+        layer_norm_f32(l.ln_f32.0, l.ln_f32.1, eps, out);
+        c.layernorm_elems += out.len() as u64;
+    }
+}
+
+/// LayerNorm with population variance, in place.
+pub(crate) fn layer_norm_f32(gain: &[u8], shift: &[u8], eps: f32, x: &mut [f32]) {
+    let n = x.len().max(1) as f32;
+    let mean = x.iter().sum::<f32>() / n;
+    let var = x.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
+    let r = 1.0 / libm::sqrtf(var + eps);
+    for ((v, g), b) in x.iter_mut().zip(f32s(gain)).zip(f32s(shift)) {
+        *v = (*v - mean) * r * g + b;
+    }
+}
+
+/// One LIF update: u ← βu + I; spike where u ≥ threshold, soft reset by subtracting it.
+pub(crate) fn lif_f32(
+    beta: f32,
+    thr: f32,
+    u: &mut [f32],
+    input: &[f32],
+    spikes: &mut [u8],
+    c: &mut LayerCounts,
+) {
+    let mut fired = 0u64;
+    for ((u, i), s) in u.iter_mut().zip(input).zip(spikes.iter_mut()) {
+        let v = beta * *u + i;
+        let spike = v >= thr;
+        *u = if spike { v - thr } else { v };
+        *s = u8::from(spike);
+        fired += u64::from(spike);
+    }
+    c.neuron_updates += u.len() as u64;
+    c.spikes_out += fired;
+}
+
+// ---------------------------------------------------------------- fixed path
+
+/// Reads quantized weights: i8 or i16 little-endian.
+trait WeightBytes {
+    const SIZE: usize;
+    fn get(b: &[u8]) -> i32;
+}
+struct W8;
+struct W16;
+impl WeightBytes for W8 {
+    const SIZE: usize = 1;
+    #[inline]
+    fn get(b: &[u8]) -> i32 {
+        i32::from(b[0] as i8)
+    }
+}
+impl WeightBytes for W16 {
+    const SIZE: usize = 2;
+    #[inline]
+    fn get(b: &[u8]) -> i32 {
+        i32::from(i16::from_le_bytes([b[0], b[1]]))
+    }
+}
+
+fn dense_q_impl<W: WeightBytes>(
+    l: &LayerView<'_>,
+    x: &[I16F16],
+    out: &mut [I16F16],
+    c: &mut LayerCounts,
+) {
+    let n = l.geom.fan_in;
+    let frac = l.w_frac;
+    for ((o, row), b) in out
+        .iter_mut()
+        .zip(l.w_q.chunks_exact(W::SIZE * n))
+        .zip(i32s(l.b_q))
+    {
+        // |x| < 2^31, |w| < 2^15, fan-in ≤ 2^12: |acc| < 2^58, plus the bias < 2^55.
+        let mut acc: i64 = 0;
+        for (w, xi) in row.chunks_exact(W::SIZE).zip(x) {
+            acc += i64::from(xi.to_bits()) * i64::from(W::get(w));
+        }
+        acc += i64::from(b) << frac;
+        *o = I16F16::from_bits(sat32(shr_round(acc, frac)));
+        c.macs += n as u64;
+    }
+}
+
+/// `out = W x + b` (then Mish or LayerNorm), dense, integer-only.
+pub(crate) fn dense_q(
+    l: &LayerView<'_>,
+    bits8: bool,
+    eps_q32: u32,
+    x: &[I16F16],
+    out: &mut [I16F16],
+    c: &mut LayerCounts,
+) {
+    if bits8 {
+        dense_q_impl::<W8>(l, x, out, c);
+    } else {
+        dense_q_impl::<W16>(l, x, out, c);
+    }
+    post_q(l, eps_q32, out, c);
+}
+
+fn synaptic_q_impl<W: WeightBytes>(
+    l: &LayerView<'_>,
+    spikes: &[u8],
+    out: &mut [I16F16],
+    c: &mut LayerCounts,
+) {
+    let n = l.geom.fan_out;
+    // Accumulate raw weights in i32: fan-in ≤ 2^12 inputs with counts ≤ 5 and |w| < 2^15
+    // give |acc| < 6.8·10^8 < 2^31 (MAX_WIDTH, MAX_BLOCKS in `spec`).
+    out.fill(I16F16::ZERO);
+    for (&s, row) in spikes.iter().zip(l.w_q.chunks_exact(W::SIZE * n)) {
+        for _ in 0..s {
+            for (o, w) in out.iter_mut().zip(row.chunks_exact(W::SIZE)) {
+                *o = I16F16::from_bits(o.to_bits().wrapping_add(W::get(w)));
+            }
+            c.acs += n as u64;
+        }
+        c.spikes_in += u64::from(s);
+    }
+    let frac = l.w_frac;
+    for (o, b) in out.iter_mut().zip(i32s(l.b_q)) {
+        let acc = i64::from(o.to_bits());
+        let q16 = if frac >= 16 {
+            shr_round(acc, frac - 16)
+        } else {
+            acc << (16 - frac)
+        };
+        *o = I16F16::from_bits(sat32(q16 + i64::from(b)));
+    }
+}
+
+/// `out = Σ_j spikes[j] · W[j, :] + b` (then LayerNorm), spike-driven, integer-only.
+pub(crate) fn synaptic_q(
+    l: &LayerView<'_>,
+    bits8: bool,
+    eps_q32: u32,
+    spikes: &[u8],
+    out: &mut [I16F16],
+    c: &mut LayerCounts,
+) {
+    if bits8 {
+        synaptic_q_impl::<W8>(l, spikes, out, c);
+    } else {
+        synaptic_q_impl::<W16>(l, spikes, out, c);
+    }
+    post_q(l, eps_q32, out, c);
+}
+
+fn post_q(l: &LayerView<'_>, eps_q32: u32, out: &mut [I16F16], c: &mut LayerCounts) {
+    c.calls += 1;
+    if l.geom.mish {
+        for o in out.iter_mut() {
+            *o = I16F16::from_bits(mish_q16(o.to_bits()));
+        }
+        c.activation_evals += out.len() as u64;
+    }
+    if l.geom.layer_norm {
+        layer_norm_q(l.ln_q.0, l.ln_q.1, eps_q32, out);
+        c.layernorm_elems += out.len() as u64;
+    }
+}
+
+/// Integer LayerNorm in place. Deviations are pre-shifted by `s` bits so their squares sum
+/// below 2^62; the variance is in Q(32−2s), its integer square root in Q(16−s), and the
+/// reciprocal 2^(32−s)/std lands in Q16.16.
+pub(crate) fn layer_norm_q(gain: &[u8], shift: &[u8], eps_q32: u32, x: &mut [I16F16]) {
+    let n = x.len().max(1) as i64;
+    let sum: i64 = x.iter().map(|v| i64::from(v.to_bits())).sum();
+    let mean = (sum + n / 2).div_euclid(n);
+    let max_dev = x
+        .iter()
+        .map(|v| (i64::from(v.to_bits()) - mean).unsigned_abs())
+        .max()
+        .unwrap_or(0);
+    let s = (64 - max_dev.leading_zeros()).saturating_sub(25);
+    let sq: u64 = x
+        .iter()
+        .map(|v| ((i64::from(v.to_bits()) - mean) >> s).unsigned_abs().pow(2))
+        .sum();
+    let var = sq / n as u64 + (u64::from(eps_q32) >> (2 * s));
+    let std = isqrt(var).max(1);
+    let rstd = ((1u64 << (32 - s)) / std) as i64; // ≤ 2^16 / √ε < 2^25
+    for ((v, g), b) in x.iter_mut().zip(i32s(gain)).zip(i32s(shift)) {
+        let norm = sat32(shr_round((i64::from(v.to_bits()) - mean) * rstd, 16));
+        *v = I16F16::from_bits(sat32(mul_q16(norm, g) + i64::from(b)));
+    }
+}
+
+/// One integer LIF update (the membrane saturates instead of wrapping).
+pub(crate) fn lif_q(
+    beta: i32,
+    thr: i32,
+    u: &mut [I16F16],
+    input: &[I16F16],
+    spikes: &mut [u8],
+    c: &mut LayerCounts,
+) {
+    let mut fired = 0u64;
+    for ((u, i), s) in u.iter_mut().zip(input).zip(spikes.iter_mut()) {
+        let v = sat32(mul_q16(beta, u.to_bits()) + i64::from(i.to_bits()));
+        let spike = v >= thr;
+        *u = I16F16::from_bits(if spike { v - thr } else { v });
+        *s = u8::from(spike);
+        fired += u64::from(spike);
+    }
+    c.neuron_updates += u.len() as u64;
+    c.spikes_out += fired;
+}
+
+/// The SDLI gate of paper Sec. III-B applied to the state `s` at SNN timestep `tau1`
+/// (1-based), f32.
+pub(crate) fn sdli_f32(p: &crate::spec::SdliParams, tau1: f32, s: &[f32], out: &mut [f32]) {
+    let lo = s.iter().copied().fold(f32::INFINITY, f32::min);
+    let hi = s.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let range = hi - lo + p.eta;
+    for (o, &v) in out.iter_mut().zip(s) {
+        let sbar = (v - lo) / range;
+        let delay = p.t_min + (p.t_max - p.t_min) * (1.0 - sbar);
+        let arg = if p.inverted {
+            (delay - tau1) / p.kappa
+        } else {
+            (tau1 - delay) / p.kappa
+        };
+        let sig = 1.0 / (1.0 + libm::expf(-arg));
+        *o = v * ((1.0 - p.psi) + p.psi * sig);
+    }
+}
+
+/// The SDLI gate, integer-only (same formula; the sigmoid from its table).
+pub(crate) fn sdli_q(
+    p: &crate::format::SdliFixed,
+    inverted: bool,
+    tau1: i32,
+    s: &[I16F16],
+    out: &mut [I16F16],
+) {
+    let lo = s.iter().map(|v| v.to_bits()).min().unwrap_or(0);
+    let hi = s.iter().map(|v| v.to_bits()).max().unwrap_or(0);
+    let range = (i64::from(hi) - i64::from(lo) + i64::from(p.eta)).max(1);
+    for (o, v) in out.iter_mut().zip(s) {
+        let sbar = sat32(((i64::from(v.to_bits()) - i64::from(lo)) << 16) / range);
+        let delay = sat32(i64::from(p.t_min) + mul_q16(p.t_span, ONE - sbar));
+        let diff = if inverted {
+            i64::from(delay) - (i64::from(tau1) << 16)
+        } else {
+            (i64::from(tau1) << 16) - i64::from(delay)
+        };
+        let arg = sat32(mul_q16(sat32(diff), p.inv_kappa));
+        let gate = sat32(i64::from(ONE - p.psi) + mul_q16(p.psi, sigmoid_q16(arg)));
+        *o = I16F16::from_bits(sat32(mul_q16(v.to_bits(), gate)));
+    }
+}
