@@ -3,7 +3,8 @@
 //! What it is for: a grasp in this cabin comes from real finger contact with friction;
 //! to keep a pinched free object from creeping in the fingers over long carries, a fixed
 //! joint between the hand and the object may engage — only while both finger pads touch
-//! the object and the gripper command is closing — and it is removed as soon as the
+//! the object and the gripper command is closing, after the squeeze has lasted
+//! [`SETTLE_STEPS`] control steps — and it is removed as soon as the
 //! gripper command opens or the pinch is lost. What it is not for: picking anything up
 //! that the fingers do not already hold.
 
@@ -16,7 +17,12 @@ use crate::world::Cabin;
 #[derive(Debug, Default, Clone)]
 pub struct GraspAssist {
     held: Option<(ImpulseJointHandle, RigidBodyHandle)>,
+    pinch_steps: u32,
 }
+
+/// Control steps both pads must have squeezed the object (gripper closing) before the
+/// constraint engages, so the squeeze first settles the object between the pads.
+pub const SETTLE_STEPS: u32 = 3;
 
 impl GraspAssist {
     /// The body currently held by the constraint, if any.
@@ -39,11 +45,17 @@ impl GraspAssist {
             return;
         }
         if !closing || !cabin.params.grasp_assist {
+            self.pinch_steps = 0;
             return;
         }
         let Some(&(body, _)) = graspable.iter().find(|(_, c)| cabin.pinched(*c)) else {
+            self.pinch_steps = 0;
             return;
         };
+        self.pinch_steps += 1;
+        if self.pinch_steps < SETTLE_STEPS {
+            return;
+        }
         let hand = cabin.robot.links[ARM_DOF - 1];
         let rel =
             cabin.world.bodies[hand].position().inverse() * *cabin.world.bodies[body].position();
@@ -53,5 +65,6 @@ impl GraspAssist {
             .build();
         let h = cabin.world.insert_impulse_joint(hand, body, joint);
         self.held = Some((h, body));
+        self.pinch_steps = 0;
     }
 }

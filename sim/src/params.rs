@@ -22,6 +22,21 @@ pub struct Params {
     pub substeps: usize,
     /// Rapier solver iterations per physics step; default 2.
     pub solver_iterations: usize,
+    /// Extra solver iterations for islands that contain a free object (the object and
+    /// whatever touches it); default 6. With 2 iterations a squeezed object is not
+    /// converged and is kicked at ≈ 2 cm/s when released; with 8 the kick is < 1 mm/s.
+    pub free_object_iterations: usize,
+    /// Natural frequency of contact constraints between dynamic bodies, Hz; default 150.
+    /// Rapier's default (30 Hz) is mass-scaled and lets a 15 N finger sink ≈ 5 mm into a
+    /// light object; 150 Hz keeps that below 0.5 mm. Contacts with fixed bodies use twice
+    /// this value.
+    pub contact_hz: f32,
+    /// Penetration rapier tolerates without correcting it, m; default 0.001 (rapier's
+    /// default of 5 mm is too coarse for millimetre seating).
+    pub allowed_penetration: f32,
+    /// Cap on the speed at which penetrations are pushed apart, m/s; default 0.02, so
+    /// releasing a squeezed object does not spit it out.
+    pub max_corrective_speed: f32,
     /// Action scale for the position part, m per unit action; default 0.05.
     pub pos_scale: f32,
     /// Action scale for the rotation part (axis-angle), rad per unit action; default 0.5.
@@ -62,6 +77,10 @@ impl Default for Params {
             dt: 0.005,
             substeps: 10,
             solver_iterations: 2,
+            contact_hz: 150.0,
+            free_object_iterations: 6,
+            allowed_penetration: 0.001,
+            max_corrective_speed: 0.02,
             pos_scale: 0.05,
             rot_scale: 0.5,
             k_pos: 20.0,
@@ -91,6 +110,9 @@ impl Params {
     pub fn validate(&self) -> Result<()> {
         let positive = [
             ("dt", self.dt),
+            ("contact_hz", self.contact_hz),
+            ("allowed_penetration", self.allowed_penetration),
+            ("max_corrective_speed", self.max_corrective_speed),
             ("pos_scale", self.pos_scale),
             ("rot_scale", self.rot_scale),
             ("k_pos", self.k_pos),

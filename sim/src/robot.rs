@@ -35,7 +35,7 @@ const DH: [(f32, f32, f32); ARM_DOF] = [
 /// Flange offset along the last joint axis, m.
 const FLANGE_D: f32 = 0.107;
 /// Depth of the end-effector point (centre of the finger pads) beyond the flange, m.
-pub const EE_DEPTH: f32 = 0.085;
+pub const EE_DEPTH: f32 = 0.10;
 
 /// Lower joint limits, rad (Panda).
 pub const Q_LO: [f32; ARM_DOF] = [
@@ -56,7 +56,7 @@ const LINK_RADIUS: [f32; ARM_DOF] = [0.055, 0.055, 0.05, 0.05, 0.045, 0.045, 0.0
 /// Finger travel (opening of each finger from the centre line), m.
 pub const FINGER_MAX: f32 = 0.04;
 /// Finger pad half extents (width, thickness, length), m.
-pub const PAD_HALF: [f32; 3] = [0.01, 0.005, 0.02];
+pub const PAD_HALF: [f32; 3] = [0.01, 0.005, 0.025];
 /// Mass of each finger, kg.
 const FINGER_MASS: f32 = 0.05;
 /// Damping factor of the joint velocity motors (acceleration-based, 1/s): large, so the

@@ -12,6 +12,10 @@ use crate::controller::Controller;
 use crate::params::Params;
 use crate::robot::{ARM_DOF, Robot};
 
+/// Contact impulse per physics step above which two colliders count as touching, N·s
+/// (1e-5 N·s at dt = 5 ms is a 2 mN contact force).
+pub const TOUCH_IMPULSE: f32 = 1e-5;
+
 /// Collision group of scene objects (everything that is not the robot).
 pub const GROUP_SCENE: Group = Group::GROUP_2;
 
@@ -44,7 +48,12 @@ impl Cabin {
         let mut world = PhysicsWorld::new();
         world.gravity = Vector::ZERO;
         world.integration_parameters.dt = params.dt;
-        world.integration_parameters.num_solver_iterations = params.solver_iterations;
+        let ip = &mut world.integration_parameters;
+        ip.num_solver_iterations = params.solver_iterations;
+        ip.contact_softness.natural_frequency = params.contact_hz;
+        ip.static_contact_softness.natural_frequency = 2.0 * params.contact_hz;
+        ip.normalized_allowed_linear_error = params.allowed_penetration;
+        ip.normalized_max_corrective_velocity = params.max_corrective_speed;
         let robot = Robot::build(&mut world, params, q_offset);
         let controller = Controller::holding(&robot.ee_pose(&world));
         Self {
@@ -71,7 +80,10 @@ impl Cabin {
         half: Vector,
         mass: f32,
     ) -> (RigidBodyHandle, ColliderHandle) {
-        let body = RigidBodyBuilder::dynamic().pose(pose).can_sleep(false);
+        let body = RigidBodyBuilder::dynamic()
+            .pose(pose)
+            .can_sleep(false)
+            .additional_solver_iterations(self.params.free_object_iterations);
         let col = ColliderBuilder::cuboid(half.x, half.y, half.z)
             .mass(mass)
             .friction(self.params.friction)
@@ -106,12 +118,13 @@ impl Cabin {
         mb.link_mut(id).map(|l| &mut l.joint.data)
     }
 
-    /// True when collider `a` touches collider `b` (an active contact this step).
+    /// True when collider `a` presses on collider `b`: the pair's contact impulse in the
+    /// last physics step exceeds [`TOUCH_IMPULSE`]. (Rapier keeps speculative contacts a
+    /// few cm apart as "active", so activity alone does not mean touching.)
     pub fn touching(&self, a: ColliderHandle, b: ColliderHandle) -> bool {
-        self.world
-            .narrow_phase
-            .contact_pair(a, b)
-            .is_some_and(|p| p.has_any_active_contact())
+        self.world.narrow_phase.contact_pair(a, b).is_some_and(|p| {
+            p.has_any_active_contact() && p.total_impulse_magnitude() > TOUCH_IMPULSE
+        })
     }
 
     /// True when any robot collider touches collider `c`.

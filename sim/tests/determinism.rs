@@ -56,7 +56,11 @@ fn same_seed_and_actions_give_bit_identical_observations_after_200_steps() {
 
 /// Golden hashes of `rollout(task, 7, 50)`. Regenerate (after an intended physics change)
 /// with `SIM_PRINT_GOLDEN=1 cargo test -p sim --test determinism golden -- --nocapture`.
-const GOLDEN: [(&str, u64); 2] = [("hatch", 0x850123a30a5a3f43), ("panel", 0x3f5f672ac1c35223)];
+const GOLDEN: [(&str, u64); 3] = [
+    ("hatch", 0xc81e280e0a44d05b),
+    ("stow", 0x38c75a6c16280073),
+    ("panel", 0x49dab6829dd12ec6),
+];
 
 #[test]
 fn golden_hash_per_task_matches_the_stored_value() {

@@ -85,8 +85,10 @@ fn panel_scripted_sequence_presses_green_then_red_then_pulls_the_plug() {
     let mut phase = 0;
     let mut wait = 0;
     let front = Vector::new(0.05, 0.0, 0.0);
-    // Pad tips reach 0.02 beyond the eef point; the cap face is 0.012 in front of its centre.
-    let press = Vector::new(0.012 + 0.02 - 0.009, 0.0, 0.0);
+    // Pad tips reach PAD_HALF[2] beyond the eef point; the cap face is 0.012 in front of its centre.
+    let press = Vector::new(0.012 + sim::robot::PAD_HALF[2] - 0.009, 0.0, 0.0);
+    // Grasp the plug head 8 mm out from its centre so the pad tips clear the panel face.
+    let grip_at = Vector::new(0.008, 0.0, 0.0);
     for t in 0..env.spec().max_episode_steps {
         let ee = v3(&obs, 0);
         let (green, red, plug) = (v3(&obs, 9), v3(&obs, 12), v3(&obs, 15));
@@ -124,17 +126,17 @@ fn panel_scripted_sequence_presses_green_then_red_then_pulls_the_plug() {
                 (plug + front, -1.0)
             }
             5 => {
-                if near(plug) {
+                if near(plug + grip_at) {
                     phase = 6;
                 }
-                (plug, -1.0)
+                (plug + grip_at, -1.0)
             }
             6 => {
                 wait += 1;
                 if wait > 8 {
                     phase = 7;
                 }
-                (plug, 1.0)
+                (plug + grip_at, 1.0)
             }
             _ => (plug + Vector::new(0.03, 0.0, 0.0), 1.0),
         };
@@ -157,4 +159,124 @@ fn panel_scripted_sequence_presses_green_then_red_then_pulls_the_plug() {
         "panel not completed; phase {phase}, flags {:?}",
         &obs[30..33]
     );
+}
+
+/// Catch, carry and release for the free-object tasks: the object is at `obj`, drifting
+/// at `vel`; returns the eef target and gripper command for the current phase.
+struct Catch {
+    phase: u32,
+    wait: u32,
+}
+
+impl Catch {
+    fn new() -> Self {
+        Self { phase: 0, wait: 0 }
+    }
+
+    /// Phases 0–2: reach a stand-off in front of the object, close in, squeeze. Returns
+    /// `None` once the squeeze is done.
+    fn grab(&mut self, ee: Vector, obj: Vector, vel: Vector) -> Option<(Vector, f32)> {
+        // In phase 1 the eef closes in slowly: at most 1 cm per control step.
+        let lead = obj + vel * 0.1;
+        match self.phase {
+            0 => {
+                let t = lead + Vector::new(0.08, 0.0, 0.0);
+                if (t - ee).length() < 0.008 {
+                    self.phase = 1;
+                }
+                Some((t, -1.0))
+            }
+            1 => {
+                if (lead - ee).length() < 0.005 {
+                    self.phase = 2;
+                }
+                let d = lead - ee;
+                let step = if d.length() > 0.01 {
+                    d * (0.01 / d.length())
+                } else {
+                    d
+                };
+                Some((ee + step, -1.0))
+            }
+            2 => {
+                self.wait += 1;
+                if self.wait > 8 {
+                    self.phase = 3;
+                    self.wait = 0;
+                    return None;
+                }
+                Some((lead, 1.0))
+            }
+            _ => None,
+        }
+    }
+}
+
+#[test]
+fn stow_scripted_sequence_leaves_the_cube_at_rest_in_the_container() {
+    let mut env = Env::new("stow", Params::default()).unwrap();
+    let mut obs = env.reset(2);
+    let home_rot = quat(&obs);
+    let mut c = Catch::new();
+    for t in 0..env.spec().max_episode_steps {
+        let ee = v3(&obs, 0);
+        let cube = v3(&obs, 9);
+        let vel = v3(&obs, 16);
+        let opening = cube - v3(&obs, 25);
+        let goal = opening - Vector::new(0.03, 0.0, 0.0);
+        let (target, grip) = match c.grab(ee, cube, vel) {
+            Some(x) => x,
+            None => match c.phase {
+                3 => {
+                    let front = ee + (opening + Vector::new(0.06, 0.0, 0.0) - cube);
+                    if (front - ee).length() < 0.006 {
+                        c.phase = 4;
+                    }
+                    (front, 1.0)
+                }
+                4 => {
+                    let t = ee + (goal - cube);
+                    if (goal - cube).length() < 0.004 {
+                        c.phase = 5;
+                    }
+                    (t, 1.0)
+                }
+                5 => {
+                    // Settle with the cube still held until it is nearly at rest.
+                    if vel.length() < 0.003 {
+                        c.phase = 6;
+                    }
+                    (ee + (goal - cube), 1.0)
+                }
+                6 => {
+                    c.wait += 1;
+                    if c.wait > 6 {
+                        c.phase = 7;
+                    }
+                    (ee, -1.0)
+                }
+                _ => (ee + Vector::new(0.005, 0.0, 0.0), -1.0),
+            },
+        };
+        let rot = turn_toward(quat(&obs), home_rot, 1.0);
+        let s = step(&mut env, &action(toward(ee, target, 1.0), rot, grip));
+        obs = s.obs;
+        if t % 10 == 0 || (5..8).contains(&c.phase) {
+            eprintln!(
+                "t {t} phase {} d {:.4} pinched {} inside {} v {:?} assist {} r {:.3}",
+                c.phase,
+                (cube - ee).length(),
+                obs[28],
+                obs[29],
+                v3(&obs, 16),
+                s.info.grasp_assist,
+                s.reward
+            );
+        }
+        if s.success {
+            eprintln!("stow success at step {t}");
+            return;
+        }
+    }
+    panic!("stow failed; phase {}, cube {:?}", c.phase, v3(&obs, 9));
 }

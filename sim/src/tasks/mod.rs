@@ -16,6 +16,8 @@ use crate::world::Cabin;
 
 pub mod hatch;
 pub mod panel;
+pub mod parts;
+pub mod stow;
 
 /// Length of the robot part of every observation: eef position 3, quaternion 4, fingers 2.
 pub const ROBOT_OBS: usize = 9;
@@ -78,6 +80,7 @@ pub(crate) fn make(name: &str) -> Result<Box<dyn Task>> {
     match name {
         "hatch" => Ok(Box::new(hatch::Hatch::default())),
         "panel" => Ok(Box::new(panel::Panel::default())),
+        "stow" => Ok(Box::new(stow::Stow::default())),
         _ => Err(SimError::UnknownTask {
             name: name.to_owned(),
         }),

@@ -1,0 +1,165 @@
+//! Task II, `stow`: catch a drifting, tumbling cube and leave it at rest inside an open
+//! container fixed to the cabin.
+//!
+//! What it is for: the scene (a 4 cm, 0.2 kg cube (its 6.9 cm body diagonal fits the 8 cm finger gap in any orientation) drifting at 0.5–2 cm/s and tumbling at
+//! 0.1–0.5 rad/s; an open box with interior 0.10 (depth, x) × 0.18 × 0.16 m whose opening
+//! faces the arm), the reset distribution, observation, reward and success. What it is not
+//! for: how to catch the cube.
+//!
+//! Stages: 0 intercept/reach → 1 grasp → 2 carry to the opening → 3 inside (release and
+//! retreat). Success, held for 5 consecutive control steps: cube centre inside the
+//! interior, no robot collider touching it, gripper open (both fingers ≥ 0.03 m) and cube
+//! speed relative to the container < 1 cm/s.
+//!
+//! Observation (obs_dim 30 = 9 robot + 21): cube position 3, quaternion 4, linear velocity
+//! 3, angular velocity 3, eef − cube 3, cube − container opening 3, pinched flag 1 (both
+//! pads touch the cube), inside flag 1.
+//!
+//! Reward: 0.25·reach(eef, cube) + 0.15·pinched + 0.3·pinched·(1 − tanh(5·d(cube, goal)))
+//! + 0.25·inside, below 0.95 without success; goal = 3 cm inside the opening.
+//!
+//! Reset: cube at (0.34, 0.12, 0.40) m ± 3 cm per axis with a random orientation; the
+//! container's interior centre at (0.10, −0.20, 0.36) m ± 1 cm.
+
+use rand_chacha::ChaCha8Rng;
+use rapier3d::prelude::*;
+
+use super::parts::{inside, open_box, random_rotation, set_drift};
+use super::{HOLD_STEPS, Task, jitter, push_quat, push_vec, reach};
+use crate::world::Cabin;
+
+const CUBE_HALF: f32 = 0.02;
+const CUBE_MASS: f32 = 0.2;
+/// Interior half extents of the container (depth, width, height), m.
+pub const INNER: [f32; 3] = [0.05, 0.09, 0.08];
+/// Relative speed below which the cube counts as at rest, m/s.
+pub const REST_SPEED: f32 = 0.01;
+/// Finger opening that counts as "gripper open", m.
+pub const OPEN: f32 = 0.03;
+
+/// State of the stow task.
+#[derive(Debug, Default)]
+pub(crate) struct Stow {
+    cube: Option<(RigidBodyHandle, ColliderHandle)>,
+    container: Pose,
+    pinched: bool,
+    inside: bool,
+    hold: u32,
+}
+
+impl Stow {
+    fn cube_pose(&self, cabin: &Cabin) -> Pose {
+        self.cube
+            .map_or(Pose::IDENTITY, |(b, _)| *cabin.world.bodies[b].position())
+    }
+    /// Centre of the container's opening (cabin frame).
+    fn opening(&self) -> Vector {
+        self.container
+            .transform_point(Vector::new(INNER[0], 0.0, 0.0))
+    }
+    /// Where the cube should go: 3 cm inside the opening.
+    fn goal(&self) -> Vector {
+        self.container
+            .transform_point(Vector::new(INNER[0] - 0.03, 0.0, 0.0))
+    }
+}
+
+impl Task for Stow {
+    fn name(&self) -> &'static str {
+        "stow"
+    }
+    fn object_obs_dim(&self) -> usize {
+        21
+    }
+    fn max_episode_steps(&self) -> usize {
+        400
+    }
+
+    fn build(&mut self, cabin: &mut Cabin, rng: &mut ChaCha8Rng) {
+        *self = Self::default();
+        let c = Vector::new(
+            0.10 + jitter(rng, 0.01),
+            -0.20 + jitter(rng, 0.01),
+            0.36 + jitter(rng, 0.01),
+        );
+        self.container = Pose::from_translation(c);
+        open_box(cabin, self.container, Vector::from(INNER), 0.01);
+        let p = Vector::new(
+            0.34 + jitter(rng, 0.03),
+            0.12 + jitter(rng, 0.03),
+            0.40 + jitter(rng, 0.03),
+        );
+        let pose = Pose::from_parts(p, random_rotation(rng, std::f32::consts::PI));
+        let cube = cabin.add_free_cuboid(pose, Vector::splat(CUBE_HALF), CUBE_MASS);
+        set_drift(cabin, cube.0, rng);
+        self.cube = Some(cube);
+    }
+
+    fn update(&mut self, cabin: &Cabin) {
+        let Some((body, col)) = self.cube else { return };
+        self.pinched = cabin.pinched(col);
+        let p = cabin.world.bodies[body].translation();
+        self.inside = inside(&self.container, Vector::from(INNER), p);
+        let fingers = cabin.robot.finger_positions(&cabin.world);
+        let at_rest = cabin.world.bodies[body].linvel().length() < REST_SPEED;
+        let released = fingers.iter().all(|f| *f >= OPEN) && !cabin.robot_touches(col);
+        if self.inside && at_rest && released {
+            self.hold += 1;
+        } else {
+            self.hold = 0;
+        }
+    }
+
+    fn observe(&self, cabin: &Cabin, out: &mut Vec<f32>) {
+        let ee = cabin.robot.ee_pose(&cabin.world).translation;
+        let pose = self.cube_pose(cabin);
+        let (v, w) = self.cube.map_or((Vector::ZERO, Vector::ZERO), |(b, _)| {
+            let rb = &cabin.world.bodies[b];
+            (rb.linvel(), rb.angvel())
+        });
+        push_vec(out, pose.translation);
+        push_quat(out, pose.rotation);
+        push_vec(out, v);
+        push_vec(out, w);
+        push_vec(out, ee - pose.translation);
+        push_vec(out, pose.translation - self.opening());
+        out.push(f32::from(u8::from(self.pinched)));
+        out.push(f32::from(u8::from(self.inside)));
+    }
+
+    fn shaped_reward(&self, cabin: &Cabin) -> f32 {
+        let ee = cabin.robot.ee_pose(&cabin.world).translation;
+        let p = self.cube_pose(cabin).translation;
+        let pinched = f32::from(u8::from(self.pinched));
+        0.25 * reach((ee - p).length())
+            + 0.15 * pinched
+            + 0.3 * pinched * (1.0 - (5.0 * (p - self.goal()).length()).tanh())
+            + 0.25 * f32::from(u8::from(self.inside))
+    }
+
+    fn success(&self) -> bool {
+        self.hold >= HOLD_STEPS
+    }
+
+    fn stage(&self) -> u32 {
+        if self.inside {
+            3
+        } else if self.pinched {
+            2
+        } else {
+            0
+        }
+    }
+
+    fn object_pose(&self, cabin: &Cabin) -> Pose {
+        self.cube_pose(cabin)
+    }
+
+    fn free_bodies(&self) -> Vec<RigidBodyHandle> {
+        self.cube.map(|(b, _)| b).into_iter().collect()
+    }
+
+    fn graspable(&self) -> Vec<(RigidBodyHandle, ColliderHandle)> {
+        self.cube.into_iter().collect()
+    }
+}
