@@ -194,6 +194,17 @@ impl Env {
         cabin.controller.set_action(&ee, &a, &params);
         let graspable = self.task.graspable();
         self.grasp.update(&mut cabin, &graspable);
+        // Extra solver iterations only while the robot touches a free object: rapier runs
+        // the largest iteration count for the whole world, so a permanent setting would
+        // slow every step.
+        for (body, col) in &graspable {
+            let extra = if cabin.robot_touches(*col) {
+                params.free_object_iterations
+            } else {
+                0
+            };
+            cabin.world.bodies[*body].set_additional_solver_iterations(extra);
+        }
         if params.disturbance > 0.0 {
             for body in self.task.free_bodies() {
                 if self.rng.random::<f32>() < 0.1 {

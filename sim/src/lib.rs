@@ -9,6 +9,7 @@
 //! network. It may depend on rapier3d, nalgebra and serde, and never on `expert`, `train`
 //! or `tools`.
 
+pub mod bench;
 pub mod controller;
 pub mod env;
 pub mod error;
@@ -16,12 +17,14 @@ pub mod grasp;
 pub mod params;
 pub mod robot;
 pub mod tasks;
+pub mod vec_env;
 pub mod world;
 
 pub use env::{Env, Obs, Step, StepInfo};
 pub use error::{Result, SimError};
 pub use params::Params;
 pub use tasks::TaskSpec;
+pub use vec_env::{VecEnv, VecStep};
 
 /// The command-line and file names of the five tasks, in the paper's order (I–V).
 pub const TASK_NAMES: [&str; 5] = ["hatch", "stow", "cap", "panel", "drawer"];

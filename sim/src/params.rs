@@ -22,9 +22,10 @@ pub struct Params {
     pub substeps: usize,
     /// Rapier solver iterations per physics step; default 2.
     pub solver_iterations: usize,
-    /// Extra solver iterations for islands that contain a free object (the object and
-    /// whatever touches it); default 6. With 2 iterations a squeezed object is not
-    /// converged and is kicked at ≈ 2 cm/s when released; with 8 the kick is < 1 mm/s.
+    /// Extra solver iterations while the robot touches a free object; default 6. With 2
+    /// iterations a squeezed object is not converged and is kicked at ≈ 2 cm/s when
+    /// released; with 8 the kick is < 1 mm/s. (Rapier applies the largest count to the
+    /// whole world, so it is switched on only during contact.)
     pub free_object_iterations: usize,
     /// Natural frequency of contact constraints between dynamic bodies, Hz; default 150.
     /// Rapier's default (30 Hz) is mass-scaled and lets a 15 N finger sink ≈ 5 mm into a

@@ -80,10 +80,7 @@ impl Cabin {
         half: Vector,
         mass: f32,
     ) -> (RigidBodyHandle, ColliderHandle) {
-        let body = RigidBodyBuilder::dynamic()
-            .pose(pose)
-            .can_sleep(false)
-            .additional_solver_iterations(self.params.free_object_iterations);
+        let body = RigidBodyBuilder::dynamic().pose(pose).can_sleep(false);
         let col = ColliderBuilder::cuboid(half.x, half.y, half.z)
             .mass(mass)
             .friction(self.params.friction)

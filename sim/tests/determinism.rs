@@ -58,7 +58,7 @@ fn same_seed_and_actions_give_bit_identical_observations_after_200_steps() {
 /// with `SIM_PRINT_GOLDEN=1 cargo test -p sim --test determinism golden -- --nocapture`.
 const GOLDEN: [(&str, u64); 3] = [
     ("hatch", 0xc81e280e0a44d05b),
-    ("stow", 0x38c75a6c16280073),
+    ("stow", 0xf50ffa9dcee4a7ac),
     ("panel", 0x49dab6829dd12ec6),
 ];
 
@@ -114,11 +114,11 @@ fn untouched_free_body_keeps_its_momentum_for_10_s() {
     let v = rb.linvel();
     let w = rb.angvel();
     assert!((v - v0).length() < 1e-6, "linear velocity drifted: {v:?}");
-    // The angular rate goes through rapier's per-substep rotation integration in f32; with
-    // the 8 solver iterations of a free object's island it drifts by 0.18 % over 10 s
-    // (measured). The bound is 0.5 %.
+    // The angular rate goes through rapier's per-substep rotation integration in f32: it
+    // drifts by 0.04 % over 10 s with 2 solver iterations and 0.18 % with 8 (measured).
+    // The bound is 0.1 % for the default parameters.
     assert!(
-        (w - w0).length() < 5e-3 * w0.length(),
+        (w - w0).length() < 1e-3 * w0.length(),
         "angular velocity drifted: {w:?}"
     );
     let moved = rb.translation() - pose.translation;
