@@ -525,6 +525,22 @@ impl<'a> Model<'a> {
         self.bytes
     }
 
+    /// The observation normalisation range (min, max) of dimension `i` stored in the blob.
+    pub fn obs_bounds(&self, i: usize) -> Option<(f32, f32)> {
+        Some((
+            rd_f32(self.tables.obs_min, 4 * i)?,
+            rd_f32(self.tables.obs_max, 4 * i)?,
+        ))
+    }
+
+    /// The action normalisation range (min, max) of action dimension `i`.
+    pub fn action_bounds(&self, i: usize) -> Option<(f32, f32)> {
+        Some((
+            rd_f32(self.tables.act_min, 4 * i)?,
+            rd_f32(self.tables.act_max, 4 * i)?,
+        ))
+    }
+
     /// View of weighted layer `i` (see [`ModelSpec::layer`]); `None` past the last layer.
     pub fn layer(&self, i: usize) -> Option<&LayerView<'a>> {
         self.layers.get(..self.spec.layer_count())?.get(i)

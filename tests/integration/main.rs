@@ -1,4 +1,5 @@
 //! The one cross-crate integration test binary. Each area is a module; a new area adds a
 //! module here rather than a new test binary (each binary links every dependency again).
 
+mod infer;
 mod workspace;

@@ -5,6 +5,8 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+use crate::infer_cmds;
+
 /// Low-energy spiking diffusion policies for zero-g manipulation (L-SDPPO).
 #[derive(Debug, Parser)]
 #[command(name = "lsdppo", version, about, long_about = None)]
@@ -16,7 +18,20 @@ pub struct Cli {
 
 /// The subcommands that exist so far.
 #[derive(Debug, Subcommand)]
-pub enum Command {}
+pub enum Command {
+    /// Count the operations of one action chunk and price them under every energy preset.
+    Energy(infer_cmds::EnergyArgs),
+    /// Benchmarks (not timed tests): `bench infer`.
+    #[command(subcommand)]
+    Bench(BenchCommand),
+}
+
+/// What `lsdppo bench` measures.
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// Latency of one `act` (all K denoising steps) on the fixed and f32 paths, CPU and paper widths.
+    Infer(infer_cmds::BenchInferArgs),
+}
 
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
@@ -26,6 +41,9 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Cli::command().print_help()?;
             Ok(ExitCode::SUCCESS)
         }
-        Some(command) => match command {},
+        Some(Command::Energy(args)) => infer_cmds::energy(&args).map(|()| ExitCode::SUCCESS),
+        Some(Command::Bench(BenchCommand::Infer(args))) => {
+            infer_cmds::bench_infer(&args).map(|()| ExitCode::SUCCESS)
+        }
     }
 }

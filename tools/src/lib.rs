@@ -6,3 +6,4 @@
 //! live in the crates it calls. It may depend on every crate of the workspace.
 
 pub mod cli;
+pub mod infer_cmds;

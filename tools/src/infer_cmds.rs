@@ -1,0 +1,402 @@
+//! `lsdppo energy` and `lsdppo bench infer`: run infer-core's counting kernel on a blob
+//! (or a seeded synthetic model of a named shape) and report counted operations, energy
+//! under every preset, and latency. Not for training or evaluation in the simulator.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, ValueEnum};
+use infer_core::synthetic::SyntheticSource;
+use infer_core::{
+    ActOptions, EnergyModel, I16F16, Model, ModelKind, ModelSpec, NoiseMode, Numeric, OpCounts,
+    Workspace, act, blob_len, write_blob,
+};
+use serde_json::{Value, json};
+
+/// Named model shapes for synthetic models.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Preset {
+    /// The project's CPU default: widths 256, M = 2, T = 3, K = 20, condition [256, 64].
+    Cpu,
+    /// The paper's widths: 2048, M = 1, time 32, condition [512, 64], K = 20.
+    Paper,
+}
+
+/// Network kind of a synthetic model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Kind {
+    /// Spiking diffusion policy.
+    Snn,
+    /// ANN diffusion MLP (the DP / DPPO baselines).
+    Ann,
+}
+
+/// Numeric path of infer-core.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Path {
+    /// Integer fixed point (what flies).
+    Fixed,
+    /// f32 reference.
+    F32,
+}
+
+/// Arguments of `lsdppo energy`.
+#[derive(Debug, Args)]
+pub struct EnergyArgs {
+    /// A model blob exported by `lsdppo export`.
+    #[arg(long, conflicts_with = "random", required_unless_present = "random")]
+    pub model: Option<PathBuf>,
+    /// Build a synthetic model of this shape with seeded random weights instead.
+    #[arg(long, value_enum)]
+    pub random: Option<Preset>,
+    /// Observation length of the synthetic model.
+    #[arg(long, default_value_t = 31, requires = "random")]
+    pub obs_dim: u16,
+    /// Network kind of the synthetic model.
+    #[arg(long, value_enum, default_value_t = Kind::Snn, requires = "random")]
+    pub kind: Kind,
+    /// Seed of the synthetic weights, the observation and the sampler noise.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Which numeric path runs.
+    #[arg(long, value_enum, default_value_t = Path::Fixed)]
+    pub path: Path,
+    /// Print one JSON object as the last line of stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The spec of a synthetic preset.
+pub fn preset_spec(preset: Preset, kind: Kind, obs_dim: u16) -> ModelSpec {
+    let snn = match preset {
+        Preset::Cpu => ModelSpec::cpu_default(obs_dim, 7),
+        Preset::Paper => ModelSpec::paper(obs_dim, 7),
+    };
+    match kind {
+        Kind::Snn => snn,
+        Kind::Ann => snn.ann_equivalent(),
+    }
+}
+
+/// Writes the synthetic blob of `spec`.
+pub fn synthetic_blob(spec: &ModelSpec, seed: u64) -> Result<Vec<u8>> {
+    let mut blob = vec![0u8; blob_len(spec)?];
+    write_blob(spec, &SyntheticSource::new(*spec, seed), &mut blob)?;
+    Ok(blob)
+}
+
+/// An observation inside the model's normalisation range, from `seed`.
+pub fn observation(model: &Model<'_>, seed: u64) -> Vec<f32> {
+    let mut rng = infer_core::rng::SplitMix64::new(seed ^ 0x0b5e_7a7e);
+    (0..model.spec().obs_dim as usize)
+        .map(|i| {
+            let (lo, hi) = model.obs_bounds(i).unwrap_or((-1.0, 1.0));
+            let u = (rng.next_u64() >> 40) as f32 / (1u64 << 24) as f32;
+            lo + (hi - lo) * u
+        })
+        .collect()
+}
+
+/// Caller-owned buffers for `act` on one model.
+#[derive(Debug)]
+pub struct Buffers<V> {
+    values: Vec<V>,
+    spikes: Vec<u8>,
+    out: Vec<V>,
+}
+
+impl<V: Numeric> Buffers<V> {
+    /// Buffers sized for `model`.
+    pub fn new(model: &Model<'_>) -> Self {
+        let size = model.workspace_size();
+        Self {
+            values: vec![V::default(); size.values],
+            spikes: vec![0; size.spikes],
+            out: vec![V::default(); model.spec().chunk_len()],
+        }
+    }
+
+    /// One action chunk; the counts are added to `counts`.
+    pub fn act(
+        &mut self,
+        model: &Model<'_>,
+        obs: &[V],
+        opts: ActOptions,
+        counts: &mut OpCounts,
+    ) -> Result<&[V]> {
+        let mut ws = Workspace::new(&mut self.values, &mut self.spikes);
+        act(model, obs, opts, &mut ws, counts, &mut self.out)?;
+        Ok(&self.out)
+    }
+}
+
+/// Runs one chunk on `path` and returns the counts.
+pub fn count_chunk(model: &Model<'_>, obs: &[f32], seed: u64, path: Path) -> Result<OpCounts> {
+    let mut counts = OpCounts::default();
+    let opts = ActOptions {
+        seed,
+        noise: NoiseMode::Ddpm,
+    };
+    match path {
+        Path::F32 => {
+            Buffers::<f32>::new(model).act(model, obs, opts, &mut counts)?;
+        }
+        Path::Fixed => {
+            let q: Vec<I16F16> = obs
+                .iter()
+                .map(|&v| I16F16::saturating_from_num(v))
+                .collect();
+            Buffers::<I16F16>::new(model).act(model, &q, opts, &mut counts)?;
+        }
+    }
+    Ok(counts)
+}
+
+fn energy_object(counts: &OpCounts) -> Value {
+    let map: serde_json::Map<String, Value> = EnergyModel::PRESETS
+        .iter()
+        .map(|p| (p.name.to_string(), json!(p.of(counts))))
+        .collect();
+    Value::Object(map)
+}
+
+/// What `lsdppo energy` prints: the human-readable table and the JSON summary.
+#[derive(Debug)]
+pub struct EnergyReport {
+    /// The table for people.
+    pub text: String,
+    /// The `--json` object.
+    pub json: Value,
+}
+
+/// `lsdppo energy`.
+pub fn energy(args: &EnergyArgs) -> Result<()> {
+    let report = energy_report(args)?;
+    print!("{}", report.text);
+    if args.json {
+        println!("{}", report.json);
+    }
+    Ok(())
+}
+
+/// Runs one chunk as `lsdppo energy` does and builds its report.
+pub fn energy_report(args: &EnergyArgs) -> Result<EnergyReport> {
+    use std::fmt::Write as _;
+    let blob = match (&args.model, args.random) {
+        (Some(path), _) => {
+            std::fs::read(path).with_context(|| format!("reading model blob {}", path.display()))?
+        }
+        (None, Some(preset)) => {
+            synthetic_blob(&preset_spec(preset, args.kind, args.obs_dim), args.seed)?
+        }
+        (None, None) => bail!("give --model <file> or --random <preset>"),
+    };
+    let model = Model::from_bytes(&blob).map_err(|e| match &args.model {
+        Some(p) => anyhow::anyhow!("{}: {e}", p.display()),
+        None => anyhow::anyhow!("{e}"),
+    })?;
+    let spec = *model.spec();
+    let obs = observation(&model, args.seed);
+    let counts = count_chunk(&model, &obs, args.seed, args.path)?;
+    // The ANN-equivalent of the same widths, counted by the same kernel.
+    let ann_counts = match spec.kind {
+        ModelKind::Snn => {
+            let ann_spec = spec.ann_equivalent();
+            let ann_blob = synthetic_blob(&ann_spec, args.seed)?;
+            let ann = Model::from_bytes(&ann_blob)?;
+            count_chunk(&ann, &observation(&ann, args.seed), args.seed, args.path)?
+        }
+        ModelKind::Ann => counts,
+    };
+    let layers: Vec<Value> = (0..spec.layer_count())
+        .map(|l| {
+            let c = counts.layers[l];
+            let g = spec.layer(l);
+            json!({
+                "name": spec.layer_name(l), "fan_in": g.fan_in, "fan_out": g.fan_out,
+                "synaptic": g.synaptic, "calls": c.calls, "macs": c.macs, "acs": c.acs,
+                "spikes_in": c.spikes_in, "spikes_out": c.spikes_out, "neuron_updates": c.neuron_updates,
+            })
+        })
+        .collect();
+    let kind = match spec.kind {
+        ModelKind::Snn => "snn",
+        ModelKind::Ann => "ann",
+    };
+    let path = match args.path {
+        Path::Fixed => "fixed-point",
+        Path::F32 => "f32",
+    };
+    let mut text = String::new();
+    writeln!(
+        text,
+        "{kind} model: obs_dim {}, K {}, T {}, hidden {}, blocks {}, {path} path, one action chunk ({} denoising steps)",
+        spec.obs_dim, spec.k_steps, spec.snn_t, spec.hidden, spec.blocks, counts.denoise_steps
+    )?;
+    let header = [
+        "layer",
+        "in",
+        "out",
+        "calls",
+        "MACs",
+        "ACs",
+        "spikes in",
+        "spikes out",
+    ];
+    writeln!(
+        text,
+        "{:<12} {:>6} {:>6} {:>6} {:>12} {:>12} {:>10} {:>10}",
+        header[0], header[1], header[2], header[3], header[4], header[5], header[6], header[7]
+    )?;
+    for l in 0..spec.layer_count() {
+        let (c, g) = (counts.layers[l], spec.layer(l));
+        writeln!(
+            text,
+            "{:<12} {:>6} {:>6} {:>6} {:>12} {:>12} {:>10} {:>10}",
+            spec.layer_name(l),
+            g.fan_in,
+            g.fan_out,
+            c.calls,
+            c.macs,
+            c.acs,
+            c.spikes_in,
+            c.spikes_out
+        )?;
+    }
+    writeln!(
+        text,
+        "total: {} MACs, {} ACs, {} spikes, {} LIF updates",
+        counts.macs(),
+        counts.acs(),
+        counts.spikes(),
+        counts.neuron_updates()
+    )?;
+    writeln!(
+        text,
+        "{:<12} {:>14} {:>22}",
+        "preset", "µJ per chunk", "ANN-equivalent µJ"
+    )?;
+    for p in EnergyModel::PRESETS {
+        writeln!(
+            text,
+            "{:<12} {:>14.3} {:>22.3}",
+            p.name,
+            p.of(&counts),
+            p.of(&ann_counts)
+        )?;
+    }
+    let json = json!({
+        "kind": kind, "obs_dim": spec.obs_dim, "k_steps": spec.k_steps,
+        "macs": counts.macs(), "acs": counts.acs(),
+        "energy_uj": energy_object(&counts),
+        "ann_equivalent_energy_uj": energy_object(&ann_counts),
+        "ann_equivalent_macs": ann_counts.macs(),
+        "spikes": counts.spikes(),
+        "layers": layers,
+    });
+    Ok(EnergyReport { text, json })
+}
+
+/// Arguments of `lsdppo bench infer`.
+#[derive(Debug, Args)]
+pub struct BenchInferArgs {
+    /// Observation length of the benchmarked models (31: the capping task's in the paper).
+    #[arg(long, default_value_t = 31)]
+    pub obs_dim: u16,
+    /// Minimum measuring time per configuration, seconds.
+    #[arg(long, default_value_t = 2.0)]
+    pub seconds: f64,
+    /// Print one JSON object as the last line of stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Median wall time of `f` in µs: one warm-up, then runs until `seconds` and ≥ 5 runs.
+fn median_us(seconds: f64, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
+    f()?;
+    let mut times = Vec::new();
+    let start = Instant::now();
+    while times.len() < 5 || start.elapsed().as_secs_f64() < seconds {
+        let t = Instant::now();
+        f()?;
+        times.push(t.elapsed().as_secs_f64() * 1e6);
+        if times.len() >= 10_000 {
+            break;
+        }
+    }
+    times.sort_by(f64::total_cmp);
+    Ok(times[times.len() / 2])
+}
+
+/// `lsdppo bench infer`.
+pub fn bench_infer(args: &BenchInferArgs) -> Result<()> {
+    if !(args.seconds.is_finite() && args.seconds > 0.0) {
+        bail!("--seconds must be a positive number");
+    }
+    let configs = [
+        ("cpu-snn", Preset::Cpu, Kind::Snn, 45_000.0),
+        ("paper-snn", Preset::Paper, Kind::Snn, 171_000.0),
+        ("cpu-ann", Preset::Cpu, Kind::Ann, 7_950.0),
+        ("paper-ann", Preset::Paper, Kind::Ann, 37_000.0),
+    ];
+    let mut rows = Vec::new();
+    println!(
+        "one act = one action chunk, all K = 20 denoising steps, batch 1, one thread; median of ≥ {} s",
+        args.seconds
+    );
+    println!(
+        "{:<10} {:<6} {:>12} {:>16} {:>12} {:>14}",
+        "config", "path", "act µs", "workspace bytes", "blob bytes", "vs PyTorch"
+    );
+    for (name, preset, kind, pytorch_us) in configs {
+        let spec = preset_spec(preset, kind, args.obs_dim);
+        let blob = synthetic_blob(&spec, 1)?;
+        let model = Model::from_bytes(&blob)?;
+        let obs = observation(&model, 1);
+        let obs_q: Vec<I16F16> = obs
+            .iter()
+            .map(|&v| I16F16::saturating_from_num(v))
+            .collect();
+        let opts = ActOptions {
+            seed: 1,
+            noise: NoiseMode::Ddpm,
+        };
+        for path in [Path::Fixed, Path::F32] {
+            let mut counts = OpCounts::default();
+            let us = match path {
+                Path::Fixed => {
+                    let mut b = Buffers::<I16F16>::new(&model);
+                    median_us(args.seconds, || {
+                        b.act(&model, &obs_q, opts, &mut counts).map(|_| ())
+                    })?
+                }
+                Path::F32 => {
+                    let mut b = Buffers::<f32>::new(&model);
+                    median_us(args.seconds, || {
+                        b.act(&model, &obs, opts, &mut counts).map(|_| ())
+                    })?
+                }
+            };
+            let path_name = match path {
+                Path::Fixed => "fixed",
+                Path::F32 => "f32",
+            };
+            let ws = model.workspace_size().bytes();
+            println!(
+                "{name:<10} {path_name:<6} {us:>12.1} {ws:>16} {:>12} {:>13.1}×",
+                blob.len(),
+                pytorch_us / us
+            );
+            rows.push(json!({
+                "name": name, "path": path_name, "act_us": us, "workspace_bytes": ws, "blob_bytes": blob.len(),
+                "pytorch_us": pytorch_us, "speedup_vs_pytorch": pytorch_us / us,
+            }));
+        }
+    }
+    println!("PyTorch 2.15 figures (CPU, 2 threads, batch 1): ../shared/reference/ANCHORS.md");
+    if args.json {
+        println!("{}", json!({ "configs": rows }));
+    }
+    Ok(())
+}
