@@ -27,6 +27,10 @@ pub struct Params {
     /// released; with 8 the kick is < 1 mm/s. (Rapier applies the largest count to the
     /// whole world, so it is switched on only during contact.)
     pub free_object_iterations: usize,
+    /// Relative motion below which rapier may reuse a pair's old contact points instead of
+    /// recomputing them, m; default 0 (off). Rapier's default of 5 cm left stale contact
+    /// normals that blocked a lid 3 mm above its seat.
+    pub contact_recycle: f32,
     /// Natural frequency of contact constraints between dynamic bodies, Hz; default 150.
     /// Rapier's default (30 Hz) is mass-scaled and lets a 15 N finger sink ≈ 5 mm into a
     /// light object; 150 Hz keeps that below 0.5 mm. Contacts with fixed bodies use twice
@@ -79,6 +83,7 @@ impl Default for Params {
             substeps: 10,
             solver_iterations: 2,
             contact_hz: 150.0,
+            contact_recycle: 0.0,
             free_object_iterations: 6,
             allowed_penetration: 0.001,
             max_corrective_speed: 0.02,

@@ -54,6 +54,8 @@ impl Cabin {
         ip.static_contact_softness.natural_frequency = 2.0 * params.contact_hz;
         ip.normalized_allowed_linear_error = params.allowed_penetration;
         ip.normalized_max_corrective_velocity = params.max_corrective_speed;
+        ip.contact_recycling = params.contact_recycle > 0.0;
+        ip.normalized_contact_recycle_distance = params.contact_recycle;
         let robot = Robot::build(&mut world, params, q_offset);
         let controller = Controller::holding(&robot.ee_pose(&world));
         Self {

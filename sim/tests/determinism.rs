@@ -56,9 +56,10 @@ fn same_seed_and_actions_give_bit_identical_observations_after_200_steps() {
 
 /// Golden hashes of `rollout(task, 7, 50)`. Regenerate (after an intended physics change)
 /// with `SIM_PRINT_GOLDEN=1 cargo test -p sim --test determinism golden -- --nocapture`.
-const GOLDEN: [(&str, u64); 3] = [
+const GOLDEN: [(&str, u64); 4] = [
     ("hatch", 0xc81e280e0a44d05b),
-    ("stow", 0xf50ffa9dcee4a7ac),
+    ("stow", 0xcf43764269f5abbf),
+    ("cap", 0xfaa804d4cf3b8f44),
     ("panel", 0x49dab6829dd12ec6),
 ];
 

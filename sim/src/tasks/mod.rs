@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Result, SimError};
 use crate::world::Cabin;
 
+pub mod cap;
 pub mod hatch;
 pub mod panel;
 pub mod parts;
@@ -79,6 +80,7 @@ pub(crate) trait Task: Send + std::fmt::Debug {
 pub(crate) fn make(name: &str) -> Result<Box<dyn Task>> {
     match name {
         "hatch" => Ok(Box::new(hatch::Hatch::default())),
+        "cap" => Ok(Box::new(cap::Cap::default())),
         "panel" => Ok(Box::new(panel::Panel::default())),
         "stow" => Ok(Box::new(stow::Stow::default())),
         _ => Err(SimError::UnknownTask {
