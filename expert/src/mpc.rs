@@ -141,7 +141,7 @@ const VARS: usize = 6;
 impl EefMpc {
     /// Builds the solver for `cfg` and `weights`.
     pub fn new(cfg: MpcConfig, weights: MpcWeights) -> Result<Self, ExpertError> {
-        if cfg.horizon == 0 || cfg.horizon > 50 || !(cfg.dt > 0.0) {
+        if cfg.horizon == 0 || cfg.horizon > 50 || !cfg.dt.is_finite() || cfg.dt <= 0.0 {
             return Err(ExpertError::Config("MPC horizon must be 1..=50 and dt > 0"));
         }
         let n = cfg.horizon * VARS;
