@@ -8,13 +8,9 @@ use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::*;
 use sim::{Env, Params, SimError, TASK_NAMES};
 
-/// The tasks implemented so far (the golden table below has one entry per task).
+/// Every task (the golden table below has one entry per task).
 fn tasks() -> Vec<&'static str> {
-    TASK_NAMES
-        .iter()
-        .copied()
-        .filter(|t| Env::new(t, Params::default()).is_ok())
-        .collect()
+    TASK_NAMES.to_vec()
 }
 
 /// FNV-1a over the bit patterns of every observation entry.
@@ -56,11 +52,12 @@ fn same_seed_and_actions_give_bit_identical_observations_after_200_steps() {
 
 /// Golden hashes of `rollout(task, 7, 50)`. Regenerate (after an intended physics change)
 /// with `SIM_PRINT_GOLDEN=1 cargo test -p sim --test determinism golden -- --nocapture`.
-const GOLDEN: [(&str, u64); 4] = [
+const GOLDEN: [(&str, u64); 5] = [
     ("hatch", 0xc81e280e0a44d05b),
     ("stow", 0xcf43764269f5abbf),
     ("cap", 0xfaa804d4cf3b8f44),
     ("panel", 0x49dab6829dd12ec6),
+    ("drawer", 0xeaba067e41ee5700),
 ];
 
 #[test]

@@ -15,6 +15,7 @@ use crate::error::{Result, SimError};
 use crate::world::Cabin;
 
 pub mod cap;
+pub mod drawer;
 pub mod hatch;
 pub mod panel;
 pub mod parts;
@@ -79,6 +80,7 @@ pub(crate) trait Task: Send + std::fmt::Debug {
 /// Builds a task by name.
 pub(crate) fn make(name: &str) -> Result<Box<dyn Task>> {
     match name {
+        "drawer" => Ok(Box::new(drawer::Drawer::default())),
         "hatch" => Ok(Box::new(hatch::Hatch::default())),
         "cap" => Ok(Box::new(cap::Cap::default())),
         "panel" => Ok(Box::new(panel::Panel::default())),

@@ -35,6 +35,19 @@ pub fn random_rotation(rng: &mut ChaCha8Rng, max_angle: f32) -> Rotation {
 /// thickness, m. Returns the fixed body.
 pub fn open_box(cabin: &mut Cabin, pose: Pose, inner: Vector, wall: f32) -> RigidBodyHandle {
     let body = cabin.add_fixed(pose);
+    box_plates(cabin, body, inner, wall, 0.0);
+    body
+}
+
+/// Adds the five plates of an open box (interior centred on the body origin, opening
+/// toward +x) to `body`, with the given plate density, kg/m³.
+pub fn box_plates(
+    cabin: &mut Cabin,
+    body: RigidBodyHandle,
+    inner: Vector,
+    wall: f32,
+    density: f32,
+) -> Vec<ColliderHandle> {
     let t = wall * 0.5;
     let (hx, hy, hz) = (inner.x, inner.y, inner.z);
     let plates = [
@@ -50,10 +63,10 @@ pub fn open_box(cabin: &mut Cabin, pose: Pose, inner: Vector, wall: f32) -> Rigi
         (Vector::new(0.0, 0.0, hz + t), Vector::new(hx, hy, t)),
         (Vector::new(0.0, 0.0, -hz - t), Vector::new(hx, hy, t)),
     ];
-    for (at, half) in plates {
-        cabin.add_part(body, Pose::from_translation(at), half, 0.0);
-    }
-    body
+    plates
+        .into_iter()
+        .map(|(at, half)| cabin.add_part(body, Pose::from_translation(at), half, density))
+        .collect()
 }
 
 /// True when point `p` (cabin frame) lies inside the box interior given by `pose`/`inner`.
