@@ -135,6 +135,16 @@ impl Env {
         self.cabin.as_ref()
     }
 
+    /// End-effector and main-object poses (position 3, quaternion 4) of the current
+    /// state, if reset.
+    pub fn poses(&self) -> Option<([f32; 7], [f32; 7])> {
+        let cabin = self.cabin.as_ref()?;
+        Some((
+            pose_array(&cabin.robot.ee_pose(&cabin.world)),
+            pose_array(&self.task.object_pose(cabin)),
+        ))
+    }
+
     /// Starts a new episode drawn from `seed`; returns the first observation.
     pub fn reset(&mut self, seed: u64) -> Obs {
         self.seed = seed;

@@ -47,6 +47,9 @@ pub enum SimError {
         /// Number given.
         got: usize,
     },
+    /// An episode that does not fit the dataset's task (wrong task, lengths or dims).
+    #[error("invalid episode: {0}")]
+    InvalidEpisode(String),
     /// Reading or writing a file failed.
     #[error("{path}: {source}")]
     Io {

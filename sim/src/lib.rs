@@ -15,6 +15,7 @@ pub mod env;
 pub mod error;
 pub mod grasp;
 pub mod params;
+pub mod record;
 pub mod robot;
 pub mod tasks;
 pub mod vec_env;
@@ -23,6 +24,7 @@ pub mod world;
 pub use env::{Env, Obs, Step, StepInfo};
 pub use error::{Result, SimError};
 pub use params::Params;
+pub use record::{Dataset, Episode};
 pub use tasks::TaskSpec;
 pub use vec_env::{VecEnv, VecStep};
 

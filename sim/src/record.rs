@@ -1,0 +1,299 @@
+//! Episode recording and the dataset file format demonstrations are stored in.
+//!
+//! What it is for: [`Episode`] (seed, task, observations, actions, rewards, success flags
+//! and end-effector/object poses per step, for training and for plots) and [`Dataset`]
+//! (episodes + task spec + per-dimension min/max normalization + format version +
+//! checksum), written atomically (temporary file, then rename) and read back by a loader
+//! that rejects a wrong magic, version, task, dimensions or checksum with a clear message.
+//! What it is not for: producing the actions (that is `expert`) or training on them.
+//!
+//! File format: one JSON object (`serde_json`). The checksum is FNV-1a 64 over the JSON
+//! text of the dataset written with `checksum = 0`; f32 values round-trip exactly through
+//! `serde_json`, so re-encoding on load reproduces the same text.
+
+use std::io::Write;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::env::{Env, Obs, Step};
+use crate::error::{Result, SimError};
+use crate::tasks::TaskSpec;
+
+/// Magic string at the head of every dataset file.
+pub const DATASET_MAGIC: &str = "lsdppo-sim-dataset";
+/// Current dataset format version.
+pub const DATASET_VERSION: u32 = 1;
+
+/// One recorded episode. `observations` and the pose lists hold one entry more than
+/// `actions`: entry t is the state before action t, the last entry the final state.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Episode {
+    /// Reset seed.
+    pub seed: u64,
+    /// Task name.
+    pub task: String,
+    /// Observations, `len = actions.len() + 1`.
+    pub observations: Vec<Obs>,
+    /// Actions as given to `step` (before clipping).
+    pub actions: Vec<Vec<f32>>,
+    /// Reward of each step.
+    pub rewards: Vec<f32>,
+    /// Success flag of each step.
+    pub successes: Vec<bool>,
+    /// End-effector pose (position 3, quaternion 4) per state.
+    pub ee_poses: Vec<[f32; 7]>,
+    /// Main object pose per state.
+    pub object_poses: Vec<[f32; 7]>,
+}
+
+impl Episode {
+    /// Starts recording from a freshly reset environment and its first observation.
+    pub fn start(env: &Env, obs: &Obs) -> Self {
+        let (ee, object) = env.poses().unwrap_or(([0.0; 7], [0.0; 7]));
+        Self {
+            seed: env.seed(),
+            task: env.spec().name.clone(),
+            observations: vec![obs.clone()],
+            actions: Vec::new(),
+            rewards: Vec::new(),
+            successes: Vec::new(),
+            ee_poses: vec![ee],
+            object_poses: vec![object],
+        }
+    }
+
+    /// Appends one step taken with `action`.
+    pub fn push(&mut self, action: &[f32], step: &Step) {
+        self.observations.push(step.obs.clone());
+        self.actions.push(action.to_vec());
+        self.rewards.push(step.reward);
+        self.successes.push(step.success);
+        self.ee_poses.push(step.info.ee_pose);
+        self.object_poses.push(step.info.object_pose);
+    }
+
+    /// Number of steps.
+    pub fn len(&self) -> usize {
+        self.actions.len()
+    }
+
+    /// True when no step was recorded.
+    pub fn is_empty(&self) -> bool {
+        self.actions.is_empty()
+    }
+
+    /// Whether the success predicate held at any step.
+    pub fn succeeded(&self) -> bool {
+        self.successes.iter().any(|s| *s)
+    }
+
+    fn check(&self, spec: &TaskSpec) -> std::result::Result<(), String> {
+        if self.task != spec.name {
+            return Err(format!(
+                "episode of task `{}` in a `{}` dataset",
+                self.task, spec.name
+            ));
+        }
+        let n = self.actions.len();
+        let lens = [
+            ("observations", self.observations.len(), n + 1),
+            ("rewards", self.rewards.len(), n),
+            ("successes", self.successes.len(), n),
+            ("ee_poses", self.ee_poses.len(), n + 1),
+            ("object_poses", self.object_poses.len(), n + 1),
+        ];
+        for (what, got, want) in lens {
+            if got != want {
+                return Err(format!(
+                    "episode (seed {}) has {got} {what}, expected {want}",
+                    self.seed
+                ));
+            }
+        }
+        if let Some(o) = self.observations.iter().find(|o| o.len() != spec.obs_dim) {
+            return Err(format!(
+                "observation of length {}, task obs_dim is {}",
+                o.len(),
+                spec.obs_dim
+            ));
+        }
+        if let Some(a) = self.actions.iter().find(|a| a.len() != spec.action_dim) {
+            return Err(format!(
+                "action of length {}, task action_dim is {}",
+                a.len(),
+                spec.action_dim
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Per-dimension minimum and maximum over a dataset.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Normalization {
+    /// Observation minimum per dimension.
+    pub obs_min: Vec<f32>,
+    /// Observation maximum per dimension.
+    pub obs_max: Vec<f32>,
+    /// Action minimum per dimension.
+    pub action_min: Vec<f32>,
+    /// Action maximum per dimension.
+    pub action_max: Vec<f32>,
+}
+
+fn min_max<'a>(rows: impl Iterator<Item = &'a Vec<f32>>, dim: usize) -> (Vec<f32>, Vec<f32>) {
+    let mut lo = vec![f32::INFINITY; dim];
+    let mut hi = vec![f32::NEG_INFINITY; dim];
+    for r in rows {
+        for (i, v) in r.iter().enumerate().take(dim) {
+            lo[i] = lo[i].min(*v);
+            hi[i] = hi[i].max(*v);
+        }
+    }
+    // An empty dataset normalizes nothing: use the identity range.
+    for i in 0..dim {
+        if lo[i] > hi[i] {
+            lo[i] = -1.0;
+            hi[i] = 1.0;
+        }
+    }
+    (lo, hi)
+}
+
+/// A set of episodes of one task with everything needed to use them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Dataset {
+    /// Always [`DATASET_MAGIC`].
+    pub magic: String,
+    /// Format version, [`DATASET_VERSION`] when written by this crate.
+    pub version: u32,
+    /// The task the episodes belong to.
+    pub spec: TaskSpec,
+    /// Min/max normalization statistics over all observations and actions.
+    pub normalization: Normalization,
+    /// The episodes.
+    pub episodes: Vec<Episode>,
+    /// FNV-1a 64 checksum (see the module docs).
+    pub checksum: u64,
+}
+
+fn fnv1a(bytes: &[u8]) -> u64 {
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    for b in bytes {
+        h ^= u64::from(*b);
+        h = h.wrapping_mul(0x100_0000_01b3);
+    }
+    h
+}
+
+impl Dataset {
+    /// Builds a dataset, checking every episode against `spec` and computing the
+    /// normalization statistics and checksum.
+    pub fn new(spec: TaskSpec, episodes: Vec<Episode>) -> Result<Self> {
+        for e in &episodes {
+            e.check(&spec).map_err(SimError::InvalidEpisode)?;
+        }
+        let (obs_min, obs_max) = min_max(
+            episodes.iter().flat_map(|e| e.observations.iter()),
+            spec.obs_dim,
+        );
+        let (action_min, action_max) = min_max(
+            episodes.iter().flat_map(|e| e.actions.iter()),
+            spec.action_dim,
+        );
+        let mut d = Self {
+            magic: DATASET_MAGIC.to_owned(),
+            version: DATASET_VERSION,
+            spec,
+            normalization: Normalization {
+                obs_min,
+                obs_max,
+                action_min,
+                action_max,
+            },
+            episodes,
+            checksum: 0,
+        };
+        d.checksum = d.compute_checksum()?;
+        Ok(d)
+    }
+
+    fn encode(&self) -> Result<Vec<u8>> {
+        serde_json::to_vec(self)
+            .map_err(|e| SimError::InvalidParams(format!("dataset does not encode: {e}")))
+    }
+
+    fn compute_checksum(&self) -> Result<u64> {
+        let mut copy = self.clone();
+        copy.checksum = 0;
+        Ok(fnv1a(&copy.encode()?))
+    }
+
+    /// Writes the dataset to `path` atomically: a temporary file beside it, then rename.
+    pub fn write(&self, path: &Path) -> Result<()> {
+        let io = |source| SimError::Io {
+            path: path.to_owned(),
+            source,
+        };
+        let bytes = self.encode()?;
+        let mut tmp = path.as_os_str().to_owned();
+        tmp.push(".tmp");
+        let tmp = std::path::PathBuf::from(tmp);
+        {
+            let mut f = std::fs::File::create(&tmp).map_err(io)?;
+            f.write_all(&bytes).map_err(io)?;
+            f.sync_all().map_err(io)?;
+        }
+        std::fs::rename(&tmp, path).map_err(io)
+    }
+
+    /// Reads a dataset and checks it: magic, version, checksum, the dimensions of every
+    /// episode, and — when `expect` is given — that it is for that task with those dims.
+    pub fn read(path: &Path, expect: Option<&TaskSpec>) -> Result<Self> {
+        let bad = |reason: String| SimError::BadDataset {
+            path: path.to_owned(),
+            reason,
+        };
+        let bytes = std::fs::read(path).map_err(|source| SimError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        let d: Self =
+            serde_json::from_slice(&bytes).map_err(|e| bad(format!("not a dataset file: {e}")))?;
+        if d.magic != DATASET_MAGIC {
+            return Err(bad(format!("magic `{}` is not `{DATASET_MAGIC}`", d.magic)));
+        }
+        if d.version != DATASET_VERSION {
+            return Err(bad(format!(
+                "format version {} is not the supported version {DATASET_VERSION}",
+                d.version
+            )));
+        }
+        let sum = d.compute_checksum()?;
+        if sum != d.checksum {
+            return Err(bad(format!(
+                "checksum mismatch: stored {:016x}, computed {sum:016x}",
+                d.checksum
+            )));
+        }
+        if let Some(want) = expect {
+            if d.spec.name != want.name {
+                return Err(bad(format!(
+                    "dataset is for task `{}`, expected `{}`",
+                    d.spec.name, want.name
+                )));
+            }
+            if d.spec.obs_dim != want.obs_dim || d.spec.action_dim != want.action_dim {
+                return Err(bad(format!(
+                    "dataset dims obs {} / action {} do not match the task's {} / {}",
+                    d.spec.obs_dim, d.spec.action_dim, want.obs_dim, want.action_dim
+                )));
+            }
+        }
+        for e in &d.episodes {
+            e.check(&d.spec).map_err(bad)?;
+        }
+        Ok(d)
+    }
+}
