@@ -191,8 +191,17 @@ fn dense_q_impl<W: WeightBytes>(
         .zip(i32s(l.b_q))
     {
         // |x| < 2^31, |w| < 2^15, fan-in ≤ 2^12: |acc| < 2^58, plus the bias < 2^55.
-        let mut acc: i64 = 0;
-        for (w, xi) in row.chunks_exact(W::SIZE).zip(x) {
+        // Eight partial sums in independent lanes, so the loop vectorises.
+        let mut lanes = [0i64; 8];
+        let mut wc = row.chunks_exact(8 * W::SIZE);
+        let mut xc = x.chunks_exact(8);
+        for (w8, x8) in (&mut wc).zip(&mut xc) {
+            for ((l, w), xi) in lanes.iter_mut().zip(w8.chunks_exact(W::SIZE)).zip(x8) {
+                *l += i64::from(xi.to_bits()) * i64::from(W::get(w));
+            }
+        }
+        let mut acc: i64 = lanes.iter().sum();
+        for (w, xi) in wc.remainder().chunks_exact(W::SIZE).zip(xc.remainder()) {
             acc += i64::from(xi.to_bits()) * i64::from(W::get(w));
         }
         acc += i64::from(b) << frac;
