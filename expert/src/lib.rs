@@ -8,7 +8,12 @@
 //! What it is not for: learning or network inference. It may depend on `sim`, clarabel
 //! and nalgebra, and never on `train` or `tools`.
 
+pub mod generate;
 pub mod mpc;
+pub mod policy;
+
+pub use generate::{GenConfig, Generated, generate};
+pub use policy::{Expert, make_expert};
 
 /// Errors of the experts.
 #[derive(Debug, thiserror::Error)]

@@ -1,0 +1,47 @@
+//! The interface every task expert implements, and lookup by task name.
+//!
+//! What it is for: one object per episode that turns observations into the same 7-D
+//! action a policy produces — a phase machine choosing the target, the [`crate::mpc`] QP
+//! producing the motion, and the gripper entry from the phase. An expert may read
+//! documented privileged simulator state through the `&Env` it is given; the policy
+//! trained on its demonstrations only ever sees the observation. What it is not for:
+//! running episodes or writing files (see [`crate::generate`]).
+
+use rand_chacha::ChaCha8Rng;
+use sim::Env;
+
+use crate::mpc::SolveStats;
+use crate::{ExpertError, Result};
+
+/// A scripted expert for one task.
+pub trait Expert: Send + std::fmt::Debug {
+    /// Starts an episode on a freshly reset `env` with first observation `obs`. `rng` is
+    /// seeded per attempt: the expert draws its mode here (approach side, grasp point,
+    /// timing), so demonstrations are diverse — multimodal where the task allows it.
+    fn reset(&mut self, env: &Env, obs: &[f32], rng: &mut ChaCha8Rng);
+
+    /// The clean expert action for the current state (gripper entry included). Errors are
+    /// QP failures (typed, never silently used) or simulator errors.
+    fn act(&mut self, env: &Env, obs: &[f32]) -> Result<[f32; 7]>;
+
+    /// Name of the current phase (for logs and tests).
+    fn phase(&self) -> &'static str;
+
+    /// Name of the mode drawn at reset (for diversity statistics).
+    fn mode(&self) -> &'static str;
+
+    /// Timing and status counts of the QP solves so far.
+    fn qp_stats(&self) -> &SolveStats;
+}
+
+/// The expert of task `name` (one of [`sim::TASK_NAMES`]).
+pub fn make_expert(name: &str) -> Result<Box<dyn Expert>> {
+    match name {
+        _ if !sim::TASK_NAMES.contains(&name) => {
+            Err(ExpertError::Sim(sim::SimError::UnknownTask {
+                name: name.to_owned(),
+            }))
+        }
+        _ => Err(ExpertError::Config("no expert for this task yet")),
+    }
+}
