@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 use crate::env::Env;
 use crate::error::Result;
 use crate::params::Params;
+use crate::record::Episode;
 use crate::vec_env::VecEnv;
 
 /// Throughput of one task.
@@ -26,6 +27,21 @@ pub struct TaskThroughput {
     pub vec_threads: usize,
     /// Control steps per second summed over the `VecEnv`.
     pub vec_steps_per_s: f64,
+}
+
+/// Records an episode of `steps` seeded uniform random actions from reset seed `seed`
+/// (for plots and smoke tests; it rarely succeeds).
+pub fn random_episode(task: &str, params: &Params, seed: u64, steps: usize) -> Result<Episode> {
+    let mut env = Env::new(task, params.clone())?;
+    let obs = env.reset(seed);
+    let mut ep = Episode::start(&env, &obs);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5EED);
+    for _ in 0..steps {
+        let a = random_action(&mut rng);
+        let s = env.step(&a)?;
+        ep.push(&a, &s);
+    }
+    Ok(ep)
 }
 
 fn random_action(rng: &mut ChaCha8Rng) -> Vec<f32> {
