@@ -10,6 +10,7 @@
 
 pub mod generate;
 pub mod mpc;
+pub mod npz;
 pub mod policy;
 
 pub use generate::{GenConfig, Generated, generate};
@@ -24,6 +25,9 @@ pub enum ExpertError {
     /// A configuration value is out of range, or clarabel refused the problem data.
     #[error("expert configuration: {0}")]
     Config(&'static str),
+    /// Reading or writing a file failed (the message names the file).
+    #[error("{0}")]
+    Io(String),
     /// The simulator refused a step.
     #[error(transparent)]
     Sim(#[from] sim::SimError),
