@@ -174,8 +174,27 @@ pub struct Dataset {
     pub normalization: Normalization,
     /// The episodes.
     pub episodes: Vec<Episode>,
+    /// How the episodes were produced (absent in hand-built datasets).
+    #[serde(default)]
+    pub generator: Option<Generator>,
     /// FNV-1a 64 checksum (see the module docs).
     pub checksum: u64,
+}
+
+/// Provenance of generated demonstrations: what a reader needs to know to trust or redo
+/// them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Generator {
+    /// What produced the data (command and version).
+    pub source: String,
+    /// Base seed of the attempts.
+    pub seed: u64,
+    /// Std of the DART noise on executed motion actions (recorded actions are clean).
+    pub noise: f32,
+    /// Attempts run.
+    pub attempts: usize,
+    /// Successful attempts among them.
+    pub successes: usize,
 }
 
 fn fnv1a(bytes: &[u8]) -> u64 {
@@ -213,10 +232,17 @@ impl Dataset {
                 action_max,
             },
             episodes,
+            generator: None,
             checksum: 0,
         };
-        d.checksum = d.compute_checksum()?;
+        d.seal()?;
         Ok(d)
+    }
+
+    /// Recomputes the checksum after a field (e.g. [`Dataset::generator`]) was set.
+    pub fn seal(&mut self) -> Result<()> {
+        self.checksum = self.compute_checksum()?;
+        Ok(())
     }
 
     fn encode(&self) -> Result<Vec<u8>> {

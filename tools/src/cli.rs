@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-use crate::infer_cmds;
+use crate::{demo_cmds, infer_cmds};
 
 /// Low-energy spiking diffusion policies for zero-g manipulation (L-SDPPO).
 #[derive(Debug, Parser)]
@@ -19,6 +19,10 @@ pub struct Cli {
 /// The subcommands that exist so far.
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Generate expert demonstrations of a task into a dataset file.
+    Demos(demo_cmds::DemosArgs),
+    /// Convert a demonstration dataset to DPPO's npz layout (train.npz, normalization.npz).
+    ExportNpz(demo_cmds::ExportNpzArgs),
     /// Count the operations of one action chunk and price them under every energy preset.
     Energy(infer_cmds::EnergyArgs),
     /// Benchmarks (not timed tests): `bench infer`.
@@ -41,6 +45,8 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Cli::command().print_help()?;
             Ok(ExitCode::SUCCESS)
         }
+        Some(Command::Demos(args)) => demo_cmds::demos(&args).map(|()| ExitCode::SUCCESS),
+        Some(Command::ExportNpz(args)) => demo_cmds::export_npz(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Energy(args)) => infer_cmds::energy(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Bench(BenchCommand::Infer(args))) => {
             infer_cmds::bench_infer(&args).map(|()| ExitCode::SUCCESS)

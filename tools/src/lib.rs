@@ -6,4 +6,6 @@
 //! live in the crates it calls. It may depend on every crate of the workspace.
 
 pub mod cli;
+pub mod demo_cmds;
 pub mod infer_cmds;
+pub mod sim_cmds;

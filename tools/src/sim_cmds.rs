@@ -1,0 +1,306 @@
+//! `lsdppo bench sim` and `lsdppo plot-episode`: simulator throughput and a picture of an
+//! episode's end-effector and object paths. Not for simulation logic — that is `sim`.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use serde_json::json;
+use sim::{Dataset, Episode, Params, TASK_NAMES};
+
+/// Arguments of `lsdppo bench sim`.
+#[derive(Debug, Clone, Args)]
+pub struct BenchSimArgs {
+    /// Tasks to measure (default: all five).
+    #[arg(long = "task")]
+    pub tasks: Vec<String>,
+    /// Control steps per measurement (per environment for the VecEnv run).
+    #[arg(long, default_value_t = 2000)]
+    pub steps: usize,
+    /// Threads (and environments) of the VecEnv run.
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+    /// Episode length during the measurement, control steps (resets are part of the cost).
+    #[arg(long, default_value_t = 200)]
+    pub episode: usize,
+    /// End with one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `lsdppo bench sim`: control steps per second per task with random actions, one
+/// environment on one thread and a `VecEnv` on `threads` threads.
+pub fn bench_sim(args: &BenchSimArgs) -> Result<()> {
+    let params = Params::default();
+    let tasks: Vec<String> = if args.tasks.is_empty() {
+        TASK_NAMES.iter().map(|t| (*t).to_owned()).collect()
+    } else {
+        args.tasks.clone()
+    };
+    println!(
+        "sim bench: dt {} s, {} substeps per control step ({} Hz control), {} solver iterations, {} steps",
+        params.dt,
+        params.substeps,
+        (1.0 / params.control_dt()).round(),
+        params.solver_iterations,
+        args.steps
+    );
+    println!(
+        "{:<8} {:>14} {:>22}",
+        "task",
+        "steps/s (1 env)",
+        format!("steps/s (VecEnv, {} thr)", args.threads)
+    );
+    let mut rows = Vec::new();
+    for task in &tasks {
+        let t = sim::bench::measure(task, &params, args.steps, args.threads, args.episode)
+            .with_context(|| format!("benchmarking `{task}`"))?;
+        println!(
+            "{:<8} {:>14.0} {:>22.0}",
+            t.task, t.steps_per_s, t.vec_steps_per_s
+        );
+        rows.push(json!({
+            "task": t.task,
+            "steps_per_s": t.steps_per_s,
+            "vec_threads": t.vec_threads,
+            "vec_steps_per_s": t.vec_steps_per_s,
+        }));
+    }
+    if args.json {
+        let dt = (f64::from(params.dt) * 1e9).round() / 1e9;
+        let out = json!({ "dt": dt, "substeps": params.substeps, "tasks": rows });
+        println!("{out}");
+    }
+    Ok(())
+}
+
+/// Arguments of `lsdppo plot-episode`.
+#[derive(Debug, Clone, Args)]
+pub struct PlotEpisodeArgs {
+    /// Dataset file to take the episode from.
+    #[arg(long, conflicts_with = "task")]
+    pub dataset: Option<PathBuf>,
+    /// Index of the episode in the dataset.
+    #[arg(long, default_value_t = 0)]
+    pub episode: usize,
+    /// Instead of a dataset: record a random-action episode of this task.
+    #[arg(long)]
+    pub task: Option<String>,
+    /// Reset seed of the random-action episode.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Control steps of the random-action episode.
+    #[arg(long, default_value_t = 200)]
+    pub steps: usize,
+    /// Output SVG file.
+    #[arg(long, default_value = "runs/episode.svg")]
+    pub out: PathBuf,
+    /// End with one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `lsdppo plot-episode`: writes an SVG with three orthogonal views of the
+/// end-effector and object paths.
+pub fn plot_episode(args: &PlotEpisodeArgs) -> Result<()> {
+    let ep = match (&args.dataset, &args.task) {
+        (Some(path), _) => {
+            let d = Dataset::read(path, None)?;
+            let n = d.episodes.len();
+            d.episodes.into_iter().nth(args.episode).with_context(|| {
+                format!("episode {} requested, the dataset has {n}", args.episode)
+            })?
+        }
+        (None, Some(task)) => {
+            sim::bench::random_episode(task, &Params::default(), args.seed, args.steps)?
+        }
+        (None, None) => bail!("give --dataset FILE or --task NAME"),
+    };
+    let svg = episode_svg(&ep);
+    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let mut tmp = args.out.as_os_str().to_owned();
+    tmp.push(".tmp");
+    std::fs::write(&tmp, svg.as_bytes())
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    std::fs::rename(&tmp, &args.out).with_context(|| format!("writing {}", args.out.display()))?;
+    println!(
+        "{}: task {}, seed {}, {} steps, success {} → {}",
+        if args.dataset.is_some() {
+            "dataset episode"
+        } else {
+            "random-action episode"
+        },
+        ep.task,
+        ep.seed,
+        ep.len(),
+        ep.succeeded(),
+        args.out.display()
+    );
+    if args.json {
+        let out = json!({
+            "task": ep.task, "seed": ep.seed, "steps": ep.len(),
+            "success": ep.succeeded(), "svg": args.out.display().to_string(),
+        });
+        println!("{out}");
+    }
+    Ok(())
+}
+
+const PANEL: f64 = 300.0;
+const MARGIN: f64 = 40.0;
+
+/// The SVG text: three panels (top x–y, side x–z, front y–z) in the cabin frame, metres.
+pub fn episode_svg(ep: &Episode) -> String {
+    let views: [(&str, usize, usize); 3] = [
+        ("top view (x, y)", 0, 1),
+        ("side view (x, z)", 0, 2),
+        ("front view (y, z)", 1, 2),
+    ];
+    let axis = ["x", "y", "z"];
+    let width = 3.0 * (PANEL + MARGIN) + MARGIN;
+    let height = PANEL + 2.5 * MARGIN + 30.0;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" font-family="sans-serif" font-size="12">"#
+    );
+    let _ = writeln!(s, r#"<rect width="100%" height="100%" fill="white"/>"#);
+    let _ = writeln!(
+        s,
+        r#"<text x="{MARGIN}" y="20" font-size="14">{} — seed {}, {} steps, success: {} (blue: end effector, orange: object; ○ start, □ end)</text>"#,
+        ep.task,
+        ep.seed,
+        ep.len(),
+        ep.succeeded()
+    );
+    for (k, (title, a, b)) in views.iter().enumerate() {
+        let pts = |poses: &[[f32; 7]]| {
+            poses
+                .iter()
+                .map(|p| (f64::from(p[*a]), f64::from(p[*b])))
+                .collect::<Vec<_>>()
+        };
+        let ee = pts(&ep.ee_poses);
+        let obj = pts(&ep.object_poses);
+        let (mut lo_u, mut hi_u, mut lo_v, mut hi_v) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+        for (u, v) in ee.iter().chain(&obj) {
+            lo_u = lo_u.min(*u);
+            hi_u = hi_u.max(*u);
+            lo_v = lo_v.min(*v);
+            hi_v = hi_v.max(*v);
+        }
+        // Same scale on both axes, with 10 % padding.
+        let span = (hi_u - lo_u).max(hi_v - lo_v).max(0.02) * 1.1;
+        let (cu, cv) = ((lo_u + hi_u) / 2.0, (lo_v + hi_v) / 2.0);
+        let ox = MARGIN + k as f64 * (PANEL + MARGIN);
+        let oy = 40.0;
+        let map = |(u, v): (f64, f64)| {
+            (
+                ox + (u - cu) / span * PANEL + PANEL / 2.0,
+                oy + PANEL / 2.0 - (v - cv) / span * PANEL,
+            )
+        };
+        let _ = writeln!(
+            s,
+            r##"<rect x="{ox}" y="{oy}" width="{PANEL}" height="{PANEL}" fill="none" stroke="#888"/>"##
+        );
+        let _ = writeln!(
+            s,
+            r#"<text x="{}" y="{}">{title}</text>"#,
+            ox,
+            oy + PANEL + 18.0
+        );
+        let _ = writeln!(
+            s,
+            r##"<text x="{}" y="{}" fill="#555">{} → ({:.3}…{:.3} m), {} ↑ ({:.3}…{:.3} m)</text>"##,
+            ox,
+            oy + PANEL + 34.0,
+            axis[*a],
+            cu - span / 2.0,
+            cu + span / 2.0,
+            axis[*b],
+            cv - span / 2.0,
+            cv + span / 2.0
+        );
+        for (path, colour) in [(&ee, "steelblue"), (&obj, "darkorange")] {
+            let line: Vec<String> = path
+                .iter()
+                .map(|p| {
+                    let (x, y) = map(*p);
+                    format!("{x:.1},{y:.1}")
+                })
+                .collect();
+            let _ = writeln!(
+                s,
+                r#"<polyline points="{}" fill="none" stroke="{colour}" stroke-width="1.5"/>"#,
+                line.join(" ")
+            );
+            if let (Some(first), Some(last)) = (path.first(), path.last()) {
+                let (x0, y0) = map(*first);
+                let (x1, y1) = map(*last);
+                let _ = writeln!(
+                    s,
+                    r#"<circle cx="{x0:.1}" cy="{y0:.1}" r="4" fill="none" stroke="{colour}"/>"#
+                );
+                let _ = writeln!(
+                    s,
+                    r#"<rect x="{:.1}" y="{:.1}" width="8" height="8" fill="{colour}"/>"#,
+                    x1 - 4.0,
+                    y1 - 4.0
+                );
+            }
+        }
+    }
+    s.push_str("</svg>\n");
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn plot_episode_writes_an_svg_with_both_paths() {
+        let dir = std::env::temp_dir().join(format!("sim-cmds-{}", std::process::id()));
+        let out = dir.join("ep.svg");
+        let args = PlotEpisodeArgs {
+            dataset: None,
+            episode: 0,
+            task: Some("stow".into()),
+            seed: 3,
+            steps: 30,
+            out: out.clone(),
+            json: true,
+        };
+        plot_episode(&args).unwrap();
+        let svg = std::fs::read_to_string(&out).unwrap();
+        assert!(svg.starts_with("<svg"));
+        assert_eq!(
+            svg.matches("<polyline").count(),
+            6,
+            "two paths in three views"
+        );
+        assert!(svg.contains("steelblue") && svg.contains("darkorange"));
+    }
+
+    #[test]
+    fn bench_sim_runs_and_rejects_unknown_tasks() {
+        let args = BenchSimArgs {
+            tasks: vec!["panel".into()],
+            steps: 10,
+            threads: 2,
+            episode: 5,
+            json: true,
+        };
+        bench_sim(&args).unwrap();
+        let bad = BenchSimArgs {
+            tasks: vec!["door".into()],
+            ..args
+        };
+        let e = bench_sim(&bad).unwrap_err();
+        assert!(format!("{e:#}").contains("valid task names"), "{e:#}");
+    }
+}
