@@ -9,4 +9,7 @@
 //! crate writes blobs for) or the physics (that is `sim`). It may depend on `infer-core`,
 //! `sim`, nalgebra and rayon, and never on `expert` or `tools`.
 //!
-//! Status: arrives with the pretraining issue; nothing is implemented yet.
+//! Matrices are nalgebra `DMatrix<f32>` (products through matrixmultiply, ≈ 40 GFLOP/s on
+//! one core here, DEPENDENCIES.md); batches are columns, so a layer is one product.
+
+pub mod layers;

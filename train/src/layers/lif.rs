@@ -1,0 +1,141 @@
+//! Leaky integrate-and-fire neurons over T timesteps with soft reset, and their
+//! backpropagation through time with the surrogate gradient dS/du ≈ (1 + g|u − u_thr|)⁻².
+//!
+//! Time-stacked matrices hold timestep τ in columns τ·B .. (τ+1)·B. Forward, per τ:
+//! u_τ = β·v_{τ−1} + I_τ, S_τ = Θ(u_τ − u_thr), v_τ = u_τ − u_thr·S_τ (v_0 = 0). The
+//! backward pass keeps the gradient through the reset (dv/du = 1 − u_thr·σ'(u)), so with
+//! [`SpikeFn::Smooth`] — a differentiable stand-in whose derivative *is* the surrogate —
+//! forward and backward are exact partners and the BPTT can be checked against finite
+//! differences. Training uses [`SpikeFn::Heaviside`]. Not for the layers around the
+//! neurons.
+
+use serde::{Deserialize, Serialize};
+
+use super::Mat;
+
+/// The spike nonlinearity of the forward pass.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum SpikeFn {
+    /// Θ(u − u_thr): real spikes (training and inference).
+    Heaviside,
+    /// F(u − u_thr) with F(x) = x/(1 + g|x|), whose derivative is the surrogate; for
+    /// gradient checks only.
+    Smooth,
+}
+
+/// LIF parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Lif {
+    /// Membrane decay β.
+    pub beta: f32,
+    /// Threshold u_thr.
+    pub threshold: f32,
+    /// Surrogate sharpness g.
+    pub surrogate: f32,
+    /// Forward nonlinearity.
+    pub spike: SpikeFn,
+}
+
+/// Pre-reset membranes u_τ (time-stacked), for the backward pass.
+#[derive(Debug, Clone)]
+pub struct LifCache {
+    u: Mat,
+}
+
+impl Lif {
+    fn spike(&self, u: f32) -> f32 {
+        let x = u - self.threshold;
+        match self.spike {
+            SpikeFn::Heaviside => f32::from(u8::from(x >= 0.0)),
+            SpikeFn::Smooth => x / (1.0 + self.surrogate * x.abs()),
+        }
+    }
+
+    fn surrogate_grad(&self, u: f32) -> f32 {
+        let d = 1.0 + self.surrogate * (u - self.threshold).abs();
+        1.0 / (d * d)
+    }
+
+    /// Runs `t` timesteps on time-stacked input currents (`n × t·b`); returns the spikes.
+    pub fn forward(&self, input: &Mat, t: usize) -> (Mat, LifCache) {
+        let (n, tb) = input.shape();
+        let b = tb / t.max(1);
+        let mut u = Mat::zeros(n, tb);
+        let mut s = Mat::zeros(n, tb);
+        let mut v = Mat::zeros(n, b);
+        for tau in 0..t {
+            for j in 0..b {
+                let col = tau * b + j;
+                for i in 0..n {
+                    let ui = self.beta * v[(i, j)] + input[(i, col)];
+                    let si = self.spike(ui);
+                    u[(i, col)] = ui;
+                    s[(i, col)] = si;
+                    v[(i, j)] = ui - self.threshold * si;
+                }
+            }
+        }
+        (s, LifCache { u })
+    }
+
+    /// BPTT: the gradient of the input currents from the gradient of the spikes.
+    pub fn backward(&self, cache: &LifCache, ds: &Mat, t: usize) -> Mat {
+        let (n, tb) = ds.shape();
+        let b = tb / t.max(1);
+        let mut di = Mat::zeros(n, tb);
+        // g_v: gradient of the post-reset membrane v_τ, flowing from step τ+1.
+        let mut g_v = Mat::zeros(n, b);
+        for tau in (0..t).rev() {
+            for j in 0..b {
+                let col = tau * b + j;
+                for i in 0..n {
+                    let sg = self.surrogate_grad(cache.u[(i, col)]);
+                    let g_u = ds[(i, col)] * sg + g_v[(i, j)] * (1.0 - self.threshold * sg);
+                    di[(i, col)] = g_u;
+                    g_v[(i, j)] = self.beta * g_u;
+                }
+            }
+        }
+        di
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::gradcheck::{FD_TOL, check, dot, mat};
+    use super::*;
+
+    fn lif(spike: SpikeFn) -> Lif {
+        Lif {
+            beta: 0.9,
+            threshold: 1.0,
+            surrogate: 4.0,
+            spike,
+        }
+    }
+
+    #[test]
+    fn bptt_matches_finite_differences_of_the_smooth_neuron() {
+        let l = lif(SpikeFn::Smooth);
+        let t = 3;
+        let x = mat(5, 2 * t, 11) * 2.0 + Mat::from_element(5, 2 * t, 0.6);
+        let w = mat(5, 2 * t, 12);
+        let (_, cache) = l.forward(&x, t);
+        let dx = l.backward(&cache, &w, t);
+        let e = check(&x, &dx, &mut |x| dot(&l.forward(x, t).0, &w));
+        assert!(e < FD_TOL, "{e}");
+    }
+
+    #[test]
+    fn heaviside_neuron_integrates_fires_and_soft_resets() {
+        let l = lif(SpikeFn::Heaviside);
+        // Constant input 0.6: u = 0.6, 1.14 (spike, v = 0.14), 0.726.
+        let x = Mat::from_element(1, 3, 0.6);
+        let (s, cache) = l.forward(&x, 3);
+        assert_eq!(s.as_slice(), &[0.0, 1.0, 0.0]);
+        let u: Vec<f32> = cache.u.iter().copied().collect();
+        for (got, want) in u.iter().zip([0.6f32, 1.14, 0.726]) {
+            assert!((got - want).abs() < 1e-6, "{u:?}");
+        }
+    }
+}

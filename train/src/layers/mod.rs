@@ -1,0 +1,238 @@
+//! Layers with hand-written forward and backward passes over column-major batches
+//! (`features × batch` matrices, one column per sample). Parameters live in a
+//! [`ParamSet`] so optimizers, EMA and checkpoints treat every tensor alike; a layer only
+//! holds the indices of its tensors. Every backward pass is checked against finite
+//! differences in this module's tests. Not for the network's wiring (see `sdp`).
+
+use nalgebra::DMatrix;
+use serde::{Deserialize, Serialize};
+
+pub mod lif;
+pub mod norm;
+
+/// A dense f32 matrix, column-major; vectors are `n × 1`.
+pub type Mat = DMatrix<f32>;
+
+/// Named parameter tensors in a fixed order.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ParamSet {
+    /// The tensors.
+    pub tensors: Vec<Mat>,
+    /// Their names ("time.fc1.weight", ...), PyTorch-style.
+    pub names: Vec<String>,
+}
+
+impl ParamSet {
+    /// An empty set.
+    pub fn new() -> Self {
+        Self {
+            tensors: Vec::new(),
+            names: Vec::new(),
+        }
+    }
+
+    /// Adds a tensor and returns its index.
+    pub fn add(&mut self, name: String, t: Mat) -> usize {
+        self.tensors.push(t);
+        self.names.push(name);
+        self.tensors.len() - 1
+    }
+
+    /// Zero tensors of the same shapes (a gradient buffer).
+    pub fn zeros_like(&self) -> Vec<Mat> {
+        self.tensors
+            .iter()
+            .map(|t| Mat::zeros(t.nrows(), t.ncols()))
+            .collect()
+    }
+
+    /// Number of scalar parameters.
+    pub fn len(&self) -> usize {
+        self.tensors.iter().map(|t| t.len()).sum()
+    }
+
+    /// Whether there are no parameters.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+impl Default for ParamSet {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// A linear layer `y = W x + b`, W of shape `out × in`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Linear {
+    /// Index of W.
+    pub w: usize,
+    /// Index of b.
+    pub b: usize,
+}
+
+impl Linear {
+    /// Registers a layer with weights uniform in ±1/√in (PyTorch's default) from `rng`.
+    pub fn new(
+        ps: &mut ParamSet,
+        name: &str,
+        fan_in: usize,
+        fan_out: usize,
+        rng: &mut impl rand::Rng,
+    ) -> Self {
+        let bound = 1.0 / (fan_in.max(1) as f32).sqrt();
+        let w = Mat::from_fn(fan_out, fan_in, |_, _| rng.random_range(-bound..bound));
+        let b = Mat::from_fn(fan_out, 1, |_, _| rng.random_range(-bound..bound));
+        Self {
+            w: ps.add(format!("{name}.weight"), w),
+            b: ps.add(format!("{name}.bias"), b),
+        }
+    }
+
+    /// `W x + b` for every column of `x`.
+    pub fn forward(&self, ps: &ParamSet, x: &Mat) -> Mat {
+        let mut y = &ps.tensors[self.w] * x;
+        let b = &ps.tensors[self.b];
+        for mut col in y.column_iter_mut() {
+            col += b.column(0);
+        }
+        y
+    }
+
+    /// Accumulates dW, db into `grads` and returns dx.
+    pub fn backward(&self, ps: &ParamSet, grads: &mut [Mat], x: &Mat, dy: &Mat) -> Mat {
+        grads[self.w] += dy * x.transpose();
+        let db = dy.column_sum();
+        grads[self.b] += db;
+        ps.tensors[self.w].tr_mul(dy)
+    }
+}
+
+/// Mish, x·tanh(ln(1 + eˣ)), elementwise.
+pub fn mish(x: &Mat) -> Mat {
+    x.map(mish_scalar)
+}
+
+fn softplus(x: f32) -> f32 {
+    if x > 20.0 { x } else { x.exp().ln_1p() }
+}
+
+/// Mish of one value.
+pub fn mish_scalar(x: f32) -> f32 {
+    x * softplus(x).tanh()
+}
+
+/// dy/dx of Mish: tanh(sp) + x·sech²(sp)·σ(x).
+pub fn mish_grad(x: f32) -> f32 {
+    let t = softplus(x).tanh();
+    let sig = 1.0 / (1.0 + (-x).exp());
+    t + x * (1.0 - t * t) * sig
+}
+
+/// Backward of Mish: dx = dy ∘ mish'(x).
+pub fn mish_backward(x: &Mat, dy: &Mat) -> Mat {
+    x.zip_map(dy, |x, g| g * mish_grad(x))
+}
+
+/// Mean squared error and its gradient with respect to `pred`.
+pub fn mse(pred: &Mat, target: &Mat) -> (f32, Mat) {
+    let n = pred.len().max(1) as f32;
+    let diff = pred - target;
+    let loss = diff.iter().map(|d| d * d).sum::<f32>() / n;
+    (loss, diff * (2.0 / n))
+}
+
+#[cfg(test)]
+pub(crate) mod gradcheck {
+    //! Finite-difference gradient checks in f64 arithmetic on f32 code: central
+    //! differences with step 1e-2 relative on small inputs, compared with a tolerance on
+    //! the relative error that f32 rounding allows.
+    use super::Mat;
+
+    /// Tolerance of every finite-difference check (relative error, f32 forward passes).
+    pub(crate) const FD_TOL: f64 = 2e-2;
+
+    /// Largest relative error between `analytic` and central differences of `f` around `x`.
+    pub(crate) fn check(x: &Mat, analytic: &Mat, f: &mut dyn FnMut(&Mat) -> f64) -> f64 {
+        let mut worst = 0.0f64;
+        for i in 0..x.len() {
+            let h = 1e-2f32 * x[i].abs().max(0.1);
+            let mut xp = x.clone();
+            xp[i] += h;
+            let mut xm = x.clone();
+            xm[i] -= h;
+            let num = (f(&xp) - f(&xm)) / (f64::from(xp[i]) - f64::from(xm[i]));
+            let a = f64::from(analytic[i]);
+            let err = (num - a).abs() / (num.abs().max(a.abs()).max(1e-2));
+            worst = worst.max(err);
+        }
+        worst
+    }
+
+    /// A deterministic "random" matrix.
+    pub(crate) fn mat(r: usize, c: usize, seed: u64) -> Mat {
+        let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+        Mat::from_fn(r, c, |_, _| {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s >> 40) as f32 / (1u64 << 23) as f32 - 1.0
+        })
+    }
+
+    /// Weighted sum of outputs: a scalar loss with a known gradient `w`.
+    pub(crate) fn dot(y: &Mat, w: &Mat) -> f64 {
+        y.iter()
+            .zip(w.iter())
+            .map(|(a, b)| f64::from(*a) * f64::from(*b))
+            .sum()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::gradcheck::{FD_TOL, check, dot, mat};
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn linear_backward_matches_finite_differences() {
+        let mut ps = ParamSet::new();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let l = Linear::new(&mut ps, "fc", 5, 4, &mut rng);
+        let x = mat(5, 3, 2);
+        let w_out = mat(4, 3, 3);
+        let mut grads = ps.zeros_like();
+        let dx = l.backward(&ps, &mut grads, &x, &w_out);
+        let e = check(&x, &dx, &mut |x| dot(&l.forward(&ps, x), &w_out));
+        assert!(e < FD_TOL, "dx {e}");
+        for idx in [l.w, l.b] {
+            let p0 = ps.tensors[idx].clone();
+            let e = check(&p0, &grads[idx], &mut |p| {
+                let mut q = ps.clone();
+                q.tensors[idx] = p.clone();
+                dot(&l.forward(&q, &x), &w_out)
+            });
+            assert!(e < FD_TOL, "{} {e}", ps.names[idx]);
+        }
+    }
+
+    #[test]
+    fn mish_backward_matches_finite_differences() {
+        let x = mat(6, 4, 5) * 4.0;
+        let w = mat(6, 4, 6);
+        let dx = mish_backward(&x, &w);
+        let e = check(&x, &dx, &mut |x| dot(&mish(x), &w));
+        assert!(e < FD_TOL, "{e}");
+    }
+
+    #[test]
+    fn mse_gradient_matches_finite_differences() {
+        let p = mat(3, 4, 7);
+        let t = mat(3, 4, 8);
+        let (_, g) = mse(&p, &t);
+        let e = check(&p, &g, &mut |p| f64::from(mse(p, &t).0));
+        assert!(e < FD_TOL, "{e}");
+    }
+}
