@@ -3,14 +3,22 @@
 
 mod common;
 
+/// Prints only with `SIM_VERBOSE=1`.
+macro_rules! log {
+    ($($t:tt)*) => {
+        if std::env::var_os("SIM_VERBOSE").is_some() {
+            eprintln!($($t)*);
+        }
+    };
+}
+
 use common::*;
 use rapier3d::prelude::*;
 use sim::{Env, Params};
 
-#[test]
-fn hatch_scripted_sequence_opens_the_hatch() {
+fn hatch_script(seed: u64) -> Result<usize, String> {
     let mut env = Env::new("hatch", Params::default()).unwrap();
-    let mut obs = env.reset(3);
+    let mut obs = env.reset(seed);
     let mut phase = 0;
     let mut turned_rot = quat(&obs);
     let mut hinge_at_turn = 0.0;
@@ -63,7 +71,7 @@ fn hatch_scripted_sequence_opens_the_hatch() {
         let s = step(&mut env, &a);
         obs = s.obs;
         if t % 10 == 0 {
-            eprintln!(
+            log!(
                 "t {t} phase {phase} hinge {hinge:.3} lever {lever:.3} d {:.4} fingers {:?} r {:.3}",
                 (handle - ee).length(),
                 &obs[7..9],
@@ -71,17 +79,19 @@ fn hatch_scripted_sequence_opens_the_hatch() {
             );
         }
         if s.success {
-            eprintln!("hatch success at step {t}");
-            return;
+            log!("hatch success at step {t}");
+            return Ok(t);
         }
     }
-    panic!("hatch not opened; phase {phase}, hinge {}", obs[21]);
+    Err(format!(
+        "hatch not opened; phase {phase}, hinge {}",
+        obs[21]
+    ))
 }
 
-#[test]
-fn panel_scripted_sequence_presses_green_then_red_then_pulls_the_plug() {
+fn panel_script(seed: u64) -> Result<usize, String> {
     let mut env = Env::new("panel", Params::default()).unwrap();
-    let mut obs = env.reset(5);
+    let mut obs = env.reset(seed);
     let mut phase = 0;
     let mut wait = 0;
     let front = Vector::new(0.05, 0.0, 0.0);
@@ -143,22 +153,25 @@ fn panel_scripted_sequence_presses_green_then_red_then_pulls_the_plug() {
         let s = step(&mut env, &action(toward(ee, target, 1.0), [0.0; 3], grip));
         obs = s.obs;
         if t % 10 == 0 {
-            eprintln!(
-                "t {t} phase {phase} depths {:?} flags {flags:?} r {:.3}",
+            log!(
+                "t {t} phase {phase} depths {:?} flags {flags:?} r {:.3} fingers {:?} ee-plug {:?} assist {}",
                 &obs[27..30],
-                s.reward
+                s.reward,
+                &obs[7..9],
+                v3(&obs, 24),
+                s.info.grasp_assist
             );
         }
         if s.success {
             assert!(flags[0] && flags[1]);
-            eprintln!("panel success at step {t}");
-            return;
+            log!("panel success at step {t}");
+            return Ok(t);
         }
     }
-    panic!(
+    Err(format!(
         "panel not completed; phase {phase}, flags {:?}",
         &obs[30..33]
-    );
+    ))
 }
 
 /// Catch, carry and release for the free-object tasks: the object is at `obj`, drifting
@@ -212,10 +225,9 @@ impl Catch {
     }
 }
 
-#[test]
-fn stow_scripted_sequence_leaves_the_cube_at_rest_in_the_container() {
+fn stow_script(seed: u64) -> Result<usize, String> {
     let mut env = Env::new("stow", Params::default()).unwrap();
-    let mut obs = env.reset(2);
+    let mut obs = env.reset(seed);
     let home_rot = quat(&obs);
     let mut c = Catch::new();
     for t in 0..env.spec().max_episode_steps {
@@ -262,7 +274,7 @@ fn stow_scripted_sequence_leaves_the_cube_at_rest_in_the_container() {
         let s = step(&mut env, &action(toward(ee, target, 1.0), rot, grip));
         obs = s.obs;
         if t % 10 == 0 || (5..8).contains(&c.phase) {
-            eprintln!(
+            log!(
                 "t {t} phase {} d {:.4} pinched {} inside {} v {:?} assist {} r {:.3}",
                 c.phase,
                 (cube - ee).length(),
@@ -274,17 +286,20 @@ fn stow_scripted_sequence_leaves_the_cube_at_rest_in_the_container() {
             );
         }
         if s.success {
-            eprintln!("stow success at step {t}");
-            return;
+            log!("stow success at step {t}");
+            return Ok(t);
         }
     }
-    panic!("stow failed; phase {}, cube {:?}", c.phase, v3(&obs, 9));
+    Err(format!(
+        "stow failed; phase {}, cube {:?}",
+        c.phase,
+        v3(&obs, 9)
+    ))
 }
 
-#[test]
-fn cap_scripted_sequence_seats_the_lid() {
+fn cap_script(seed: u64) -> Result<usize, String> {
     let mut env = Env::new("cap", Params::default()).unwrap();
-    let mut obs = env.reset(4);
+    let mut obs = env.reset(seed);
     let home_rot = quat(&obs);
     let mut c = Catch::new();
     for t in 0..env.spec().max_episode_steps {
@@ -351,7 +366,7 @@ fn cap_scripted_sequence_seats_the_lid() {
         );
         obs = s.obs;
         if t % 10 == 0 {
-            eprintln!(
+            log!(
                 "t {t} phase {} lid-seat {:?} tilt {:.4} pinched {} seated {} v {:.4} r {:.3}",
                 c.phase,
                 v3(&obs, 25),
@@ -363,26 +378,26 @@ fn cap_scripted_sequence_seats_the_lid() {
             );
         }
         if s.success {
-            eprintln!("cap success at step {t}");
-            return;
+            log!("cap success at step {t}");
+            return Ok(t);
         }
     }
-    panic!(
+    Err(format!(
         "cap failed; phase {}, lid − seat {:?}",
         c.phase,
         v3(&obs, 25)
-    );
+    ))
 }
 
-#[test]
-fn drawer_scripted_sequence_opens_stows_and_closes() {
+fn drawer_script(seed: u64) -> Result<usize, String> {
     let mut env = Env::new("drawer", Params::default()).unwrap();
-    let mut obs = env.reset(6);
+    let mut obs = env.reset(seed);
     let home_rot = quat(&obs);
     let mut phase = 0;
     let mut wait = 0;
     let mut c = Catch::new();
-    let grip_at = Vector::new(0.008, 0.0, 0.0);
+    // Grasp the bar near its top so the open pads stay clear of the cover.
+    let grip_at = Vector::new(0.018, 0.0, 0.0);
     for t in 0..env.spec().max_episode_steps {
         let ee = v3(&obs, 0);
         let opening = obs[9];
@@ -510,7 +525,7 @@ fn drawer_scripted_sequence_opens_stows_and_closes() {
         );
         obs = s.obs;
         if t % 10 == 0 {
-            eprintln!(
+            log!(
                 "t {t} phase {phase} opening {opening:.3} cube-drawer {:?} inside {} stage {} r {:.3}",
                 v3(&obs, 22),
                 obs[29],
@@ -519,14 +534,14 @@ fn drawer_scripted_sequence_opens_stows_and_closes() {
             );
         }
         if s.success {
-            eprintln!("drawer success at step {t}");
-            return;
+            log!("drawer success at step {t}");
+            return Ok(t);
         }
     }
-    panic!(
+    Err(format!(
         "drawer failed; phase {phase}, opening {}, inside {}",
         obs[9], obs[29]
-    );
+    ))
 }
 
 /// `d` shortened to at most `max` (m).
@@ -535,5 +550,67 @@ fn clamp_step(d: Vector, max: f32) -> Vector {
         d * (max / d.length())
     } else {
         d
+    }
+}
+
+/// A scripted sequence: success step, or why it failed.
+type Script = fn(u64) -> Result<usize, String>;
+
+/// Runs a scripted sequence for each seed; every one must reach success.
+fn check(name: &str, script: Script, seeds: &[u64]) {
+    for &seed in seeds {
+        match script(seed) {
+            Ok(t) => log!("{name} seed {seed}: success at step {t}"),
+            Err(e) => panic!("{name} seed {seed}: {e}"),
+        }
+    }
+}
+
+#[test]
+fn hatch_scripted_sequence_opens_the_hatch() {
+    check("hatch", hatch_script, &[3]);
+}
+
+#[test]
+fn panel_scripted_sequence_presses_green_then_red_then_pulls_the_plug() {
+    check("panel", panel_script, &[5, 100]);
+}
+
+#[test]
+fn stow_scripted_sequence_leaves_the_cube_at_rest_in_the_container() {
+    check("stow", stow_script, &[2]);
+}
+
+#[test]
+fn cap_scripted_sequence_seats_the_lid() {
+    check("cap", cap_script, &[4]);
+}
+
+#[test]
+fn drawer_scripted_sequence_opens_stows_and_closes() {
+    check("drawer", drawer_script, &[6, 100]);
+}
+
+/// How often each scripted sequence succeeds over 20 seeds (a measurement, not a floor):
+/// `SIM_VERBOSE=1 cargo test -p sim --test scripted sweep -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn sweep_scripted_sequences_over_seeds() {
+    let scripts: [(&str, Script); 5] = [
+        ("hatch", hatch_script),
+        ("stow", stow_script),
+        ("cap", cap_script),
+        ("panel", panel_script),
+        ("drawer", drawer_script),
+    ];
+    for (name, script) in scripts {
+        let mut ok = 0;
+        for seed in 100..120 {
+            match script(seed) {
+                Ok(_) => ok += 1,
+                Err(e) => log!("{name} seed {seed}: {e}"),
+            }
+        }
+        eprintln!("{name}: {ok}/20 seeds reach success");
     }
 }

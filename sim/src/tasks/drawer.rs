@@ -44,8 +44,8 @@ const DETENT_TRAVEL: f32 = 0.01;
 const DETENT_FORCE: f32 = 3.0;
 const SLIDE_FRICTION: f32 = 0.5;
 /// Handle bar half extents and its centre in the drawer frame, m.
-const HANDLE: [f32; 3] = [0.02, 0.01, 0.04];
-const HANDLE_AT: [f32; 3] = [INNER[0] + 0.02, INNER[1] + 0.5 * WALL, 0.0];
+const HANDLE: [f32; 3] = [0.03, 0.01, 0.04];
+const HANDLE_AT: [f32; 3] = [INNER[0] + 0.03, INNER[1] + 0.5 * WALL, 0.0];
 const CUBE_HALF: f32 = 0.02;
 const CUBE_MASS: f32 = 0.2;
 

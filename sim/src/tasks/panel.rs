@@ -38,6 +38,8 @@ const DETENT_TRAVEL: f32 = 0.01;
 const DETENT_FORCE: f32 = 6.0;
 const PLUG_FRICTION: f32 = 0.3;
 const SPRING: f32 = 200.0;
+/// Density of caps and plug, kg/m³ (≈ 45 g each): light parts make soft contacts.
+const PART_DENSITY: f32 = 2000.0;
 /// Cap half extents (x, y, z), m; the cap's front face is `CAP[0]` in front of its centre.
 const CAP: [f32; 3] = [0.012, 0.015, 0.015];
 /// Plug head half extents, m.
@@ -48,6 +50,7 @@ const PLUG: [f32; 3] = [0.02, 0.012, 0.012];
 pub(crate) struct Panel {
     joints: Vec<MultibodyJointHandle>,
     bodies: Vec<RigidBodyHandle>,
+    plug_collider: Option<ColliderHandle>,
     detent_on: bool,
     depth: [f32; 2],
     plug: f32,
@@ -112,7 +115,10 @@ impl Task for Panel {
                     .can_sleep(false),
             );
             let half = if is_button { CAP } else { PLUG };
-            cabin.add_part(body, Pose::IDENTITY, Vector::from(half), 500.0);
+            let col = cabin.add_part(body, Pose::IDENTITY, Vector::from(half), PART_DENSITY);
+            if !is_button {
+                self.plug_collider = Some(col);
+            }
             let joint = if is_button {
                 GenericJointBuilder::new(JointAxesMask::LOCKED_PRISMATIC_AXES)
                     .local_frame1(Pose::from_translation(offset) * minus_x)
@@ -208,5 +214,14 @@ impl Task for Panel {
         self.bodies
             .get(2)
             .map_or(Pose::IDENTITY, |h| *cabin.world.bodies[*h].position())
+    }
+
+    fn graspable(&self) -> Vec<(RigidBodyHandle, ColliderHandle)> {
+        self.bodies
+            .get(2)
+            .copied()
+            .zip(self.plug_collider)
+            .into_iter()
+            .collect()
     }
 }
