@@ -12,4 +12,10 @@
 //! Matrices are nalgebra `DMatrix<f32>` (products through matrixmultiply, ≈ 40 GFLOP/s on
 //! one core here, DEPENDENCIES.md); batches are columns, so a layer is one product.
 
+pub mod error;
 pub mod layers;
+pub mod sdp;
+
+pub use error::{Error, Result};
+pub mod diffusion;
+pub mod export;

@@ -1,0 +1,215 @@
+//! Export of a trained SDP into an infer-core model blob (quantized weights, f32 weights
+//! optionally kept), through infer-core's own writer so the format has one owner. Not for
+//! checkpoints (see `checkpoint`).
+
+use std::path::Path;
+
+use infer_core::{SourceTensor, TensorSource};
+use sim::record::Normalization;
+
+use crate::layers::{Mat, ParamSet};
+use crate::sdp::Sdp;
+use crate::{Error, Result};
+
+/// The trainer's tensors seen through infer-core's [`TensorSource`].
+#[derive(Debug)]
+pub struct SdpSource<'a> {
+    /// Network wiring.
+    pub net: &'a Sdp,
+    /// Weights to export (usually the EMA copy).
+    pub params: &'a ParamSet,
+    /// Dataset normalisation statistics.
+    pub norm: &'a Normalization,
+}
+
+fn torch(m: &Mat, index: usize) -> f32 {
+    // PyTorch layout [out][in] row-major; nalgebra stores out × in column-major.
+    let cols = m.ncols().max(1);
+    m[(index / cols, index % cols)]
+}
+
+impl TensorSource for SdpSource<'_> {
+    fn get(&self, tensor: SourceTensor, i: usize) -> f32 {
+        let p = &self.params.tensors;
+        let get = |v: &Vec<f32>| v.get(i).copied().unwrap_or(0.0);
+        let norm_of = |l: usize| l.checked_sub(4).and_then(|j| self.net.norms.get(j));
+        match tensor {
+            SourceTensor::ObsMin => get(&self.norm.obs_min),
+            SourceTensor::ObsMax => get(&self.norm.obs_max),
+            SourceTensor::ActMin => get(&self.norm.action_min),
+            SourceTensor::ActMax => get(&self.norm.action_max),
+            SourceTensor::Weight(l) => self
+                .net
+                .linears
+                .get(l)
+                .map_or(0.0, |lin| torch(&p[lin.w], i)),
+            SourceTensor::Bias(l) => self.net.linears.get(l).map_or(0.0, |lin| p[lin.b][i]),
+            SourceTensor::LnGain(l) => norm_of(l).map_or(1.0, |n| p[n.gain][i]),
+            SourceTensor::LnShift(l) => norm_of(l).map_or(0.0, |n| p[n.shift][i]),
+        }
+    }
+}
+
+/// Options of an export.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ExportOptions {
+    /// Task id (0..=4, 255 none).
+    pub task: u8,
+    /// Quantized weight bits: 8 or 16.
+    pub weight_bits: u8,
+    /// Keep f32 weights in the blob (needed by infer-core's f32 path).
+    pub with_f32: bool,
+    /// Sampler std floor (DPPO evaluation: 1e-3).
+    pub std_floor: f32,
+}
+
+impl Default for ExportOptions {
+    fn default() -> Self {
+        Self {
+            task: 255,
+            weight_bits: 16,
+            with_f32: true,
+            std_floor: 1e-3,
+        }
+    }
+}
+
+/// The blob bytes of `net` with `params` and `norm`.
+pub fn blob(
+    net: &Sdp,
+    params: &ParamSet,
+    norm: &Normalization,
+    opts: ExportOptions,
+) -> Result<Vec<u8>> {
+    let mut spec = net.config.to_spec(opts.task, opts.std_floor)?;
+    spec.weight_bits = opts.weight_bits;
+    spec.has_f32 = opts.with_f32;
+    let len = infer_core::blob_len(&spec).map_err(|e| Error::Spec(e.to_string()))?;
+    let mut out = vec![0u8; len];
+    let src = SdpSource { net, params, norm };
+    infer_core::write_blob(&spec, &src, &mut out).map_err(|e| Error::Spec(e.to_string()))?;
+    Ok(out)
+}
+
+/// Writes `bytes` to `path` atomically (temporary file beside it, then rename).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let io = |source| Error::Io {
+        path: path.to_owned(),
+        source,
+    };
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = std::path::PathBuf::from(tmp);
+    {
+        use std::io::Write;
+        let mut f = std::fs::File::create(&tmp).map_err(io)?;
+        f.write_all(bytes).map_err(io)?;
+        f.sync_all().map_err(io)?;
+    }
+    std::fs::rename(&tmp, path).map_err(io)
+}
+
+/// Normalises raw observations to [−1, 1] columns as the data pipeline and infer-core do.
+pub fn normalize_obs(norm: &Normalization, obs: &[f32]) -> Mat {
+    Mat::from_fn(obs.len(), 1, |i, _| {
+        let (lo, hi) = (norm.obs_min[i], norm.obs_max[i]);
+        (obs[i] - lo) / (hi - lo + 1e-6) * 2.0 - 1.0
+    })
+}
+
+/// Un-normalises a normalised chunk (chunk × 1) into raw actions.
+pub fn unnormalize_actions(norm: &Normalization, x: &Mat, action_dim: usize) -> Vec<f32> {
+    x.iter()
+        .enumerate()
+        .map(|(i, &v)| {
+            let (lo, hi) = (
+                norm.action_min[i % action_dim],
+                norm.action_max[i % action_dim],
+            );
+            (v.clamp(-1.0, 1.0) + 1.0) / 2.0 * (hi - lo + 1e-6) + lo
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::diffusion::{Noise, Schedule, sample};
+    use crate::sdp::{SdliConfig, SdpConfig};
+    use infer_core::{ActOptions, Model, NoiseMode, OpCounts, Workspace};
+
+    fn norm(obs: usize, act: usize) -> Normalization {
+        Normalization {
+            obs_min: (0..obs).map(|i| -1.0 - 0.1 * i as f32).collect(),
+            obs_max: (0..obs).map(|i| 1.0 + 0.05 * i as f32).collect(),
+            action_min: (0..act).map(|i| -0.5 - 0.1 * i as f32).collect(),
+            action_max: (0..act).map(|i| 0.7 + 0.1 * i as f32).collect(),
+        }
+    }
+
+    /// Named tolerance of trainer vs infer-core f32 (the 1e-5, relative to the
+    /// action range).
+    const PARITY: f32 = 1e-5;
+
+    #[test]
+    fn trainer_and_infer_core_f32_agree_on_the_exported_blob() {
+        for sdli in [false, true] {
+            let mut cfg = SdpConfig::cpu_default(9, 3);
+            (cfg.hidden, cfg.cond_hidden, cfg.k_steps, cfg.k_finetune) = (32, 24, 8, 4);
+            cfg.sdli = sdli.then(SdliConfig::default);
+            let mut ps = ParamSet::new();
+            let net = Sdp::new(cfg.clone(), &mut ps, 7);
+            for n in &net.norms {
+                ps.tensors[n.gain] *= 1.5;
+            }
+            let nm = norm(9, 3);
+            let bytes = blob(&net, &ps, &nm, ExportOptions::default()).expect("blob");
+            let model = Model::from_bytes(&bytes).expect("valid blob");
+            let sched = Schedule::new(cfg.k_steps, 1e-3);
+            let size = model.workspace_size();
+            let (mut vals, mut spk) = (vec![0.0f32; size.values], vec![0u8; size.spikes]);
+            let mut spikes_seen = 0u64;
+            for seed in 0..4u64 {
+                let obs: Vec<f32> = (0..9)
+                    .map(|i| ((i as f32 + seed as f32) * 0.37).sin())
+                    .collect();
+                for (noise, mode) in [
+                    (Noise::Ddpm, NoiseMode::Ddpm),
+                    (Noise::MeanPath, NoiseMode::MeanPath),
+                ] {
+                    let x = sample(
+                        &net,
+                        &ps,
+                        &sched,
+                        &normalize_obs(&nm, &obs),
+                        &[seed],
+                        noise,
+                        0.2,
+                    );
+                    let want = unnormalize_actions(&nm, &x, 3);
+                    let mut got = vec![0.0f32; cfg.chunk_len()];
+                    let mut counts = OpCounts::default();
+                    let mut ws = Workspace::new(&mut vals, &mut spk);
+                    infer_core::act(
+                        &model,
+                        &obs,
+                        ActOptions { seed, noise: mode },
+                        &mut ws,
+                        &mut counts,
+                        &mut got,
+                    )
+                    .expect("act");
+                    spikes_seen += counts.spikes();
+                    for (i, (g, w)) in got.iter().zip(&want).enumerate() {
+                        let range = nm.action_max[i % 3] - nm.action_min[i % 3];
+                        assert!(
+                            (g - w).abs() <= PARITY * range,
+                            "sdli {sdli} seed {seed} {noise:?} [{i}]: {g} vs {w}"
+                        );
+                    }
+                }
+            }
+            assert!(spikes_seen > 0, "the test network spikes");
+        }
+    }
+}

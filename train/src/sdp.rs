@@ -1,0 +1,502 @@
+//! The spiking diffusion policy network of ARCHITECTURE.md ("The SDP network") with its
+//! forward and backward passes over a batch, and its serde configuration.
+//!
+//! One denoising call: e_k = TimeMLP(sin_emb(k)), e_s = CondMLP(s), c = LN(W_in [x, e_k,
+//! e_s] + b); the encoding LIF turns c (the same current at every SNN timestep, direct
+//! coding) into spikes h; each of the M blocks computes S1 = LIF(LN(W1 h + b1)), S2 =
+//! LIF(LN(W2 S1 + b2)), h ← h + S2; z̄ = mean_τ h; ε̂ = W_out z̄ + b. With SDLI the
+//! state entering the condition MLP at timestep τ is s ⊙ gate_τ(s), so the condition MLP
+//! and input projection run per timestep. Layers run over time-stacked matrices (timestep
+//! τ in columns τ·B..), which is the same computation as a timestep-outer loop because
+//! only the neurons carry state across timesteps. The parameter order is infer-core's
+//! layer order, so export is a walk over the tensors. Not for the diffusion loss or
+//! sampling (see `diffusion`).
+
+use rand::SeedableRng;
+use serde::{Deserialize, Serialize};
+
+use crate::layers::lif::{Lif, LifCache, SpikeFn};
+use crate::layers::norm::{LayerNorm, NormCache};
+use crate::layers::{Linear, Mat, ParamSet, mish, mish_backward};
+
+/// SDLI configuration (paper Sec. III-B; NOTES.md).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SdliConfig {
+    /// Lower latency bound T_min.
+    pub t_min: f32,
+    /// Upper latency bound T_max.
+    pub t_max: f32,
+    /// Final gate strength ψ_max.
+    pub psi_max: f32,
+    /// Sigmoid smoothness κ.
+    pub kappa: f32,
+    /// η of the state's min-max normalisation.
+    pub eta: f32,
+    /// Use the inverted gate σ((δ − τ)/κ).
+    pub inverted: bool,
+    /// Warm-up length N_w of ψ(n) = ψ_max·min(1, n/N_w), in PPO iterations.
+    pub warmup_iters: u32,
+}
+
+impl Default for SdliConfig {
+    fn default() -> Self {
+        Self {
+            t_min: 1.0,
+            t_max: 3.0,
+            psi_max: 0.2,
+            kappa: 0.9,
+            eta: 1e-6,
+            inverted: false,
+            warmup_iters: 10,
+        }
+    }
+}
+
+/// Shape and neuron parameters of an SDP (TOML or JSON via serde).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SdpConfig {
+    /// Observation length.
+    pub obs_dim: usize,
+    /// Action length per step.
+    pub action_dim: usize,
+    /// Action chunk length.
+    pub horizon: usize,
+    /// Denoising steps K.
+    pub k_steps: usize,
+    /// Fine-tuned denoising steps K'.
+    pub k_finetune: usize,
+    /// Width H of the spiking layers.
+    pub hidden: usize,
+    /// Spiking residual blocks M.
+    pub blocks: usize,
+    /// SNN timesteps T.
+    pub snn_t: usize,
+    /// Sinusoidal embedding length.
+    pub time_dim: usize,
+    /// Time MLP hidden width.
+    pub time_hidden: usize,
+    /// Time MLP output width.
+    pub time_out: usize,
+    /// Condition MLP hidden width.
+    pub cond_hidden: usize,
+    /// Condition MLP output width.
+    pub cond_out: usize,
+    /// LIF decay β.
+    pub lif_beta: f32,
+    /// LIF threshold.
+    pub lif_threshold: f32,
+    /// Surrogate sharpness g.
+    pub surrogate: f32,
+    /// LayerNorm ε.
+    pub ln_eps: f32,
+    /// SDLI, or none.
+    #[serde(default)]
+    pub sdli: Option<SdliConfig>,
+}
+
+impl SdpConfig {
+    /// The CPU default: widths 256, M = 2, T = 3, K = 20, condition [256, 64], time 32.
+    pub fn cpu_default(obs_dim: usize, action_dim: usize) -> Self {
+        Self {
+            obs_dim,
+            action_dim,
+            horizon: 4,
+            k_steps: 20,
+            k_finetune: 10,
+            hidden: 256,
+            blocks: 2,
+            snn_t: 3,
+            time_dim: 32,
+            time_hidden: 64,
+            time_out: 32,
+            cond_hidden: 256,
+            cond_out: 64,
+            lif_beta: 0.9,
+            lif_threshold: 1.0,
+            surrogate: 4.0,
+            ln_eps: 1e-5,
+            sdli: None,
+        }
+    }
+
+    /// The paper's preset: widths 2048, M = 1, time 32, condition [512, 64].
+    pub fn paper(obs_dim: usize, action_dim: usize) -> Self {
+        Self {
+            hidden: 2048,
+            blocks: 1,
+            cond_hidden: 512,
+            ..Self::cpu_default(obs_dim, action_dim)
+        }
+    }
+
+    /// Length of one action chunk.
+    pub fn chunk_len(&self) -> usize {
+        self.horizon * self.action_dim
+    }
+
+    /// The infer-core header of this network (16-bit weights, f32 weights included).
+    pub fn to_spec(&self, task: u8, std_floor: f32) -> Result<infer_core::ModelSpec, crate::Error> {
+        let u =
+            |v: usize, what: &'static str| u16::try_from(v).map_err(|_| crate::Error::Config(what));
+        let mut s = infer_core::ModelSpec::cpu_default(
+            u(self.obs_dim, "obs_dim")?,
+            u(self.action_dim, "action_dim")?,
+        );
+        s.task = task;
+        s.horizon = u(self.horizon, "horizon")?;
+        s.k_steps = u(self.k_steps, "k_steps")?;
+        s.k_finetune = u(self.k_finetune, "k_finetune")?;
+        s.snn_t = u(self.snn_t, "snn_t")?;
+        s.blocks = u(self.blocks, "blocks")?;
+        s.time_dim = u(self.time_dim, "time_dim")?;
+        s.time_hidden = u(self.time_hidden, "time_hidden")?;
+        s.time_out = u(self.time_out, "time_out")?;
+        s.cond_hidden = u(self.cond_hidden, "cond_hidden")?;
+        s.cond_out = u(self.cond_out, "cond_out")?;
+        s.hidden = u(self.hidden, "hidden")?;
+        s.lif_beta = self.lif_beta;
+        s.lif_threshold = self.lif_threshold;
+        s.ln_eps = self.ln_eps;
+        s.std_floor = std_floor;
+        s.sdli = self.sdli.map(|c| infer_core::SdliParams {
+            t_min: c.t_min,
+            t_max: c.t_max,
+            psi: c.psi_max,
+            kappa: c.kappa,
+            eta: c.eta,
+            inverted: c.inverted,
+        });
+        s.check().map_err(|e| crate::Error::Spec(e.to_string()))?;
+        Ok(s)
+    }
+}
+
+/// The network: the layer wiring over a [`ParamSet`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Sdp {
+    /// Configuration.
+    pub config: SdpConfig,
+    /// Weighted layers in infer-core order: time.fc1, time.fc2, cond.fc1, cond.fc2,
+    /// input_proj, block fc1/fc2 …, decoder.
+    pub linears: Vec<Linear>,
+    /// LayerNorm after input_proj and after every block layer (index = layer − 4).
+    pub norms: Vec<LayerNorm>,
+    /// The forward spike function (Heaviside except in gradient checks).
+    pub spike: SpikeFn,
+}
+
+/// Everything the backward pass needs from one forward pass.
+#[derive(Debug, Clone)]
+pub struct SdpCache {
+    b: usize,
+    temb: Mat,
+    th: Mat,
+    cond_in: Mat,
+    ch: Mat,
+    z: Mat,
+    ln_in: NormCache,
+    lif_in: LifCache,
+    block_h: Vec<Mat>,
+    block_s1: Vec<Mat>,
+    ln1: Vec<NormCache>,
+    ln2: Vec<NormCache>,
+    lif1: Vec<LifCache>,
+    lif2: Vec<LifCache>,
+    zbar: Mat,
+    /// Spikes emitted per layer (encoding, then block fc1/fc2 LIFs), for statistics.
+    pub spikes: Vec<f32>,
+}
+
+/// Repeats the columns of `m` (n × b) `t` times into n × t·b.
+fn repeat_time(m: &Mat, t: usize) -> Mat {
+    let b = m.ncols();
+    Mat::from_fn(m.nrows(), t * b, |i, c| m[(i, c % b.max(1))])
+}
+
+/// Sums the t time blocks of an n × t·b matrix into n × b.
+fn sum_time(m: &Mat, t: usize) -> Mat {
+    let b = m.ncols() / t.max(1);
+    let mut out = Mat::zeros(m.nrows(), b);
+    for tau in 0..t {
+        out += m.columns(tau * b, b);
+    }
+    out
+}
+
+/// The SDLI gate of one state column at 1-based timestep `tau1` with strength `psi`.
+pub fn sdli_gate(c: &SdliConfig, psi: f32, s: &[f32], tau1: f32, out: &mut [f32]) {
+    let lo = s.iter().copied().fold(f32::INFINITY, f32::min);
+    let hi = s.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let range = hi - lo + c.eta;
+    for (o, &v) in out.iter_mut().zip(s) {
+        let sbar = (v - lo) / range;
+        let delay = c.t_min + (c.t_max - c.t_min) * (1.0 - sbar);
+        let arg = if c.inverted {
+            (delay - tau1) / c.kappa
+        } else {
+            (tau1 - delay) / c.kappa
+        };
+        let sig = 1.0 / (1.0 + (-arg).exp());
+        *o = v * ((1.0 - psi) + psi * sig);
+    }
+}
+
+impl Sdp {
+    /// A freshly initialised network (PyTorch-default uniform init) from `seed`.
+    pub fn new(config: SdpConfig, ps: &mut ParamSet, seed: u64) -> Self {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let c = &config;
+        let z_in = c.chunk_len() + c.time_out + c.cond_out;
+        let mut linears = vec![
+            Linear::new(ps, "time.fc1", c.time_dim, c.time_hidden, &mut rng),
+            Linear::new(ps, "time.fc2", c.time_hidden, c.time_out, &mut rng),
+            Linear::new(ps, "cond.fc1", c.obs_dim, c.cond_hidden, &mut rng),
+            Linear::new(ps, "cond.fc2", c.cond_hidden, c.cond_out, &mut rng),
+            Linear::new(ps, "input_proj", z_in, c.hidden, &mut rng),
+        ];
+        let mut norms = vec![LayerNorm::new(ps, "input_proj.norm", c.hidden, c.ln_eps)];
+        for m in 0..c.blocks {
+            for j in 1..=2 {
+                let name = format!("block{m}.fc{j}");
+                linears.push(Linear::new(ps, &name, c.hidden, c.hidden, &mut rng));
+                norms.push(LayerNorm::new(
+                    ps,
+                    &format!("{name}.norm"),
+                    c.hidden,
+                    c.ln_eps,
+                ));
+            }
+        }
+        linears.push(Linear::new(
+            ps,
+            "decoder",
+            c.hidden,
+            c.chunk_len(),
+            &mut rng,
+        ));
+        Self {
+            config,
+            linears,
+            norms,
+            spike: SpikeFn::Heaviside,
+        }
+    }
+
+    fn lif(&self) -> Lif {
+        Lif {
+            beta: self.config.lif_beta,
+            threshold: self.config.lif_threshold,
+            surrogate: self.config.surrogate,
+            spike: self.spike,
+        }
+    }
+
+    /// ε̂ for noisy chunks `x` (chunk × B) at steps `t` (B) given normalised states `s`
+    /// (obs × B); `psi` is the SDLI strength (ignored without SDLI).
+    pub fn forward(
+        &self,
+        ps: &ParamSet,
+        x: &Mat,
+        t: &[usize],
+        s: &Mat,
+        psi: f32,
+    ) -> (Mat, SdpCache) {
+        let c = &self.config;
+        let (b, tt) = (x.ncols(), c.snn_t);
+        let temb = Mat::from_fn(c.time_dim, b, |j, col| {
+            infer_core::schedule::time_embedding(t[col], c.time_dim, j) as f32
+        });
+        let th = self.linears[0].forward(ps, &temb);
+        let ek = self.linears[1].forward(ps, &mish(&th));
+        let cond_in = match c.sdli {
+            Some(cfg) => {
+                let mut g = Mat::zeros(c.obs_dim, tt * b);
+                let mut col = vec![0.0; c.obs_dim];
+                for tau in 0..tt {
+                    for j in 0..b {
+                        let sj: Vec<f32> = s.column(j).iter().copied().collect();
+                        sdli_gate(&cfg, psi, &sj, (tau + 1) as f32, &mut col);
+                        g.column_mut(tau * b + j).copy_from_slice(&col);
+                    }
+                }
+                g
+            }
+            None => s.clone(),
+        };
+        let ch = self.linears[2].forward(ps, &cond_in);
+        let es = self.linears[3].forward(ps, &mish(&ch));
+        let reps = es.ncols() / b.max(1);
+        let (xr, ekr) = if reps > 1 {
+            (repeat_time(x, reps), repeat_time(&ek, reps))
+        } else {
+            (x.clone(), ek)
+        };
+        let mut z = Mat::zeros(c.chunk_len() + c.time_out + c.cond_out, es.ncols());
+        z.rows_mut(0, c.chunk_len()).copy_from(&xr);
+        z.rows_mut(c.chunk_len(), c.time_out).copy_from(&ekr);
+        z.rows_mut(c.chunk_len() + c.time_out, c.cond_out)
+            .copy_from(&es);
+        let pre = self.linears[4].forward(ps, &z);
+        let (cur, ln_in) = self.norms[0].forward(ps, &pre);
+        let cur = if reps > 1 { cur } else { repeat_time(&cur, tt) };
+        let lif = self.lif();
+        let (mut h, lif_in) = lif.forward(&cur, tt);
+        let mut spikes = vec![h.sum()];
+        let mut cache_h = Vec::new();
+        let mut cache_s1 = Vec::new();
+        let (mut ln1, mut ln2, mut lif1, mut lif2) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for m in 0..c.blocks {
+            let p1 = self.linears[5 + 2 * m].forward(ps, &h);
+            let (a1, n1) = self.norms[1 + 2 * m].forward(ps, &p1);
+            let (s1, l1) = lif.forward(&a1, tt);
+            let p2 = self.linears[6 + 2 * m].forward(ps, &s1);
+            let (a2, n2) = self.norms[2 + 2 * m].forward(ps, &p2);
+            let (s2, l2) = lif.forward(&a2, tt);
+            spikes.push(s1.sum());
+            spikes.push(s2.sum());
+            let h_next = &h + &s2;
+            cache_h.push(h);
+            cache_s1.push(s1);
+            ln1.push(n1);
+            ln2.push(n2);
+            lif1.push(l1);
+            lif2.push(l2);
+            h = h_next;
+        }
+        let zbar = sum_time(&h, tt) / tt as f32;
+        let eps = self.linears[5 + 2 * c.blocks].forward(ps, &zbar);
+        let cache = SdpCache {
+            b,
+            temb,
+            th,
+            cond_in,
+            ch,
+            z,
+            ln_in,
+            lif_in,
+            block_h: cache_h,
+            block_s1: cache_s1,
+            ln1,
+            ln2,
+            lif1,
+            lif2,
+            zbar,
+            spikes,
+        };
+        (eps, cache)
+    }
+
+    /// Accumulates the parameter gradients of a forward pass given dL/dε̂.
+    pub fn backward(&self, ps: &ParamSet, grads: &mut [Mat], cache: &SdpCache, deps: &Mat) {
+        let c = &self.config;
+        let tt = c.snn_t;
+        let lif = self.lif();
+        let dzbar =
+            self.linears[5 + 2 * c.blocks].backward(ps, grads, &cache.zbar, deps) / tt as f32;
+        let mut dh = repeat_time(&dzbar, tt);
+        for m in (0..c.blocks).rev() {
+            let da2 = lif.backward(&cache.lif2[m], &dh, tt);
+            let dp2 = self.norms[2 + 2 * m].backward(ps, grads, &cache.ln2[m], &da2);
+            let ds1 = self.linears[6 + 2 * m].backward(ps, grads, &cache.block_s1[m], &dp2);
+            let da1 = lif.backward(&cache.lif1[m], &ds1, tt);
+            let dp1 = self.norms[1 + 2 * m].backward(ps, grads, &cache.ln1[m], &da1);
+            let dh_in = self.linears[5 + 2 * m].backward(ps, grads, &cache.block_h[m], &dp1);
+            dh += dh_in; // identity residual: h_next = h + S2
+        }
+        let dcur = lif.backward(&cache.lif_in, &dh, tt);
+        let reps = cache.z.ncols() / cache.b.max(1);
+        let dcur = if reps > 1 { dcur } else { sum_time(&dcur, tt) };
+        let dpre = self.norms[0].backward(ps, grads, &cache.ln_in, &dcur);
+        let dz = self.linears[4].backward(ps, grads, &cache.z, &dpre);
+        let (a, to) = (c.chunk_len(), c.time_out);
+        let des = dz.rows(a + to, c.cond_out).into_owned();
+        let dchm = self.linears[3].backward(ps, grads, &mish(&cache.ch), &des);
+        let dch = mish_backward(&cache.ch, &dchm);
+        self.linears[2].backward(ps, grads, &cache.cond_in, &dch);
+        let dek = dz.rows(a, to).into_owned();
+        let dek = if reps > 1 { sum_time(&dek, reps) } else { dek };
+        let dthm = self.linears[1].backward(ps, grads, &mish(&cache.th), &dek);
+        let dth = mish_backward(&cache.th, &dthm);
+        self.linears[0].backward(ps, grads, &cache.temb, &dth);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::layers::gradcheck::{FD_TOL, check, dot, mat};
+
+    fn tiny(sdli: bool) -> SdpConfig {
+        SdpConfig {
+            obs_dim: 5,
+            action_dim: 2,
+            horizon: 2,
+            k_steps: 4,
+            k_finetune: 2,
+            hidden: 6,
+            blocks: 2,
+            snn_t: 3,
+            time_dim: 4,
+            time_hidden: 5,
+            time_out: 3,
+            cond_hidden: 5,
+            cond_out: 3,
+            sdli: sdli.then(SdliConfig::default),
+            ..SdpConfig::cpu_default(5, 2)
+        }
+    }
+
+    /// The whole network's backward pass against finite differences, with the smooth
+    /// stand-in spike so the forward pass is differentiable.
+    #[test]
+    fn whole_sdp_backward_matches_finite_differences() {
+        for sdli in [false, true] {
+            let mut ps = ParamSet::new();
+            let mut net = Sdp::new(tiny(sdli), &mut ps, 3);
+            net.spike = SpikeFn::Smooth;
+            // Larger LayerNorm gains drive the neurons through their threshold region.
+            for n in &net.norms {
+                ps.tensors[n.gain] *= 2.0;
+            }
+            let b = 3;
+            let x = mat(4, b, 1);
+            let s = mat(5, b, 2);
+            let t = [0, 2, 3];
+            let w = mat(4, b, 3);
+            let (_, cache) = net.forward(&ps, &x, &t, &s, 0.2);
+            let mut grads = ps.zeros_like();
+            net.backward(&ps, &mut grads, &cache, &w);
+            for idx in 0..ps.tensors.len() {
+                let p0 = ps.tensors[idx].clone();
+                let e = check(&p0, &grads[idx], &mut |p| {
+                    let mut q = ps.clone();
+                    q.tensors[idx] = p.clone();
+                    dot(&net.forward(&q, &x, &t, &s, 0.2).0, &w)
+                });
+                assert!(
+                    e < FD_TOL,
+                    "sdli {sdli}: {} relative error {e}",
+                    ps.names[idx]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn config_round_trips_through_toml() {
+        let c = SdpConfig {
+            sdli: Some(SdliConfig::default()),
+            ..SdpConfig::paper(31, 7)
+        };
+        let text = toml::to_string(&c).expect("toml");
+        let back: SdpConfig = toml::from_str(&text).expect("parse");
+        assert_eq!(back, c);
+        assert!(
+            toml::from_str::<SdpConfig>("hidden = 3").is_err(),
+            "missing fields are an error"
+        );
+    }
+}
