@@ -12,6 +12,7 @@ pub mod generate;
 pub mod mpc;
 pub mod npz;
 pub mod policy;
+mod tasks;
 
 pub use generate::{GenConfig, Generated, generate};
 pub use policy::{Expert, make_expert};

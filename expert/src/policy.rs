@@ -11,6 +11,7 @@ use rand_chacha::ChaCha8Rng;
 use sim::Env;
 
 use crate::mpc::SolveStats;
+use crate::tasks;
 use crate::{ExpertError, Result};
 
 /// A scripted expert for one task.
@@ -42,6 +43,9 @@ pub fn make_expert(name: &str) -> Result<Box<dyn Expert>> {
                 name: name.to_owned(),
             }))
         }
+        "hatch" => Ok(Box::new(tasks::hatch::Hatch::new()?)),
+        "panel" => Ok(Box::new(tasks::panel::Panel::new()?)),
+        "stow" => Ok(Box::new(tasks::stow::Stow::new()?)),
         _ => Err(ExpertError::Config("no expert for this task yet")),
     }
 }

@@ -1,0 +1,226 @@
+//! The five task experts and the pieces they share.
+//!
+//! What it is for: reading the robot part of an observation, turning a phase's goal (a
+//! position that may drift, an orientation, an optional approach half-space) into the
+//! 7-D action through one [`EefMpc`] per expert, and the per-task phase machines in the
+//! submodules. The free-object catch (intercept, velocity-match, squeeze, re-grasp) is
+//! written once in [`catch`]. What it is not for: the QP itself ([`crate::mpc`]) or
+//! running episodes ([`crate::generate`]).
+
+use rapier3d::prelude::{Rotation, Vector};
+
+use crate::Result;
+use crate::mpc::{EefMpc, MpcConfig, MpcTarget, MpcWeights, SolveStats};
+
+// pub(crate) mod cap;
+pub(crate) mod catch;
+// pub(crate) mod drawer;
+pub(crate) mod hatch;
+pub(crate) mod panel;
+pub(crate) mod stow;
+
+/// Finger opening (each finger, m) above which the gripper counts as open.
+pub(crate) const OPEN: f32 = 0.035;
+
+/// Cost weights for free moves: fast, position first.
+pub(crate) const TRANSIT: MpcWeights = MpcWeights {
+    pos: 400.0,
+    rot: 40.0,
+    vel: 0.0,
+    effort: 0.02,
+    smooth: 0.05,
+};
+
+/// Cost weights near and in contact with a drifting object: the gripper's velocity is
+/// pulled toward the object's so the fingers do not knock it away.
+pub(crate) const MATCH: MpcWeights = MpcWeights {
+    pos: 400.0,
+    rot: 40.0,
+    vel: 1.0,
+    effort: 0.02,
+    smooth: 0.2,
+};
+
+/// Cost weights for slow, precise moves (seating, pressing): smoother actions.
+pub(crate) const FINE: MpcWeights = MpcWeights {
+    pos: 400.0,
+    rot: 60.0,
+    vel: 0.0,
+    effort: 0.05,
+    smooth: 0.5,
+};
+
+/// A 3-vector from an observation at index `i`.
+pub(crate) fn v3(obs: &[f32], i: usize) -> Vector {
+    Vector::new(obs[i], obs[i + 1], obs[i + 2])
+}
+
+/// A quaternion (x, y, z, w) from an observation at index `i`.
+pub(crate) fn quat(obs: &[f32], i: usize) -> Rotation {
+    Rotation::from_xyzw(obs[i], obs[i + 1], obs[i + 2], obs[i + 3]).normalize()
+}
+
+/// The robot part of an observation: eef position, orientation and finger openings.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Robot {
+    /// End-effector position, m.
+    pub(crate) ee: Vector,
+    /// End-effector orientation.
+    pub(crate) rot: Rotation,
+    /// Opening of each finger, m.
+    pub(crate) fingers: [f32; 2],
+}
+
+impl Robot {
+    /// Reads the first 9 entries of an observation.
+    pub(crate) fn read(obs: &[f32]) -> Self {
+        Self {
+            ee: v3(obs, 0),
+            rot: quat(obs, 3),
+            fingers: [obs[7], obs[8]],
+        }
+    }
+
+    /// Both fingers open.
+    pub(crate) fn open(&self) -> bool {
+        self.fingers.iter().all(|f| *f > OPEN)
+    }
+
+    /// The fingers stopped on something (neither fully closed nor open).
+    pub(crate) fn closed_on_object(&self) -> bool {
+        self.fingers.iter().all(|f| (0.004..0.032).contains(f))
+    }
+}
+
+/// `v` shortened to at most `max` (m or rad).
+pub(crate) fn clamp_len(v: Vector, max: f32) -> Vector {
+    let n = v.length();
+    if n > max { v * (max / n) } else { v }
+}
+
+/// A point `max` (m) at most from `from` toward `to`: a carrot for slow, straight moves.
+pub(crate) fn carrot(from: Vector, to: Vector, max: f32) -> Vector {
+    from + clamp_len(to - from, max)
+}
+
+/// World-frame rotation vector taking `current` to `target` (shortest way), rad.
+pub(crate) fn rot_err(current: Rotation, target: Rotation) -> Vector {
+    sim::controller::rotation_vector(target * current.inverse())
+}
+
+/// What the end effector should do this control step.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Goal {
+    /// Goal position now, m.
+    pub(crate) pos: Vector,
+    /// Goal velocity, m/s.
+    pub(crate) vel: Vector,
+    /// Goal orientation.
+    pub(crate) rot: Rotation,
+    /// Largest rotation taken toward `rot` in one step's plan, rad (a carrot).
+    pub(crate) max_turn: f32,
+    /// Approach half-space: normal toward the goal and a point on the plane.
+    pub(crate) approach: Option<(Vector, Vector)>,
+}
+
+impl Goal {
+    /// A fixed goal pose.
+    pub(crate) fn at(pos: Vector, rot: Rotation) -> Self {
+        Self {
+            pos,
+            vel: Vector::ZERO,
+            rot,
+            max_turn: 1.0,
+            approach: None,
+        }
+    }
+
+    /// The same goal drifting at `vel` (m/s).
+    pub(crate) fn moving(self, vel: Vector) -> Self {
+        Self { vel, ..self }
+    }
+
+    /// The same goal turning at most `max` rad per plan.
+    pub(crate) fn turning(self, max: f32) -> Self {
+        Self {
+            max_turn: max,
+            ..self
+        }
+    }
+
+    /// The same goal behind an approach plane (normal toward the goal, point on it).
+    pub(crate) fn behind(self, normal: Vector, point: Vector) -> Self {
+        Self {
+            approach: Some((normal, point)),
+            ..self
+        }
+    }
+}
+
+fn arr(v: Vector) -> [f64; 3] {
+    [f64::from(v.x), f64::from(v.y), f64::from(v.z)]
+}
+
+/// The motion layer of one expert: its MPC, built once and re-weighted per phase.
+#[derive(Debug)]
+pub(crate) struct Motion {
+    mpc: EefMpc,
+}
+
+impl Motion {
+    /// Builds the MPC with the default configuration.
+    pub(crate) fn new() -> Result<Self> {
+        Ok(Self {
+            mpc: EefMpc::new(MpcConfig::default(), TRANSIT)?,
+        })
+    }
+
+    /// Starts an episode: forgets the previous action and the solve statistics.
+    pub(crate) fn reset(&mut self) {
+        self.mpc.reset();
+        self.mpc.stats = SolveStats::default();
+    }
+
+    /// Solve statistics so far.
+    pub(crate) fn stats(&self) -> &SolveStats {
+        &self.mpc.stats
+    }
+
+    /// One control step toward `goal` under `weights`, with gripper command `grip`.
+    pub(crate) fn act(
+        &mut self,
+        robot: &Robot,
+        goal: &Goal,
+        weights: MpcWeights,
+        grip: f32,
+    ) -> Result<[f32; 7]> {
+        self.mpc.set_weights(weights)?;
+        let target = MpcTarget {
+            pos: arr(goal.pos),
+            vel: arr(goal.vel),
+            rot_err: arr(clamp_len(rot_err(robot.rot, goal.rot), goal.max_turn)),
+            approach: goal
+                .approach
+                .map(|(n, c)| (arr(n.normalize_or_zero()), arr(c))),
+        };
+        let u = self.mpc.solve(arr(robot.ee), &target)?;
+        Ok([u[0], u[1], u[2], u[3], u[4], u[5], grip])
+    }
+}
+
+/// A counter of control steps spent in a phase.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct Timer(u32);
+
+impl Timer {
+    /// Restarts the count.
+    pub(crate) fn restart(&mut self) {
+        self.0 = 0;
+    }
+
+    /// Counts one step; true once more than `n` steps were counted.
+    pub(crate) fn tick(&mut self, n: u32) -> bool {
+        self.0 += 1;
+        self.0 > n
+    }
+}

@@ -1,0 +1,85 @@
+//! The task experts through the generation path: most seeded attempts succeed under the
+//! default DART noise, modes differ across seeds, and an attempt is deterministic.
+
+use std::collections::BTreeSet;
+
+use expert::generate::{GenConfig, Outcome, run_attempt};
+
+/// Attempts per task in the success test (each a full episode in the dev profile).
+const ATTEMPTS: usize = 6;
+
+fn successes(task: &str, noise: f32) -> usize {
+    let mut cfg = GenConfig::new(task);
+    cfg.noise = noise;
+    let mut ok = 0;
+    for i in 0..ATTEMPTS {
+        let a = run_attempt(&cfg, i).expect("attempt runs");
+        assert_ne!(
+            a.outcome,
+            Outcome::QpFailure,
+            "{task} attempt {i}: QP failed"
+        );
+        if a.outcome == Outcome::Success {
+            ok += 1;
+        } else {
+            eprintln!("{task} attempt {i} ({}) failed: {:?}", a.mode, a.outcome);
+        }
+    }
+    ok
+}
+
+fn check_task(task: &str) {
+    let ok = successes(task, 0.1);
+    assert!(
+        ok + 1 >= ATTEMPTS,
+        "{task}: only {ok}/{ATTEMPTS} attempts succeeded with noise 0.1"
+    );
+}
+
+#[test]
+fn hatch_expert_opens_the_hatch_under_noise() {
+    check_task("hatch");
+}
+
+#[test]
+fn panel_expert_completes_the_sequence_under_noise() {
+    check_task("panel");
+}
+
+#[test]
+fn modes_differ_across_seeds() {
+    for task in ["hatch", "panel", "stow"] {
+        let cfg = GenConfig::new(task);
+        let modes: BTreeSet<&str> = (0..10)
+            .map(|i| {
+                let mut env = sim::Env::new(task, sim::Params::default()).expect("env");
+                let seed = expert::generate::attempt_seed(cfg.seed, i);
+                let obs = env.reset(seed);
+                let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(seed);
+                let mut ex = expert::make_expert(task).expect("expert");
+                ex.reset(&env, &obs, &mut rng);
+                ex.mode()
+            })
+            .collect();
+        assert!(
+            modes.len() >= 2,
+            "{task}: one mode over 10 seeds: {modes:?}"
+        );
+    }
+}
+
+#[test]
+fn same_seed_gives_identical_actions() {
+    for task in ["hatch", "stow"] {
+        let mut cfg = GenConfig::new(task);
+        cfg.max_episode_steps = Some(80);
+        let a = run_attempt(&cfg, 3).expect("attempt");
+        let b = run_attempt(&cfg, 3).expect("attempt");
+        assert_eq!(a.mode, b.mode);
+        assert_eq!(a.episode.actions.len(), b.episode.actions.len());
+        for (x, y) in a.episode.actions.iter().zip(&b.episode.actions) {
+            let bits = |v: &Vec<f32>| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(x), bits(y), "{task}: actions differ");
+        }
+    }
+}
