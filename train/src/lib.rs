@@ -19,3 +19,5 @@ pub mod sdp;
 pub use error::{Error, Result};
 pub mod diffusion;
 pub mod export;
+pub mod optim;
+pub mod pretrain;
