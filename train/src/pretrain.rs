@@ -324,7 +324,7 @@ pub fn train(
             }
             ck.optim.step(&mut ck.params, &grads, lr);
             ck.global_step += 1;
-            if ck.global_step % cfg.ema_every.max(1) as u64 == 0 {
+            if ck.global_step.is_multiple_of(cfg.ema_every.max(1) as u64) {
                 if epoch < cfg.ema_start_epoch {
                     ck.ema = ck.params.clone();
                 } else {
@@ -338,10 +338,10 @@ pub fn train(
         let mean = (loss_sum / batches.max(1) as f64) as f32;
         ck.losses.push(mean);
         let done = ck.epoch == until;
-        if let Some(p) = ckpt_path {
-            if done || ck.epoch % cfg.checkpoint_every.max(1) == 0 {
-                ck.save(p)?;
-            }
+        if let Some(p) = ckpt_path
+            && (done || ck.epoch.is_multiple_of(cfg.checkpoint_every.max(1)))
+        {
+            ck.save(p)?;
         }
         on_epoch(&EpochReport {
             epoch: ck.epoch,
