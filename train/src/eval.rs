@@ -1,0 +1,325 @@
+//! Evaluation of a policy in the simulator: parallel episodes (rayon), each chunk of
+//! `horizon` actions executed open-loop, success by the sim's own predicate, a Wilson 95 %
+//! interval on the success rate, average return and length, and the energy per action
+//! chunk counted by infer-core on the code that runs (for the trainer backend, infer-core's
+//! f32 path counts the same observations alongside). Not for training.
+
+use infer_core::synthetic::SyntheticSource;
+use infer_core::{ActOptions, EnergyModel, I16F16, Model, NoiseMode, OpCounts, Workspace};
+use rayon::prelude::*;
+use serde::Serialize;
+use sim::{Env, Params};
+
+use crate::diffusion::{Noise, Schedule, sample};
+use crate::export::{normalize_obs, unnormalize_actions};
+use crate::pretrain::Checkpoint;
+use crate::{Error, Result};
+
+/// Which implementation produces the actions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Backend {
+    /// The trainer's own f32 forward pass on the EMA weights.
+    Trainer,
+    /// infer-core's f32 path on the exported blob.
+    F32,
+    /// infer-core's integer path on the exported blob.
+    Fixed,
+}
+
+impl Backend {
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Trainer => "trainer",
+            Self::F32 => "f32",
+            Self::Fixed => "fixed",
+        }
+    }
+}
+
+/// What to evaluate.
+#[derive(Debug, Clone)]
+pub struct EvalConfig {
+    /// Task name.
+    pub task: String,
+    /// Episodes.
+    pub episodes: usize,
+    /// Base seed (env resets and sampler noise derive from it).
+    pub seed: u64,
+    /// Backend.
+    pub backend: Backend,
+    /// Episode length override.
+    pub max_episode_steps: Option<usize>,
+    /// Stop an episode at its first success (faster; returns are then shorter sums).
+    pub end_on_success: bool,
+}
+
+/// The result, shaped as `lsdppo eval --json` prints it.
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalResult {
+    /// Task name.
+    pub task: String,
+    /// Backend name.
+    pub backend: &'static str,
+    /// Episodes run.
+    pub episodes: usize,
+    /// Fraction that succeeded.
+    pub success_rate: f64,
+    /// Wilson 95 % interval of the success rate.
+    pub success_ci95: [f64; 2],
+    /// Mean sum of rewards.
+    pub avg_return: f64,
+    /// Mean episode length, control steps.
+    pub mean_length: f64,
+    /// Counted energy per action chunk, µJ, FP32 45 nm preset.
+    pub energy_uj_per_chunk: f64,
+    /// The ANN diffusion MLP of the same widths, same preset and kernel.
+    pub ann_energy_uj_per_chunk: f64,
+    /// Counted energy per chunk under every preset.
+    pub energy_uj_per_chunk_by_preset: Vec<(&'static str, f64)>,
+}
+
+/// Wilson score interval for `k` successes in `n` trials at 95 %.
+pub fn wilson95(k: usize, n: usize) -> [f64; 2] {
+    if n == 0 {
+        return [0.0, 1.0];
+    }
+    let (n, p, z) = (n as f64, k as f64 / n as f64, 1.959_964);
+    let denom = 1.0 + z * z / n;
+    let centre = (p + z * z / (2.0 * n)) / denom;
+    let half = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt() / denom;
+    [(centre - half).max(0.0), (centre + half).min(1.0)]
+}
+
+fn mix(a: u64, b: u64) -> u64 {
+    let mut z = a ^ b.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+struct EpisodeOut {
+    success: bool,
+    ret: f64,
+    len: usize,
+    counts: OpCounts,
+}
+
+/// Runs the evaluation of checkpoint `ck` (EMA weights, exported to a blob in memory).
+pub fn evaluate(ck: &Checkpoint, cfg: &EvalConfig) -> Result<EvalResult> {
+    if cfg.episodes == 0 {
+        return Err(Error::Config("episodes must be at least 1"));
+    }
+    if cfg.task != ck.task {
+        return Err(Error::Config("the checkpoint was trained on another task"));
+    }
+    let task_id = sim::TASK_NAMES
+        .iter()
+        .position(|t| *t == cfg.task)
+        .map_or(255, |i| i as u8);
+    let opts = crate::export::ExportOptions {
+        task: task_id,
+        ..Default::default()
+    };
+    let blob = crate::export::blob(&ck.net, &ck.ema, &ck.normalization, opts)?;
+    let model = Model::from_bytes(&blob).map_err(|e| Error::Infer(e.to_string()))?;
+    let sched = Schedule::new(ck.net.config.k_steps, opts.std_floor);
+    let psi = ck.net.config.sdli.map_or(0.0, |s| s.psi_max);
+    let outs: Vec<Result<EpisodeOut>> = (0..cfg.episodes)
+        .into_par_iter()
+        .map(|e| run_episode(ck, &model, &sched, psi, cfg, e))
+        .collect();
+    let mut outs_ok = Vec::with_capacity(outs.len());
+    for o in outs {
+        outs_ok.push(o?);
+    }
+    let n = outs_ok.len();
+    let k = outs_ok.iter().filter(|o| o.success).count();
+    let mut counts = OpCounts::default();
+    for o in &outs_ok {
+        add_counts(&mut counts, &o.counts);
+    }
+    let chunks = counts.chunks.max(1) as f64;
+    let per_chunk = |m: &EnergyModel| m.of(&counts) / chunks;
+    let ann = ann_chunk_energy(&model)?;
+    Ok(EvalResult {
+        task: cfg.task.clone(),
+        backend: cfg.backend.name(),
+        episodes: n,
+        success_rate: k as f64 / n as f64,
+        success_ci95: wilson95(k, n),
+        avg_return: outs_ok.iter().map(|o| o.ret).sum::<f64>() / n as f64,
+        mean_length: outs_ok.iter().map(|o| o.len as f64).sum::<f64>() / n as f64,
+        energy_uj_per_chunk: per_chunk(&EnergyModel::FP32_45NM),
+        ann_energy_uj_per_chunk: ann,
+        energy_uj_per_chunk_by_preset: EnergyModel::PRESETS
+            .iter()
+            .map(|p| (p.name, per_chunk(p)))
+            .collect(),
+    })
+}
+
+fn add_counts(acc: &mut OpCounts, c: &OpCounts) {
+    for (a, b) in acc.layers.iter_mut().zip(&c.layers) {
+        a.macs += b.macs;
+        a.acs += b.acs;
+        a.spikes_in += b.spikes_in;
+        a.spikes_out += b.spikes_out;
+        a.neuron_updates += b.neuron_updates;
+        a.layernorm_elems += b.layernorm_elems;
+        a.activation_evals += b.activation_evals;
+        a.calls += b.calls;
+    }
+    acc.chunks += c.chunks;
+    acc.denoise_steps += c.denoise_steps;
+}
+
+/// FP32 energy of one chunk of the ANN diffusion MLP with this model's widths.
+fn ann_chunk_energy(model: &Model<'_>) -> Result<f64> {
+    let spec = model.spec().ann_equivalent();
+    let len = infer_core::blob_len(&spec).map_err(|e| Error::Infer(e.to_string()))?;
+    let mut blob = vec![0u8; len];
+    infer_core::write_blob(&spec, &SyntheticSource::new(spec, 0), &mut blob)
+        .map_err(|e| Error::Infer(e.to_string()))?;
+    let ann = Model::from_bytes(&blob).map_err(|e| Error::Infer(e.to_string()))?;
+    let size = ann.workspace_size();
+    let (mut v, mut s) = (vec![0.0f32; size.values], vec![0u8; size.spikes]);
+    let mut out = vec![0.0f32; spec.chunk_len()];
+    let mut counts = OpCounts::default();
+    let obs = vec![0.0f32; spec.obs_dim as usize];
+    infer_core::act(
+        &ann,
+        &obs,
+        ActOptions {
+            seed: 0,
+            noise: NoiseMode::Ddpm,
+        },
+        &mut Workspace::new(&mut v, &mut s),
+        &mut counts,
+        &mut out,
+    )
+    .map_err(|e| Error::Infer(e.to_string()))?;
+    Ok(EnergyModel::FP32_45NM.of(&counts))
+}
+
+fn run_episode(
+    ck: &Checkpoint,
+    model: &Model<'_>,
+    sched: &Schedule,
+    psi: f32,
+    cfg: &EvalConfig,
+    e: usize,
+) -> Result<EpisodeOut> {
+    let mut env = Env::new(&cfg.task, Params::default())?;
+    if let Some(n) = cfg.max_episode_steps {
+        env = env.with_max_episode_steps(n);
+    }
+    let ep_seed = mix(cfg.seed, e as u64 + 1);
+    let mut obs = env.reset(ep_seed);
+    let spec = model.spec();
+    let ad = spec.action_dim as usize;
+    let size = model.workspace_size();
+    let (mut vf, mut vq, mut sp) = (
+        vec![0.0f32; size.values],
+        vec![I16F16::ZERO; size.values],
+        vec![0u8; size.spikes],
+    );
+    let mut chunk_f = vec![0.0f32; spec.chunk_len()];
+    let mut chunk_q = vec![I16F16::ZERO; spec.chunk_len()];
+    let mut counts = OpCounts::default();
+    let (mut ret, mut len, mut success) = (0.0f64, 0usize, false);
+    let map = |e: infer_core::ActError| Error::Infer(e.to_string());
+    'episode: for c in 0.. {
+        let seed = mix(ep_seed, c as u64 + 1);
+        let opts = ActOptions {
+            seed,
+            noise: NoiseMode::Ddpm,
+        };
+        let actions: Vec<f32> = match cfg.backend {
+            Backend::Fixed => {
+                let q: Vec<I16F16> = obs
+                    .iter()
+                    .map(|&v| I16F16::saturating_from_num(v))
+                    .collect();
+                infer_core::act(
+                    model,
+                    &q,
+                    opts,
+                    &mut Workspace::new(&mut vq, &mut sp),
+                    &mut counts,
+                    &mut chunk_q,
+                )
+                .map_err(map)?;
+                chunk_q.iter().map(|v| v.to_num::<f32>()).collect()
+            }
+            Backend::F32 => {
+                infer_core::act(
+                    model,
+                    &obs,
+                    opts,
+                    &mut Workspace::new(&mut vf, &mut sp),
+                    &mut counts,
+                    &mut chunk_f,
+                )
+                .map_err(map)?;
+                chunk_f.clone()
+            }
+            Backend::Trainer => {
+                // Energy of the same observation, counted by infer-core's f32 path.
+                infer_core::act(
+                    model,
+                    &obs,
+                    opts,
+                    &mut Workspace::new(&mut vf, &mut sp),
+                    &mut counts,
+                    &mut chunk_f,
+                )
+                .map_err(map)?;
+                let x = sample(
+                    &ck.net,
+                    &ck.ema,
+                    sched,
+                    &normalize_obs(&ck.normalization, &obs),
+                    &[seed],
+                    Noise::Ddpm,
+                    psi,
+                );
+                unnormalize_actions(&ck.normalization, &x, ad)
+            }
+        };
+        for a in actions.chunks(ad) {
+            let step = env.step(a)?;
+            ret += f64::from(step.reward);
+            len += 1;
+            success |= step.success;
+            obs = step.obs;
+            if step.truncated || (cfg.end_on_success && step.success) {
+                break 'episode;
+            }
+        }
+    }
+    Ok(EpisodeOut {
+        success,
+        ret,
+        len,
+        counts,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wilson_interval_reference_values() {
+        // 8 of 10: the textbook Wilson interval is [0.490, 0.943].
+        let [lo, hi] = wilson95(8, 10);
+        assert!(
+            (lo - 0.4902).abs() < 1e-3 && (hi - 0.9433).abs() < 1e-3,
+            "{lo} {hi}"
+        );
+        let [lo, hi] = wilson95(0, 20);
+        assert!(lo.abs() < 1e-12 && (hi - 0.1611).abs() < 1e-3, "{hi}");
+    }
+}
