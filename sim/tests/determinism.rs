@@ -57,7 +57,7 @@ const GOLDEN: [(&str, u64); 5] = [
     ("stow", 0xcf43764269f5abbf),
     ("cap", 0xfaa804d4cf3b8f44),
     ("panel", 0x49dab6829dd12ec6),
-    ("drawer", 0x0e85cbd5fb67170c),
+    ("drawer", 0xf4226ea6548f597a),
 ];
 
 #[test]

@@ -348,7 +348,12 @@ fn cap_script(seed: u64) -> Result<usize, String> {
                     if vel.length() < 0.003 {
                         c.phase = 6;
                     }
-                    (ee + (seat - lid), 1.0, align)
+                    // Hold the plate 0.5 mm above the rim: pressing it in would make it spring off.
+                    (
+                        ee + (seat + Vector::new(0.0005, 0.0, 0.0) - lid),
+                        1.0,
+                        align,
+                    )
                 }
                 6 => {
                     c.wait += 1;
@@ -365,7 +370,7 @@ fn cap_script(seed: u64) -> Result<usize, String> {
             &action(toward(ee, target, 1.0), turn_toward(rot, want, 1.0), grip),
         );
         obs = s.obs;
-        if t % 10 == 0 {
+        if t % 10 == 0 || (seed == 101 && (50..68).contains(&t)) {
             log!(
                 "t {t} phase {} lid-seat {:?} tilt {:.4} pinched {} seated {} v {:.4} r {:.3}",
                 c.phase,
@@ -389,6 +394,8 @@ fn cap_script(seed: u64) -> Result<usize, String> {
     ))
 }
 
+/// How far above the drawer's interior centre the cube is released, m.
+const GOAL_DEPTH: f32 = 0.005;
 fn drawer_script(seed: u64) -> Result<usize, String> {
     let mut env = Env::new("drawer", Params::default()).unwrap();
     let mut obs = env.reset(seed);
@@ -405,7 +412,7 @@ fn drawer_script(seed: u64) -> Result<usize, String> {
         let cube = v3(&obs, 16);
         let drawer = cube - v3(&obs, 22);
         let vel = v3(&obs, 25);
-        let goal = drawer + Vector::new(0.015, 0.0, 0.0);
+        let goal = drawer + Vector::new(GOAL_DEPTH, 0.0, 0.0);
         let near = |p: Vector| (p - ee).length() < 0.006;
         let (target, grip) = match phase {
             // Open the drawer by its handle.
@@ -513,7 +520,11 @@ fn drawer_script(seed: u64) -> Result<usize, String> {
                 }
                 (handle + grip_at, 1.0)
             }
-            _ => (handle + grip_at - Vector::new(0.0, opening, 0.0), 1.0),
+            // Close gently (at most 1 cm per step) so the cube is not thrown against the cover.
+            _ => (
+                handle + grip_at - Vector::new(0.0, opening.min(0.01), 0.0),
+                1.0,
+            ),
         };
         let s = step(
             &mut env,
@@ -583,12 +594,12 @@ fn stow_scripted_sequence_leaves_the_cube_at_rest_in_the_container() {
 
 #[test]
 fn cap_scripted_sequence_seats_the_lid() {
-    check("cap", cap_script, &[4]);
+    check("cap", cap_script, &[4, 101]);
 }
 
 #[test]
 fn drawer_scripted_sequence_opens_stows_and_closes() {
-    check("drawer", drawer_script, &[6, 100]);
+    check("drawer", drawer_script, &[6, 100, 101]);
 }
 
 /// How often each scripted sequence succeeds over 20 seeds (a measurement, not a floor):

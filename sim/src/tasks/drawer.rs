@@ -22,7 +22,7 @@
 //! 0.65 + 0.1·reach(handle) + 0.2·(1 − opening/0.25) — below 0.95 without success.
 //!
 //! Reset: closed drawer interior centre (0.10, −0.20, 0.33) m ± 1 cm; cube at
-//! (0.36, 0.18, 0.48) m ± 3 cm, random orientation, drift and tumble as in `stow`.
+//! (0.32, 0.02, 0.56) m ± 3 cm (clear of the arm while it opens the drawer), random orientation, drift and tumble as in `stow`.
 
 use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::*;
@@ -55,6 +55,7 @@ pub(crate) struct Drawer {
     slide: Option<MultibodyJointHandle>,
     drawer: Option<RigidBodyHandle>,
     cube: Option<(RigidBodyHandle, ColliderHandle)>,
+    handle: Option<ColliderHandle>,
     detent_on: bool,
     opening: f32,
     opened: bool,
@@ -121,12 +122,12 @@ impl Task for Drawer {
         let plate_volume = 2.0 * WALL * (INNER[1] + WALL) * 2.0 * (INNER[2] + WALL);
         let density = DRAWER_MASS / (5.0 * plate_volume);
         box_plates(cabin, drawer, Vector::from(INNER), WALL, density);
-        cabin.add_part(
+        self.handle = Some(cabin.add_part(
             drawer,
             Pose::from_translation(Vector::from(HANDLE_AT)),
             Vector::from(HANDLE),
             density,
-        );
+        ));
         // Slide along +y: the joint's x axis is turned onto y.
         let x_to_y = Pose::from_rotation(Rotation::from_rotation_z(std::f32::consts::FRAC_PI_2));
         let joint = GenericJointBuilder::new(JointAxesMask::LOCKED_PRISMATIC_AXES)
@@ -140,9 +141,9 @@ impl Task for Drawer {
         self.slide = cabin.world.insert_multibody_joint(cabinet, drawer, joint);
         self.drawer = Some(drawer);
         let p = Vector::new(
-            0.36 + jitter(rng, 0.03),
-            0.18 + jitter(rng, 0.03),
-            0.48 + jitter(rng, 0.03),
+            0.32 + jitter(rng, 0.03),
+            0.02 + jitter(rng, 0.03),
+            0.56 + jitter(rng, 0.03),
         );
         let pose = Pose::from_parts(p, random_rotation(rng, std::f32::consts::PI));
         let cube = cabin.add_free_cuboid(pose, Vector::splat(CUBE_HALF), CUBE_MASS);
@@ -240,6 +241,7 @@ impl Task for Drawer {
     }
 
     fn graspable(&self) -> Vec<(RigidBodyHandle, ColliderHandle)> {
-        self.cube.into_iter().collect()
+        let handle = self.drawer.zip(self.handle);
+        self.cube.into_iter().chain(handle).collect()
     }
 }
