@@ -108,27 +108,65 @@ struct EpisodeOut {
 
 /// Runs the evaluation of checkpoint `ck` (EMA weights, exported to a blob in memory).
 pub fn evaluate(ck: &Checkpoint, cfg: &EvalConfig) -> Result<EvalResult> {
-    if cfg.episodes == 0 {
-        return Err(Error::Config("episodes must be at least 1"));
-    }
-    if cfg.task != ck.task {
-        return Err(Error::Config("the checkpoint was trained on another task"));
-    }
     let task_id = sim::TASK_NAMES
         .iter()
-        .position(|t| *t == cfg.task)
+        .position(|t| *t == ck.task)
         .map_or(255, |i| i as u8);
     let opts = crate::export::ExportOptions {
         task: task_id,
         ..Default::default()
     };
     let blob = crate::export::blob(&ck.net, &ck.ema, &ck.normalization, opts)?;
-    let model = Model::from_bytes(&blob).map_err(|e| Error::Infer(e.to_string()))?;
-    let sched = Schedule::new(ck.net.config.k_steps, opts.std_floor);
-    let psi = ck.net.config.sdli.map_or(0.0, |s| s.psi_max);
+    evaluate_blob(&blob, Some(ck), cfg)
+}
+
+/// Runs the evaluation of an exported blob; the trainer backend also needs the
+/// checkpoint the blob came from.
+pub fn evaluate_blob(blob: &[u8], ck: Option<&Checkpoint>, cfg: &EvalConfig) -> Result<EvalResult> {
+    if cfg.episodes == 0 {
+        return Err(Error::Config("episodes must be at least 1"));
+    }
+    let env_spec = Env::new(&cfg.task, Params::default())?.spec().clone();
+    let model = Model::from_bytes(blob).map_err(|e| Error::Infer(e.to_string()))?;
+    let spec = model.spec();
+    if usize::from(spec.obs_dim) != env_spec.obs_dim
+        || usize::from(spec.action_dim) != env_spec.action_dim
+    {
+        return Err(Error::Spec(format!(
+            "model is for obs {} / action {}, task `{}` has {} / {}",
+            spec.obs_dim, spec.action_dim, cfg.task, env_spec.obs_dim, env_spec.action_dim
+        )));
+    }
+    if let Some(id) = sim::TASK_NAMES.get(usize::from(spec.task))
+        && *id != cfg.task
+    {
+        return Err(Error::Spec(format!(
+            "model was exported for task `{id}`, not `{}`",
+            cfg.task
+        )));
+    }
+    let trainer = match (cfg.backend, ck) {
+        (Backend::Trainer, None) => {
+            return Err(Error::Config(
+                "the trainer backend needs a checkpoint, not a blob",
+            ));
+        }
+        (Backend::Trainer, Some(c)) => {
+            let sched = Schedule::new(c.net.config.k_steps, spec.std_floor);
+            Some((c, sched, c.net.config.sdli.map_or(0.0, |s| s.psi_max)))
+        }
+        _ => None,
+    };
     let outs: Vec<Result<EpisodeOut>> = (0..cfg.episodes)
         .into_par_iter()
-        .map(|e| run_episode(ck, &model, &sched, psi, cfg, e))
+        .map(|e| {
+            run_episode(
+                trainer.as_ref().map(|(c, s, p)| (*c, s, *p)),
+                &model,
+                cfg,
+                e,
+            )
+        })
         .collect();
     let mut outs_ok = Vec::with_capacity(outs.len());
     for o in outs {
@@ -203,11 +241,11 @@ fn ann_chunk_energy(model: &Model<'_>) -> Result<f64> {
     Ok(EnergyModel::FP32_45NM.of(&counts))
 }
 
+type TrainerPolicy<'a> = Option<(&'a Checkpoint, &'a Schedule, f32)>;
+
 fn run_episode(
-    ck: &Checkpoint,
+    trainer: TrainerPolicy<'_>,
     model: &Model<'_>,
-    sched: &Schedule,
-    psi: f32,
     cfg: &EvalConfig,
     e: usize,
 ) -> Result<EpisodeOut> {
@@ -266,6 +304,8 @@ fn run_episode(
                 chunk_f.clone()
             }
             Backend::Trainer => {
+                let (ck, sched, psi) =
+                    trainer.ok_or(Error::Config("trainer backend without a checkpoint"))?;
                 // Energy of the same observation, counted by infer-core's f32 path.
                 infer_core::act(
                     model,
@@ -321,5 +361,73 @@ mod tests {
         );
         let [lo, hi] = wilson95(0, 20);
         assert!(lo.abs() < 1e-12 && (hi - 0.1611).abs() < 1e-3, "{hi}");
+    }
+}
+
+#[cfg(test)]
+mod e2e {
+    use super::*;
+    use crate::pretrain::tests::{tiny_net, toy_dataset};
+    use crate::pretrain::{PretrainConfig, Windows, train};
+
+    /// Trains a tiny model for a few epochs, exports it and runs all three backends.
+    #[test]
+    fn tiny_model_trains_exports_and_runs_on_every_backend() {
+        let data = toy_dataset(3, 16);
+        let cfg = PretrainConfig {
+            epochs: 3,
+            batch: 16,
+            warmup_epochs: 1,
+            ..Default::default()
+        };
+        let mut ck = Checkpoint::new("hatch", tiny_net(23), cfg, &data).expect("ckpt");
+        train(
+            &mut ck,
+            &Windows::of(&data, 4).expect("windows"),
+            3,
+            None,
+            &mut |_| {},
+        )
+        .expect("train");
+        let mut results = Vec::new();
+        for backend in [Backend::Trainer, Backend::F32, Backend::Fixed] {
+            let cfg = EvalConfig {
+                task: "hatch".into(),
+                episodes: 2,
+                seed: 9,
+                backend,
+                max_episode_steps: Some(8),
+                end_on_success: false,
+            };
+            let r = evaluate(&ck, &cfg).expect("eval");
+            assert_eq!(r.episodes, 2);
+            assert!((r.mean_length - 8.0).abs() < 1e-9, "{r:?}");
+            assert!(r.avg_return.is_finite() && r.avg_return >= 0.0 && r.avg_return <= 8.0);
+            assert!(r.energy_uj_per_chunk > 0.0 && r.ann_energy_uj_per_chunk > 0.0);
+            assert!(r.success_ci95[0] <= r.success_rate && r.success_rate <= r.success_ci95[1]);
+            results.push(r);
+        }
+        // The trainer and infer-core f32 act alike (parity is tested exactly elsewhere); their
+        // counted energy comes from the same kernel on the same observations.
+        assert!(
+            (results[0].energy_uj_per_chunk - results[1].energy_uj_per_chunk).abs()
+                < 1e-6 * results[1].energy_uj_per_chunk.max(1.0)
+        );
+        // A blob alone cannot run the trainer backend; a wrong task is refused.
+        let blob = crate::export::blob(&ck.net, &ck.ema, &ck.normalization, Default::default())
+            .expect("blob");
+        let mut cfg = EvalConfig {
+            task: "hatch".into(),
+            episodes: 1,
+            seed: 0,
+            backend: Backend::Trainer,
+            max_episode_steps: Some(4),
+            end_on_success: false,
+        };
+        assert!(evaluate_blob(&blob, None, &cfg).is_err());
+        cfg.task = "panel".into();
+        cfg.backend = Backend::Fixed;
+        let err = evaluate_blob(&blob, None, &cfg).expect_err("dims differ");
+        assert!(err.to_string().contains("panel"), "{err}");
     }
 }
