@@ -213,3 +213,68 @@ mod tests {
         }
     }
 }
+
+/// The parameters as a safetensors file: every tensor under its PyTorch-style name
+/// (`time.fc1.weight` of shape `[out, in]`, `….bias` and LayerNorm `….norm.weight` /
+/// `….norm.bias` of shape `[n]`), f32 little-endian, row-major, plus metadata with the
+/// network config as JSON under `sdp_config`.
+pub fn safetensors_bytes(net: &Sdp, params: &ParamSet) -> Result<Vec<u8>> {
+    use safetensors::tensor::TensorView;
+    let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = params
+        .names
+        .iter()
+        .zip(&params.tensors)
+        .map(|(name, t)| {
+            let (r, c) = t.shape();
+            let shape = if c == 1 { vec![r] } else { vec![r, c] };
+            let data: Vec<u8> = (0..r)
+                .flat_map(|i| (0..c).flat_map(move |j| t[(i, j)].to_le_bytes()))
+                .collect();
+            (name.clone(), shape, data)
+        })
+        .collect();
+    let views = bytes
+        .iter()
+        .map(|(n, s, d)| {
+            TensorView::new(safetensors::Dtype::F32, s.clone(), d).map(|v| (n.clone(), v))
+        })
+        .collect::<std::result::Result<Vec<_>, _>>()
+        .map_err(|e| Error::Spec(e.to_string()))?;
+    let config = serde_json::to_string(&net.config).map_err(|e| Error::Spec(e.to_string()))?;
+    let meta = std::collections::HashMap::from([("sdp_config".to_owned(), config)]);
+    safetensors::serialize(views, Some(meta)).map_err(|e| Error::Spec(e.to_string()))
+}
+
+#[cfg(test)]
+mod safetensors_tests {
+    use super::*;
+    use crate::sdp::SdpConfig;
+
+    #[test]
+    fn safetensors_holds_every_tensor_row_major() {
+        let mut cfg = SdpConfig::cpu_default(5, 2);
+        (cfg.hidden, cfg.cond_hidden) = (8, 6);
+        let mut ps = ParamSet::new();
+        let net = Sdp::new(cfg, &mut ps, 1);
+        let bytes = safetensors_bytes(&net, &ps).expect("serialize");
+        let st = safetensors::SafeTensors::deserialize(&bytes).expect("parse");
+        assert_eq!(st.len(), ps.tensors.len());
+        let w = st.tensor("input_proj.weight").expect("input_proj");
+        assert_eq!(w.shape(), &[8, 2 * 4 + 32 + 64]);
+        let m = &ps.tensors[net.linears[4].w];
+        let at = |i: usize, j: usize| {
+            let k = 4 * (i * m.ncols() + j);
+            f32::from_le_bytes([
+                w.data()[k],
+                w.data()[k + 1],
+                w.data()[k + 2],
+                w.data()[k + 3],
+            ])
+        };
+        assert_eq!(at(3, 17).to_bits(), m[(3, 17)].to_bits());
+        assert_eq!(
+            st.tensor("block1.fc2.norm.weight").expect("ln").shape(),
+            &[8]
+        );
+    }
+}
