@@ -42,3 +42,22 @@ fn five_cm_step_is_tracked_within_5_mm_in_half_a_second() {
         assert!(rot_err < 0.02, "{dir:?}: orientation drifted {rot_err} rad");
     }
 }
+
+#[test]
+fn five_cm_step_through_actions_is_tracked_within_5_mm_in_10_control_steps() {
+    // The same floor through the action interface: each action asks for the remaining
+    // offset (relative to the current pose), as a policy holding a goal would.
+    let mut env = sim::Env::new("hatch", Params::default()).unwrap();
+    let obs = env.reset(0);
+    let start = Vector::new(obs[0], obs[1], obs[2]);
+    let goal = start + Vector::new(0.0, 0.05, 0.0);
+    let mut ee = start;
+    for _ in 0..10 {
+        let d = (goal - ee) / 0.05;
+        let s = env.step(&[d.x, d.y, d.z, 0.0, 0.0, 0.0, -1.0]).unwrap();
+        ee = Vector::new(s.obs[0], s.obs[1], s.obs[2]);
+    }
+    let err = (ee - goal).length();
+    eprintln!("error after 0.5 s of actions: {:.2} mm", err * 1e3);
+    assert!(err <= 0.005, "error {err} m after 10 control steps");
+}
