@@ -204,9 +204,10 @@ impl Env {
         cabin.controller.set_action(&ee, &a, &params);
         let graspable = self.task.graspable();
         self.grasp.update(&mut cabin, &graspable);
-        // Extra solver iterations only while the robot touches a free object: rapier runs
-        // the largest iteration count for the whole world, so a permanent setting would
-        // slow every step.
+        // Extra solver iterations only while the robot touches a graspable object: an
+        // unconverged squeeze kicks the object when it is released. Rapier runs the
+        // largest iteration count for the whole world, so a permanent setting would slow
+        // every step.
         for (body, col) in &graspable {
             let extra = if cabin.robot_touches(*col) {
                 params.free_object_iterations

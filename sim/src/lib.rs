@@ -14,7 +14,7 @@
 //! gravity; "up" only names a direction). The arm base sits at the origin with its first
 //! joint axis along +x; at home the gripper is at (0.505, 0, 0.307) m pointing at the wall
 //! (−x) with its fingers opening along ±y ([`robot`]). Physics: dt = 5 ms, 10 physics
-//! steps per 50 ms control step (20 Hz), 2 solver iterations (16 while the robot touches a
+//! steps per 50 ms control step (20 Hz), 2 solver iterations (12 while the robot touches a
 //! graspable object), stiffer contacts than rapier's defaults and contact recycling off;
 //! every number is in [`Params`] with its unit and the measurement behind it.
 //!

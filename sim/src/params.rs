@@ -22,11 +22,12 @@ pub struct Params {
     pub substeps: usize,
     /// Rapier solver iterations per physics step; default 2.
     pub solver_iterations: usize,
-    /// Extra solver iterations while the robot touches a graspable object; default 14
-    /// (16 in all). With 2 iterations a squeezed object is not converged and is kicked at
-    /// ≈ 2 cm/s when released; 8 in all sufficed for a free cube, a lid resting on its rim
-    /// needed 16 (scripted capping succeeded on 13/20 seeds with 8, 20/20 with 16). Rapier
-    /// applies the largest count to the whole world, so it is on only during contact.
+    /// Extra solver iterations while the robot touches a graspable object; default 10
+    /// (12 in all). With 2 iterations a squeezed object is not converged and is kicked at
+    /// ≈ 2 cm/s when released. Scripted sequences over 20 seeds (stow/cap/drawer) reached
+    /// success on 18/13/18 seeds with 8 iterations in all, 19/20/17 with 10, 20/20/18 with
+    /// 12 and 16. Rapier applies the largest count to the whole world, so it is on only
+    /// during contact; a physics step holding an object costs ≈ 4–5× a free one.
     pub free_object_iterations: usize,
     /// Relative motion below which rapier may reuse a pair's old contact points instead of
     /// recomputing them, m; default 0 (off). Rapier's default of 5 cm left stale contact
@@ -85,7 +86,7 @@ impl Default for Params {
             solver_iterations: 2,
             contact_hz: 150.0,
             contact_recycle: 0.0,
-            free_object_iterations: 14,
+            free_object_iterations: 10,
             allowed_penetration: 0.001,
             max_corrective_speed: 0.02,
             pos_scale: 0.05,

@@ -109,7 +109,8 @@ impl VecEnv {
         })
     }
 
-    /// Steps every environment with its action; auto-resets finished episodes.
+    /// Steps every environment with its action; auto-resets finished episodes. A wrong
+    /// batch size or an invalid action is an error and no environment is stepped.
     pub fn step(&mut self, actions: &[Vec<f32>]) -> Result<VecStep> {
         if actions.len() != self.envs.len() {
             return Err(SimError::BatchSize {
@@ -117,6 +118,10 @@ impl VecEnv {
                 expected: self.envs.len(),
                 got: actions.len(),
             });
+        }
+        // Validate every action first so a bad one leaves the whole batch unstepped.
+        for a in actions {
+            Env::check_action(a)?;
         }
         let base = self.base_seed;
         let results: Vec<Result<(Step, Option<Obs>)>> = self.pool.install(|| {

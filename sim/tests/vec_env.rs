@@ -54,6 +54,12 @@ fn vec_env_matches_single_envs_and_auto_resets() {
             }
         }
     }
+    let mut bad = vec![vec![0.0; 7]; n];
+    bad[2][3] = f32::NAN;
+    assert!(matches!(
+        venv.step(&bad),
+        Err(SimError::NonFiniteAction { index: 3, .. })
+    ));
     let e = venv.step(&[vec![0.0; 7]]).unwrap_err();
     assert!(
         matches!(
