@@ -40,12 +40,14 @@
 //! exactly 1 while the success predicate holds.
 //!
 //! # Grasping
-//! Grasps come from finger contact (force-capped 15 N fingers, friction 1). Friction alone
-//! holds poorly in this engine (a squeezed 0.46 kg block slid ≈ 1.4 cm in the pads while
-//! the hand moved 2.8 cm), so a grasp-stabilising fixed joint ([`grasp`]) engages after
-//! both pads have squeezed an object for 3 control steps with the gripper closing, and
-//! drops the moment the gripper opens or the pinch is lost. Graspable: the free cube and
-//! lid, the panel's plug, the drawer's handle.
+//! Grasps come from finger contact: force-capped 15 N fingers and friction 1. On friction
+//! alone a squeezed 0.2 kg block follows a 3 cm hand motion to within 1 mm (tested). For
+//! long carries and clean releases a grasp-stabilising fixed joint ([`grasp`]) engages
+//! after both pads have squeezed an object for 3 control steps with the gripper closing,
+//! and drops the moment the gripper opens or the pinch is lost. Graspable: the free cube
+//! and lid, the panel's plug, the drawer's handle. Parts much lighter than the fingers
+//! make soft contacts in rapier (a 2 g plug slipped out of the grip), so every part that is
+//! handled weighs tens of grams or more.
 //!
 //! # Determinism
 //! A reset is a function of its seed (ChaCha8), stepping is bitwise reproducible in one
