@@ -2,22 +2,36 @@
 //! formula, JSON shape, blob files, and clear errors for bad files.
 
 use infer_core::{EnergyModel, ModelKind};
-use tools::infer_cmds::{EnergyArgs, Kind, Path, Preset, energy_report, preset_spec, synthetic_blob};
+use tools::infer_cmds::{
+    EnergyArgs, Kind, Path, Preset, energy_report, preset_spec, synthetic_blob,
+};
 
 fn args(random: Option<Preset>, kind: Kind) -> EnergyArgs {
-    EnergyArgs { model: None, random, obs_dim: 23, kind, seed: 5, path: Path::Fixed, json: true }
+    EnergyArgs {
+        model: None,
+        random,
+        obs_dim: 23,
+        kind,
+        seed: 5,
+        path: Path::Fixed,
+        json: true,
+    }
 }
 
 #[test]
 fn ann_macs_equal_the_papers_formula() {
     // E_ANN = K · Σ_l MACs_l · E_MAC: every dense layer runs once per denoising step.
     let spec = preset_spec(Preset::Cpu, Kind::Ann, 23);
-    let per_step: u64 = (0..spec.layer_count()).map(|l| (spec.layer(l).fan_in * spec.layer(l).fan_out) as u64).sum();
+    let per_step: u64 = (0..spec.layer_count())
+        .map(|l| (spec.layer(l).fan_in * spec.layer(l).fan_out) as u64)
+        .sum();
     let report = energy_report(&args(Some(Preset::Cpu), Kind::Ann)).expect("energy");
     let macs = report.json["macs"].as_u64().expect("macs");
     assert_eq!(macs, u64::from(spec.k_steps) * per_step);
     assert_eq!(report.json["acs"].as_u64(), Some(0));
-    let fp32 = report.json["energy_uj"]["fp32_45nm"].as_f64().expect("fp32");
+    let fp32 = report.json["energy_uj"]["fp32_45nm"]
+        .as_f64()
+        .expect("fp32");
     assert!((fp32 - EnergyModel::FP32_45NM.energy_uj(macs, 0)).abs() < 1e-9);
 }
 
@@ -25,17 +39,34 @@ fn ann_macs_equal_the_papers_formula() {
 fn snn_report_shape_and_totals() {
     let report = energy_report(&args(Some(Preset::Cpu), Kind::Snn)).expect("energy");
     let j = &report.json;
-    for key in ["kind", "obs_dim", "k_steps", "macs", "acs", "energy_uj", "ann_equivalent_energy_uj", "layers"] {
+    for key in [
+        "kind",
+        "obs_dim",
+        "k_steps",
+        "macs",
+        "acs",
+        "energy_uj",
+        "ann_equivalent_energy_uj",
+        "layers",
+    ] {
         assert!(j.get(key).is_some(), "missing {key}");
     }
     assert_eq!(j["kind"], "snn");
     let layers = j["layers"].as_array().expect("layers");
-    let sum = |k: &str| layers.iter().map(|l| l[k].as_u64().unwrap_or(0)).sum::<u64>();
+    let sum = |k: &str| {
+        layers
+            .iter()
+            .map(|l| l[k].as_u64().unwrap_or(0))
+            .sum::<u64>()
+    };
     assert_eq!(sum("macs"), j["macs"].as_u64().unwrap_or(0));
     assert_eq!(sum("acs"), j["acs"].as_u64().unwrap_or(0));
     assert!(sum("acs") > 0, "blocks were driven by spikes");
     for l in layers.iter().filter(|l| l["synaptic"] == true) {
-        assert_eq!(l["acs"].as_u64(), Some(l["spikes_in"].as_u64().unwrap_or(0) * l["fan_out"].as_u64().unwrap_or(0)));
+        assert_eq!(
+            l["acs"].as_u64(),
+            Some(l["spikes_in"].as_u64().unwrap_or(0) * l["fan_out"].as_u64().unwrap_or(0))
+        );
     }
     assert!(report.text.contains("block1.fc2"));
 }
@@ -48,15 +79,24 @@ fn a_blob_file_counts_like_the_same_synthetic_model() {
     let spec = preset_spec(Preset::Cpu, Kind::Snn, 23);
     assert_eq!(spec.kind, ModelKind::Snn);
     std::fs::write(&path, synthetic_blob(&spec, 5).expect("blob")).expect("write");
-    let from_file = energy_report(&EnergyArgs { model: Some(path.clone()), random: None, ..args(None, Kind::Snn) }).expect("file");
+    let from_file = energy_report(&EnergyArgs {
+        model: Some(path.clone()),
+        random: None,
+        ..args(None, Kind::Snn)
+    })
+    .expect("file");
     let synthetic = energy_report(&args(Some(Preset::Cpu), Kind::Snn)).expect("random");
     assert_eq!(from_file.json, synthetic.json);
     // A corrupted file is rejected with its name in the message.
     let mut bytes = std::fs::read(&path).expect("read");
     bytes[300] ^= 0x40;
     std::fs::write(&path, &bytes).expect("write");
-    let err = energy_report(&EnergyArgs { model: Some(path.clone()), random: None, ..args(None, Kind::Snn) })
-        .expect_err("corrupt blob");
+    let err = energy_report(&EnergyArgs {
+        model: Some(path.clone()),
+        random: None,
+        ..args(None, Kind::Snn)
+    })
+    .expect_err("corrupt blob");
     let msg = format!("{err:#}");
     assert!(msg.contains("m.sdp") && msg.contains("checksum"), "{msg}");
     let _ = std::fs::remove_dir_all(&dir);

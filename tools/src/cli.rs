@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-use crate::{demo_cmds, infer_cmds};
+use crate::{demo_cmds, infer_cmds, train_cmds};
 
 /// Low-energy spiking diffusion policies for zero-g manipulation (L-SDPPO).
 #[derive(Debug, Parser)]
@@ -23,6 +23,12 @@ pub enum Command {
     Demos(demo_cmds::DemosArgs),
     /// Convert a demonstration dataset to DPPO's npz layout (train.npz, normalization.npz).
     ExportNpz(demo_cmds::ExportNpzArgs),
+    /// Pretrain a spiking diffusion policy on demonstrations (DDPM behaviour cloning).
+    Pretrain(train_cmds::PretrainArgs),
+    /// Export a checkpoint's EMA weights as an infer-core blob (and a safetensors file).
+    Export(train_cmds::ExportArgs),
+    /// Evaluate a checkpoint or blob in the simulator.
+    Eval(train_cmds::EvalArgs),
     /// Count the operations of one action chunk and price them under every energy preset.
     Energy(infer_cmds::EnergyArgs),
     /// Benchmarks (not timed tests): `bench infer`.
@@ -47,6 +53,9 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Some(Command::Demos(args)) => demo_cmds::demos(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::ExportNpz(args)) => demo_cmds::export_npz(&args).map(|()| ExitCode::SUCCESS),
+        Some(Command::Pretrain(args)) => train_cmds::pretrain(&args).map(|()| ExitCode::SUCCESS),
+        Some(Command::Export(args)) => train_cmds::export(&args).map(|()| ExitCode::SUCCESS),
+        Some(Command::Eval(args)) => train_cmds::eval(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Energy(args)) => infer_cmds::energy(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Bench(BenchCommand::Infer(args))) => {
             infer_cmds::bench_infer(&args).map(|()| ExitCode::SUCCESS)

@@ -9,3 +9,4 @@ pub mod cli;
 pub mod demo_cmds;
 pub mod infer_cmds;
 pub mod sim_cmds;
+pub mod train_cmds;

@@ -42,6 +42,9 @@ impl AdamW {
         self.step += 1;
         let bc1 = 1.0 - self.beta1.powi(self.step.min(1 << 30) as i32);
         let bc2 = 1.0 - self.beta2.powi(self.step.min(1 << 30) as i32);
+        let (b1, b2, eps) = (self.beta1, self.beta2, self.eps);
+        let decay = 1.0 - lr * self.weight_decay;
+        let (s1, s2) = (lr / bc1, 1.0 / bc2);
         for (((p, g), m), v) in ps
             .tensors
             .iter_mut()
@@ -49,14 +52,17 @@ impl AdamW {
             .zip(&mut self.m)
             .zip(&mut self.v)
         {
-            for i in 0..p.len() {
-                let gi = g[i];
-                m[i] = self.beta1 * m[i] + (1.0 - self.beta1) * gi;
-                v[i] = self.beta2 * v[i] + (1.0 - self.beta2) * gi * gi;
-                let mhat = m[i] / bc1;
-                let vhat = v[i] / bc2;
-                p[i] -= lr * self.weight_decay * p[i];
-                p[i] -= lr * mhat / (vhat.sqrt() + self.eps);
+            let it = p
+                .as_mut_slice()
+                .iter_mut()
+                .zip(g.as_slice())
+                .zip(m.as_mut_slice())
+                .zip(v.as_mut_slice());
+            for (((p, &g), m), v) in it {
+                *m = b1 * *m + (1.0 - b1) * g;
+                *v = b2 * *v + (1.0 - b2) * g * g;
+                // Decoupled decay, then the bias-corrected Adam step.
+                *p = *p * decay - s1 * *m / ((*v * s2).sqrt() + eps);
             }
         }
     }

@@ -193,8 +193,10 @@ pub struct SdpCache {
     b: usize,
     temb: Mat,
     th: Mat,
+    thm: Mat,
     cond_in: Mat,
     ch: Mat,
+    chm: Mat,
     z: Mat,
     ln_in: NormCache,
     lif_in: LifCache,
@@ -309,7 +311,8 @@ impl Sdp {
             infer_core::schedule::time_embedding(t[col], c.time_dim, j) as f32
         });
         let th = self.linears[0].forward(ps, &temb);
-        let ek = self.linears[1].forward(ps, &mish(&th));
+        let thm = mish(&th);
+        let ek = self.linears[1].forward(ps, &thm);
         let cond_in = match c.sdli {
             Some(cfg) => {
                 let mut g = Mat::zeros(c.obs_dim, tt * b);
@@ -326,7 +329,8 @@ impl Sdp {
             None => s.clone(),
         };
         let ch = self.linears[2].forward(ps, &cond_in);
-        let es = self.linears[3].forward(ps, &mish(&ch));
+        let chm = mish(&ch);
+        let es = self.linears[3].forward(ps, &chm);
         let reps = es.ncols() / b.max(1);
         let (xr, ekr) = if reps > 1 {
             (repeat_time(x, reps), repeat_time(&ek, reps))
@@ -372,8 +376,10 @@ impl Sdp {
             b,
             temb,
             th,
+            thm,
             cond_in,
             ch,
+            chm,
             z,
             ln_in,
             lif_in,
@@ -413,12 +419,12 @@ impl Sdp {
         let dz = self.linears[4].backward(ps, grads, &cache.z, &dpre);
         let (a, to) = (c.chunk_len(), c.time_out);
         let des = dz.rows(a + to, c.cond_out).into_owned();
-        let dchm = self.linears[3].backward(ps, grads, &mish(&cache.ch), &des);
+        let dchm = self.linears[3].backward(ps, grads, &cache.chm, &des);
         let dch = mish_backward(&cache.ch, &dchm);
         self.linears[2].backward(ps, grads, &cache.cond_in, &dch);
         let dek = dz.rows(a, to).into_owned();
         let dek = if reps > 1 { sum_time(&dek, reps) } else { dek };
-        let dthm = self.linears[1].backward(ps, grads, &mish(&cache.th), &dek);
+        let dthm = self.linears[1].backward(ps, grads, &cache.thm, &dek);
         let dth = mish_backward(&cache.th, &dthm);
         self.linears[0].backward(ps, grads, &cache.temb, &dth);
     }

@@ -105,7 +105,8 @@ impl Linear {
         grads[self.w] += dy * x.transpose();
         let db = dy.column_sum();
         grads[self.b] += db;
-        ps.tensors[self.w].tr_mul(dy)
+        // An explicit transpose keeps the product on matrixmultiply (`tr_mul` is a slow path).
+        ps.tensors[self.w].transpose() * dy
     }
 }
 

@@ -1,0 +1,345 @@
+//! `lsdppo pretrain`, `lsdppo export` and `lsdppo eval`: thin commands over the `train`
+//! crate with progress bars, metrics files and `--json` summaries. Not for the training
+//! mathematics (see `train`).
+
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde_json::json;
+use sim::Dataset;
+use train::eval::{Backend, EvalConfig, evaluate, evaluate_blob};
+use train::export::{ExportOptions, blob, safetensors_bytes, write_atomic};
+use train::pretrain::{
+    Checkpoint, EpochReport, PretrainConfig, Windows, checkpoint_path, train as run_train,
+};
+use train::sdp::SdpConfig;
+
+/// Network size presets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum NetPreset {
+    /// Widths 256, M = 2, T = 3, K = 20.
+    Cpu,
+    /// The paper's widths 2048, M = 1, condition [512, 64].
+    Paper,
+}
+
+/// Arguments of `lsdppo pretrain`.
+#[derive(Debug, Args)]
+pub struct PretrainArgs {
+    /// Demonstrations written by `lsdppo demos`.
+    #[arg(long)]
+    pub demos: PathBuf,
+    /// Run directory (checkpoint `pretrain.ckpt`, `metrics.jsonl`).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Network preset (ignored with --config).
+    #[arg(long, value_enum, default_value_t = NetPreset::Cpu)]
+    pub preset: NetPreset,
+    /// TOML file with `[net]` (SdpConfig) and/or `[train]` (PretrainConfig) tables.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Epochs (overrides the config).
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Seed (overrides the config).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Continue the run in --out from its checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    /// Print one JSON object as the last line of stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ConfigFile {
+    net: Option<SdpConfig>,
+    train: Option<PretrainConfig>,
+}
+
+fn bar(len: u64, prefix: &str) -> ProgressBar {
+    let pb = ProgressBar::new(len);
+    pb.set_style(
+        ProgressStyle::with_template(
+            "{prefix} [{bar:30}] {pos}/{len} {msg} ({elapsed}, eta {eta})",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    pb.set_prefix(prefix.to_owned());
+    pb
+}
+
+/// `lsdppo pretrain`.
+pub fn pretrain(args: &PretrainArgs) -> Result<()> {
+    let data = Dataset::read(&args.demos, None)?;
+    let task = data.spec.name.clone();
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let ckpt = checkpoint_path(&args.out);
+    let mut ck = if args.resume {
+        let ck = Checkpoint::load(&ckpt)?;
+        if ck.task != task {
+            bail!(
+                "{} is a run of task `{}`, the demos are `{task}`",
+                ckpt.display(),
+                ck.task
+            );
+        }
+        ck
+    } else {
+        if ckpt.exists() {
+            bail!(
+                "{} exists; pass --resume to continue it or choose another --out",
+                ckpt.display()
+            );
+        }
+        let file: ConfigFile = match &args.config {
+            Some(p) => toml::from_str(
+                &std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
+            )
+            .with_context(|| format!("parsing {}", p.display()))?,
+            None => ConfigFile {
+                net: None,
+                train: None,
+            },
+        };
+        let (od, ad) = (data.spec.obs_dim, data.spec.action_dim);
+        let net = file.net.unwrap_or_else(|| match args.preset {
+            NetPreset::Cpu => SdpConfig::cpu_default(od, ad),
+            NetPreset::Paper => SdpConfig::paper(od, ad),
+        });
+        let mut cfg = file.train.unwrap_or_default();
+        if let Some(e) = args.epochs {
+            cfg.epochs = e;
+            cfg.warmup_epochs = cfg.warmup_epochs.min(e.div_ceil(10));
+            cfg.ema_start_epoch = cfg.ema_start_epoch.min(e / 5);
+        }
+        if let Some(s) = args.seed {
+            cfg.seed = s;
+        }
+        Checkpoint::new(&task, net, cfg, &data)?
+    };
+    let windows = Windows::of(&data, ck.net.config.horizon)?;
+    let metrics_path = args.out.join("metrics.jsonl");
+    let mut metrics = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&metrics_path)
+        .with_context(|| format!("opening {}", metrics_path.display()))?;
+    let total = ck.config.epochs;
+    let pb = bar(total as u64, &format!("pretrain {task}"));
+    pb.set_position(ck.epoch as u64);
+    let mut last = None;
+    let mut write_err = None;
+    let mut on_epoch = |r: &EpochReport| {
+        pb.set_position(r.epoch as u64);
+        pb.set_message(format!(
+            "loss {:.4}, {:.0} samples/s",
+            r.loss, r.samples_per_s
+        ));
+        let line =
+            json!({"epoch": r.epoch, "loss": r.loss, "lr": r.lr, "samples_per_s": r.samples_per_s});
+        if let Err(e) = writeln!(metrics, "{line}") {
+            write_err.get_or_insert(e);
+        }
+        last = Some(*r);
+    };
+    run_train(&mut ck, &windows, total, Some(&ckpt), &mut on_epoch)?;
+    pb.finish_and_clear();
+    if let Some(e) = write_err {
+        return Err(e).with_context(|| format!("writing {}", metrics_path.display()));
+    }
+    let loss = ck.losses.last().copied().unwrap_or(f32::NAN);
+    let sps = last.map_or(0.0, |r| r.samples_per_s);
+    println!(
+        "{task}: {} epochs over {} windows, final loss {loss:.4}, {sps:.0} samples/s; checkpoint {}",
+        ck.epoch,
+        windows.len(),
+        ckpt.display()
+    );
+    if args.json {
+        println!(
+            "{}",
+            json!({"task": task, "epochs": ck.epoch, "windows": windows.len(), "loss": loss,
+                   "samples_per_s": sps, "checkpoint": ckpt.display().to_string()})
+        );
+    }
+    Ok(())
+}
+
+/// Arguments of `lsdppo export`.
+#[derive(Debug, Args)]
+pub struct ExportArgs {
+    /// A checkpoint written by `lsdppo pretrain`.
+    #[arg(long)]
+    pub ckpt: PathBuf,
+    /// Output blob (a `.safetensors` file is written beside it).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Bits of the quantized weights.
+    #[arg(long, default_value_t = 16, value_parser = parse_bits)]
+    pub weight_bits: u8,
+    /// Leave the f32 weights out (a flight blob; infer-core's f32 path then refuses it).
+    #[arg(long)]
+    pub no_f32: bool,
+    /// Print one JSON object as the last line of stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn parse_bits(s: &str) -> std::result::Result<u8, String> {
+    match s {
+        "8" => Ok(8),
+        "16" => Ok(16),
+        _ => Err(format!("weight bits must be 8 or 16, not `{s}`")),
+    }
+}
+
+/// `lsdppo export`.
+pub fn export(args: &ExportArgs) -> Result<()> {
+    let ck = Checkpoint::load(&args.ckpt)?;
+    let task = sim::TASK_NAMES
+        .iter()
+        .position(|t| *t == ck.task)
+        .map_or(255, |i| i as u8);
+    let opts = ExportOptions {
+        task,
+        weight_bits: args.weight_bits,
+        with_f32: !args.no_f32,
+        ..Default::default()
+    };
+    let bytes = blob(&ck.net, &ck.ema, &ck.normalization, opts)?;
+    infer_core::Model::from_bytes(&bytes)
+        .map_err(|e| anyhow::anyhow!("exported blob does not validate: {e}"))?;
+    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    write_atomic(&args.out, &bytes)?;
+    let st_path = args.out.with_extension("safetensors");
+    write_atomic(&st_path, &safetensors_bytes(&ck.net, &ck.ema)?)?;
+    println!(
+        "{}: {} bytes (i{} weights{}), EMA weights of epoch {}; safetensors {}",
+        args.out.display(),
+        bytes.len(),
+        args.weight_bits,
+        if args.no_f32 { "" } else { " + f32" },
+        ck.epoch,
+        st_path.display()
+    );
+    if args.json {
+        println!(
+            "{}",
+            json!({"out": args.out.display().to_string(), "blob_bytes": bytes.len(), "weight_bits": args.weight_bits,
+                   "safetensors": st_path.display().to_string(), "task": ck.task})
+        );
+    }
+    Ok(())
+}
+
+/// Backend names on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum BackendArg {
+    /// The trainer's forward pass (needs a checkpoint).
+    Trainer,
+    /// infer-core f32.
+    F32,
+    /// infer-core fixed point.
+    Fixed,
+}
+
+/// Arguments of `lsdppo eval`.
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// A checkpoint (`.ckpt`) or an exported blob (`.sdp`).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Task name.
+    #[arg(long)]
+    pub task: String,
+    /// Episodes.
+    #[arg(long, default_value_t = 100)]
+    pub episodes: usize,
+    /// Base seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Which implementation acts.
+    #[arg(long, value_enum, default_value_t = BackendArg::Fixed)]
+    pub backend: BackendArg,
+    /// Episode length override, control steps.
+    #[arg(long)]
+    pub max_episode_steps: Option<usize>,
+    /// End each episode at its first success.
+    #[arg(long)]
+    pub end_on_success: bool,
+    /// Print one JSON object as the last line of stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn is_checkpoint(path: &Path) -> Result<bool> {
+    let mut head = [0u8; 8];
+    let mut f = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    std::io::Read::read_exact(&mut f, &mut head)
+        .with_context(|| format!("{}: too short to be a model", path.display()))?;
+    Ok(&head == b"LSDPCKPT")
+}
+
+/// `lsdppo eval`.
+pub fn eval(args: &EvalArgs) -> Result<()> {
+    let backend = match args.backend {
+        BackendArg::Trainer => Backend::Trainer,
+        BackendArg::F32 => Backend::F32,
+        BackendArg::Fixed => Backend::Fixed,
+    };
+    let cfg = EvalConfig {
+        task: args.task.clone(),
+        episodes: args.episodes,
+        seed: args.seed,
+        backend,
+        max_episode_steps: args.max_episode_steps,
+        end_on_success: args.end_on_success,
+    };
+    eprintln!(
+        "evaluating {} episodes of {} on the {} backend…",
+        args.episodes,
+        args.task,
+        backend.name()
+    );
+    let r = if is_checkpoint(&args.model)? {
+        evaluate(&Checkpoint::load(&args.model)?, &cfg)?
+    } else {
+        let bytes = std::fs::read(&args.model)
+            .with_context(|| format!("reading {}", args.model.display()))?;
+        evaluate_blob(&bytes, None, &cfg).with_context(|| args.model.display().to_string())?
+    };
+    println!(
+        "{} / {}: success {:.3} [{:.3}, {:.3}] over {} episodes, return {:.2}, length {:.1}, {:.2} µJ per chunk (ANN {:.2})",
+        r.task,
+        r.backend,
+        r.success_rate,
+        r.success_ci95[0],
+        r.success_ci95[1],
+        r.episodes,
+        r.avg_return,
+        r.mean_length,
+        r.energy_uj_per_chunk,
+        r.ann_energy_uj_per_chunk
+    );
+    if args.json {
+        println!(
+            "{}",
+            json!({"task": r.task, "backend": r.backend, "episodes": r.episodes, "success_rate": r.success_rate,
+                   "success_ci95": r.success_ci95, "avg_return": r.avg_return, "mean_length": r.mean_length,
+                   "energy_uj_per_chunk": r.energy_uj_per_chunk, "ann_energy_uj_per_chunk": r.ann_energy_uj_per_chunk,
+                   "energy_uj_per_chunk_by_preset": r.energy_uj_per_chunk_by_preset.iter()
+                       .map(|(k, v)| (k.to_string(), json!(v))).collect::<serde_json::Map<_, _>>()})
+        );
+    }
+    Ok(())
+}
