@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-use crate::{demo_cmds, infer_cmds, train_cmds};
+use crate::{demo_cmds, infer_cmds, quickstart, train_cmds};
 
 /// Low-energy spiking diffusion policies for zero-g manipulation (L-SDPPO).
 #[derive(Debug, Parser)]
@@ -19,6 +19,8 @@ pub struct Cli {
 /// The subcommands that exist so far.
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// The main job on a small default: demos → pretraining → export → fixed-point evaluation.
+    Quickstart(quickstart::QuickstartArgs),
     /// Generate expert demonstrations of a task into a dataset file.
     Demos(demo_cmds::DemosArgs),
     /// Convert a demonstration dataset to DPPO's npz layout (train.npz, normalization.npz).
@@ -41,6 +43,8 @@ pub enum Command {
 pub enum BenchCommand {
     /// Latency of one `act` (all K denoising steps) on the fixed and f32 paths, CPU and paper widths.
     Infer(infer_cmds::BenchInferArgs),
+    /// Pretraining samples/s (forward + backward + AdamW, batch 256) at CPU and paper widths.
+    Train(quickstart::BenchTrainArgs),
 }
 
 /// Runs a parsed command line.
@@ -50,6 +54,12 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             use clap::CommandFactory;
             Cli::command().print_help()?;
             Ok(ExitCode::SUCCESS)
+        }
+        Some(Command::Quickstart(args)) => {
+            quickstart::quickstart(&args).map(|()| ExitCode::SUCCESS)
+        }
+        Some(Command::Bench(BenchCommand::Train(args))) => {
+            quickstart::bench_train(&args).map(|()| ExitCode::SUCCESS)
         }
         Some(Command::Demos(args)) => demo_cmds::demos(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::ExportNpz(args)) => demo_cmds::export_npz(&args).map(|()| ExitCode::SUCCESS),

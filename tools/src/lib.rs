@@ -8,5 +8,6 @@
 pub mod cli;
 pub mod demo_cmds;
 pub mod infer_cmds;
+pub mod quickstart;
 pub mod sim_cmds;
 pub mod train_cmds;

@@ -1,0 +1,373 @@
+//! `lsdppo quickstart` (the README's main job on a small default) and `lsdppo bench
+//! train`. Quickstart: expert demonstrations of one task → SDP pretraining → evaluation on
+//! the trainer → export → the fixed-point policy in the simulator, with counted energy of
+//! the SNN and of the ANN of the same widths; everything lands in `runs/quickstart/`
+//! (report.md, summary.json, loss.svg, the dataset, checkpoint and blob). Not for
+//! paper-scale runs (use the individual commands).
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use expert::{GenConfig, generate};
+use rand::{Rng, SeedableRng};
+use serde_json::json;
+use sim::Dataset;
+use train::eval::{Backend, EvalConfig, EvalResult, evaluate, evaluate_blob};
+use train::export::{ExportOptions, blob, safetensors_bytes, write_atomic};
+use train::layers::{Mat, ParamSet, mse};
+use train::optim::AdamW;
+use train::pretrain::{Checkpoint, PretrainConfig, Windows, checkpoint_path, train as run_train};
+use train::sdp::{Sdp, SdpConfig};
+
+/// Arguments of `lsdppo quickstart`.
+#[derive(Debug, Args)]
+pub struct QuickstartArgs {
+    /// Task.
+    #[arg(long, default_value = "hatch")]
+    pub task: String,
+    /// Demonstrations to generate.
+    #[arg(long, default_value_t = 40)]
+    pub demos: usize,
+    /// Pretraining epochs.
+    #[arg(long, default_value_t = 300)]
+    pub epochs: usize,
+    /// Evaluation episodes per backend.
+    #[arg(long, default_value_t = 20)]
+    pub episodes: usize,
+    /// Seed of everything.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Run directory (replaced if it holds a previous quickstart).
+    #[arg(long, default_value = "runs/quickstart")]
+    pub out: PathBuf,
+    /// Print one JSON object as the last line of stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// An SVG line plot of `ys` against their index (epochs from 1).
+pub fn line_svg(title: &str, ylabel: &str, ys: &[f32]) -> String {
+    let (w, h, m) = (640.0, 360.0, 50.0);
+    let lo = ys.iter().copied().fold(f32::INFINITY, f32::min).min(0.0);
+    let hi = ys
+        .iter()
+        .copied()
+        .fold(f32::NEG_INFINITY, f32::max)
+        .max(lo + 1e-6);
+    let n = ys.len().max(2) as f64;
+    let pts: Vec<String> = ys
+        .iter()
+        .enumerate()
+        .map(|(i, &y)| {
+            let x = m + (w - 2.0 * m) * i as f64 / (n - 1.0);
+            let yy = h - m - (h - 2.0 * m) * f64::from((y - lo) / (hi - lo));
+            format!("{x:.1},{yy:.1}")
+        })
+        .collect();
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="12">"#
+    );
+    let _ = writeln!(s, r#"<rect width="100%" height="100%" fill="white"/>"#);
+    let _ = writeln!(s, r#"<text x="{m}" y="25" font-size="14">{title}</text>"#);
+    let _ = writeln!(
+        s,
+        r#"<line x1="{m}" y1="{}" x2="{}" y2="{}" stroke="black"/>"#,
+        h - m,
+        w - m,
+        h - m
+    );
+    let _ = writeln!(
+        s,
+        r#"<line x1="{m}" y1="{m}" x2="{m}" y2="{}" stroke="black"/>"#,
+        h - m
+    );
+    let _ = writeln!(
+        s,
+        r#"<text x="{}" y="{}">epoch (1 … {})</text>"#,
+        w / 2.0 - 40.0,
+        h - 15.0,
+        ys.len()
+    );
+    let _ = writeln!(
+        s,
+        r#"<text x="5" y="{}">{hi:.3}</text><text x="5" y="{}">{lo:.3}</text>"#,
+        m + 4.0,
+        h - m
+    );
+    let _ = writeln!(s, r#"<text x="5" y="{}">{ylabel}</text>"#, h / 2.0);
+    let _ = writeln!(
+        s,
+        r#"<polyline fill="none" stroke="steelblue" stroke-width="1.5" points="{}"/>"#,
+        pts.join(" ")
+    );
+    s.push_str("</svg>\n");
+    s
+}
+
+fn eval_line(r: &EvalResult) -> String {
+    format!(
+        "| {} | {:.2} [{:.2}, {:.2}] | {:.2} | {:.1} | {:.3} | {:.3} |",
+        r.backend,
+        r.success_rate,
+        r.success_ci95[0],
+        r.success_ci95[1],
+        r.avg_return,
+        r.mean_length,
+        r.energy_uj_per_chunk,
+        r.ann_energy_uj_per_chunk
+    )
+}
+
+/// `lsdppo quickstart`.
+pub fn quickstart(args: &QuickstartArgs) -> Result<()> {
+    let start = Instant::now();
+    let dir = &args.out;
+    if dir.exists() {
+        if !dir.join("summary.json").exists() && std::fs::read_dir(dir)?.next().is_some() {
+            bail!(
+                "{} exists and is not a quickstart run; choose another --out",
+                dir.display()
+            );
+        }
+        std::fs::remove_dir_all(dir).with_context(|| format!("clearing {}", dir.display()))?;
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+
+    println!(
+        "[1/5] {} expert demonstrations of `{}`…",
+        args.demos, args.task
+    );
+    let mut gcfg = GenConfig::new(&args.task);
+    (gcfg.episodes, gcfg.seed) = (args.demos, args.seed);
+    let g = generate(&gcfg, &|_, _| {})?;
+    if g.episodes.len() < args.demos {
+        bail!(
+            "the expert produced only {} of {} demonstrations",
+            g.episodes.len(),
+            args.demos
+        );
+    }
+    let spec = sim::Env::new(&args.task, gcfg.params.clone())?
+        .spec()
+        .clone();
+    let data = Dataset::new(spec, g.episodes)?;
+    data.write(&dir.join(format!("{}.demos", args.task)))?;
+    println!("      {} attempts, {:.1} s", g.attempts, g.seconds);
+
+    println!(
+        "[2/5] pretraining the CPU-default SDP for {} epochs…",
+        args.epochs
+    );
+    let net = SdpConfig::cpu_default(data.spec.obs_dim, data.spec.action_dim);
+    let cfg = PretrainConfig {
+        epochs: args.epochs,
+        warmup_epochs: args.epochs.div_ceil(20),
+        ema_start_epoch: args.epochs / 5,
+        checkpoint_every: 50,
+        seed: args.seed,
+        lr: 1e-3,
+        lr_min: 1e-4,
+        ..Default::default()
+    };
+    let mut ck = Checkpoint::new(&args.task, net, cfg, &data)?;
+    let windows = Windows::of(&data, ck.net.config.horizon)?;
+    let t = Instant::now();
+    let mut last_sps = 0.0;
+    run_train(
+        &mut ck,
+        &windows,
+        args.epochs,
+        Some(&checkpoint_path(dir)),
+        &mut |r| {
+            last_sps = r.samples_per_s;
+            if r.epoch % 50 == 0 || r.epoch == r.epochs {
+                println!(
+                    "      epoch {}/{}: loss {:.4}, {:.0} samples/s",
+                    r.epoch, r.epochs, r.loss, r.samples_per_s
+                );
+            }
+        },
+    )?;
+    let train_s = t.elapsed().as_secs_f64();
+    write_atomic(
+        &dir.join("loss.svg"),
+        line_svg("pretraining loss (ε-MSE)", "loss", &ck.losses).as_bytes(),
+    )?;
+
+    let ev = |backend| EvalConfig {
+        task: args.task.clone(),
+        episodes: args.episodes,
+        seed: args.seed ^ 0xE7A1,
+        backend,
+        max_episode_steps: None,
+        end_on_success: false,
+    };
+    println!(
+        "[3/5] evaluating the trainer's policy ({} episodes)…",
+        args.episodes
+    );
+    let trainer = evaluate(&ck, &ev(Backend::Trainer))?;
+    println!("[4/5] exporting the EMA weights…");
+    let opts = ExportOptions {
+        task: sim::TASK_NAMES
+            .iter()
+            .position(|n| *n == args.task)
+            .map_or(255, |i| i as u8),
+        ..Default::default()
+    };
+    let bytes = blob(&ck.net, &ck.ema, &ck.normalization, opts)?;
+    let blob_path = dir.join(format!("{}.sdp", args.task));
+    write_atomic(&blob_path, &bytes)?;
+    write_atomic(
+        &blob_path.with_extension("safetensors"),
+        &safetensors_bytes(&ck.net, &ck.ema)?,
+    )?;
+    println!(
+        "[5/5] running the fixed-point policy ({} episodes)…",
+        args.episodes
+    );
+    let fixed = evaluate_blob(&bytes, None, &ev(Backend::Fixed))?;
+    let seconds = start.elapsed().as_secs_f64();
+
+    let mut report = String::new();
+    let _ = writeln!(report, "# Quickstart: `{}`\n", args.task);
+    let _ = writeln!(
+        report,
+        "{} expert demonstrations ({} attempts), CPU-default SDP (H {}, M {}, T {}, K {}) pretrained for {} epochs \
+         ({:.0} s, {last_sps:.0} samples/s), final loss {:.4}. Total {seconds:.0} s.\n",
+        args.demos,
+        g.attempts,
+        ck.net.config.hidden,
+        ck.net.config.blocks,
+        ck.net.config.snn_t,
+        ck.net.config.k_steps,
+        args.epochs,
+        train_s,
+        ck.losses.last().copied().unwrap_or(f32::NAN)
+    );
+    let _ = writeln!(
+        report,
+        "| backend | success [95 % CI] | return | length | µJ/chunk (SNN, FP32 45 nm) | µJ/chunk (ANN, same widths) |"
+    );
+    let _ = writeln!(report, "|---|---|---|---|---|---|");
+    let _ = writeln!(report, "{}", eval_line(&trainer));
+    let _ = writeln!(report, "{}", eval_line(&fixed));
+    let _ = writeln!(
+        report,
+        "\nEnergy is counted by infer-core on the operations it executed. Loss curve: `loss.svg`."
+    );
+    write_atomic(&dir.join("report.md"), report.as_bytes())?;
+    let summary = json!({
+        "task": fixed.task, "backend": fixed.backend, "episodes": fixed.episodes,
+        "success_rate": fixed.success_rate, "success_ci95": fixed.success_ci95, "avg_return": fixed.avg_return,
+        "mean_length": fixed.mean_length, "energy_uj_per_chunk": fixed.energy_uj_per_chunk,
+        "ann_energy_uj_per_chunk": fixed.ann_energy_uj_per_chunk, "seconds": seconds,
+        "run_dir": dir.display().to_string(),
+        "trainer_success_rate": trainer.success_rate, "final_loss": ck.losses.last(),
+        "demo_attempts": g.attempts, "train_seconds": train_s,
+    });
+    write_atomic(
+        &dir.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?.as_bytes(),
+    )?;
+    print!("\n{report}");
+    println!("written to {}", dir.display());
+    if args.json {
+        println!("{summary}");
+    }
+    Ok(())
+}
+
+/// Arguments of `lsdppo bench train`.
+#[derive(Debug, Args)]
+pub struct BenchTrainArgs {
+    /// Observation length of the benchmarked networks.
+    #[arg(long, default_value_t = 31)]
+    pub obs_dim: usize,
+    /// Minimum measuring time per configuration, seconds.
+    #[arg(long, default_value_t = 5.0)]
+    pub seconds: f64,
+    /// Print one JSON object as the last line of stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `lsdppo bench train`: samples/s of forward + backward + AdamW at batch 256.
+pub fn bench_train(args: &BenchTrainArgs) -> Result<()> {
+    if !(args.seconds.is_finite() && args.seconds > 0.0) {
+        bail!("--seconds must be a positive number");
+    }
+    let mut rows = Vec::new();
+    println!(
+        "pretraining step = forward + backward + AdamW on a batch of 256, both cores (4 gradient chunks)"
+    );
+    for (name, net, pytorch) in [
+        ("cpu", SdpConfig::cpu_default(args.obs_dim, 7), 6498.0),
+        ("paper", SdpConfig::paper(args.obs_dim, 7), 406.0),
+    ] {
+        let mut ps = ParamSet::new();
+        let sdp = Sdp::new(net.clone(), &mut ps, 0);
+        let mut opt = AdamW::new(&ps, 1e-6);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let b = 256;
+        let x = Mat::from_fn(net.chunk_len(), b, |_, _| rng.random_range(-1.0..1.0));
+        let s = Mat::from_fn(net.obs_dim, b, |_, _| rng.random_range(-1.0..1.0));
+        let target = Mat::from_fn(net.chunk_len(), b, |_, _| rng.random_range(-1.0..1.0));
+        let t: Vec<usize> = (0..b).map(|i| i % net.k_steps).collect();
+        let step = |ps: &mut ParamSet, opt: &mut AdamW| {
+            use rayon::prelude::*;
+            let chunks: Vec<(usize, usize)> = (0..4).map(|c| (c * 64, 64)).collect();
+            let grads: Vec<Vec<Mat>> = chunks
+                .par_iter()
+                .map(|&(a, w)| {
+                    let (pred, cache) = sdp.forward(
+                        ps,
+                        &x.columns(a, w).into_owned(),
+                        &t[a..a + w],
+                        &s.columns(a, w).into_owned(),
+                        0.0,
+                    );
+                    let (_, d) = mse(&pred, &target.columns(a, w).into_owned());
+                    let mut g = ps.zeros_like();
+                    sdp.backward(ps, &mut g, &cache, &d);
+                    g
+                })
+                .collect();
+            let mut total = ps.zeros_like();
+            for g in grads {
+                for (acc, gi) in total.iter_mut().zip(g) {
+                    *acc += gi;
+                }
+            }
+            opt.step(ps, &total, 1e-4);
+        };
+        step(&mut ps, &mut opt);
+        let started = Instant::now();
+        let mut steps = 0usize;
+        while steps < 3 || started.elapsed().as_secs_f64() < args.seconds {
+            step(&mut ps, &mut opt);
+            steps += 1;
+        }
+        let sps = (steps * b) as f64 / started.elapsed().as_secs_f64();
+        println!(
+            "{name:<6} H {:>4} M {} T {}: {sps:>8.0} samples/s (PyTorch 2 threads: {pytorch}, {:.2}×)",
+            net.hidden,
+            net.blocks,
+            net.snn_t,
+            sps / pytorch
+        );
+        rows.push(
+            json!({"name": name, "hidden": net.hidden, "blocks": net.blocks, "samples_per_s": sps,
+                         "pytorch_samples_per_s": pytorch}),
+        );
+    }
+    if args.json {
+        println!("{}", json!({ "configs": rows }));
+    }
+    Ok(())
+}
