@@ -43,6 +43,7 @@ pub fn make_expert(name: &str) -> Result<Box<dyn Expert>> {
                 name: name.to_owned(),
             }))
         }
+        "cap" => Ok(Box::new(tasks::cap::Cap::new()?)),
         "hatch" => Ok(Box::new(tasks::hatch::Hatch::new()?)),
         "panel" => Ok(Box::new(tasks::panel::Panel::new()?)),
         "stow" => Ok(Box::new(tasks::stow::Stow::new()?)),

@@ -12,7 +12,7 @@ use rapier3d::prelude::{Rotation, Vector};
 use crate::Result;
 use crate::mpc::{EefMpc, MpcConfig, MpcTarget, MpcWeights, SolveStats};
 
-// pub(crate) mod cap;
+pub(crate) mod cap;
 pub(crate) mod catch;
 // pub(crate) mod drawer;
 pub(crate) mod hatch;

@@ -27,7 +27,7 @@ pub(crate) const APPROACHES: [Vector; 3] = [
     Vector::new(0.07, 0.0, -0.04),
 ];
 /// Placement heights inside the container (z offset from the opening's centre), m.
-const PLACES: [f32; 3] = [-0.035, 0.0, 0.035];
+const PLACES: [f32; 3] = [-0.025, 0.0, 0.025];
 const MODES: [&str; 9] = [
     "front/low",
     "front/mid",
@@ -40,7 +40,11 @@ const MODES: [&str; 9] = [
     "below/high",
 ];
 /// Depth of the placement spot behind the opening, m.
-const DEPTH: f32 = 0.03;
+const DEPTH: f32 = 0.045;
+/// Planned eef move toward the back wall in the release step, m.
+const TOSS: f32 = 0.01;
+/// Retreat speed, m per control step.
+const RETREAT: f32 = 0.02;
 /// Distance in front of the opening the cube is carried to first, m.
 const FRONT: f32 = 0.07;
 
@@ -126,7 +130,7 @@ impl Expert for Stow {
                 (Goal::at(carry(front), self.home), TRANSIT, 1.0)
             }
             Phase::Insert => {
-                if (place - cube).length() < 0.005 {
+                if (place - cube).length() < 0.005 || (inside && self.timer.tick(30)) {
                     self.enter(Phase::Settle);
                 }
                 let to = carrot(cube, place, 0.01);
@@ -139,10 +143,13 @@ impl Expert for Stow {
                 (Goal::at(carry(place), self.home), FINE, 1.0)
             }
             Phase::Release => {
-                if robot.open() && self.timer.tick(4) {
+                // Toss: open while moving toward the back wall, so the cube meets the wall
+                // (inelastic, with friction) and stops there whatever the jitter.
+                if self.timer.tick(0) {
                     self.enter(Phase::Retreat);
                 }
-                (Goal::at(robot.ee, self.home), FINE, -1.0)
+                let toss = robot.ee - Vector::new(TOSS, 0.0, 0.0);
+                (Goal::at(toss, self.home), TRANSIT, -1.0)
             }
             Phase::Retreat => {
                 // A cube that did not stay inside is caught again.
@@ -150,10 +157,10 @@ impl Expert for Stow {
                     self.catch.restart();
                     self.enter(Phase::Catch);
                 }
-                let out = place + Vector::new(0.12, 0.0, 0.0);
+                let out = place + Vector::new(0.14, 0.0, 0.0);
                 (
-                    Goal::at(carrot(robot.ee, out, 0.005), self.home),
-                    FINE,
+                    Goal::at(carrot(robot.ee, out, RETREAT), self.home),
+                    TRANSIT,
                     -1.0,
                 )
             }

@@ -1,0 +1,218 @@
+//! The `cap` expert: catch the drifting lid by its knob, align it above the container's
+//! mouth, lower it onto the rim, press, release and back away.
+//!
+//! What it is for: the phase machine over the observation (layout in `sim::tasks::cap`):
+//! catch (shared with stow and drawer) → align (lid to a point on the mouth axis, turned
+//! to the nearest quarter turn of the mouth's orientation) → descend (slowly, along the
+//! mouth axis) → press (a few mm into the seat so the lid is pinned on the rim whatever
+//! the jitter) → release → retreat. A lost grasp goes back to the catch; a lid that is
+//! not seated after the release is caught again. Modes: the approach side of the catch
+//! (front, from above, from below) times the height of the alignment point above the
+//! mouth (near, far). What it is not for: motion (the [`super::Motion`] QP).
+
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use rapier3d::prelude::{Rotation, Vector};
+use sim::Env;
+
+use super::catch::{Catch, Object};
+use super::stow::APPROACHES;
+use super::{FINE, Goal, MATCH, Motion, Robot, TRANSIT, Timer, carrot, quat, v3};
+use crate::Result;
+use crate::mpc::SolveStats;
+use crate::policy::Expert;
+
+/// Heights of the alignment point above the seat, m.
+const HEIGHTS: [f32; 2] = [0.04, 0.07];
+const MODES: [&str; 6] = [
+    "front/near",
+    "front/far",
+    "above/near",
+    "above/far",
+    "below/near",
+    "below/far",
+];
+/// Grasp point beyond the knob's centre along the lid axis, m (pad tips clear the plate).
+const KNOB_OUT: f32 = 0.01;
+/// How far past the seat the press aims, m.
+const PRESS: f32 = 0.002;
+/// Descent speed, m per control step.
+const DESCEND_STEP: f32 = 0.004;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    Catch,
+    Align,
+    Descend,
+    Press,
+    Release,
+    Retreat,
+}
+
+/// The cap expert.
+#[derive(Debug)]
+pub(crate) struct Cap {
+    motion: Motion,
+    catch: Catch,
+    phase: Phase,
+    timer: Timer,
+    seated: Timer,
+    mode: usize,
+    home: Rotation,
+}
+
+impl Cap {
+    /// A cap expert (mode drawn at reset).
+    pub(crate) fn new() -> Result<Self> {
+        Ok(Self {
+            motion: Motion::new()?,
+            catch: Catch::new(APPROACHES[0]),
+            phase: Phase::Catch,
+            timer: Timer::default(),
+            seated: Timer::default(),
+            mode: 0,
+            home: Rotation::IDENTITY,
+        })
+    }
+
+    fn enter(&mut self, phase: Phase) {
+        self.phase = phase;
+        self.timer.restart();
+        self.seated.restart();
+    }
+}
+
+/// The quarter turn of `mouth` about its own x axis closest to `lid`.
+fn nearest_fit(mouth: Rotation, lid: Rotation) -> Rotation {
+    let mut best = mouth;
+    let mut best_angle = f32::INFINITY;
+    for k in 0..4 {
+        let r = mouth * Rotation::from_rotation_x(k as f32 * std::f32::consts::FRAC_PI_2);
+        let a = r.angle_between(lid);
+        if a < best_angle {
+            best = r;
+            best_angle = a;
+        }
+    }
+    best
+}
+
+impl Expert for Cap {
+    fn reset(&mut self, _env: &Env, obs: &[f32], rng: &mut ChaCha8Rng) {
+        self.mode = rng.random_range(0..MODES.len());
+        self.catch = Catch::new(APPROACHES[self.mode / HEIGHTS.len()]);
+        self.home = Robot::read(obs).rot;
+        self.enter(Phase::Catch);
+        self.motion.reset();
+    }
+
+    fn act(&mut self, _env: &Env, obs: &[f32]) -> Result<[f32; 7]> {
+        let robot = Robot::read(obs);
+        let lid = v3(obs, 9);
+        let lid_rot = quat(obs, 12);
+        let vel = v3(obs, 16);
+        let knob = robot.ee - v3(obs, 22);
+        let seat = lid - v3(obs, 25);
+        let mouth = (lid_rot * quat(obs, 28)).normalize();
+        let seated = obs[33] > 0.5;
+        let axis = mouth * Vector::X;
+        let obj = Object {
+            grasp: knob + lid_rot * Vector::X * KNOB_OUT,
+            vel,
+        };
+        // The gripper turn that brings the lid onto its nearest fit with the mouth.
+        let fit = nearest_fit(mouth, lid_rot);
+        let align = (fit * lid_rot.inverse() * robot.rot).normalize();
+        let tilt = fit.angle_between(lid_rot);
+        let carry = |p: Vector| robot.ee + (p - lid);
+        let above = seat + axis * HEIGHTS[self.mode % HEIGHTS.len()];
+        let pressed = seat - axis * PRESS;
+        if matches!(self.phase, Phase::Align | Phase::Descend | Phase::Press)
+            && !self.catch.keep(&robot, &obj)
+        {
+            self.enter(Phase::Catch);
+        }
+        let (goal, weights, grip) = match self.phase {
+            Phase::Catch => match self.catch.step(&robot, &obj, self.home) {
+                Some(g) => g,
+                None => {
+                    self.enter(Phase::Align);
+                    (Goal::at(robot.ee, robot.rot), MATCH, 1.0)
+                }
+            },
+            Phase::Align => {
+                let off = (above - lid).length();
+                let late = self.timer.tick(60);
+                if (off < 0.004 && tilt < 0.03) || (late && off < 0.008 && tilt < 0.05) {
+                    self.enter(Phase::Descend);
+                }
+                (Goal::at(carry(above), align).turning(0.15), TRANSIT, 1.0)
+            }
+            Phase::Descend => {
+                // Lower the lid onto the mouth and keep a light push along its axis: the
+                // lip has 2 mm of clearance a side, less than a noisy hand's jitter, and
+                // drops in as soon as the jitter centres it.
+                let height = (lid - seat).dot(axis);
+                let lateral = (lid - seat - axis * height).length();
+                if height < 0.002 || seated {
+                    self.enter(Phase::Press);
+                } else if lateral > 0.015 || tilt > 0.1 || self.timer.tick(100) {
+                    self.enter(Phase::Align);
+                }
+                (
+                    Goal::at(carry(carrot(lid, pressed, DESCEND_STEP)), align).turning(0.05),
+                    FINE,
+                    1.0,
+                )
+            }
+            Phase::Press => {
+                if seated {
+                    if self.seated.tick(2) {
+                        self.enter(Phase::Release);
+                    }
+                } else {
+                    self.seated.restart();
+                }
+                if self.timer.tick(30) {
+                    // Not seating: lift back to the alignment point and try again.
+                    self.enter(Phase::Align);
+                }
+                (Goal::at(carry(pressed), align).turning(0.05), FINE, 1.0)
+            }
+            Phase::Release => {
+                if robot.open() && self.timer.tick(2) {
+                    self.enter(Phase::Retreat);
+                }
+                (Goal::at(robot.ee, robot.rot), FINE, -1.0)
+            }
+            Phase::Retreat => {
+                if !seated && self.timer.tick(12) {
+                    self.catch.restart();
+                    self.enter(Phase::Catch);
+                }
+                let out = seat + axis * 0.15;
+                (Goal::at(carrot(robot.ee, out, 0.01), robot.rot), FINE, -1.0)
+            }
+        };
+        self.motion.act(&robot, &goal, weights, grip)
+    }
+
+    fn phase(&self) -> &'static str {
+        match self.phase {
+            Phase::Catch => self.catch.phase().name(),
+            Phase::Align => "align",
+            Phase::Descend => "descend",
+            Phase::Press => "press",
+            Phase::Release => "release",
+            Phase::Retreat => "retreat",
+        }
+    }
+
+    fn mode(&self) -> &'static str {
+        MODES[self.mode]
+    }
+
+    fn qp_stats(&self) -> &SolveStats {
+        self.motion.stats()
+    }
+}
