@@ -4,10 +4,14 @@
 //! low-level controller, shared by all tasks. What it is not for: task-specific numbers
 //! (object sizes, reset ranges), which live in each task module.
 //!
-//! The defaults were chosen by measurement (see `lsdppo bench sim` and the controller
-//! tests): dt = 1/200 s with 10 physics steps per 20 Hz control step and 2 solver
-//! iterations keeps grasps and joint limits stable while leaving a large margin over the
-//! 1000 control steps/s floor.
+//! The defaults were chosen by measurement (`lsdppo bench sim`, the controller tests and
+//! the 20-seed scripted sweep in `sim/tests/scripted.rs`): dt = 5 ms with 10 physics
+//! steps per 20 Hz control step and 2 solver iterations. Alternatives measured on the
+//! same machine (release build, random actions, a second job sharing the 2 cores):
+//! - dt = 10 ms, 5 steps: about twice the throughput, but the scripted capping sequence
+//!   then seated the lid on 1 of 20 seeds (20 of 20 at 5 ms) — rejected.
+//! - 1 solver iteration: ≈ 1.4× the throughput (hatch 3685 vs 2543 control steps/s) with
+//!   the same scripted success (drawer 17/20 vs 18/20); kept at 2 for margin in contact.
 
 use serde::{Deserialize, Serialize};
 
