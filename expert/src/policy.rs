@@ -44,6 +44,7 @@ pub fn make_expert(name: &str) -> Result<Box<dyn Expert>> {
             }))
         }
         "cap" => Ok(Box::new(tasks::cap::Cap::new()?)),
+        "drawer" => Ok(Box::new(tasks::drawer::Drawer::new()?)),
         "hatch" => Ok(Box::new(tasks::hatch::Hatch::new()?)),
         "panel" => Ok(Box::new(tasks::panel::Panel::new()?)),
         "stow" => Ok(Box::new(tasks::stow::Stow::new()?)),

@@ -14,7 +14,7 @@ use crate::mpc::{EefMpc, MpcConfig, MpcTarget, MpcWeights, SolveStats};
 
 pub(crate) mod cap;
 pub(crate) mod catch;
-// pub(crate) mod drawer;
+pub(crate) mod drawer;
 pub(crate) mod hatch;
 pub(crate) mod panel;
 pub(crate) mod stow;

@@ -1,0 +1,271 @@
+//! The `drawer` expert: open the drawer by its handle, catch the tumbling cube, put it in
+//! the drawer, release, and push the drawer shut.
+//!
+//! What it is for: the phase machine over the observation (layout in `sim::tasks::drawer`):
+//! handle stand-off → reach → grip → pull open → let go → back off → catch (shared) →
+//! above the drawer → lower in → release → back out → handle again → grip → push shut.
+//! Fallbacks: a handle that slips re-grips it; a lost cube is caught again; a cube that
+//! leaves the drawer before it is shut is caught again (re-opening the drawer first if it
+//! is no longer open enough). Modes: the approach side of the catch (front, from above,
+//! from below) times the drop spot in the drawer (far end, low, high). What it is not
+//! for: motion (the [`super::Motion`] QP).
+
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use rapier3d::prelude::{Rotation, Vector};
+use sim::Env;
+
+use super::catch::{Catch, Object};
+use super::stow::APPROACHES;
+use super::{FINE, Goal, MATCH, Motion, Robot, TRANSIT, Timer, carrot, v3};
+use crate::Result;
+use crate::mpc::SolveStats;
+use crate::policy::Expert;
+
+/// Drop spots (offsets from the drawer's interior centre, m): toward the far end, low,
+/// high. Not toward the handle end: the 18 cm palm would sit on the handle.
+const SPOTS: [Vector; 3] = [
+    Vector::new(0.0, -0.03, 0.0),
+    Vector::new(0.0, 0.0, -0.03),
+    Vector::new(0.0, 0.0, 0.03),
+];
+const MODES: [&str; 9] = [
+    "front/far",
+    "front/low",
+    "front/high",
+    "above/far",
+    "above/low",
+    "above/high",
+    "below/far",
+    "below/low",
+    "below/high",
+];
+/// Where the handle bar is gripped, in front of its centre (near its top), m.
+const GRIP_AT: Vector = Vector::new(0.018, 0.0, 0.0);
+/// Stand-off in front of the handle, m.
+const HANDLE_FRONT: Vector = Vector::new(0.06, 0.0, 0.0);
+/// Opening at which the pull stops, m (the task latches "opened" at 0.15).
+const OPEN_TO: f32 = 0.2;
+/// Opening below which a cube that escaped needs the drawer opened again, m.
+const REOPEN: f32 = 0.15;
+/// Height of the drop point above the drawer's interior centre, m.
+const DROP_DEPTH: f32 = 0.005;
+/// Height above the drop point the cube is carried to first, m.
+const ABOVE: f32 = 0.06;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    /// Stand-off in front of the handle (`true`: to push it shut).
+    Front(bool),
+    Reach(bool),
+    Grip(bool),
+    Pull,
+    LetGo,
+    BackOff,
+    Catch,
+    Above,
+    Lower,
+    Release,
+    Out,
+    Push,
+}
+
+/// The drawer expert.
+#[derive(Debug)]
+pub(crate) struct Drawer {
+    motion: Motion,
+    catch: Catch,
+    phase: Phase,
+    timer: Timer,
+    outside: Timer,
+    mode: usize,
+    home: Rotation,
+}
+
+impl Drawer {
+    /// A drawer expert (mode drawn at reset).
+    pub(crate) fn new() -> Result<Self> {
+        Ok(Self {
+            motion: Motion::new()?,
+            catch: Catch::new(APPROACHES[0]),
+            phase: Phase::Front(false),
+            timer: Timer::default(),
+            outside: Timer::default(),
+            mode: 0,
+            home: Rotation::IDENTITY,
+        })
+    }
+
+    fn enter(&mut self, phase: Phase) {
+        self.phase = phase;
+        self.timer.restart();
+    }
+}
+
+impl Expert for Drawer {
+    fn reset(&mut self, _env: &Env, obs: &[f32], rng: &mut ChaCha8Rng) {
+        self.mode = rng.random_range(0..MODES.len());
+        self.catch = Catch::new(APPROACHES[self.mode / SPOTS.len()]);
+        self.home = Robot::read(obs).rot;
+        self.outside.restart();
+        self.enter(Phase::Front(false));
+        self.motion.reset();
+    }
+
+    fn act(&mut self, _env: &Env, obs: &[f32]) -> Result<[f32; 7]> {
+        let robot = Robot::read(obs);
+        let opening = obs[9];
+        let handle = v3(obs, 10);
+        let cube = v3(obs, 16);
+        let drawer = cube - v3(obs, 22);
+        let vel = v3(obs, 25);
+        let inside = obs[29] > 0.5;
+        let obj = Object { grasp: cube, vel };
+        let drop = drawer + Vector::new(DROP_DEPTH, 0.0, 0.0) + SPOTS[self.mode % SPOTS.len()];
+        let grip_at = handle + GRIP_AT;
+        let near = |p: Vector, tol: f32| (p - robot.ee).length() < tol;
+        let carry = |p: Vector| robot.ee + (p - cube);
+        // A cube that left the drawer after the release is caught again.
+        if matches!(
+            self.phase,
+            Phase::Out | Phase::Front(true) | Phase::Reach(true) | Phase::Grip(true) | Phase::Push
+        ) {
+            if !inside && self.outside.tick(4) {
+                self.outside.restart();
+                self.catch.restart();
+                self.enter(if opening < REOPEN {
+                    Phase::Front(false)
+                } else {
+                    Phase::Catch
+                });
+            } else if inside {
+                self.outside.restart();
+            }
+        }
+        if matches!(self.phase, Phase::Above | Phase::Lower) && !self.catch.keep(&robot, &obj) {
+            self.enter(Phase::Catch);
+        }
+        let home = self.home;
+        let (goal, weights, grip) = match self.phase {
+            Phase::Front(shut) => {
+                if near(handle + HANDLE_FRONT, 0.008) && robot.open() {
+                    self.enter(Phase::Reach(shut));
+                }
+                (Goal::at(handle + HANDLE_FRONT, home), TRANSIT, -1.0)
+            }
+            Phase::Reach(shut) => {
+                if near(grip_at, 0.005) {
+                    self.enter(Phase::Grip(shut));
+                } else if self.timer.tick(40) {
+                    self.enter(Phase::Front(shut));
+                }
+                (Goal::at(carrot(robot.ee, grip_at, 0.012), home), FINE, -1.0)
+            }
+            Phase::Grip(shut) => {
+                if self.timer.tick(8) {
+                    let held = robot.closed_on_object() && near(grip_at, 0.015);
+                    self.enter(match (held, shut) {
+                        (true, false) => Phase::Pull,
+                        (true, true) => Phase::Push,
+                        (false, _) => Phase::Front(shut),
+                    });
+                }
+                (Goal::at(grip_at, home), FINE, 1.0)
+            }
+            Phase::Pull => {
+                if opening > OPEN_TO {
+                    self.enter(Phase::LetGo);
+                } else if !near(grip_at, 0.02) {
+                    self.enter(Phase::Front(false));
+                }
+                (
+                    Goal::at(grip_at + Vector::new(0.0, 0.04, 0.0), home),
+                    FINE,
+                    1.0,
+                )
+            }
+            Phase::LetGo => {
+                if robot.open() && self.timer.tick(3) {
+                    self.enter(Phase::BackOff);
+                }
+                (Goal::at(robot.ee, home), FINE, -1.0)
+            }
+            Phase::BackOff => {
+                let away = handle + Vector::new(0.08, 0.0, 0.0);
+                if near(away, 0.01) {
+                    self.enter(Phase::Catch);
+                }
+                (Goal::at(carrot(robot.ee, away, 0.02), home), TRANSIT, -1.0)
+            }
+            Phase::Catch => match self.catch.step(&robot, &obj, home) {
+                Some(g) => g,
+                None => {
+                    self.enter(Phase::Above);
+                    (Goal::at(robot.ee, home), MATCH, 1.0)
+                }
+            },
+            Phase::Above => {
+                let above = drop + Vector::new(ABOVE, 0.0, 0.0);
+                if (above - cube).length() < 0.008 {
+                    self.enter(Phase::Lower);
+                }
+                (Goal::at(carry(above), home), TRANSIT, 1.0)
+            }
+            Phase::Lower => {
+                if (drop - cube).length() < 0.005 || (inside && self.timer.tick(40)) {
+                    self.enter(Phase::Release);
+                }
+                (Goal::at(carry(carrot(cube, drop, 0.01)), home), FINE, 1.0)
+            }
+            Phase::Release => {
+                if robot.open() && self.timer.tick(3) {
+                    self.enter(Phase::Out);
+                }
+                (Goal::at(robot.ee, home), FINE, -1.0)
+            }
+            Phase::Out => {
+                let up = drop + Vector::new(0.1, 0.0, 0.0);
+                if near(up, 0.01) {
+                    self.enter(Phase::Front(true));
+                }
+                (Goal::at(carrot(robot.ee, up, 0.015), home), FINE, -1.0)
+            }
+            Phase::Push => {
+                if !near(grip_at, 0.02) {
+                    self.enter(Phase::Front(true));
+                }
+                let shut = grip_at - Vector::new(0.0, opening + 0.01, 0.0);
+                (Goal::at(carrot(robot.ee, shut, 0.02), home), FINE, 1.0)
+            }
+        };
+        self.motion.act(&robot, &goal, weights, grip)
+    }
+
+    fn phase(&self) -> &'static str {
+        match self.phase {
+            Phase::Front(false) => "handle-front",
+            Phase::Reach(false) => "handle-reach",
+            Phase::Grip(false) => "handle-grip",
+            Phase::Front(true) => "shut-front",
+            Phase::Reach(true) => "shut-reach",
+            Phase::Grip(true) => "shut-grip",
+            Phase::Pull => "pull",
+            Phase::LetGo => "let-go",
+            Phase::BackOff => "back-off",
+            Phase::Catch => self.catch.phase().name(),
+            Phase::Above => "above",
+            Phase::Lower => "lower",
+            Phase::Release => "release",
+            Phase::Out => "out",
+            Phase::Push => "push",
+        }
+    }
+
+    fn mode(&self) -> &'static str {
+        MODES[self.mode]
+    }
+
+    fn qp_stats(&self) -> &SolveStats {
+        self.motion.stats()
+    }
+}
