@@ -132,12 +132,23 @@ fn sweep_scripted_sequences_over_seeds() {
     ];
     for (name, script) in scripts {
         let mut ok = 0;
+        let mut steps = 0;
+        let t0 = std::time::Instant::now();
         for seed in 100..120 {
             match script(seed) {
-                Ok(_) => ok += 1,
+                Ok(t) => {
+                    ok += 1;
+                    steps += t + 1;
+                }
                 Err(e) => log!("{name} seed {seed}: {e}"),
             }
         }
-        eprintln!("{name}: {ok}/20 seeds reach success");
+        // Failed attempts ran their full episode; their steps are not counted here, so
+        // the rate is only indicative when every seed succeeds.
+        let rate = steps as f64 / t0.elapsed().as_secs_f64();
+        eprintln!(
+            "{name}: {ok}/20 seeds reach success; mean {} steps; ≈ {rate:.0} steps/s",
+            steps / ok.max(1)
+        );
     }
 }
