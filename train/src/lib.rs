@@ -18,6 +18,7 @@ pub mod sdp;
 
 pub use error::{Error, Result};
 pub mod diffusion;
+pub mod dppo;
 pub mod eval;
 pub mod export;
 pub mod optim;
