@@ -12,6 +12,11 @@
 //!   then seated the lid on 1 of 20 seeds (20 of 20 at 5 ms) — rejected.
 //! - 1 solver iteration: ≈ 1.4× the throughput (hatch 3685 vs 2543 control steps/s) with
 //!   the same scripted success (drawer 17/20 vs 18/20); kept at 2 for margin in contact.
+//! - Contact phases are the expensive part: with 12 iterations while touching, scripted
+//!   contact-heavy episodes ran at ≈ 430–620 control steps/s (stow, cap, drawer) against
+//!   ≈ 2000+ with random actions. Rapier's 4 internal PGS iterations with 4 extra solver
+//!   iterations in contact ran those ≈ 1.5× faster but cost 30–40 % on random actions and
+//!   dropped scripted stowing to 18/20 seeds — not adopted.
 
 use serde::{Deserialize, Serialize};
 
