@@ -82,8 +82,10 @@ pub struct Params {
     /// Whether the grasp-stabilising constraint may engage (only while both fingers touch
     /// the object and the gripper closes); default true.
     pub grasp_assist: bool,
-    /// Scale of the seeded air-flow disturbance impulses on free objects, N·s per
-    /// control step (0 disables); default 0.
+    /// Seeded air-flow disturbance on free objects (cube, lid): each control step, with
+    /// probability 0.1, an impulse of this magnitude (N·s) in a random direction, drawn
+    /// from the episode's seeded generator; 0 disables; default 0 (0.004 N·s changes a
+    /// 0.2 kg cube's velocity by 2 cm/s).
     pub disturbance: f32,
 }
 
