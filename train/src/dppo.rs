@@ -140,26 +140,32 @@ impl RewardScaler {
         }
     }
 
-    /// Scales one reward per env; `done[i]` resets env i's running return afterwards.
+    /// Scales one reward of env `i`: its running discounted return is updated, the
+    /// statistics of all returns seen so far give the std; `done` resets the return after.
+    pub fn scale_one(&mut self, i: usize, reward: f32, done: bool) -> f32 {
+        let Some(ret) = self.ret.get_mut(i) else {
+            return reward;
+        };
+        *ret = *ret * self.gamma + f64::from(reward);
+        self.count += 1.0;
+        let d = *ret - self.mean;
+        self.mean += d / self.count;
+        self.m2 += d * (*ret - self.mean);
+        if done {
+            *ret = 0.0;
+        }
+        let std = (self.m2 / self.count).sqrt().max(1e-8);
+        (f64::from(reward) / std).clamp(-10.0, 10.0) as f32
+    }
+
+    /// Scales one reward per env in env order; `done[i]` resets env i's running return.
     pub fn scale(&mut self, rewards: &[f32], done: &[bool]) -> Vec<f32> {
-        for (i, &r) in rewards.iter().enumerate() {
-            self.ret[i] = self.ret[i] * self.gamma + f64::from(r);
-            self.count += 1.0;
-            let d = self.ret[i] - self.mean;
-            self.mean += d / self.count;
-            self.m2 += d * (self.ret[i] - self.mean);
-        }
-        let std = (self.m2 / self.count.max(1.0)).sqrt().max(1e-8);
-        let out = rewards
+        rewards
             .iter()
-            .map(|&r| (f64::from(r) / std).clamp(-10.0, 10.0) as f32)
-            .collect();
-        for (i, &d) in done.iter().enumerate() {
-            if d {
-                self.ret[i] = 0.0;
-            }
-        }
-        out
+            .zip(done)
+            .enumerate()
+            .map(|(i, (&r, &d))| self.scale_one(i, r, d))
+            .collect()
     }
 }
 

@@ -21,5 +21,6 @@ pub mod diffusion;
 pub mod dppo;
 pub mod eval;
 pub mod export;
+pub mod finetune;
 pub mod optim;
 pub mod pretrain;

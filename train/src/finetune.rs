@@ -1,0 +1,677 @@
+//! DPPO fine-tuning of a pretrained SDP (SDPPO), optionally with SDLI (L-SDPPO): rollouts
+//! over parallel environments, the denoising chain as an inner MDP whose last K' steps are
+//! Gaussian policy steps of a trainable copy (the first K − K' run the frozen pretrained
+//! network), GAE over environment chunk steps, and clipped PPO updates per denoising step
+//! with the value loss of a critic.
+//!
+//! Sampling during training uses std max(σ_t, 0.1) at every step (the floor keeps the
+//! final step stochastic for exploration); evaluation uses the exported blob's own σ_t
+//! (floor 1e-3, no noise after the last step). Advantages are normalised per minibatch
+//! and weighted by 0.99^(K'−i−1) for denoising index i; the clip range is ε_i. An update
+//! stops early when the approximate KL exceeds `target_kl`. ψ of SDLI warms up over
+//! `warmup_iters` PPO iterations. Not for the environments (anything implementing
+//! [`RlEnv`]).
+
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::diffusion::Schedule;
+use crate::dppo::{
+    Critic, RewardScaler, StepEnd, clip_eps, denoising_discount, gae, gaussian_logprob,
+    gaussian_logprob_grad_mu, psi, train_std,
+};
+use crate::layers::{Mat, ParamSet};
+use crate::optim::AdamW;
+use crate::sdp::Sdp;
+use crate::{Error, Result};
+
+/// One step of an environment as fine-tuning sees it.
+#[derive(Debug, Clone)]
+pub struct RlStep {
+    /// Raw observation after the step.
+    pub obs: Vec<f32>,
+    /// Reward.
+    pub reward: f32,
+    /// Success predicate.
+    pub success: bool,
+    /// True terminal.
+    pub terminated: bool,
+    /// Time limit reached.
+    pub truncated: bool,
+}
+
+/// An environment fine-tuning can drive.
+pub trait RlEnv: Send {
+    /// Starts an episode.
+    fn reset(&mut self, seed: u64) -> Vec<f32>;
+    /// One control step.
+    fn step(&mut self, action: &[f32]) -> Result<RlStep>;
+}
+
+impl RlEnv for sim::Env {
+    fn reset(&mut self, seed: u64) -> Vec<f32> {
+        sim::Env::reset(self, seed)
+    }
+    fn step(&mut self, action: &[f32]) -> Result<RlStep> {
+        let s = sim::Env::step(self, action)?;
+        Ok(RlStep {
+            obs: s.obs,
+            reward: s.reward,
+            success: s.success,
+            terminated: s.terminated,
+            truncated: s.truncated,
+        })
+    }
+}
+
+/// Fine-tuning hyper-parameters (NOTES.md; iteration sizes scaled to a CPU).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FinetuneConfig {
+    /// PPO iterations.
+    pub iterations: u32,
+    /// Chunk steps per environment per iteration.
+    pub steps_per_iter: usize,
+    /// Update epochs per iteration.
+    pub update_epochs: usize,
+    /// Minibatch size (denoising-step samples).
+    pub minibatch: usize,
+    /// Actor learning rate.
+    pub actor_lr: f32,
+    /// Critic learning rate.
+    pub critic_lr: f32,
+    /// Environment discount γ (per chunk step).
+    pub gamma: f32,
+    /// GAE λ.
+    pub lambda: f32,
+    /// Value-loss coefficient.
+    pub vf_coef: f32,
+    /// Early-stop threshold of the approximate KL.
+    pub target_kl: f32,
+    /// Iterations that update only the critic.
+    pub critic_warmup_iters: u32,
+    /// Multiplier of the clip schedule ε_i (1 = the paper's 0.001 … 0.01).
+    pub clip_scale: f32,
+    /// Seed.
+    pub seed: u64,
+}
+
+impl Default for FinetuneConfig {
+    fn default() -> Self {
+        Self {
+            iterations: 50,
+            steps_per_iter: 25,
+            update_epochs: 10,
+            minibatch: 500,
+            actor_lr: 1e-4,
+            critic_lr: 1e-3,
+            gamma: 0.999,
+            lambda: 0.95,
+            vf_coef: 0.5,
+            target_kl: 1.0,
+            critic_warmup_iters: 2,
+            clip_scale: 1.0,
+            seed: 0,
+        }
+    }
+}
+
+/// Per-iteration statistics.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct IterStats {
+    /// Iteration index (1-based).
+    pub iteration: u32,
+    /// Episodes that ended in the rollouts.
+    pub episodes: usize,
+    /// Fraction of ended episodes that succeeded.
+    pub success_rate: f64,
+    /// Mean return of ended episodes (raw rewards).
+    pub avg_return: f64,
+    /// Mean approximate KL of the last update epoch.
+    pub approx_kl: f64,
+    /// Fraction of clipped ratios.
+    pub clip_frac: f64,
+    /// Explained variance of the critic on the returns.
+    pub explained_variance: f64,
+    /// SDLI ψ used.
+    pub psi: f32,
+}
+
+/// The fine-tuning state: frozen base, trainable actor, critic, optimizers.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Finetuner {
+    /// Network wiring (shared by base and actor).
+    pub net: Sdp,
+    /// Frozen pretrained weights (first K − K' steps).
+    pub base: ParamSet,
+    /// Trainable copy (last K' steps).
+    pub actor: ParamSet,
+    /// Critic wiring.
+    pub critic: Critic,
+    /// Critic weights.
+    pub critic_params: ParamSet,
+    actor_opt: AdamW,
+    critic_opt: AdamW,
+    scaler: RewardScaler,
+    /// Observation min and max (normalisation of the pretraining data).
+    pub obs_range: (Vec<f32>, Vec<f32>),
+    /// Action min and max.
+    pub act_range: (Vec<f32>, Vec<f32>),
+    /// Configuration.
+    pub config: FinetuneConfig,
+    /// Iterations done.
+    pub iteration: u32,
+    /// Whether SDLI is applied (L-SDPPO) or not (SDPPO).
+    pub use_sdli: bool,
+}
+
+/// (chunk reward, how it ended, last observation, success seen).
+type ChunkOutcome = (f32, StepEnd, Vec<f32>, bool);
+
+/// One recorded chunk step of one environment.
+struct Sample {
+    obs: Vec<f32>,
+    chain: Vec<Vec<f32>>,
+    logp: Vec<f32>,
+}
+
+impl Finetuner {
+    /// Starts fine-tuning from pretrained `net`/`params` with `n_envs` environments.
+    pub fn new(
+        net: Sdp,
+        params: &ParamSet,
+        obs_range: (Vec<f32>, Vec<f32>),
+        act_range: (Vec<f32>, Vec<f32>),
+        config: FinetuneConfig,
+        n_envs: usize,
+        use_sdli: bool,
+    ) -> Result<Self> {
+        if net.config.k_finetune == 0 || net.config.k_finetune > net.config.k_steps {
+            return Err(Error::Config("k_finetune must be 1..=k_steps"));
+        }
+        if use_sdli && net.config.sdli.is_none() {
+            return Err(Error::Config(
+                "L-SDPPO needs an SDLI configuration in the network",
+            ));
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0xC417);
+        let mut critic_params = ParamSet::new();
+        let critic = Critic::new(
+            &mut critic_params,
+            net.config.obs_dim,
+            &[256, 256, 256],
+            &mut rng,
+        );
+        Ok(Self {
+            actor_opt: AdamW::new(params, 0.0),
+            critic_opt: AdamW::new(&critic_params, 0.0),
+            scaler: RewardScaler::new(n_envs),
+            net,
+            base: params.clone(),
+            actor: params.clone(),
+            critic,
+            critic_params,
+            obs_range,
+            act_range,
+            config,
+            iteration: 0,
+            use_sdli,
+        })
+    }
+
+    fn normalize(&self, obs: &[f32]) -> Vec<f32> {
+        obs.iter()
+            .zip(self.obs_range.0.iter().zip(&self.obs_range.1))
+            .map(|(x, (lo, hi))| (x - lo) / (hi - lo + 1e-6) * 2.0 - 1.0)
+            .collect()
+    }
+
+    fn current_psi(&self) -> f32 {
+        match (self.use_sdli, self.net.config.sdli) {
+            (true, Some(c)) => psi(self.iteration, c.psi_max, c.warmup_iters),
+            _ => 0.0,
+        }
+    }
+
+    /// Samples the chain for normalised states (obs × B): returns per column the recorded
+    /// fine-tuned chain (K'+1 states) and the log-probs of its K' steps.
+    fn sample_chain(
+        &self,
+        sched: &Schedule,
+        s: &Mat,
+        rng: &mut ChaCha8Rng,
+        p: f32,
+    ) -> (Vec<Vec<Vec<f32>>>, Vec<Vec<f32>>) {
+        let (k, kf) = (self.net.config.k_steps, self.net.config.k_finetune);
+        let (a, b) = (self.net.config.chunk_len(), s.ncols());
+        let mut x = Mat::from_fn(a, b, |_, _| normal(rng));
+        let mut chains = vec![Vec::with_capacity(kf + 1); b];
+        let mut logps = vec![Vec::with_capacity(kf); b];
+        for t in (0..k).rev() {
+            let fine = t < kf;
+            if t + 1 == kf {
+                for (j, c) in chains.iter_mut().enumerate() {
+                    c.push(x.column(j).iter().copied().collect());
+                }
+            }
+            let params = if fine { &self.actor } else { &self.base };
+            let (eps, _) = self.net.forward(params, &x, &vec![t; b], s, p);
+            let [c0, c1, m0, m1, sd] = sched.rows[t];
+            let std = train_std(sd);
+            for j in 0..b {
+                let mu: Vec<f32> = (0..a)
+                    .map(|i| {
+                        m0 * (c0 * x[(i, j)] - c1 * eps[(i, j)]).clamp(-1.0, 1.0) + m1 * x[(i, j)]
+                    })
+                    .collect();
+                let next: Vec<f32> = mu
+                    .iter()
+                    .map(|m| m + std * normal(rng).clamp(-3.0, 3.0))
+                    .collect();
+                if fine {
+                    logps[j].push(gaussian_logprob(&next, &mu, std));
+                    chains[j].push(next.clone());
+                }
+                for i in 0..a {
+                    x[(i, j)] = next[i];
+                }
+            }
+        }
+        (chains, logps)
+    }
+
+    fn to_actions(&self, x0: &[f32]) -> Vec<f32> {
+        let ad = self.net.config.action_dim;
+        x0.iter()
+            .enumerate()
+            .map(|(i, v)| {
+                let (lo, hi) = (self.act_range.0[i % ad], self.act_range.1[i % ad]);
+                (v.clamp(-1.0, 1.0) + 1.0) / 2.0 * (hi - lo + 1e-6) + lo
+            })
+            .collect()
+    }
+
+    /// One PPO iteration: rollouts on `envs` (whose current observations are `obs`, updated
+    /// in place), then the update. Returns the iteration's statistics.
+    pub fn iterate<E: RlEnv>(
+        &mut self,
+        envs: &mut [E],
+        obs: &mut [Vec<f32>],
+        ep_stats: &mut EpisodeTracker,
+    ) -> Result<IterStats> {
+        let cfg = self.config.clone();
+        let mut rng = ChaCha8Rng::seed_from_u64(
+            cfg.seed ^ u64::from(self.iteration + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+        );
+        let sched = Schedule::new(self.net.config.k_steps, 1e-3);
+        let p = self.current_psi();
+        let n = envs.len();
+        let mut samples: Vec<Sample> = Vec::new();
+        let mut rewards: Vec<Vec<f32>> = vec![Vec::new(); n];
+        let mut ends: Vec<Vec<StepEnd>> = vec![Vec::new(); n];
+        let mut finals: Vec<Vec<Option<Vec<f32>>>> = vec![Vec::new(); n];
+        let (ended_before, succ_before, ret_before) =
+            (ep_stats.ended, ep_stats.successes, ep_stats.return_sum);
+        for _ in 0..cfg.steps_per_iter {
+            let norm: Vec<Vec<f32>> = obs.iter().map(|o| self.normalize(o)).collect();
+            let s = Mat::from_fn(self.net.config.obs_dim, n, |i, j| norm[j][i]);
+            let (chains, logps) = self.sample_chain(&sched, &s, &mut rng, p);
+            let actions: Vec<Vec<f32>> = chains
+                .iter()
+                .map(|c| self.to_actions(c.last().map_or(&[][..], |v| v)))
+                .collect();
+            let ad = self.net.config.action_dim;
+            let results: Vec<Result<ChunkOutcome>> = envs
+                .par_iter_mut()
+                .zip(actions.par_iter())
+                .map(|(env, acts)| {
+                    let (mut r, mut end, mut last, mut success) =
+                        (0.0, StepEnd::Running, Vec::new(), false);
+                    for a in acts.chunks(ad) {
+                        let st = env.step(a)?;
+                        r += st.reward;
+                        success |= st.success;
+                        last = st.obs;
+                        if st.terminated {
+                            end = StepEnd::Terminated;
+                            break;
+                        }
+                        if st.truncated {
+                            end = StepEnd::Truncated;
+                            break;
+                        }
+                    }
+                    Ok((r, end, last, success))
+                })
+                .collect();
+            for (j, res) in results.into_iter().enumerate() {
+                let (r, end, last, success) = res?;
+                samples.push(Sample {
+                    obs: norm[j].clone(),
+                    chain: chains[j].clone(),
+                    logp: logps[j].clone(),
+                });
+                rewards[j].push(r);
+                ends[j].push(end);
+                ep_stats.add_step(j, r, success);
+                if end == StepEnd::Running {
+                    finals[j].push(None);
+                    obs[j] = last;
+                } else {
+                    finals[j].push(Some(self.normalize(&last)));
+                    ep_stats.end_episode(j);
+                    let seed = rng.random::<u64>();
+                    obs[j] = envs[j].reset(seed);
+                }
+            }
+        }
+        // Values, scaled rewards, GAE per environment.
+        let value_of = |states: &[Vec<f32>]| -> Vec<f32> {
+            if states.is_empty() {
+                return Vec::new();
+            }
+            let m = Mat::from_fn(self.net.config.obs_dim, states.len(), |i, j| states[j][i]);
+            self.critic
+                .forward(&self.critic_params, &m)
+                .0
+                .iter()
+                .copied()
+                .collect()
+        };
+        let mut adv_all = vec![0.0f32; samples.len()];
+        let mut ret_all = vec![0.0f32; samples.len()];
+        let steps = cfg.steps_per_iter;
+        for j in 0..n {
+            let idx: Vec<usize> = (0..steps).map(|k| k * n + j).collect();
+            let states: Vec<Vec<f32>> = idx.iter().map(|&i| samples[i].obs.clone()).collect();
+            let values = value_of(&states);
+            let fin: Vec<Vec<f32>> = finals[j]
+                .iter()
+                .map(|f| {
+                    f.clone()
+                        .unwrap_or_else(|| vec![0.0; self.net.config.obs_dim])
+                })
+                .collect();
+            let fvals = value_of(&fin);
+            let next_v = value_of(&[self.normalize(&obs[j])])[0];
+            let dones: Vec<bool> = ends[j].iter().map(|e| *e != StepEnd::Running).collect();
+            let mut scaled = Vec::with_capacity(steps);
+            for (k, r) in rewards[j].iter().enumerate() {
+                scaled.push(self.scaler.scale_one(j, *r, dones[k]));
+            }
+            let (adv, ret) = gae(
+                &scaled, &values, &ends[j], &fvals, next_v, cfg.gamma, cfg.lambda,
+            );
+            for (k, &i) in idx.iter().enumerate() {
+                adv_all[i] = adv[k];
+                ret_all[i] = ret[k];
+            }
+        }
+        let stats = self.update(&samples, &adv_all, &ret_all, &sched, p, &mut rng);
+        self.iteration += 1;
+        let ended = ep_stats.ended - ended_before;
+        Ok(IterStats {
+            iteration: self.iteration,
+            episodes: ended,
+            success_rate: if ended > 0 {
+                (ep_stats.successes - succ_before) as f64 / ended as f64
+            } else {
+                0.0
+            },
+            avg_return: if ended > 0 {
+                (ep_stats.return_sum - ret_before) / ended as f64
+            } else {
+                0.0
+            },
+            approx_kl: stats.0,
+            clip_frac: stats.1,
+            explained_variance: stats.2,
+            psi: p,
+        })
+    }
+
+    /// PPO epochs over (sample, denoising index) pairs; returns (approx KL, clip fraction,
+    /// explained variance).
+    fn update(
+        &mut self,
+        samples: &[Sample],
+        adv: &[f32],
+        ret: &[f32],
+        sched: &Schedule,
+        p: f32,
+        rng: &mut ChaCha8Rng,
+    ) -> (f64, f64, f64) {
+        let cfg = self.config.clone();
+        let kf = self.net.config.k_finetune;
+        let od = self.net.config.obs_dim;
+        let mut pairs: Vec<(usize, usize)> = (0..samples.len())
+            .flat_map(|j| (0..kf).map(move |i| (j, i)))
+            .collect();
+        let train_actor = self.iteration >= cfg.critic_warmup_iters;
+        let (mut kl_last, mut clip_last) = (0.0f64, 0.0f64);
+        for _ in 0..cfg.update_epochs {
+            pairs.shuffle(rng);
+            let (mut kl_sum, mut clip_sum, mut count) = (0.0f64, 0.0f64, 0usize);
+            for mb in pairs.chunks(cfg.minibatch.max(1)) {
+                let b = mb.len();
+                // Critic on the distinct states of the minibatch.
+                let s = Mat::from_fn(od, b, |i, c| samples[mb[c].0].obs[i]);
+                let (v, vcache) = self.critic.forward(&self.critic_params, &s);
+                let dv = Mat::from_fn(1, b, |_, c| {
+                    cfg.vf_coef * (v[(0, c)] - ret[mb[c].0]) / b as f32
+                });
+                let mut cg = self.critic_params.zeros_like();
+                self.critic
+                    .backward(&self.critic_params, &mut cg, &vcache, &dv);
+                self.critic_opt
+                    .step(&mut self.critic_params, &cg, cfg.critic_lr);
+                if !train_actor {
+                    continue;
+                }
+                // Actor: one forward over the minibatch with per-column steps.
+                let a = self.net.config.chunk_len();
+                let t: Vec<usize> = mb.iter().map(|&(_, i)| kf - 1 - i).collect();
+                let x = Mat::from_fn(a, b, |r, c| samples[mb[c].0].chain[mb[c].1][r]);
+                let (eps, cache) = self.net.forward(&self.actor, &x, &t, &s, p);
+                let advs: Vec<f32> = mb.iter().map(|&(j, _)| adv[j]).collect();
+                let mean = advs.iter().sum::<f32>() / b as f32;
+                let std = (advs.iter().map(|x| (x - mean) * (x - mean)).sum::<f32>() / b as f32)
+                    .sqrt()
+                    .max(1e-8);
+                let mut deps = Mat::zeros(a, b);
+                for (c, &(j, i)) in mb.iter().enumerate() {
+                    let [c0, c1, m0, m1, sd] = sched.rows[t[c]];
+                    let stdv = train_std(sd);
+                    let xt: Vec<f32> = x.column(c).iter().copied().collect();
+                    let pre: Vec<f32> = (0..a).map(|r| c0 * xt[r] - c1 * eps[(r, c)]).collect();
+                    let mu: Vec<f32> = (0..a)
+                        .map(|r| m0 * pre[r].clamp(-1.0, 1.0) + m1 * xt[r])
+                        .collect();
+                    let target = &samples[j].chain[i + 1];
+                    let new = gaussian_logprob(target, &mu, stdv);
+                    let ratio = (new - samples[j].logp[i]).exp();
+                    kl_sum += f64::from((ratio - 1.0) - (new - samples[j].logp[i]));
+                    let eps_i = clip_eps(i, kf) * cfg.clip_scale;
+                    let adv_n = (advs[c] - mean) / std * denoising_discount(i, kf);
+                    let clipped =
+                        (ratio - 1.0).abs() > eps_i && (ratio - 1.0).signum() == adv_n.signum();
+                    clip_sum += f64::from(u8::from((ratio - 1.0).abs() > eps_i));
+                    count += 1;
+                    if clipped {
+                        continue; // the clipped branch of the PPO min has zero gradient
+                    }
+                    // L = −adv·ratio/B; dL/dlogp = −adv·ratio/B; dlogp/dμ; dμ/dε̂ = −m0·c1.
+                    let dl = -adv_n * ratio / b as f32;
+                    let gmu = gaussian_logprob_grad_mu(target, &mu, stdv);
+                    for r in 0..a {
+                        let inside = pre[r].abs() < 1.0;
+                        deps[(r, c)] = if inside {
+                            dl * gmu[r] * (-m0 * c1)
+                        } else {
+                            0.0
+                        };
+                    }
+                }
+                let mut ag = self.actor.zeros_like();
+                self.net.backward(&self.actor, &mut ag, &cache, &deps);
+                self.actor_opt.step(&mut self.actor, &ag, cfg.actor_lr);
+            }
+            kl_last = kl_sum / count.max(1) as f64;
+            clip_last = clip_sum / count.max(1) as f64;
+            if train_actor && kl_last > f64::from(cfg.target_kl) {
+                break;
+            }
+        }
+        let s = Mat::from_fn(od, samples.len(), |i, c| samples[c].obs[i]);
+        let v = self.critic.forward(&self.critic_params, &s).0;
+        let mean_r = ret.iter().map(|&r| f64::from(r)).sum::<f64>() / ret.len().max(1) as f64;
+        let var_r = ret
+            .iter()
+            .map(|&r| (f64::from(r) - mean_r).powi(2))
+            .sum::<f64>()
+            / ret.len().max(1) as f64;
+        let var_e = ret
+            .iter()
+            .zip(v.iter())
+            .map(|(&r, &vv)| (f64::from(r - vv)).powi(2))
+            .sum::<f64>()
+            / ret.len().max(1) as f64;
+        (
+            kl_last,
+            clip_last,
+            if var_r > 0.0 {
+                1.0 - var_e / var_r
+            } else {
+                0.0
+            },
+        )
+    }
+}
+
+/// Running episode statistics over the rollouts.
+#[derive(Debug, Clone, Default)]
+pub struct EpisodeTracker {
+    ret: Vec<f64>,
+    succ: Vec<bool>,
+    /// Episodes ended so far.
+    pub ended: usize,
+    /// Of which succeeded.
+    pub successes: usize,
+    /// Sum of their returns.
+    pub return_sum: f64,
+}
+
+impl EpisodeTracker {
+    /// A tracker for `n` environments.
+    pub fn new(n: usize) -> Self {
+        Self {
+            ret: vec![0.0; n],
+            succ: vec![false; n],
+            ..Default::default()
+        }
+    }
+    fn add_step(&mut self, j: usize, r: f32, success: bool) {
+        self.ret[j] += f64::from(r);
+        self.succ[j] |= success;
+    }
+    fn end_episode(&mut self, j: usize) {
+        self.ended += 1;
+        self.successes += usize::from(self.succ[j]);
+        self.return_sum += self.ret[j];
+        self.ret[j] = 0.0;
+        self.succ[j] = false;
+    }
+}
+
+fn normal(rng: &mut ChaCha8Rng) -> f32 {
+    let u1: f32 = rng.random_range(f32::EPSILON..1.0);
+    let u2: f32 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sdp::SdpConfig;
+
+    /// A reach bandit: the first two action entries should hit a fixed point; reward
+    /// 1 − ‖a − c‖ per step, episodes of 8 steps cut by the time limit.
+    struct Reach {
+        t: usize,
+    }
+
+    impl RlEnv for Reach {
+        fn reset(&mut self, _seed: u64) -> Vec<f32> {
+            self.t = 0;
+            vec![0.1, -0.1, 0.2, 0.0]
+        }
+        fn step(&mut self, a: &[f32]) -> Result<RlStep> {
+            self.t += 1;
+            let d = ((a[0] - 0.6).powi(2) + (a[1] + 0.4).powi(2)).sqrt();
+            Ok(RlStep {
+                obs: vec![0.1, -0.1, 0.2, 0.0],
+                reward: 1.0 - d,
+                success: d < 0.1,
+                terminated: false,
+                truncated: self.t >= 8,
+            })
+        }
+    }
+
+    #[test]
+    fn ppo_over_the_denoising_chain_raises_the_return_of_a_reach_task() {
+        let mut net_cfg = SdpConfig::cpu_default(4, 2);
+        (
+            net_cfg.hidden,
+            net_cfg.cond_hidden,
+            net_cfg.k_steps,
+            net_cfg.k_finetune,
+            net_cfg.horizon,
+        ) = (32, 16, 4, 4, 4);
+        let mut ps = ParamSet::new();
+        let net = Sdp::new(net_cfg, &mut ps, 3);
+        let cfg = FinetuneConfig {
+            iterations: 0,
+            steps_per_iter: 4,
+            update_epochs: 4,
+            minibatch: 32,
+            actor_lr: 3e-3,
+            critic_lr: 3e-3,
+            critic_warmup_iters: 1,
+            clip_scale: 20.0,
+            gamma: 0.9,
+            ..Default::default()
+        };
+        let range = (vec![-1.0; 4], vec![1.0; 4]);
+        let mut ft = Finetuner::new(
+            net,
+            &ps,
+            range,
+            (vec![-1.0; 2], vec![1.0; 2]),
+            cfg,
+            8,
+            false,
+        )
+        .expect("finetuner");
+        let mut envs: Vec<Reach> = (0..8).map(|_| Reach { t: 0 }).collect();
+        let mut obs: Vec<Vec<f32>> = envs.iter_mut().map(|e| e.reset(0)).collect();
+        let mut tracker = EpisodeTracker::new(8);
+        let mut returns = Vec::new();
+        for _ in 0..40 {
+            let st = ft
+                .iterate(&mut envs, &mut obs, &mut tracker)
+                .expect("iterate");
+            returns.push(st.avg_return);
+        }
+        let first: f64 = returns[..5].iter().sum::<f64>() / 5.0;
+        let last: f64 = returns[35..].iter().sum::<f64>() / 5.0;
+        eprintln!("return per episode {first:.2} -> {last:.2}");
+        assert!(
+            last > first + 0.5,
+            "return per episode {first:.2} -> {last:.2}: {returns:?}"
+        );
+    }
+}
