@@ -178,6 +178,12 @@ impl EefMpc {
             .presolve_enable(false)
             .input_sparse_dropzeros(false)
             .max_iter(100)
+            // Millimetre-level actions need far less than the default 1e-8 accuracy;
+            // 1e-6 saves interior-point iterations (the solve-time floor is 200 µs).
+            .tol_gap_abs(1e-6)
+            .tol_gap_rel(1e-6)
+            .tol_feas(1e-6)
+            .tol_ktratio(1e-5)
             .build()
             .map_err(|_| ExpertError::Config("clarabel settings"))?;
         let cones = [NonnegativeConeT(rows)];

@@ -24,6 +24,8 @@ const SQUEEZE_STEPS: u32 = 8;
 const CLOSE_LIMIT: u32 = 60;
 /// Largest gripper–grasp-point distance of a held object, m.
 const HOLD_DIST: f32 = 0.03;
+/// Shift of a cube's grasp point out of its centre along the approach, m.
+const CUBE_OUT: f32 = 0.008;
 /// Consecutive steps without a hold before a held object counts as lost.
 const LOST_STEPS: u32 = 3;
 
@@ -83,6 +85,13 @@ impl Catch {
             lost: 0,
             standoff,
         }
+    }
+
+    /// Grasp point for a cube centred at `centre`: shifted out along the approach
+    /// direction, so a tumbling cube's corners (up to 3.5 cm from its centre) keep clear
+    /// of the palm (4 cm behind the pad centre) under a noisy hand.
+    pub(crate) fn cube_grasp(&self, centre: Vector) -> Vector {
+        centre + self.standoff.normalize_or_zero() * CUBE_OUT
     }
 
     /// Current phase.

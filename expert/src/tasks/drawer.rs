@@ -120,7 +120,10 @@ impl Expert for Drawer {
         let drawer = cube - v3(obs, 22);
         let vel = v3(obs, 25);
         let inside = obs[29] > 0.5;
-        let obj = Object { grasp: cube, vel };
+        let obj = Object {
+            grasp: self.catch.cube_grasp(cube),
+            vel,
+        };
         let drop = drawer + Vector::new(DROP_DEPTH, 0.0, 0.0) + SPOTS[self.mode % SPOTS.len()];
         let grip_at = handle + GRIP_AT;
         let near = |p: Vector, tol: f32| (p - robot.ee).length() < tol;

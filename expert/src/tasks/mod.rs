@@ -22,6 +22,11 @@ pub(crate) mod stow;
 /// Finger opening (each finger, m) above which the gripper counts as open.
 pub(crate) const OPEN: f32 = 0.035;
 
+/// MPC horizon of the experts, control steps: three steps cover the resolved-rate
+/// controller's settling (63 % per step) and keep the QP at 18 variables, which is what
+/// brings the solve under the 200 µs budget.
+pub(crate) const HORIZON: usize = 3;
+
 /// Cost weights for free moves: fast, position first.
 pub(crate) const TRANSIT: MpcWeights = MpcWeights {
     pos: 400.0,
@@ -171,7 +176,13 @@ impl Motion {
     /// Builds the MPC with the default configuration.
     pub(crate) fn new() -> Result<Self> {
         Ok(Self {
-            mpc: EefMpc::new(MpcConfig::default(), TRANSIT)?,
+            mpc: EefMpc::new(
+                MpcConfig {
+                    horizon: HORIZON,
+                    ..MpcConfig::default()
+                },
+                TRANSIT,
+            )?,
         })
     }
 

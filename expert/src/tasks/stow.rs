@@ -42,7 +42,11 @@ const MODES: [&str; 9] = [
 /// Depth of the placement spot behind the opening, m.
 const DEPTH: f32 = 0.045;
 /// Planned eef move toward the back wall in the release step, m.
-const TOSS: f32 = 0.01;
+const TOSS: f32 = 0.0;
+/// Control steps after the release before a cube that is not at rest is caught again.
+const RETRY: u32 = 16;
+/// Cube speed counted as at rest, m/s (the task's threshold is 0.01).
+const REST: f32 = 0.01;
 /// Retreat speed, m per control step.
 const RETREAT: f32 = 0.02;
 /// Distance in front of the opening the cube is carried to first, m.
@@ -104,7 +108,10 @@ impl Expert for Stow {
         let vel = v3(obs, 16);
         let opening = cube - v3(obs, 25);
         let inside = obs[29] > 0.5;
-        let obj = Object { grasp: cube, vel };
+        let obj = Object {
+            grasp: self.catch.cube_grasp(cube),
+            vel,
+        };
         let lift = Vector::new(0.0, 0.0, PLACES[self.mode % PLACES.len()]);
         let front = opening + Vector::new(FRONT, 0.0, 0.0) + lift;
         let place = opening - Vector::new(DEPTH, 0.0, 0.0) + lift;
@@ -152,8 +159,9 @@ impl Expert for Stow {
                 (Goal::at(toss, self.home), TRANSIT, -1.0)
             }
             Phase::Retreat => {
-                // A cube that did not stay inside is caught again.
-                if !inside && self.timer.tick(10) {
+                // A cube that did not stay inside, or does not come to rest there, is
+                // caught again and released once more.
+                if self.timer.tick(RETRY) && (!inside || vel.length() > REST) {
                     self.catch.restart();
                     self.enter(Phase::Catch);
                 }
