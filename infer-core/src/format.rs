@@ -150,8 +150,8 @@ pub struct TensorSlot {
     pub len: usize,
 }
 
-/// Most tensors a blob can hold: 14 tables + 8 per layer.
-pub const MAX_TENSORS: usize = 14 + 8 * MAX_LAYERS;
+/// Most tensors a blob can hold: 14 tables + 8 per layer of two weight sets.
+pub const MAX_TENSORS: usize = 14 + 2 * 8 * MAX_LAYERS;
 
 /// The tensors a spec implies, in blob order (fixed capacity, no allocation).
 #[derive(Debug, Clone, Copy)]
@@ -202,8 +202,11 @@ impl TensorList {
         for (kind, dtype, len) in tables {
             list.push(kind, dtype, len);
         }
-        for i in 0..spec.layer_count() {
-            let g = spec.layer(i);
+        let sets = if spec.has_finetuned { 2 } else { 1 };
+        for i in
+            (0..sets).flat_map(|set| (0..spec.layer_count()).map(move |i| set * MAX_LAYERS + i))
+        {
+            let g = spec.layer(i % MAX_LAYERS);
             let l = i as u8;
             if spec.has_f32 {
                 list.push(TensorKind::Weight(l), DType::F32, g.fan_in * g.fan_out);
@@ -291,6 +294,8 @@ pub struct Model<'a> {
     bytes: &'a [u8],
     pub(crate) tables: Tables<'a>,
     pub(crate) layers: [LayerView<'a>; MAX_LAYERS],
+    /// The fine-tuned set (equal to `layers` when the blob has none).
+    pub(crate) layers_ft: [LayerView<'a>; MAX_LAYERS],
 }
 
 /// The non-layer tensors, borrowed.
@@ -374,9 +379,11 @@ impl<'a> Model<'a> {
             bytes,
             tables: Tables::default(),
             layers: [LayerView::default(); MAX_LAYERS],
+            layers_ft: [LayerView::default(); MAX_LAYERS],
         };
         for i in 0..spec.layer_count() {
             model.layers[i].geom = spec.layer(i);
+            model.layers_ft[i].geom = spec.layer(i);
         }
         let expected_total = layout(&list, |_, _| {});
         if expected_total != total {
@@ -394,6 +401,9 @@ impl<'a> Model<'a> {
         });
         if let Some(e) = err {
             return Err(e);
+        }
+        if !spec.has_finetuned {
+            model.layers_ft = model.layers;
         }
         model.check_values()?;
         Ok(model)
@@ -438,7 +448,25 @@ impl<'a> Model<'a> {
             .get(at..at + len * slot.dtype.size())
             .ok_or(ModelError::Truncated("tensor data"))?;
         let t = &mut self.tables;
-        let layer = |l: u8| l as usize;
+        let (layers, layer): (&mut [LayerView<'a>; MAX_LAYERS], usize) = match slot.kind {
+            TensorKind::Weight(l)
+            | TensorKind::Bias(l)
+            | TensorKind::WeightQ(l)
+            | TensorKind::BiasQ(l)
+            | TensorKind::LnGain(l)
+            | TensorKind::LnShift(l)
+            | TensorKind::LnGainQ(l)
+            | TensorKind::LnShiftQ(l) => {
+                let l = l as usize;
+                if l >= MAX_LAYERS {
+                    (&mut self.layers_ft, l - MAX_LAYERS)
+                } else {
+                    (&mut self.layers, l)
+                }
+            }
+            _ => (&mut self.layers, 0),
+        };
+        let layer = |_: u8| layer;
         match slot.kind {
             TensorKind::ObsMin => t.obs_min = data,
             TensorKind::ObsMax => t.obs_max = data,
@@ -453,17 +481,17 @@ impl<'a> Model<'a> {
             TensorKind::ActScaleQ => t.act_scale_q = data,
             TensorKind::SchedQ => t.sched_q = data,
             TensorKind::TimeEmbQ => t.temb_q = data,
-            TensorKind::Weight(l) => self.layers[layer(l)].w_f32 = data,
-            TensorKind::Bias(l) => self.layers[layer(l)].b_f32 = data,
+            TensorKind::Weight(l) => layers[layer(l)].w_f32 = data,
+            TensorKind::Bias(l) => layers[layer(l)].b_f32 = data,
             TensorKind::WeightQ(l) => {
-                self.layers[layer(l)].w_q = data;
-                self.layers[layer(l)].w_frac = frac;
+                layers[layer(l)].w_q = data;
+                layers[layer(l)].w_frac = frac;
             }
-            TensorKind::BiasQ(l) => self.layers[layer(l)].b_q = data,
-            TensorKind::LnGain(l) => self.layers[layer(l)].ln_f32.0 = data,
-            TensorKind::LnShift(l) => self.layers[layer(l)].ln_f32.1 = data,
-            TensorKind::LnGainQ(l) => self.layers[layer(l)].ln_q.0 = data,
-            TensorKind::LnShiftQ(l) => self.layers[layer(l)].ln_q.1 = data,
+            TensorKind::BiasQ(l) => layers[layer(l)].b_q = data,
+            TensorKind::LnGain(l) => layers[layer(l)].ln_f32.0 = data,
+            TensorKind::LnShift(l) => layers[layer(l)].ln_f32.1 = data,
+            TensorKind::LnGainQ(l) => layers[layer(l)].ln_q.0 = data,
+            TensorKind::LnShiftQ(l) => layers[layer(l)].ln_q.1 = data,
         }
         Ok(())
     }
@@ -482,7 +510,8 @@ impl<'a> Model<'a> {
                 "non-finite value in a normalization or schedule table",
             ));
         }
-        for layer in &self.layers[..self.spec.layer_count()] {
+        let n = self.spec.layer_count();
+        for layer in self.layers[..n].iter().chain(&self.layers_ft[..n]) {
             if ![layer.w_f32, layer.b_f32, layer.ln_f32.0, layer.ln_f32.1]
                 .iter()
                 .all(|b| finite(b))
@@ -541,6 +570,16 @@ impl<'a> Model<'a> {
         ))
     }
 
+    /// Layer `l` of the base set, or of the fine-tuned set for `l ≥ MAX_LAYERS` (the base
+    /// set again when the blob has none). `l` comes from the validated layer count.
+    pub(crate) fn layer_view(&self, l: usize) -> &LayerView<'a> {
+        if l >= MAX_LAYERS {
+            &self.layers_ft[(l - MAX_LAYERS) % MAX_LAYERS]
+        } else {
+            &self.layers[l]
+        }
+    }
+
     /// View of weighted layer `i` (see [`ModelSpec::layer`]); `None` past the last layer.
     pub fn layer(&self, i: usize) -> Option<&LayerView<'a>> {
         self.layers.get(..self.spec.layer_count())?.get(i)
@@ -555,7 +594,7 @@ fn parse_header(b: &[u8]) -> Result<ModelSpec, ModelError> {
     let kind =
         ModelKind::from_code(u8_at(16)?).ok_or(ModelError::BadHeader("unknown model kind"))?;
     let flags = u8_at(19)?;
-    if flags & !0b111 != 0 {
+    if flags & !0b1111 != 0 {
         return Err(ModelError::BadHeader("unknown flag bits"));
     }
     if b.get(120..128).is_none_or(|r| r.iter().any(|&x| x != 0)) {
@@ -584,6 +623,7 @@ fn parse_header(b: &[u8]) -> Result<ModelSpec, ModelError> {
         task: u8_at(17)?,
         weight_bits: u8_at(18)?,
         has_f32: flags & 1 != 0,
+        has_finetuned: flags & 0b1000 != 0,
         obs_dim: u16_at(20)?,
         action_dim: u16_at(22)?,
         horizon: u16_at(24)?,
@@ -624,7 +664,8 @@ pub(crate) fn write_header(spec: &ModelSpec, tensor_count: usize, total: usize, 
         eta: 0.0,
         inverted: false,
     });
-    let flags = u8::from(spec.has_f32)
+    let flags = (u8::from(spec.has_finetuned) << 3)
+        | u8::from(spec.has_f32)
         | (u8::from(spec.sdli.is_some()) << 1)
         | (u8::from(sdli.inverted) << 2);
     put(16, &[spec.kind.code(), spec.task, spec.weight_bits, flags]);

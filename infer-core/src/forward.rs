@@ -12,7 +12,7 @@ use crate::fixed_math::{ONE, mul_q16, sat32};
 use crate::format::{Model, SCHED_COLS};
 use crate::kernels::{self, f32s, i32s};
 use crate::rng::SplitMix64;
-use crate::spec::{ModelKind, ModelSpec};
+use crate::spec::{MAX_LAYERS, ModelKind, ModelSpec};
 
 /// Sizes of the caller-owned memory `act` needs, known from the model before running.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -180,10 +180,10 @@ impl Backend for F32 {
         }
     }
     fn dense(m: &Model<'_>, l: usize, x: &[f32], out: &mut [f32], c: &mut LayerCounts) {
-        kernels::dense_f32(&m.layers[l], m.spec().ln_eps, x, out, c);
+        kernels::dense_f32(m.layer_view(l), m.spec().ln_eps, x, out, c);
     }
     fn synaptic(m: &Model<'_>, l: usize, s: &[u8], out: &mut [f32], c: &mut LayerCounts) {
-        kernels::synaptic_f32(&m.layers[l], m.spec().ln_eps, s, out, c);
+        kernels::synaptic_f32(m.layer_view(l), m.spec().ln_eps, s, out, c);
     }
     fn lif(m: &Model<'_>, u: &mut [f32], input: &[f32], s: &mut [u8], c: &mut LayerCounts) {
         kernels::lif_f32(m.spec().lif_beta, m.spec().lif_threshold, u, input, s, c);
@@ -267,7 +267,7 @@ impl Backend for Fixed {
     }
     fn dense(m: &Model<'_>, l: usize, x: &[I16F16], out: &mut [I16F16], c: &mut LayerCounts) {
         kernels::dense_q(
-            &m.layers[l],
+            m.layer_view(l),
             m.spec().weight_bits == 8,
             m.fixed.ln_eps_q32,
             x,
@@ -277,7 +277,7 @@ impl Backend for Fixed {
     }
     fn synaptic(m: &Model<'_>, l: usize, s: &[u8], out: &mut [I16F16], c: &mut LayerCounts) {
         kernels::synaptic_q(
-            &m.layers[l],
+            m.layer_view(l),
             m.spec().weight_bits == 8,
             m.fixed.ln_eps_q32,
             s,
@@ -362,42 +362,49 @@ impl Backend for Fixed {
 /// The condition MLP on `obs` into the e_s part of `zin`.
 fn condition<B: Backend>(
     m: &Model<'_>,
+    set: usize,
     obs: &[B::V],
     ch: &mut [B::V],
     zin: &mut [B::V],
     c: &mut OpCounts,
 ) {
     let es_at = m.spec().chunk_len() + m.spec().time_out as usize;
-    B::dense(m, 2, obs, ch, &mut c.layers[2]);
-    B::dense(m, 3, ch, &mut zin[es_at..], &mut c.layers[3]);
+    B::dense(m, set + 2, obs, ch, &mut c.layers[2]);
+    B::dense(m, set + 3, ch, &mut zin[es_at..], &mut c.layers[3]);
 }
 
 /// One denoising step: ε̂ = network(x^t, t, s) into `p.eps`.
 fn denoise<B: Backend>(m: &Model<'_>, t: usize, p: &mut Parts<'_, B::V>, c: &mut OpCounts) {
+    // The fine-tuned weight set (if any) runs the last K' steps.
+    let set = if m.spec().has_finetuned && t < usize::from(m.spec().k_finetune) {
+        MAX_LAYERS
+    } else {
+        0
+    };
     let spec = m.spec();
     let a = spec.chunk_len();
     let to = spec.time_out as usize;
     B::time_embedding(m, t, p.temb);
-    B::dense(m, 0, p.temb, p.th, &mut c.layers[0]);
-    B::dense(m, 1, p.th, &mut p.zin[a..a + to], &mut c.layers[1]);
+    B::dense(m, set, p.temb, p.th, &mut c.layers[0]);
+    B::dense(m, set + 1, p.th, &mut p.zin[a..a + to], &mut c.layers[1]);
     p.zin[..a].copy_from_slice(p.x);
     let decoder = spec.layer_count() - 1;
     match spec.kind {
         ModelKind::Ann => {
-            condition::<B>(m, p.obs, p.ch, p.zin, c);
-            B::dense(m, 4, p.zin, p.cur, &mut c.layers[4]);
+            condition::<B>(m, set, p.obs, p.ch, p.zin, c);
+            B::dense(m, set + 4, p.zin, p.cur, &mut c.layers[4]);
             for l in 5..decoder {
-                B::dense(m, l, p.cur, p.tmp, &mut c.layers[l]);
+                B::dense(m, set + l, p.cur, p.tmp, &mut c.layers[l]);
                 core::mem::swap(&mut p.cur, &mut p.tmp);
             }
-            B::dense(m, decoder, p.cur, p.eps, &mut c.layers[decoder]);
+            B::dense(m, set + decoder, p.cur, p.eps, &mut c.layers[decoder]);
         }
         ModelKind::Snn => {
             let h = spec.hidden as usize;
             let sdli = spec.sdli.is_some();
             if !sdli {
-                condition::<B>(m, p.obs, p.ch, p.zin, c);
-                B::dense(m, 4, p.zin, p.cur, &mut c.layers[4]);
+                condition::<B>(m, set, p.obs, p.ch, p.zin, c);
+                B::dense(m, set + 4, p.zin, p.cur, &mut c.layers[4]);
             }
             p.mem.fill(B::V::default());
             p.hsum.fill(0);
@@ -408,8 +415,8 @@ fn denoise<B: Backend>(m: &Model<'_>, t: usize, p: &mut Parts<'_, B::V>, c: &mut
                     // condition MLP and the input projection run again (and are counted).
                     B::sdli(m, tau + 1, p.obs, p.gated);
                     c.sdli_gates += p.obs.len() as u64;
-                    condition::<B>(m, p.gated, p.ch, p.zin, c);
-                    B::dense(m, 4, p.zin, p.cur, &mut c.layers[4]);
+                    condition::<B>(m, set, p.gated, p.ch, p.zin, c);
+                    B::dense(m, set + 4, p.zin, p.cur, &mut c.layers[4]);
                 }
                 let (enc, mut blocks) = p.mem.split_at_mut(h);
                 B::lif(m, enc, p.cur, p.h, &mut c.layers[4]);
@@ -418,9 +425,9 @@ fn denoise<B: Backend>(m: &Model<'_>, t: usize, p: &mut Parts<'_, B::V>, c: &mut
                     let (u1, rest) = core::mem::take(&mut blocks).split_at_mut(h);
                     let (u2, rest) = rest.split_at_mut(h);
                     blocks = rest;
-                    B::synaptic(m, l1, p.h, p.tmp, &mut c.layers[l1]);
+                    B::synaptic(m, set + l1, p.h, p.tmp, &mut c.layers[l1]);
                     B::lif(m, u1, p.tmp, p.s, &mut c.layers[l1]);
-                    B::synaptic(m, l2, p.s, p.tmp, &mut c.layers[l2]);
+                    B::synaptic(m, set + l2, p.s, p.tmp, &mut c.layers[l2]);
                     B::lif(m, u2, p.tmp, p.s, &mut c.layers[l2]);
                     for (hv, &sv) in p.h.iter_mut().zip(p.s.iter()) {
                         *hv = hv.saturating_add(sv); // identity residual: multi-level spikes
@@ -435,7 +442,7 @@ fn denoise<B: Backend>(m: &Model<'_>, t: usize, p: &mut Parts<'_, B::V>, c: &mut
                 }
             }
             B::readout(spec.snn_t as usize, p.hsum, p.zbar);
-            B::dense(m, decoder, p.zbar, p.eps, &mut c.layers[decoder]);
+            B::dense(m, set + decoder, p.zbar, p.eps, &mut c.layers[decoder]);
         }
     }
 }

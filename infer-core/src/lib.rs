@@ -97,7 +97,7 @@
 //! | 16 | u8 | model kind: 1 SNN, 2 ANN |
 //! | 17 | u8 | task: 0 hatch, 1 stow, 2 cap, 3 panel, 4 drawer, 255 none |
 //! | 18 | u8 | weight bits: 8 or 16 |
-//! | 19 | u8 | flags: bit 0 f32 weights present, bit 1 SDLI, bit 2 inverted SDLI gate |
+//! | 19 | u8 | flags: bit 0 f32 weights present, bit 1 SDLI, bit 2 inverted SDLI gate, bit 3 fine-tuned weight set present |
 //! | 20–45 | 13 × u16 | obs_dim, action_dim, horizon, K, K', T, M (ANN: body layers), time_dim, time_hidden, time_out, cond_hidden, cond_out, hidden |
 //! | 46–47 | u16 | number of tensor descriptors |
 //! | 48–83 | 9 × f32 | LIF β, LIF threshold, LayerNorm ε, SDLI T_min, T_max, ψ, κ, η, sampler std floor |
@@ -124,7 +124,10 @@
 //!    blocks): if flag bit 0, f32 weights, f32 bias and (layers followed by LayerNorm) f32
 //!    gain and shift; then quantized weights (i8/i16), Q16.16 bias and Q16.16 gain and
 //!    shift. Dense weights are `[out][in]`; synaptic (block) weights are `[in][out]` so a
-//!    spike reads one contiguous row.
+//!    spike reads one contiguous row;
+//! 3. if flag bit 3: the same layer tensors again for the fine-tuned weight set, with
+//!    layer indices l + 16 in their ids. The sampler runs it for the last K' steps
+//!    (t < K') and the first set for the others — DPPO's trainable copy and frozen base.
 //!
 //! Tensor ids: tables 0x01–0x08 (f32) and 0x11–0x15, 0x18 (Q16.16) in the order above;
 //! layer l, item j: `0x1000 | l << 4 | j` with j = 0 weight, 1 bias, 2 quantized weight,

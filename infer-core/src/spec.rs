@@ -86,6 +86,10 @@ pub struct ModelSpec {
     pub weight_bits: u8,
     /// Whether the blob also carries f32 weights (needed by the f32 path).
     pub has_f32: bool,
+    /// Whether the blob carries a second, fine-tuned weight set used for the last
+    /// `k_finetune` denoising steps (t < K'); the first set runs the others (DPPO's frozen
+    /// base and trainable copy).
+    pub has_finetuned: bool,
     /// Observation length.
     pub obs_dim: u16,
     /// Action length per step.
@@ -132,6 +136,7 @@ impl ModelSpec {
             task: 255,
             weight_bits: 16,
             has_f32: true,
+            has_finetuned: false,
             obs_dim,
             action_dim,
             horizon: 4,
@@ -305,6 +310,9 @@ impl ModelSpec {
         }
         if self.k_steps == 0 || self.k_steps as usize > MAX_K || self.k_finetune > self.k_steps {
             return bad("k_steps must be 1..=128 and k_finetune ≤ k_steps");
+        }
+        if self.has_finetuned && self.k_finetune == 0 {
+            return bad("a fine-tuned weight set needs k_finetune ≥ 1");
         }
         let t_ok = match self.kind {
             ModelKind::Snn => self.snn_t >= 1 && self.snn_t as usize <= MAX_T,

@@ -48,7 +48,7 @@ impl TensorSource for SyntheticSource {
             SourceTensor::ActMin => -1.0 + 0.2 * self.unit(3, index),
             SourceTensor::ActMax => 1.0 + 0.2 * self.unit(4, index),
             SourceTensor::Weight(l) => {
-                let fan_in = self.spec.layer(l).fan_in.max(1) as f32;
+                let fan_in = self.spec.layer(l % crate::spec::MAX_LAYERS).fan_in.max(1) as f32;
                 self.weight_gain * self.unit(100 + l as u64, index) / libm::sqrtf(fan_in)
             }
             SourceTensor::Bias(l) => 0.1 * self.unit(200 + l as u64, index),

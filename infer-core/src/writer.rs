@@ -23,7 +23,9 @@ pub enum SourceTensor {
     ActMin,
     /// Action maximum per dimension.
     ActMax,
-    /// Weights of layer `l` in PyTorch layout `[out][in]`, row-major.
+    /// Weights of layer `l` in PyTorch layout `[out][in]`, row-major. Indices from
+    /// `MAX_LAYERS` on are the fine-tuned set's layer `l − MAX_LAYERS` (only asked for when
+    /// `ModelSpec::has_finetuned`); the same holds for the other layer tensors.
     Weight(usize),
     /// Bias of layer `l` (`fan_out`).
     Bias(usize),
@@ -117,7 +119,7 @@ fn value(spec: &ModelSpec, src: &dyn TensorSource, kind: TensorKind, i: usize) -
         TensorKind::Beta => schedule::beta(i, k),
         TensorKind::TimeEmb | TensorKind::TimeEmbQ => schedule::time_embedding(i / td, td, i % td),
         TensorKind::Weight(l) | TensorKind::WeightQ(l) => {
-            let geom = spec.layer(l as usize);
+            let geom = spec.layer(l as usize % crate::spec::MAX_LAYERS);
             // Synaptic layers are stored input-major: element i = (input j, output o).
             let torch_index = if geom.synaptic {
                 (i % geom.fan_out) * geom.fan_in + i / geom.fan_out

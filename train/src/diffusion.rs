@@ -72,6 +72,20 @@ pub fn sample(
     noise: Noise,
     psi: f32,
 ) -> Mat {
+    sample_with(net, ps, None, sched, s, seeds, noise, psi)
+}
+
+/// [`sample`] for a fine-tuned policy: `finetuned` (if given) runs the last K' steps.
+pub fn sample_with(
+    net: &Sdp,
+    ps: &ParamSet,
+    finetuned: Option<&ParamSet>,
+    sched: &Schedule,
+    s: &Mat,
+    seeds: &[u64],
+    noise: Noise,
+    psi: f32,
+) -> Mat {
     let a = net.config.chunk_len();
     let b = s.ncols();
     let mut rngs: Vec<SplitMix64> = seeds.iter().map(|&sd| SplitMix64::new(sd)).collect();
@@ -83,7 +97,11 @@ pub fn sample(
     }
     for t in (0..sched.len()).rev() {
         let steps = vec![t; b];
-        let (eps, _) = net.forward(ps, &x, &steps, s, psi);
+        let params = match finetuned {
+            Some(f) if t < net.config.k_finetune => f,
+            _ => ps,
+        };
+        let (eps, _) = net.forward(params, &x, &steps, s, psi);
         let [c0, c1, m0, m1, sd] = sched.rows[t];
         for (j, rng) in rngs.iter_mut().enumerate() {
             for i in 0..a {

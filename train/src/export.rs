@@ -20,6 +20,8 @@ pub struct SdpSource<'a> {
     pub params: &'a ParamSet,
     /// Dataset normalisation statistics.
     pub norm: &'a Normalization,
+    /// Fine-tuned weights for the last K' steps (DPPO's trainable copy), if any.
+    pub finetuned: Option<&'a ParamSet>,
 }
 
 fn torch(m: &Mat, index: usize) -> f32 {
@@ -30,7 +32,23 @@ fn torch(m: &Mat, index: usize) -> f32 {
 
 impl TensorSource for SdpSource<'_> {
     fn get(&self, tensor: SourceTensor, i: usize) -> f32 {
-        let p = &self.params.tensors;
+        use infer_core::spec::MAX_LAYERS;
+        let ft = |l: usize| l >= MAX_LAYERS;
+        let (p, tensor) = match (tensor, self.finetuned) {
+            (SourceTensor::Weight(l), Some(f)) if ft(l) => {
+                (&f.tensors, SourceTensor::Weight(l - MAX_LAYERS))
+            }
+            (SourceTensor::Bias(l), Some(f)) if ft(l) => {
+                (&f.tensors, SourceTensor::Bias(l - MAX_LAYERS))
+            }
+            (SourceTensor::LnGain(l), Some(f)) if ft(l) => {
+                (&f.tensors, SourceTensor::LnGain(l - MAX_LAYERS))
+            }
+            (SourceTensor::LnShift(l), Some(f)) if ft(l) => {
+                (&f.tensors, SourceTensor::LnShift(l - MAX_LAYERS))
+            }
+            _ => (&self.params.tensors, tensor),
+        };
         let get = |v: &Vec<f32>| v.get(i).copied().unwrap_or(0.0);
         let norm_of = |l: usize| l.checked_sub(4).and_then(|j| self.net.norms.get(j));
         match tensor {
@@ -81,12 +99,30 @@ pub fn blob(
     norm: &Normalization,
     opts: ExportOptions,
 ) -> Result<Vec<u8>> {
+    blob_with(net, params, None, norm, opts)
+}
+
+/// The blob of a fine-tuned policy: `params` runs the first K − K' steps, `finetuned`
+/// the last K' (both sets are stored; infer-core switches between them).
+pub fn blob_with(
+    net: &Sdp,
+    params: &ParamSet,
+    finetuned: Option<&ParamSet>,
+    norm: &Normalization,
+    opts: ExportOptions,
+) -> Result<Vec<u8>> {
     let mut spec = net.config.to_spec(opts.task, opts.std_floor)?;
     spec.weight_bits = opts.weight_bits;
     spec.has_f32 = opts.with_f32;
+    spec.has_finetuned = finetuned.is_some();
     let len = infer_core::blob_len(&spec).map_err(|e| Error::Spec(e.to_string()))?;
     let mut out = vec![0u8; len];
-    let src = SdpSource { net, params, norm };
+    let src = SdpSource {
+        net,
+        params,
+        norm,
+        finetuned,
+    };
     infer_core::write_blob(&spec, &src, &mut out).map_err(|e| Error::Spec(e.to_string()))?;
     Ok(out)
 }
@@ -134,7 +170,7 @@ pub fn unnormalize_actions(norm: &Normalization, x: &Mat, action_dim: usize) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::diffusion::{Noise, Schedule, sample};
+    use crate::diffusion::{Noise, Schedule, sample_with};
     use crate::sdp::{SdliConfig, SdpConfig};
     use infer_core::{ActOptions, Model, NoiseMode, OpCounts, Workspace};
 
@@ -153,7 +189,7 @@ mod tests {
 
     #[test]
     fn trainer_and_infer_core_f32_agree_on_the_exported_blob() {
-        for sdli in [false, true] {
+        for (sdli, ft) in [(false, false), (true, false), (false, true), (true, true)] {
             let mut cfg = SdpConfig::cpu_default(9, 3);
             (cfg.hidden, cfg.cond_hidden, cfg.k_steps, cfg.k_finetune) = (32, 24, 8, 4);
             cfg.sdli = sdli.then(SdliConfig::default);
@@ -162,8 +198,16 @@ mod tests {
             for n in &net.norms {
                 ps.tensors[n.gain] *= 1.5;
             }
+            // A "fine-tuned" copy: every weight nudged, used for the last K' steps.
+            let mut ps_ft = ps.clone();
+            for (k, t) in ps_ft.tensors.iter_mut().enumerate() {
+                t.iter_mut()
+                    .enumerate()
+                    .for_each(|(i, v)| *v *= 1.0 + 0.05 * (((i + k) % 7) as f32 - 3.0) / 3.0);
+            }
+            let ft_set = ft.then_some(&ps_ft);
             let nm = norm(9, 3);
-            let bytes = blob(&net, &ps, &nm, ExportOptions::default()).expect("blob");
+            let bytes = blob_with(&net, &ps, ft_set, &nm, ExportOptions::default()).expect("blob");
             let model = Model::from_bytes(&bytes).expect("valid blob");
             let sched = Schedule::new(cfg.k_steps, 1e-3);
             let size = model.workspace_size();
@@ -177,9 +221,10 @@ mod tests {
                     (Noise::Ddpm, NoiseMode::Ddpm),
                     (Noise::MeanPath, NoiseMode::MeanPath),
                 ] {
-                    let x = sample(
+                    let x = sample_with(
                         &net,
                         &ps,
+                        ft_set,
                         &sched,
                         &normalize_obs(&nm, &obs),
                         &[seed],
@@ -204,7 +249,7 @@ mod tests {
                         let range = nm.action_max[i % 3] - nm.action_min[i % 3];
                         assert!(
                             (g - w).abs() <= PARITY * range,
-                            "sdli {sdli} seed {seed} {noise:?} [{i}]: {g} vs {w}"
+                            "sdli {sdli} ft {ft} seed {seed} {noise:?} [{i}]: {g} vs {w}"
                         );
                     }
                 }
