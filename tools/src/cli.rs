@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-use crate::{demo_cmds, infer_cmds, quickstart, train_cmds};
+use crate::{demo_cmds, infer_cmds, quickstart, sim_cmds, train_cmds};
 
 /// Low-energy spiking diffusion policies for zero-g manipulation (L-SDPPO).
 #[derive(Debug, Parser)]
@@ -33,6 +33,8 @@ pub enum Command {
     Eval(train_cmds::EvalArgs),
     /// Count the operations of one action chunk and price them under every energy preset.
     Energy(infer_cmds::EnergyArgs),
+    /// Draw an episode's end-effector and object paths (three views, SVG).
+    PlotEpisode(sim_cmds::PlotEpisodeArgs),
     /// Benchmarks (not timed tests): `bench infer`.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -43,6 +45,8 @@ pub enum Command {
 pub enum BenchCommand {
     /// Latency of one `act` (all K denoising steps) on the fixed and f32 paths, CPU and paper widths.
     Infer(infer_cmds::BenchInferArgs),
+    /// Simulator control steps per second per task (random actions; 1 env and a VecEnv).
+    Sim(sim_cmds::BenchSimArgs),
     /// Pretraining samples/s (forward + backward + AdamW, batch 256) at CPU and paper widths.
     Train(quickstart::BenchTrainArgs),
 }
@@ -66,6 +70,12 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Some(Command::Pretrain(args)) => train_cmds::pretrain(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Export(args)) => train_cmds::export(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Eval(args)) => train_cmds::eval(&args).map(|()| ExitCode::SUCCESS),
+        Some(Command::Bench(BenchCommand::Sim(args))) => {
+            sim_cmds::bench_sim(&args).map(|()| ExitCode::SUCCESS)
+        }
+        Some(Command::PlotEpisode(args)) => {
+            sim_cmds::plot_episode(&args).map(|()| ExitCode::SUCCESS)
+        }
         Some(Command::Energy(args)) => infer_cmds::energy(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Bench(BenchCommand::Infer(args))) => {
             infer_cmds::bench_infer(&args).map(|()| ExitCode::SUCCESS)
