@@ -2,7 +2,8 @@
 //! seeded attempts, through the same generation path the demonstrations use.
 //!
 //! `cargo run -p expert --release --example expert_sweep -- <task|all> [attempts] [noise]`
-//! sweeps; `... -- trace <task> <attempt> [noise]` prints one attempt's phases.
+//! sweeps; `... -- trace <task> <attempt> [noise]` prints one attempt's phases;
+//! `... -- gen <task>` times the generation of 200 demonstrations.
 
 use expert::generate::{GenConfig, attempt_seed};
 use rand::SeedableRng;
@@ -57,6 +58,10 @@ fn trace(task: &str, index: usize, noise: f32) {
     println!("timeout in phase {}", ex.phase());
 }
 
+fn rayon_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let arg = |i: usize| args.get(i).map(String::as_str);
@@ -65,6 +70,20 @@ fn main() {
         let index = arg(2).and_then(|s| s.parse().ok()).unwrap_or(0);
         let noise = arg(3).and_then(|s| s.parse().ok()).unwrap_or(0.0);
         trace(task, index, noise);
+        return;
+    }
+    if arg(0) == Some("gen") {
+        // 200 successful demonstrations with the defaults (noise 0.1, ≤ 1000 attempts).
+        let task = arg(1).unwrap_or("hatch");
+        let cfg = GenConfig::new(task);
+        let g = expert::generate(&cfg, &|_, _| {}).expect("generate");
+        println!(
+            "{task}: {} demonstrations from {} attempts in {:.1} s on {} threads",
+            g.episodes.len(),
+            g.attempts,
+            g.seconds,
+            rayon_threads()
+        );
         return;
     }
     let which = arg(0).unwrap_or("all");

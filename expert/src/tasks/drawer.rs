@@ -3,8 +3,8 @@
 //!
 //! What it is for: the phase machine over the observation (layout in `sim::tasks::drawer`):
 //! handle stand-off → reach → grip → pull open → let go → back off → catch (shared) →
-//! above the drawer → lower in → release → back out → handle again → grip → push shut.
-//! Fallbacks: a handle that slips re-grips it; a lost cube is caught again; a cube that
+//! above the drawer → lower in → release → back out → shove the handle shut with the
+//! closed fingers. Fallbacks: a handle that slips while pulling is gripped again; a lost cube is caught again; a cube that
 //! leaves the drawer before it is shut is caught again (re-opening the drawer first if it
 //! is no longer open enough). Modes: the approach side of the catch (front, from above,
 //! from below) times the drop spot in the drawer (far end, low, high). What it is not
@@ -44,6 +44,11 @@ const MODES: [&str; 9] = [
 const GRIP_AT: Vector = Vector::new(0.018, 0.0, 0.0);
 /// Stand-off in front of the handle, m.
 const HANDLE_FRONT: Vector = Vector::new(0.06, 0.0, 0.0);
+/// Where the eef shoves the handle from: beside its outer (+y) face (half width 1 cm;
+/// closed pads reach 1 cm either side of the eef), level with its upper half, m.
+const SHOVE_AT: Vector = Vector::new(0.01, 0.025, 0.0);
+/// How far past the handle face the shove aims each step, m.
+const SHOVE_STEP: f32 = 0.03;
 /// Opening at which the pull stops, m (the task latches "opened" at 0.15).
 const OPEN_TO: f32 = 0.2;
 /// Opening below which a cube that escaped needs the drawer opened again, m.
@@ -55,10 +60,9 @@ const ABOVE: f32 = 0.06;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Phase {
-    /// Stand-off in front of the handle (`true`: to push it shut).
-    Front(bool),
-    Reach(bool),
-    Grip(bool),
+    Front,
+    Reach,
+    Grip,
     Pull,
     LetGo,
     BackOff,
@@ -67,7 +71,10 @@ enum Phase {
     Lower,
     Release,
     Out,
-    Push,
+    /// Above the handle's outer (+y) side, fingers closed.
+    ShoveFront,
+    /// Pushing the handle toward −y until the drawer is shut.
+    Shove,
 }
 
 /// The drawer expert.
@@ -88,7 +95,7 @@ impl Drawer {
         Ok(Self {
             motion: Motion::new()?,
             catch: Catch::new(APPROACHES[0]),
-            phase: Phase::Front(false),
+            phase: Phase::Front,
             timer: Timer::default(),
             outside: Timer::default(),
             mode: 0,
@@ -108,7 +115,7 @@ impl Expert for Drawer {
         self.catch = Catch::new(APPROACHES[self.mode / SPOTS.len()]);
         self.home = Robot::read(obs).rot;
         self.outside.restart();
-        self.enter(Phase::Front(false));
+        self.enter(Phase::Front);
         self.motion.reset();
     }
 
@@ -129,15 +136,12 @@ impl Expert for Drawer {
         let near = |p: Vector, tol: f32| (p - robot.ee).length() < tol;
         let carry = |p: Vector| robot.ee + (p - cube);
         // A cube that left the drawer after the release is caught again.
-        if matches!(
-            self.phase,
-            Phase::Out | Phase::Front(true) | Phase::Reach(true) | Phase::Grip(true) | Phase::Push
-        ) {
+        if matches!(self.phase, Phase::Out | Phase::ShoveFront | Phase::Shove) {
             if !inside && self.outside.tick(4) {
                 self.outside.restart();
                 self.catch.restart();
                 self.enter(if opening < REOPEN {
-                    Phase::Front(false)
+                    Phase::Front
                 } else {
                     Phase::Catch
                 });
@@ -150,28 +154,24 @@ impl Expert for Drawer {
         }
         let home = self.home;
         let (goal, weights, grip) = match self.phase {
-            Phase::Front(shut) => {
+            Phase::Front => {
                 if near(handle + HANDLE_FRONT, 0.008) && robot.open() {
-                    self.enter(Phase::Reach(shut));
+                    self.enter(Phase::Reach);
                 }
                 (Goal::at(handle + HANDLE_FRONT, home), TRANSIT, -1.0)
             }
-            Phase::Reach(shut) => {
+            Phase::Reach => {
                 if near(grip_at, 0.005) {
-                    self.enter(Phase::Grip(shut));
+                    self.enter(Phase::Grip);
                 } else if self.timer.tick(40) {
-                    self.enter(Phase::Front(shut));
+                    self.enter(Phase::Front);
                 }
                 (Goal::at(carrot(robot.ee, grip_at, 0.012), home), FINE, -1.0)
             }
-            Phase::Grip(shut) => {
+            Phase::Grip => {
                 if self.timer.tick(8) {
                     let held = robot.closed_on_object() && near(grip_at, 0.015);
-                    self.enter(match (held, shut) {
-                        (true, false) => Phase::Pull,
-                        (true, true) => Phase::Push,
-                        (false, _) => Phase::Front(shut),
-                    });
+                    self.enter(if held { Phase::Pull } else { Phase::Front });
                 }
                 (Goal::at(grip_at, home), FINE, 1.0)
             }
@@ -179,7 +179,7 @@ impl Expert for Drawer {
                 if opening > OPEN_TO {
                     self.enter(Phase::LetGo);
                 } else if !near(grip_at, 0.02) {
-                    self.enter(Phase::Front(false));
+                    self.enter(Phase::Front);
                 }
                 (
                     Goal::at(grip_at + Vector::new(0.0, 0.04, 0.0), home),
@@ -227,18 +227,34 @@ impl Expert for Drawer {
                 (Goal::at(robot.ee, home), FINE, -1.0)
             }
             Phase::Out => {
-                let up = drop + Vector::new(0.1, 0.0, 0.0);
-                if near(up, 0.01) {
-                    self.enter(Phase::Front(true));
+                // High enough that the pad tips clear the handle's top on the way over.
+                let up = drop + Vector::new(0.13, 0.0, 0.0);
+                if near(up, 0.012) {
+                    self.enter(Phase::ShoveFront);
                 }
-                (Goal::at(carrot(robot.ee, up, 0.015), home), FINE, -1.0)
+                (Goal::at(carrot(robot.ee, up, 0.02), home), FINE, -1.0)
             }
-            Phase::Push => {
-                if !near(grip_at, 0.02) {
-                    self.enter(Phase::Front(true));
+            Phase::ShoveFront => {
+                // Shut it at once by shoving the handle with the closed fingers: a cube
+                // released with a noisy hand drifts and would leave an open drawer.
+                let above = handle + SHOVE_AT + Vector::new(0.06, 0.01, 0.0);
+                if near(above, 0.01) {
+                    self.enter(Phase::Shove);
                 }
-                let shut = grip_at - Vector::new(0.0, opening + 0.01, 0.0);
-                (Goal::at(carrot(robot.ee, shut, 0.02), home), FINE, 1.0)
+                (Goal::at(carrot(robot.ee, above, 0.03), home), TRANSIT, 1.0)
+            }
+            Phase::Shove => {
+                let at = handle + SHOVE_AT;
+                if self.timer.tick(60) {
+                    self.enter(Phase::ShoveFront);
+                }
+                // Down beside the handle first, then push it along −y.
+                let push = if robot.ee.x - at.x > 0.01 {
+                    at + Vector::new(0.0, 0.01, 0.0)
+                } else {
+                    at - Vector::new(0.0, SHOVE_STEP, 0.0)
+                };
+                (Goal::at(push, home), FINE, 1.0)
             }
         };
         self.motion.act(&robot, &goal, weights, grip)
@@ -246,12 +262,9 @@ impl Expert for Drawer {
 
     fn phase(&self) -> &'static str {
         match self.phase {
-            Phase::Front(false) => "handle-front",
-            Phase::Reach(false) => "handle-reach",
-            Phase::Grip(false) => "handle-grip",
-            Phase::Front(true) => "shut-front",
-            Phase::Reach(true) => "shut-reach",
-            Phase::Grip(true) => "shut-grip",
+            Phase::Front => "handle-front",
+            Phase::Reach => "handle-reach",
+            Phase::Grip => "handle-grip",
             Phase::Pull => "pull",
             Phase::LetGo => "let-go",
             Phase::BackOff => "back-off",
@@ -260,7 +273,8 @@ impl Expert for Drawer {
             Phase::Lower => "lower",
             Phase::Release => "release",
             Phase::Out => "out",
-            Phase::Push => "push",
+            Phase::ShoveFront => "shove-front",
+            Phase::Shove => "shove",
         }
     }
 
