@@ -294,18 +294,24 @@ impl Finetuner {
             .collect()
     }
 
-    /// One PPO iteration: rollouts on `envs` (whose current observations are `obs`, updated
-    /// in place), then the update. Returns the iteration's statistics.
+    /// One PPO iteration: every env is reset from a seed derived from (seed, iteration,
+    /// env), `steps_per_iter` chunk steps are rolled out (an env whose episode ends early is
+    /// reset again), then the update runs. Because the rollouts depend only on the state
+    /// and the iteration number, a run resumed from a saved `Finetuner` continues exactly.
     pub fn iterate<E: RlEnv>(
         &mut self,
         envs: &mut [E],
-        obs: &mut [Vec<f32>],
         ep_stats: &mut EpisodeTracker,
     ) -> Result<IterStats> {
         let cfg = self.config.clone();
         let mut rng = ChaCha8Rng::seed_from_u64(
             cfg.seed ^ u64::from(self.iteration + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
         );
+        let mut obs: Vec<Vec<f32>> = envs
+            .iter_mut()
+            .map(|e| e.reset(rng.random::<u64>()))
+            .collect();
+        ep_stats.restart();
         let sched = Schedule::new(self.net.config.k_steps, 1e-3);
         let p = self.current_psi();
         let n = envs.len();
@@ -551,6 +557,21 @@ impl Finetuner {
     }
 }
 
+/// Magic of fine-tuning state files.
+const FT_MAGIC: &[u8; 8] = b"LSDPFTUN";
+
+impl Finetuner {
+    /// Writes the whole fine-tuning state (atomically, with a CRC).
+    pub fn save(&self, path: &std::path::Path) -> Result<()> {
+        crate::files::save(path, FT_MAGIC, self)
+    }
+
+    /// Reads a state written by [`Finetuner::save`].
+    pub fn load(path: &std::path::Path) -> Result<Self> {
+        crate::files::load(path, FT_MAGIC, "fine-tuning state")
+    }
+}
+
 /// Running episode statistics over the rollouts.
 #[derive(Debug, Clone, Default)]
 pub struct EpisodeTracker {
@@ -573,6 +594,12 @@ impl EpisodeTracker {
             ..Default::default()
         }
     }
+    /// Forgets partial episodes (all envs were just reset).
+    fn restart(&mut self) {
+        self.ret.iter_mut().for_each(|r| *r = 0.0);
+        self.succ.iter_mut().for_each(|s| *s = false);
+    }
+
     fn add_step(&mut self, j: usize, r: f32, success: bool) {
         self.ret[j] += f64::from(r);
         self.succ[j] |= success;
@@ -657,15 +684,29 @@ mod tests {
         )
         .expect("finetuner");
         let mut envs: Vec<Reach> = (0..8).map(|_| Reach { t: 0 }).collect();
-        let mut obs: Vec<Vec<f32>> = envs.iter_mut().map(|e| e.reset(0)).collect();
         let mut tracker = EpisodeTracker::new(8);
         let mut returns = Vec::new();
         for _ in 0..40 {
-            let st = ft
-                .iterate(&mut envs, &mut obs, &mut tracker)
-                .expect("iterate");
+            let st = ft.iterate(&mut envs, &mut tracker).expect("iterate");
             returns.push(st.avg_return);
         }
+        // Resume: a saved state continues exactly as the uninterrupted run.
+        let path = std::env::temp_dir().join(format!("lsdppo-ft-{}.state", std::process::id()));
+        ft.save(&path).expect("save");
+        let mut resumed = Finetuner::load(&path).expect("load");
+        let _ = std::fs::remove_file(&path);
+        let mut t2 = EpisodeTracker::new(8);
+        let a = ft.iterate(&mut envs, &mut tracker).expect("iterate");
+        let b = resumed.iterate(&mut envs, &mut t2).expect("iterate");
+        assert_eq!(a.avg_return.to_bits(), b.avg_return.to_bits());
+        let bits = |p: &ParamSet| {
+            p.tensors
+                .iter()
+                .flat_map(|t| t.iter().map(|v| v.to_bits()))
+                .collect::<Vec<u32>>()
+        };
+        assert_eq!(bits(&ft.actor), bits(&resumed.actor));
+        assert_eq!(bits(&ft.critic_params), bits(&resumed.critic_params));
         let first: f64 = returns[..5].iter().sum::<f64>() / 5.0;
         let last: f64 = returns[35..].iter().sum::<f64>() / 5.0;
         eprintln!("return per episode {first:.2} -> {last:.2}");

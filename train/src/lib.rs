@@ -21,6 +21,7 @@ pub mod diffusion;
 pub mod dppo;
 pub mod eval;
 pub mod export;
+pub mod files;
 pub mod finetune;
 pub mod optim;
 pub mod pretrain;

@@ -199,35 +199,12 @@ impl Checkpoint {
 
     /// Writes the checkpoint atomically: magic, CRC-32 of the body, postcard body.
     pub fn save(&self, path: &Path) -> Result<()> {
-        let body = postcard::to_stdvec(self).map_err(|e| Error::BadFile {
-            path: path.to_owned(),
-            reason: e.to_string(),
-        })?;
-        let mut bytes = CKPT_MAGIC.to_vec();
-        bytes.extend_from_slice(&infer_core::crc::crc32(&body).to_le_bytes());
-        bytes.extend_from_slice(&body);
-        crate::export::write_atomic(path, &bytes)
+        crate::files::save(path, CKPT_MAGIC, self)
     }
 
     /// Reads a checkpoint, checking magic and CRC.
     pub fn load(path: &Path) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|source| Error::Io {
-            path: path.to_owned(),
-            source,
-        })?;
-        let bad = |reason: &str| Error::BadFile {
-            path: path.to_owned(),
-            reason: reason.to_owned(),
-        };
-        if bytes.len() < 12 || &bytes[..8] != CKPT_MAGIC {
-            return Err(bad("not an lsdppo checkpoint (magic)"));
-        }
-        let crc = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]);
-        if infer_core::crc::crc32(&bytes[12..]) != crc {
-            return Err(bad("checkpoint checksum mismatch (corrupted or truncated)"));
-        }
-        postcard::from_bytes(&bytes[12..])
-            .map_err(|e| bad(&format!("checkpoint does not decode: {e}")))
+        crate::files::load(path, CKPT_MAGIC, "checkpoint")
     }
 }
 
