@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-use crate::{demo_cmds, infer_cmds, quickstart, sim_cmds, train_cmds};
+use crate::{demo_cmds, finetune_cmd, infer_cmds, quickstart, sim_cmds, train_cmds};
 
 /// Low-energy spiking diffusion policies for zero-g manipulation (L-SDPPO).
 #[derive(Debug, Parser)]
@@ -27,6 +27,8 @@ pub enum Command {
     ExportNpz(demo_cmds::ExportNpzArgs),
     /// Pretrain a spiking diffusion policy on demonstrations (DDPM behaviour cloning).
     Pretrain(train_cmds::PretrainArgs),
+    /// Fine-tune a pretrained SDP with DPPO (sdppo) or DPPO + SDLI (l-sdppo) in the simulator.
+    Finetune(finetune_cmd::FinetuneArgs),
     /// Export a checkpoint's EMA weights as an infer-core blob (and a safetensors file).
     Export(train_cmds::ExportArgs),
     /// Evaluate a checkpoint or blob in the simulator.
@@ -35,7 +37,7 @@ pub enum Command {
     Energy(infer_cmds::EnergyArgs),
     /// Draw an episode's end-effector and object paths (three views, SVG).
     PlotEpisode(sim_cmds::PlotEpisodeArgs),
-    /// Benchmarks (not timed tests): `bench infer`.
+    /// Benchmarks (not timed tests): infer, sim, train.
     #[command(subcommand)]
     Bench(BenchCommand),
 }
@@ -76,6 +78,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Some(Command::PlotEpisode(args)) => {
             sim_cmds::plot_episode(&args).map(|()| ExitCode::SUCCESS)
         }
+        Some(Command::Finetune(args)) => finetune_cmd::finetune(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Energy(args)) => infer_cmds::energy(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Bench(BenchCommand::Infer(args))) => {
             infer_cmds::bench_infer(&args).map(|()| ExitCode::SUCCESS)

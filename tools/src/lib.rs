@@ -7,6 +7,7 @@
 
 pub mod cli;
 pub mod demo_cmds;
+pub mod finetune_cmd;
 pub mod infer_cmds;
 pub mod quickstart;
 pub mod sim_cmds;

@@ -1,0 +1,191 @@
+//! `lsdppo finetune --method sdppo|l-sdppo`: DPPO fine-tuning of a pretrained checkpoint
+//! in the simulator, with a progress bar, per-iteration metrics (JSONL), an SR/return
+//! learning-curve SVG, a resumable state file, and at the end an infer-core blob holding
+//! the frozen base and the fine-tuned weight set. Not for the PPO mathematics (see
+//! `train::finetune`).
+
+use std::io::Write as _;
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde_json::json;
+use train::export::{ExportOptions, blob_with, write_atomic};
+use train::finetune::{EpisodeTracker, FinetuneConfig, Finetuner};
+use train::pretrain::Checkpoint;
+use train::sdp::SdliConfig;
+
+/// The fine-tuning method.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Method {
+    /// DPPO over the denoising chain of the SDP.
+    Sdppo,
+    /// SDPPO plus state-dependent latency injection.
+    LSdppo,
+}
+
+/// Arguments of `lsdppo finetune`.
+#[derive(Debug, Args)]
+pub struct FinetuneArgs {
+    /// Pretraining checkpoint.
+    #[arg(long)]
+    pub ckpt: PathBuf,
+    /// sdppo or l-sdppo.
+    #[arg(long, value_enum)]
+    pub method: Method,
+    /// Run directory (state, metrics.jsonl, curves.svg, finetuned.sdp).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// PPO iterations.
+    #[arg(long, default_value_t = 20)]
+    pub iterations: u32,
+    /// Parallel environments.
+    #[arg(long, default_value_t = 8)]
+    pub envs: usize,
+    /// Episode length override (control steps); one iteration runs one episode per env.
+    #[arg(long)]
+    pub max_episode_steps: Option<usize>,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Continue the state in --out.
+    #[arg(long)]
+    pub resume: bool,
+    /// Print one JSON object as the last line of stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `lsdppo finetune`.
+pub fn finetune(args: &FinetuneArgs) -> Result<()> {
+    if args.envs == 0 {
+        bail!("--envs must be at least 1");
+    }
+    let ck = Checkpoint::load(&args.ckpt)?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let state_path = args.out.join("finetune.state");
+    let make_env = || -> Result<sim::Env> {
+        let mut e = sim::Env::new(&ck.task, sim::Params::default())?;
+        if let Some(n) = args.max_episode_steps {
+            e = e.with_max_episode_steps(n);
+        }
+        Ok(e)
+    };
+    let mut envs: Vec<sim::Env> = (0..args.envs).map(|_| make_env()).collect::<Result<_>>()?;
+    let episode_steps = envs[0].spec().max_episode_steps;
+    let mut ft = if args.resume {
+        Finetuner::load(&state_path)?
+    } else {
+        if state_path.exists() {
+            bail!(
+                "{} exists; pass --resume or choose another --out",
+                state_path.display()
+            );
+        }
+        let mut net = ck.net.clone();
+        let use_sdli = args.method == Method::LSdppo;
+        if use_sdli {
+            net.config.sdli = Some(SdliConfig {
+                warmup_iters: (args.iterations / 4).max(1),
+                ..Default::default()
+            });
+        }
+        let n = &ck.normalization;
+        let cfg = FinetuneConfig {
+            iterations: args.iterations,
+            steps_per_iter: episode_steps.div_ceil(net.config.horizon),
+            seed: args.seed,
+            ..Default::default()
+        };
+        Finetuner::new(
+            net,
+            &ck.ema,
+            (n.obs_min.clone(), n.obs_max.clone()),
+            (n.action_min.clone(), n.action_max.clone()),
+            cfg,
+            args.envs,
+            use_sdli,
+        )?
+    };
+    let metrics_path = args.out.join("metrics.jsonl");
+    let mut metrics = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&metrics_path)
+        .with_context(|| format!("opening {}", metrics_path.display()))?;
+    let pb = ProgressBar::new(u64::from(args.iterations));
+    pb.set_style(
+        ProgressStyle::with_template(
+            "{prefix} [{bar:30}] {pos}/{len} {msg} ({elapsed}, eta {eta})",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    pb.set_prefix(format!("finetune {}", ck.task));
+    pb.set_position(u64::from(ft.iteration));
+    let mut tracker = EpisodeTracker::new(args.envs);
+    let (mut srs, mut rets) = (Vec::new(), Vec::new());
+    while ft.iteration < args.iterations {
+        let st = ft.iterate(&mut envs, &mut tracker)?;
+        pb.set_position(u64::from(st.iteration));
+        pb.set_message(format!(
+            "SR {:.2}, return {:.1}, KL {:.4}, clip {:.2}, EV {:.2}",
+            st.success_rate, st.avg_return, st.approx_kl, st.clip_frac, st.explained_variance
+        ));
+        writeln!(metrics, "{}", serde_json::to_string(&st)?)
+            .with_context(|| format!("writing {}", metrics_path.display()))?;
+        srs.push(st.success_rate as f32);
+        rets.push(st.avg_return as f32);
+        ft.save(&state_path)?;
+    }
+    pb.finish_and_clear();
+    let svg_sr = crate::quickstart::line_svg(
+        &format!("{} success rate per iteration", ck.task),
+        "SR",
+        &srs,
+    );
+    write_atomic(&args.out.join("success_rate.svg"), svg_sr.as_bytes())?;
+    let svg_ret = crate::quickstart::line_svg(
+        &format!("{} return per iteration", ck.task),
+        "return",
+        &rets,
+    );
+    write_atomic(&args.out.join("return.svg"), svg_ret.as_bytes())?;
+    let task = sim::TASK_NAMES
+        .iter()
+        .position(|t| *t == ck.task)
+        .map_or(255, |i| i as u8);
+    let bytes = blob_with(
+        &ft.net,
+        &ft.base,
+        Some(&ft.actor),
+        &ck.normalization,
+        ExportOptions {
+            task,
+            ..Default::default()
+        },
+    )?;
+    let blob_path = args.out.join("finetuned.sdp");
+    write_atomic(&blob_path, &bytes)?;
+    println!(
+        "{}: {} iterations of {:?} over {} envs; last SR {:.2}, return {:.1}; blob {}",
+        ck.task,
+        ft.iteration,
+        args.method,
+        args.envs,
+        srs.last().copied().unwrap_or(0.0),
+        rets.last().copied().unwrap_or(0.0),
+        blob_path.display()
+    );
+    if args.json {
+        println!(
+            "{}",
+            json!({"task": ck.task, "method": format!("{:?}", args.method).to_lowercase(), "iterations": ft.iteration,
+                   "success_rate": srs.last(), "avg_return": rets.last(), "blob": blob_path.display().to_string(),
+                   "run_dir": args.out.display().to_string()})
+        );
+    }
+    Ok(())
+}
