@@ -5,7 +5,7 @@
 //! producing the motion, and the gripper entry from the phase. An expert may read
 //! documented privileged simulator state through the `&Env` it is given; the policy
 //! trained on its demonstrations only ever sees the observation. What it is not for:
-//! running episodes or writing files (see [`crate::generate`]).
+//! running episodes or writing files (see [`mod@crate::generate`]).
 
 use rand_chacha::ChaCha8Rng;
 use sim::Env;

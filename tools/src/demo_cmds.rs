@@ -23,7 +23,7 @@ pub struct DemosArgs {
     /// Base seed of the attempts (env resets and expert modes derive from it).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Output dataset file (default data/<task>.demos).
+    /// Output dataset file (default `data/<task>.demos`).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Std of the DART noise added to executed motion actions (labels stay clean).

@@ -1,5 +1,5 @@
 //! Behaviour-cloning pretraining of the SDP as a DDPM (NOTES.md, "Diffusion"): samples
-//! (obs[s], actions[s..s+H]) inside each demonstration, normalised to [−1, 1] with the
+//! (`obs[s]`, `actions[s..s+H]`) inside each demonstration, normalised to [−1, 1] with the
 //! dataset's statistics; t ~ U{0..K−1}, ε ~ N(0, I), x_t = √ᾱ_t x0 + √(1−ᾱ_t) ε, MSE on
 //! ε; AdamW with a cosine schedule and warm-up, EMA of the weights; checkpoints written
 //! atomically; `resume` continues exactly as if never stopped.
@@ -89,7 +89,7 @@ fn norm(v: f32, lo: f32, hi: f32) -> f32 {
 }
 
 impl Windows {
-    /// Every (obs[s], actions[s..s+horizon]) inside an episode of `data`.
+    /// Every (`obs[s]`, `actions[s..s+horizon]`) inside an episode of `data`.
     pub fn of(data: &Dataset, horizon: usize) -> Result<Self> {
         let n = &data.normalization;
         let (od, ad) = (data.spec.obs_dim, data.spec.action_dim);
