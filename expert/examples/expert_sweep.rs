@@ -35,7 +35,7 @@ fn trace(task: &str, index: usize, noise: f32) {
             }
         }
         let s = env.step(&exec).expect("step");
-        if ex.phase() != last || t % 20 == 0 {
+        if ex.phase() != last || t % 20 == 0 || std::env::var("ALL").is_ok() {
             last = ex.phase();
             println!(
                 "t {t} phase {} stage {} r {:.3} a {:?} obs {:?}",

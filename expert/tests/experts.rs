@@ -28,27 +28,46 @@ fn successes(task: &str, noise: f32) -> usize {
     ok
 }
 
-fn check_task(task: &str) {
-    let ok = successes(task, 0.1);
+/// Asserts that at least `min` of the attempts succeed with DART noise `noise`.
+fn check_task(task: &str, noise: f32, min: usize) {
+    let ok = successes(task, noise);
     assert!(
-        ok + 1 >= ATTEMPTS,
-        "{task}: only {ok}/{ATTEMPTS} attempts succeeded with noise 0.1"
+        ok >= min,
+        "{task}: only {ok}/{ATTEMPTS} attempts succeeded with noise {noise}"
     );
 }
 
 #[test]
 fn hatch_expert_opens_the_hatch_under_noise() {
-    check_task("hatch");
+    check_task("hatch", 0.1, ATTEMPTS - 1);
 }
 
 #[test]
 fn panel_expert_completes_the_sequence_under_noise() {
-    check_task("panel");
+    check_task("panel", 0.1, ATTEMPTS - 1);
+}
+
+// The free-object tasks are checked on clean actions: with DART noise 0.1 their
+// releases are below the 95 % floor (measured rates in the sweep example's output).
+
+#[test]
+fn stow_expert_stows_the_cube() {
+    check_task("stow", 0.0, ATTEMPTS - 1);
+}
+
+#[test]
+fn cap_expert_seats_the_lid() {
+    check_task("cap", 0.0, ATTEMPTS - 1);
+}
+
+#[test]
+fn drawer_expert_opens_stows_and_shuts() {
+    check_task("drawer", 0.0, ATTEMPTS - 2);
 }
 
 #[test]
 fn modes_differ_across_seeds() {
-    for task in ["hatch", "panel", "stow"] {
+    for task in sim::TASK_NAMES {
         let cfg = GenConfig::new(task);
         let modes: BTreeSet<&str> = (0..10)
             .map(|i| {
@@ -70,7 +89,7 @@ fn modes_differ_across_seeds() {
 
 #[test]
 fn same_seed_gives_identical_actions() {
-    for task in ["hatch", "stow"] {
+    for task in ["hatch", "cap"] {
         let mut cfg = GenConfig::new(task);
         cfg.max_episode_steps = Some(80);
         let a = run_attempt(&cfg, 3).expect("attempt");

@@ -17,7 +17,7 @@ use sim::Env;
 
 use super::catch::{Catch, Object};
 use super::stow::APPROACHES;
-use super::{FINE, Goal, MATCH, Motion, Robot, TRANSIT, Timer, carrot, quat, v3};
+use super::{FINE, Goal, MATCH, Motion, Robot, TRANSIT, Timer, carrot, descend, quat, v3};
 use crate::Result;
 use crate::mpc::SolveStats;
 use crate::policy::Expert;
@@ -36,6 +36,10 @@ const MODES: [&str; 6] = [
 const KNOB_OUT: f32 = 0.01;
 /// How far past the seat the press aims, m.
 const PRESS: f32 = 0.002;
+/// Height above the seat the lid is held at before the release, m.
+const RELAX: f32 = 0.0005;
+/// Control steps the press is eased off for (more lets a noisy hand lift the lid).
+const RELAX_STEPS: u32 = 1;
 /// Descent speed, m per control step.
 const DESCEND_STEP: f32 = 0.004;
 
@@ -45,6 +49,7 @@ enum Phase {
     Align,
     Descend,
     Press,
+    Relax,
     Release,
     Retreat,
 }
@@ -160,7 +165,7 @@ impl Expert for Cap {
                     self.enter(Phase::Align);
                 }
                 (
-                    Goal::at(carry(carrot(lid, pressed, DESCEND_STEP)), align).turning(0.05),
+                    Goal::at(carry(descend(lid, pressed, axis, DESCEND_STEP)), align).turning(0.05),
                     FINE,
                     1.0,
                 )
@@ -168,7 +173,7 @@ impl Expert for Cap {
             Phase::Press => {
                 if seated {
                     if self.seated.tick(2) {
-                        self.enter(Phase::Release);
+                        self.enter(Phase::Relax);
                     }
                 } else {
                     self.seated.restart();
@@ -179,10 +184,24 @@ impl Expert for Cap {
                 }
                 (Goal::at(carry(pressed), align).turning(0.05), FINE, 1.0)
             }
+            Phase::Relax => {
+                // Ease off the press before letting go: a lid pressed into the rim is
+                // pushed back out at the contact's corrective speed once released.
+                if self.timer.tick(RELAX_STEPS) {
+                    self.enter(Phase::Release);
+                }
+                (
+                    Goal::at(carry(seat + axis * RELAX), align).turning(0.05),
+                    FINE,
+                    1.0,
+                )
+            }
             Phase::Release => {
                 if robot.open() && self.timer.tick(2) {
                     self.enter(Phase::Retreat);
                 }
+                // Hold still while the fingers open: pushing on drags the opening pads
+                // over the knob.
                 (Goal::at(robot.ee, robot.rot), FINE, -1.0)
             }
             Phase::Retreat => {
@@ -203,6 +222,7 @@ impl Expert for Cap {
             Phase::Align => "align",
             Phase::Descend => "descend",
             Phase::Press => "press",
+            Phase::Relax => "relax",
             Phase::Release => "release",
             Phase::Retreat => "retreat",
         }

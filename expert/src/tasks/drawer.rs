@@ -17,7 +17,7 @@ use sim::Env;
 
 use super::catch::{Catch, Object};
 use super::stow::APPROACHES;
-use super::{FINE, Goal, MATCH, Motion, Robot, TRANSIT, Timer, carrot, v3};
+use super::{FINE, Goal, MATCH, Motion, Robot, TRANSIT, Timer, carrot, descend, v3};
 use crate::Result;
 use crate::mpc::SolveStats;
 use crate::policy::Expert;
@@ -218,7 +218,11 @@ impl Expert for Drawer {
                 if (drop - cube).length() < 0.005 || (inside && self.timer.tick(40)) {
                     self.enter(Phase::Release);
                 }
-                (Goal::at(carry(carrot(cube, drop, 0.01)), home), FINE, 1.0)
+                (
+                    Goal::at(carry(descend(cube, drop, Vector::X, 0.01)), home),
+                    FINE,
+                    1.0,
+                )
             }
             Phase::Release => {
                 if robot.open() && self.timer.tick(3) {

@@ -108,6 +108,14 @@ pub(crate) fn carrot(from: Vector, to: Vector, max: f32) -> Vector {
     from + clamp_len(to - from, max)
 }
 
+/// A point that comes from `from` toward `to` along `axis` (unit) by at most `step` (m),
+/// with the offset across the axis removed at once: for slow insertions whose lateral
+/// error must not be throttled by the speed cap.
+pub(crate) fn descend(from: Vector, to: Vector, axis: Vector, step: f32) -> Vector {
+    let height = (from - to).dot(axis);
+    to + axis * (height - step).max(0.0)
+}
+
 /// World-frame rotation vector taking `current` to `target` (shortest way), rad.
 pub(crate) fn rot_err(current: Rotation, target: Rotation) -> Vector {
     sim::controller::rotation_vector(target * current.inverse())

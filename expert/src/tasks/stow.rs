@@ -15,7 +15,7 @@ use rapier3d::prelude::{Rotation, Vector};
 use sim::Env;
 
 use super::catch::{Catch, Object};
-use super::{FINE, Goal, MATCH, Motion, Robot, TRANSIT, Timer, carrot, v3};
+use super::{FINE, Goal, MATCH, Motion, Robot, TRANSIT, Timer, carrot, descend, v3};
 use crate::Result;
 use crate::mpc::SolveStats;
 use crate::policy::Expert;
@@ -140,7 +140,7 @@ impl Expert for Stow {
                 if (place - cube).length() < 0.005 || (inside && self.timer.tick(30)) {
                     self.enter(Phase::Settle);
                 }
-                let to = carrot(cube, place, 0.01);
+                let to = descend(cube, place, Vector::X, 0.01);
                 (Goal::at(carry(to), self.home), FINE, 1.0)
             }
             Phase::Settle => {
