@@ -7,7 +7,7 @@
 //! closed fingers. Fallbacks: a handle that slips while pulling is gripped again; a lost cube is caught again; a cube that
 //! leaves the drawer before it is shut is caught again (re-opening the drawer first if it
 //! is no longer open enough). Modes: the approach side of the catch (front, from above,
-//! from below) times the drop spot in the drawer (far end, low, high). What it is not
+//! from below) times the drop spot in the drawer (far end, high, far and high). What it is not
 //! for: motion (the [`super::Motion`] QP).
 
 use rand::Rng;
@@ -22,23 +22,24 @@ use crate::Result;
 use crate::mpc::SolveStats;
 use crate::policy::Expert;
 
-/// Drop spots (offsets from the drawer's interior centre, m): toward the far end, low,
-/// high. Not toward the handle end: the 18 cm palm would sit on the handle.
+/// Drop spots (offsets from the drawer's interior centre, m): toward the far end, high,
+/// far and high. Not toward the handle end (the 18 cm palm would sit on the handle) and
+/// not low (out of the arm's reach with the gripper pointing at the wall).
 const SPOTS: [Vector; 3] = [
     Vector::new(0.0, -0.03, 0.0),
-    Vector::new(0.0, 0.0, -0.03),
     Vector::new(0.0, 0.0, 0.03),
+    Vector::new(0.0, -0.03, 0.03),
 ];
 const MODES: [&str; 9] = [
     "front/far",
-    "front/low",
     "front/high",
+    "front/far-high",
     "above/far",
-    "above/low",
     "above/high",
+    "above/far-high",
     "below/far",
-    "below/low",
     "below/high",
+    "below/far-high",
 ];
 /// Where the handle bar is gripped, in front of its centre (near its top), m.
 const GRIP_AT: Vector = Vector::new(0.018, 0.0, 0.0);
@@ -209,7 +210,7 @@ impl Expert for Drawer {
             },
             Phase::Above => {
                 let above = drop + Vector::new(ABOVE, 0.0, 0.0);
-                if (above - cube).length() < 0.008 {
+                if (above - cube).length() < 0.008 || self.timer.tick(40) {
                     self.enter(Phase::Lower);
                 }
                 (Goal::at(carry(above), home), TRANSIT, 1.0)

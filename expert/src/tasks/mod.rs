@@ -20,7 +20,7 @@ pub(crate) mod panel;
 pub(crate) mod stow;
 
 /// Finger opening (each finger, m) above which the gripper counts as open.
-pub(crate) const OPEN: f32 = 0.035;
+pub(crate) const OPEN: f32 = 0.038;
 
 /// MPC horizon of the experts, control steps: three steps cover the resolved-rate
 /// controller's settling (63 % per step) and keep the QP at 18 variables, which is what
@@ -91,9 +91,10 @@ impl Robot {
         self.fingers.iter().all(|f| *f > OPEN)
     }
 
-    /// The fingers stopped on something (neither fully closed nor open).
+    /// The fingers stopped on something (neither fully closed nor open): a 4 cm cube
+    /// held across a face diagonal leaves each finger ≈ 3.3 cm open.
     pub(crate) fn closed_on_object(&self) -> bool {
-        self.fingers.iter().all(|f| (0.004..0.032).contains(f))
+        self.fingers.iter().all(|f| (0.004..0.037).contains(f))
     }
 }
 
