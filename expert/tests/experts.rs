@@ -62,7 +62,7 @@ fn cap_expert_seats_the_lid() {
 
 #[test]
 fn drawer_expert_opens_stows_and_shuts() {
-    check_task("drawer", 0.0, ATTEMPTS - 2);
+    check_task("drawer", 0.0, ATTEMPTS - 1);
 }
 
 #[test]
