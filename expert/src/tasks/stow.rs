@@ -41,8 +41,6 @@ const MODES: [&str; 9] = [
 ];
 /// Depth of the placement spot behind the opening, m.
 const DEPTH: f32 = 0.045;
-/// Planned eef move toward the back wall in the release step, m.
-const TOSS: f32 = 0.0;
 /// Control steps after the release before a cube that is not at rest is caught again.
 const RETRY: u32 = 16;
 /// Cube speed counted as at rest, m/s (the task's threshold is 0.01).
@@ -150,13 +148,11 @@ impl Expert for Stow {
                 (Goal::at(carry(place), self.home), FINE, 1.0)
             }
             Phase::Release => {
-                // Toss: open while moving toward the back wall, so the cube meets the wall
-                // (inelastic, with friction) and stops there whatever the jitter.
+                // Open with the hand held still (one step, then back out).
                 if self.timer.tick(0) {
                     self.enter(Phase::Retreat);
                 }
-                let toss = robot.ee - Vector::new(TOSS, 0.0, 0.0);
-                (Goal::at(toss, self.home), TRANSIT, -1.0)
+                (Goal::at(robot.ee, self.home), TRANSIT, -1.0)
             }
             Phase::Retreat => {
                 // A cube that did not stay inside, or does not come to rest there, is
