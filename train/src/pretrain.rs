@@ -28,7 +28,7 @@ use crate::{Error, Result};
 
 /// Pretraining hyper-parameters (defaults from NOTES.md, scaled epochs for a CPU).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct PretrainConfig {
     /// Epochs over the windows.
     pub epochs: usize,
