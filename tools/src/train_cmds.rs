@@ -343,3 +343,20 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::ConfigFile;
+
+    #[test]
+    fn the_committed_fast_config_parses_and_keeps_defaults() {
+        let text = include_str!("../../configs/fast.toml");
+        let file: ConfigFile = toml::from_str(text).expect("configs/fast.toml parses");
+        let t = file.train.expect("[train]");
+        assert_eq!(t.epochs, 300);
+        assert!((t.lr - 1e-3).abs() < 1e-9);
+        assert_eq!(t.batch, 256, "unlisted fields keep their defaults");
+        assert!(file.net.is_none());
+        assert!(toml::from_str::<ConfigFile>("[train]\nepocs = 3").is_err(), "typos are errors");
+    }
+}
