@@ -5,7 +5,7 @@
 //! 7-D action through one [`EefMpc`] per expert, and the per-task phase machines in the
 //! submodules. The free-object catch (intercept, velocity-match, squeeze, re-grasp) is
 //! written once in [`catch`]. What it is not for: the QP itself ([`crate::mpc`]) or
-//! running episodes ([`crate::generate`]).
+//! running episodes ([`mod@crate::generate`]).
 
 use rapier3d::prelude::{Rotation, Vector};
 
