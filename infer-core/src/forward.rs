@@ -10,7 +10,7 @@ use crate::counts::{LayerCounts, OpCounts};
 use crate::error::ActError;
 use crate::fixed_math::{ONE, mul_q16, sat32};
 use crate::format::{Model, SCHED_COLS};
-use crate::kernels::{self, f32s, i32s};
+use crate::kernels::{self, Cols, f32s, i32s};
 use crate::rng::SplitMix64;
 use crate::spec::{MAX_LAYERS, ModelKind, ModelSpec};
 
@@ -44,7 +44,7 @@ impl WorkspaceSize {
             + spec.z_in_len()
             + 2 * obs
             + spec.cond_hidden as usize
-            + 3 * h
+            + 5 * h
             + membranes;
         Self {
             values,
@@ -79,6 +79,7 @@ struct Parts<'a, V> {
     gated: &'a mut [V],
     ch: &'a mut [V],
     cur: &'a mut [V],
+    stat: &'a mut [V],
     tmp: &'a mut [V],
     zbar: &'a mut [V],
     mem: &'a mut [V],
@@ -112,6 +113,7 @@ fn carve<'a, V>(spec: &ModelSpec, ws: &'a mut Workspace<'_, V>) -> Option<Parts<
         gated: take(&mut v, spec.obs_dim as usize),
         ch: take(&mut v, spec.cond_hidden as usize),
         cur: take(&mut v, h),
+        stat: take(&mut v, 2 * h),
         tmp: take(&mut v, h),
         zbar: take(&mut v, h),
         mem: v,
@@ -147,6 +149,26 @@ pub(crate) trait Backend {
     fn check_obs(obs: &[Self::V]) -> Result<(), ActError>;
     fn dense(m: &Model<'_>, l: usize, x: &[Self::V], out: &mut [Self::V], c: &mut LayerCounts);
     fn synaptic(m: &Model<'_>, l: usize, s: &[u8], out: &mut [Self::V], c: &mut LayerCounts);
+    /// The static columns of a split product into `stat` (2·fan_out values of room).
+    fn dense_static(
+        m: &Model<'_>,
+        l: usize,
+        cols: Cols,
+        x: &[Self::V],
+        stat: &mut [Self::V],
+        c: &mut LayerCounts,
+    );
+    /// The varying columns, combined with `stat`, into `out` (no Mish/LayerNorm yet).
+    fn dense_dynamic(
+        m: &Model<'_>,
+        l: usize,
+        cols: Cols,
+        x: &[Self::V],
+        stat: &[Self::V],
+        out: &mut [Self::V],
+        c: &mut LayerCounts,
+    );
+    fn post(m: &Model<'_>, l: usize, out: &mut [Self::V], c: &mut LayerCounts);
     fn lif(m: &Model<'_>, u: &mut [Self::V], input: &[Self::V], s: &mut [u8], c: &mut LayerCounts);
     fn time_embedding(m: &Model<'_>, t: usize, out: &mut [Self::V]);
     fn normalize_obs(m: &Model<'_>, raw: &[Self::V], out: &mut [Self::V]);
@@ -184,6 +206,33 @@ impl Backend for F32 {
     }
     fn synaptic(m: &Model<'_>, l: usize, s: &[u8], out: &mut [f32], c: &mut LayerCounts) {
         kernels::synaptic_f32(m.layer_view(l), m.spec().ln_eps, s, out, c);
+    }
+    fn dense_static(
+        m: &Model<'_>,
+        l: usize,
+        cols: Cols,
+        x: &[f32],
+        stat: &mut [f32],
+        c: &mut LayerCounts,
+    ) {
+        kernels::dense_part_f32(m.layer_view(l), cols, x, stat, c);
+    }
+    fn dense_dynamic(
+        m: &Model<'_>,
+        l: usize,
+        cols: Cols,
+        x: &[f32],
+        stat: &[f32],
+        out: &mut [f32],
+        c: &mut LayerCounts,
+    ) {
+        kernels::dense_part_f32(m.layer_view(l), cols, x, out, c);
+        for (o, v) in out.iter_mut().zip(stat) {
+            *o += v;
+        }
+    }
+    fn post(m: &Model<'_>, l: usize, out: &mut [f32], c: &mut LayerCounts) {
+        kernels::finish_f32(m.layer_view(l), m.spec().ln_eps, out, c);
     }
     fn lif(m: &Model<'_>, u: &mut [f32], input: &[f32], s: &mut [u8], c: &mut LayerCounts) {
         kernels::lif_f32(m.spec().lif_beta, m.spec().lif_threshold, u, input, s, c);
@@ -284,6 +333,38 @@ impl Backend for Fixed {
             out,
             c,
         );
+    }
+    fn dense_static(
+        m: &Model<'_>,
+        l: usize,
+        cols: Cols,
+        x: &[I16F16],
+        stat: &mut [I16F16],
+        c: &mut LayerCounts,
+    ) {
+        kernels::dense_static_q(m.layer_view(l), m.spec().weight_bits == 8, cols, x, stat, c);
+    }
+    fn dense_dynamic(
+        m: &Model<'_>,
+        l: usize,
+        cols: Cols,
+        x: &[I16F16],
+        stat: &[I16F16],
+        out: &mut [I16F16],
+        c: &mut LayerCounts,
+    ) {
+        kernels::dense_dynamic_q(
+            m.layer_view(l),
+            m.spec().weight_bits == 8,
+            cols,
+            x,
+            stat,
+            out,
+            c,
+        );
+    }
+    fn post(m: &Model<'_>, l: usize, out: &mut [I16F16], c: &mut LayerCounts) {
+        kernels::finish_q(m.layer_view(l), m.fixed.ln_eps_q32, out, c);
     }
     fn lif(m: &Model<'_>, u: &mut [I16F16], input: &[I16F16], s: &mut [u8], c: &mut LayerCounts) {
         kernels::lif_q(m.fixed.beta, m.fixed.threshold, u, input, s, c);
@@ -402,7 +483,24 @@ fn denoise<B: Backend>(m: &Model<'_>, t: usize, p: &mut Parts<'_, B::V>, c: &mut
         ModelKind::Snn => {
             let h = spec.hidden as usize;
             let sdli = spec.sdli.is_some();
-            if !sdli {
+            let static_cols = a + to;
+            if sdli {
+                // The x and e_k part of the input projection (and its bias) does not
+                // depend on τ: computed once per step, the e_s part once per timestep.
+                let cols = Cols {
+                    start: 0,
+                    len: static_cols,
+                    bias: true,
+                };
+                B::dense_static(
+                    m,
+                    set + 4,
+                    cols,
+                    &p.zin[..static_cols],
+                    p.stat,
+                    &mut c.layers[4],
+                );
+            } else {
                 condition::<B>(m, set, p.obs, p.ch, p.zin, c);
                 B::dense(m, set + 4, p.zin, p.cur, &mut c.layers[4]);
             }
@@ -412,11 +510,26 @@ fn denoise<B: Backend>(m: &Model<'_>, t: usize, p: &mut Parts<'_, B::V>, c: &mut
                 let acs_before = c.acs();
                 if sdli {
                     // SDLI: the state reaching the network changes per timestep, so the
-                    // condition MLP and the input projection run again (and are counted).
+                    // condition MLP and the e_s columns of the input projection run again
+                    // (and are counted).
                     B::sdli(m, tau + 1, p.obs, p.gated);
                     c.sdli_gates += p.obs.len() as u64;
                     condition::<B>(m, set, p.gated, p.ch, p.zin, c);
-                    B::dense(m, set + 4, p.zin, p.cur, &mut c.layers[4]);
+                    let cols = Cols {
+                        start: static_cols,
+                        len: spec.cond_out as usize,
+                        bias: false,
+                    };
+                    B::dense_dynamic(
+                        m,
+                        set + 4,
+                        cols,
+                        &p.zin[static_cols..],
+                        p.stat,
+                        p.cur,
+                        &mut c.layers[4],
+                    );
+                    B::post(m, set + 4, p.cur, &mut c.layers[4]);
                 }
                 let (enc, mut blocks) = p.mem.split_at_mut(h);
                 B::lif(m, enc, p.cur, p.h, &mut c.layers[4]);

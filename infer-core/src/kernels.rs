@@ -53,12 +53,46 @@ pub(crate) fn dense_f32(
     out: &mut [f32],
     c: &mut LayerCounts,
 ) {
+    dense_part_f32(
+        l,
+        Cols {
+            start: 0,
+            len: l.geom.fan_in,
+            bias: true,
+        },
+        x,
+        out,
+        c,
+    );
+    post_f32(l, eps, out, c);
+}
+
+/// Which input columns of a dense layer a partial product covers, and whether it adds
+/// the bias. The SDLI path splits the input projection into its static part (x, e_k and
+/// the bias, once per denoising step) and its state part (e_s, once per SNN timestep).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Cols {
+    pub(crate) start: usize,
+    pub(crate) len: usize,
+    pub(crate) bias: bool,
+}
+
+/// `out = W[:, cols] x (+ b)`, f32, without the Mish/LayerNorm that follow the layer.
+pub(crate) fn dense_part_f32(
+    l: &LayerView<'_>,
+    cols: Cols,
+    x: &[f32],
+    out: &mut [f32],
+    c: &mut LayerCounts,
+) {
     let n = l.geom.fan_in;
+    let (c0, c1) = (4 * cols.start, 4 * (cols.start + cols.len));
     for ((o, row), b) in out
         .iter_mut()
         .zip(l.w_f32.chunks_exact(4 * n))
         .zip(f32s(l.b_f32))
     {
+        let row = row.get(c0..c1).unwrap_or(&[]);
         // Eight partial sums let the compiler vectorise without reassociating one sum.
         let mut acc = [0.0f32; 8];
         let mut wc = row.chunks_exact(32);
@@ -72,12 +106,17 @@ pub(crate) fn dense_f32(
         for (w, xi) in wc.remainder().chunks_exact(4).zip(xc.remainder()) {
             tail += f32_at(w) * xi;
         }
+        let bias = if cols.bias { b } else { 0.0 };
         *o = ((acc[0] + acc[4]) + (acc[1] + acc[5]))
             + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
             + tail
-            + b;
-        c.macs += n as u64;
+            + bias;
+        c.macs += cols.len as u64;
     }
+}
+
+/// The Mish or LayerNorm after a dense layer whose product was computed in parts.
+pub(crate) fn finish_f32(l: &LayerView<'_>, eps: f32, out: &mut [f32], c: &mut LayerCounts) {
     post_f32(l, eps, out, c);
 }
 
@@ -177,19 +216,20 @@ impl WeightBytes for W16 {
     }
 }
 
-fn dense_q_impl<W: WeightBytes>(
+/// The raw i64 accumulator of every output row of `W[:, cols] x (+ b·2^frac)`, in
+/// Q(16+frac), handed to `emit(row, acc)`.
+fn dense_q_acc<W: WeightBytes>(
     l: &LayerView<'_>,
+    cols: Cols,
     x: &[I16F16],
-    out: &mut [I16F16],
     c: &mut LayerCounts,
+    mut emit: impl FnMut(usize, i64),
 ) {
     let n = l.geom.fan_in;
     let frac = l.w_frac;
-    for ((o, row), b) in out
-        .iter_mut()
-        .zip(l.w_q.chunks_exact(W::SIZE * n))
-        .zip(i32s(l.b_q))
-    {
+    let (c0, c1) = (W::SIZE * cols.start, W::SIZE * (cols.start + cols.len));
+    for (o, (row, b)) in l.w_q.chunks_exact(W::SIZE * n).zip(i32s(l.b_q)).enumerate() {
+        let row = row.get(c0..c1).unwrap_or(&[]);
         // |x| < 2^31, |w| < 2^15, fan-in ≤ 2^12: |acc| < 2^58, plus the bias < 2^55.
         // Eight partial sums in independent lanes, so the loop vectorises.
         let mut lanes = [0i64; 8];
@@ -204,9 +244,81 @@ fn dense_q_impl<W: WeightBytes>(
         for (w, xi) in wc.remainder().chunks_exact(W::SIZE).zip(xc.remainder()) {
             acc += i64::from(xi.to_bits()) * i64::from(W::get(w));
         }
-        acc += i64::from(b) << frac;
-        *o = I16F16::from_bits(sat32(shr_round(acc, frac)));
-        c.macs += n as u64;
+        if cols.bias {
+            acc += i64::from(b) << frac;
+        }
+        emit(o, acc);
+        c.macs += cols.len as u64;
+    }
+}
+
+/// Splits an i64 into two I16F16 words (low, high) for storage in the workspace.
+fn store_i64(raw: &mut [I16F16], o: usize, v: i64) {
+    if let Some(pair) = raw.get_mut(2 * o..2 * o + 2) {
+        pair[0] = I16F16::from_bits(v as i32);
+        pair[1] = I16F16::from_bits((v >> 32) as i32);
+    }
+}
+
+fn load_i64(raw: &[I16F16], o: usize) -> i64 {
+    match raw.get(2 * o..2 * o + 2) {
+        Some(pair) => (i64::from(pair[1].to_bits()) << 32) | i64::from(pair[0].to_bits() as u32),
+        None => 0,
+    }
+}
+
+fn dense_q_impl<W: WeightBytes>(
+    l: &LayerView<'_>,
+    cols: Cols,
+    x: &[I16F16],
+    out: &mut [I16F16],
+    c: &mut LayerCounts,
+) {
+    let frac = l.w_frac;
+    dense_q_acc::<W>(l, cols, x, c, |o, acc| {
+        if let Some(v) = out.get_mut(o) {
+            *v = I16F16::from_bits(sat32(shr_round(acc, frac)));
+        }
+    });
+}
+
+/// The static part of a split product: raw accumulators (two words per row) in `raw`.
+pub(crate) fn dense_static_q(
+    l: &LayerView<'_>,
+    bits8: bool,
+    cols: Cols,
+    x: &[I16F16],
+    raw: &mut [I16F16],
+    c: &mut LayerCounts,
+) {
+    if bits8 {
+        dense_q_acc::<W8>(l, cols, x, c, |o, acc| store_i64(raw, o, acc));
+    } else {
+        dense_q_acc::<W16>(l, cols, x, c, |o, acc| store_i64(raw, o, acc));
+    }
+}
+
+/// The varying part of a split product, added to the stored raw static part and rounded
+/// once, exactly as the unsplit product would be.
+pub(crate) fn dense_dynamic_q(
+    l: &LayerView<'_>,
+    bits8: bool,
+    cols: Cols,
+    x: &[I16F16],
+    raw: &[I16F16],
+    out: &mut [I16F16],
+    c: &mut LayerCounts,
+) {
+    let frac = l.w_frac;
+    let mut emit = |o: usize, acc: i64| {
+        if let Some(v) = out.get_mut(o) {
+            *v = I16F16::from_bits(sat32(shr_round(acc + load_i64(raw, o), frac)));
+        }
+    };
+    if bits8 {
+        dense_q_acc::<W8>(l, cols, x, c, &mut emit);
+    } else {
+        dense_q_acc::<W16>(l, cols, x, c, &mut emit);
     }
 }
 
@@ -219,11 +331,21 @@ pub(crate) fn dense_q(
     out: &mut [I16F16],
     c: &mut LayerCounts,
 ) {
+    let cols = Cols {
+        start: 0,
+        len: l.geom.fan_in,
+        bias: true,
+    };
     if bits8 {
-        dense_q_impl::<W8>(l, x, out, c);
+        dense_q_impl::<W8>(l, cols, x, out, c);
     } else {
-        dense_q_impl::<W16>(l, x, out, c);
+        dense_q_impl::<W16>(l, cols, x, out, c);
     }
+    post_q(l, eps_q32, out, c);
+}
+
+/// The Mish or LayerNorm after a dense layer whose product was computed in parts.
+pub(crate) fn finish_q(l: &LayerView<'_>, eps_q32: u32, out: &mut [I16F16], c: &mut LayerCounts) {
     post_q(l, eps_q32, out, c);
 }
 

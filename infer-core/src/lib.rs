@@ -49,7 +49,9 @@
 //! are executed spike by spike (ACs); the time, condition, input and output layers are
 //! dense (MACs). Membranes start at 0 every step; soft reset subtracts the threshold.
 //! With SDLI the state entering the condition MLP at timestep τ is `s ⊙ gate_τ`, so the
-//! condition MLP and the input projection run once per timestep (and are counted so).
+//! condition MLP and the e_s columns of the input projection run once per timestep (and
+//! are counted so); the x and e_k columns and the bias run once per step, their exact
+//! accumulators kept so the split product rounds exactly like the whole one.
 //! An ANN blob replaces everything after the time and condition MLPs by a Mish MLP body.
 //!
 //! # Sampler
