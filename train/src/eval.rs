@@ -291,7 +291,9 @@ fn run_episode(
                 .map_err(map)?;
                 chunk_q.iter().map(|v| v.to_num::<f32>()).collect()
             }
-            Backend::F32 => {
+            Backend::F32 | Backend::Trainer => {
+                // The trainer backend acts with the trainer's own chain; infer-core's f32
+                // path counts the operations of the same observation alongside.
                 infer_core::act(
                     model,
                     &obs,
@@ -301,31 +303,17 @@ fn run_episode(
                     &mut chunk_f,
                 )
                 .map_err(map)?;
-                chunk_f.clone()
-            }
-            Backend::Trainer => {
-                let (ck, sched, psi) =
-                    trainer.ok_or(Error::Config("trainer backend without a checkpoint"))?;
-                // Energy of the same observation, counted by infer-core's f32 path.
-                infer_core::act(
-                    model,
-                    &obs,
-                    opts,
-                    &mut Workspace::new(&mut vf, &mut sp),
-                    &mut counts,
-                    &mut chunk_f,
-                )
-                .map_err(map)?;
-                let x = sample(
-                    &ck.net,
-                    &ck.ema,
-                    sched,
-                    &normalize_obs(&ck.normalization, &obs),
-                    &[seed],
-                    Noise::Ddpm,
-                    psi,
-                );
-                unnormalize_actions(&ck.normalization, &x, ad)
+                match trainer {
+                    Some((ck, sched, psi)) if cfg.backend == Backend::Trainer => {
+                        let s = normalize_obs(&ck.normalization, &obs);
+                        let x = sample(&ck.net, &ck.ema, sched, &s, &[seed], Noise::Ddpm, psi);
+                        unnormalize_actions(&ck.normalization, &x, ad)
+                    }
+                    _ if cfg.backend == Backend::Trainer => {
+                        return Err(Error::Config("trainer backend without a checkpoint"));
+                    }
+                    _ => chunk_f.clone(),
+                }
             }
         };
         for a in actions.chunks(ad) {
