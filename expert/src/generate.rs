@@ -5,7 +5,9 @@
 //! and the attempt index, an expert whose mode is drawn from the same seed, and a loop in
 //! which the executed action is the expert's clean action plus Gaussian noise of std
 //! `noise` on the six motion entries (clipped to [−1, 1]; the gripper entry is executed
-//! clean) while the recorded action is the clean label (Laskey et al., DART, 2017). The
+//! clean) while the recorded action is the clean label (Laskey et al., DART, 2017). No
+//! noise is injected while the expert reports a delicate phase ([`crate::Expert::delicate`]:
+//! settling and releasing a free object on its seat). The
 //! episode is kept to `tail` steps after the success predicate first holds. Failed
 //! attempts are discarded and counted, by reason. Results are deterministic for a base
 //! seed whatever the thread count: attempts run in index-ordered batches and the first
@@ -128,7 +130,7 @@ pub fn run_attempt(cfg: &GenConfig, index: usize) -> Result<Attempt> {
             Err(e) => return Err(e),
         };
         let mut exec = clean;
-        if cfg.noise > 0.0 {
+        if cfg.noise > 0.0 && !expert.delicate() {
             for v in exec.iter_mut().take(6) {
                 *v = (*v + cfg.noise * gaussian(&mut rng)).clamp(-1.0, 1.0);
             }

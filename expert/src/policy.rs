@@ -28,6 +28,13 @@ pub trait Expert: Send + std::fmt::Debug {
     /// Name of the current phase (for logs and tests).
     fn phase(&self) -> &'static str;
 
+    /// Whether the current phase is delicate (settling or releasing a free object on its
+    /// seat): generation then executes the clean action, because DART noise on the hand at
+    /// that moment kicks the released object away and teaches nothing the policy needs.
+    fn delicate(&self) -> bool {
+        false
+    }
+
     /// Name of the mode drawn at reset (for diversity statistics).
     fn mode(&self) -> &'static str;
 

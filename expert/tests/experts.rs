@@ -47,22 +47,29 @@ fn panel_expert_completes_the_sequence_under_noise() {
     check_task("panel", 0.1, ATTEMPTS - 1);
 }
 
-// The free-object tasks are checked on clean actions: with DART noise 0.1 their
-// releases are below the 95 % floor (measured rates in the sweep example's output).
+// The free-object tasks run under the same DART noise; generation suspends it while the
+// expert settles or releases the object (`Expert::delicate`).
 
 #[test]
-fn stow_expert_stows_the_cube() {
-    check_task("stow", 0.0, ATTEMPTS - 1);
+fn stow_expert_stows_the_cube_under_noise() {
+    check_task("stow", 0.1, ATTEMPTS - 1);
 }
 
 #[test]
-fn cap_expert_seats_the_lid() {
-    check_task("cap", 0.0, ATTEMPTS - 1);
+fn cap_expert_seats_the_lid_under_noise() {
+    check_task("cap", 0.1, ATTEMPTS - 1);
 }
 
 #[test]
-fn drawer_expert_opens_stows_and_shuts() {
-    check_task("drawer", 0.0, ATTEMPTS - 1);
+fn drawer_expert_opens_stows_and_shuts_under_noise() {
+    check_task("drawer", 0.1, ATTEMPTS - 1);
+}
+
+#[test]
+fn free_object_experts_also_work_on_clean_actions() {
+    for task in ["stow", "cap", "drawer"] {
+        check_task(task, 0.0, ATTEMPTS - 1);
+    }
 }
 
 #[test]

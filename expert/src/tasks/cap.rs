@@ -216,6 +216,13 @@ impl Expert for Cap {
         self.motion.act(&robot, &goal, weights, grip)
     }
 
+    fn delicate(&self) -> bool {
+        matches!(
+            self.phase,
+            Phase::Press | Phase::Relax | Phase::Release | Phase::Retreat
+        )
+    }
+
     fn phase(&self) -> &'static str {
         match self.phase {
             Phase::Catch => self.catch.phase().name(),

@@ -265,6 +265,10 @@ impl Expert for Drawer {
         self.motion.act(&robot, &goal, weights, grip)
     }
 
+    fn delicate(&self) -> bool {
+        matches!(self.phase, Phase::Lower | Phase::Release | Phase::Out)
+    }
+
     fn phase(&self) -> &'static str {
         match self.phase {
             Phase::Front => "handle-front",

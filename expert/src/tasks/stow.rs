@@ -172,6 +172,10 @@ impl Expert for Stow {
         self.motion.act(&robot, &goal, weights, grip)
     }
 
+    fn delicate(&self) -> bool {
+        matches!(self.phase, Phase::Settle | Phase::Release | Phase::Retreat)
+    }
+
     fn phase(&self) -> &'static str {
         match self.phase {
             Phase::Catch => self.catch.phase().name(),
