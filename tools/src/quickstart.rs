@@ -321,7 +321,10 @@ pub fn bench_train(args: &BenchTrainArgs) -> Result<()> {
         let t: Vec<usize> = (0..b).map(|i| i % net.k_steps).collect();
         let step = |ps: &mut ParamSet, opt: &mut AdamW| {
             use rayon::prelude::*;
-            let chunks: Vec<(usize, usize)> = (0..4).map(|c| (c * 64, 64)).collect();
+            // The same split as pretraining (one gradient chunk per core by default).
+            let n_chunks = PretrainConfig::default().chunks.max(1);
+            let w = b / n_chunks;
+            let chunks: Vec<(usize, usize)> = (0..n_chunks).map(|c| (c * w, w)).collect();
             let grads: Vec<Vec<Mat>> = chunks
                 .par_iter()
                 .map(|&(a, w)| {

@@ -357,6 +357,9 @@ mod tests {
         assert!((t.lr - 1e-3).abs() < 1e-9);
         assert_eq!(t.batch, 256, "unlisted fields keep their defaults");
         assert!(file.net.is_none());
-        assert!(toml::from_str::<ConfigFile>("[train]\nepocs = 3").is_err(), "typos are errors");
+        assert!(
+            toml::from_str::<ConfigFile>("[train]\nepocs = 3").is_err(),
+            "typos are errors"
+        );
     }
 }

@@ -69,7 +69,7 @@ impl Default for PretrainConfig {
             ema_every: 10,
             ema_start_epoch: 20,
             checkpoint_every: 10,
-            chunks: 4,
+            chunks: 2,
             seed: 0,
         }
     }
