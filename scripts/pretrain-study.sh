@@ -2,7 +2,7 @@
 # The pretraining study of the README: for each task, 200 expert demonstrations, the
 # CPU-default SDP pretrained with configs/fast.toml, exported, and evaluated for 100
 # episodes on the fixed-point path. Resumable: a task whose eval.json exists is skipped.
-# Usage: scripts/pretrain-study.sh [task ...]   (default: all five)
+# Usage: [EPOCHS=N] scripts/pretrain-study.sh [task ...]   (default: all five tasks, 300 epochs)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 tasks=("$@")
@@ -18,7 +18,8 @@ for t in "${tasks[@]}"; do
   [ -f "data/$t.demos" ] || $bin demos --task "$t" --episodes 200 --seed 0 --out "data/$t.demos" --json | tail -1 > "$d/demos.json"
   if [ -f "$d/pretrain.ckpt" ]; then resume=--resume; else resume=; fi
   start=$(date +%s)
-  $bin pretrain --demos "data/$t.demos" --out "$d" --config configs/fast.toml $resume --json | tail -1 > "$d/pretrain.json"
+  epochs=${EPOCHS:+--epochs $EPOCHS}
+  $bin pretrain --demos "data/$t.demos" --out "$d" --config configs/fast.toml $epochs $resume --json | tail -1 > "$d/pretrain.json"
   echo "{\"train_seconds\": $(( $(date +%s) - start ))}" > "$d/train_time.json"
   $bin export --ckpt "$d/pretrain.ckpt" --out "$d/$t.sdp" --json | tail -1 > "$d/export.json"
   $bin eval --model "$d/$t.sdp" --task "$t" --episodes 100 --seed 1 --backend fixed --json | tail -1 > "$d/eval.json.tmp"
