@@ -49,6 +49,12 @@ pub struct FinetuneArgs {
     /// Seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Weight c_b of the behaviour-cloning term (paper Eq. 23); needs --demos.
+    #[arg(long, default_value_t = 0.0, requires = "demos")]
+    pub bc_coef: f32,
+    /// Demonstrations for the BC term (normalised with the checkpoint's statistics).
+    #[arg(long)]
+    pub demos: Option<PathBuf>,
     /// Continue the state in --out.
     #[arg(long)]
     pub resume: bool,
@@ -97,6 +103,7 @@ pub fn finetune(args: &FinetuneArgs) -> Result<()> {
             iterations: args.iterations,
             steps_per_iter: episode_steps.div_ceil(net.config.horizon),
             seed: args.seed,
+            bc_coef: args.bc_coef,
             ..Default::default()
         };
         Finetuner::new(
@@ -109,6 +116,20 @@ pub fn finetune(args: &FinetuneArgs) -> Result<()> {
             use_sdli,
         )?
     };
+    if let Some(path) = &args.demos {
+        let mut data = sim::Dataset::read(path, None)?;
+        if data.spec.name != ck.task {
+            bail!(
+                "{} holds `{}` demonstrations, the checkpoint is for `{}`",
+                path.display(),
+                data.spec.name,
+                ck.task
+            );
+        }
+        // The BC windows use the pretraining normalisation, as the network expects.
+        data.normalization = ck.normalization.clone();
+        ft.set_bc_data(train::pretrain::Windows::of(&data, ft.net.config.horizon)?);
+    }
     let metrics_path = args.out.join("metrics.jsonl");
     let mut metrics = std::fs::OpenOptions::new()
         .create(true)

@@ -95,6 +95,13 @@ pub struct FinetuneConfig {
     pub critic_warmup_iters: u32,
     /// Multiplier of the clip schedule ε_i (1 = the paper's 0.001 … 0.01).
     pub clip_scale: f32,
+    /// Weight c_b of the behaviour-cloning loss (paper Eq. 23): ε-MSE of the trainable copy
+    /// on demonstration windows given with [`Finetuner::set_bc_data`]; 0 disables it.
+    #[serde(default)]
+    pub bc_coef: f32,
+    /// Demonstration windows per BC minibatch.
+    #[serde(default)]
+    pub bc_batch: usize,
     /// Seed.
     pub seed: u64,
 }
@@ -114,6 +121,8 @@ impl Default for FinetuneConfig {
             target_kl: 1.0,
             critic_warmup_iters: 2,
             clip_scale: 1.0,
+            bc_coef: 0.0,
+            bc_batch: 64,
             seed: 0,
         }
     }
@@ -166,6 +175,9 @@ pub struct Finetuner {
     pub iteration: u32,
     /// Whether SDLI is applied (L-SDPPO) or not (SDPPO).
     pub use_sdli: bool,
+    /// Normalised demonstration windows for the BC term (not saved with the state).
+    #[serde(skip)]
+    bc_data: Option<crate::pretrain::Windows>,
 }
 
 /// (chunk reward, how it ended, last observation, success seen).
@@ -219,7 +231,35 @@ impl Finetuner {
             config,
             iteration: 0,
             use_sdli,
+            bc_data: None,
         })
+    }
+
+    /// Demonstration windows (normalised as in pretraining) for the BC term.
+    pub fn set_bc_data(&mut self, windows: crate::pretrain::Windows) {
+        self.bc_data = Some(windows);
+    }
+
+    /// Adds c_b times the gradient of the ε-MSE on a random demonstration minibatch.
+    fn bc_grads(&self, sched: &Schedule, p: f32, rng: &mut ChaCha8Rng, grads: &mut [Mat]) {
+        let (Some(w), c) = (&self.bc_data, self.config.bc_coef) else {
+            return;
+        };
+        if c <= 0.0 || w.is_empty() {
+            return;
+        }
+        let b = self.config.bc_batch.max(1);
+        let idx: Vec<usize> = (0..b).map(|_| rng.random_range(0..w.len())).collect();
+        let x0 = Mat::from_fn(w.actions.nrows(), b, |i, j| w.actions[(i, idx[j])]);
+        let s = Mat::from_fn(w.obs.nrows(), b, |i, j| w.obs[(i, idx[j])]);
+        let t: Vec<usize> = (0..b)
+            .map(|_| rng.random_range(0..self.net.config.k_steps))
+            .collect();
+        let eps = Mat::from_fn(x0.nrows(), b, |_, _| normal(rng));
+        let xt = sched.q_sample(&x0, &t, &eps);
+        let (pred, cache) = self.net.forward(&self.actor, &xt, &t, &s, p);
+        let (_, d) = crate::layers::mse(&pred, &eps);
+        self.net.backward(&self.actor, grads, &cache, &(d * c));
     }
 
     fn normalize(&self, obs: &[f32]) -> Vec<f32> {
@@ -523,6 +563,7 @@ impl Finetuner {
                 }
                 let mut ag = self.actor.zeros_like();
                 self.net.backward(&self.actor, &mut ag, &cache, &deps);
+                self.bc_grads(sched, p, rng, &mut ag);
                 self.actor_opt.step(&mut self.actor, &ag, cfg.actor_lr);
             }
             kl_last = kl_sum / count.max(1) as f64;
@@ -646,6 +687,56 @@ mod tests {
                 truncated: self.t >= 8,
             })
         }
+    }
+
+    #[test]
+    fn bc_term_pulls_the_trainable_copy_toward_the_demonstrations() {
+        let mut net_cfg = SdpConfig::cpu_default(4, 2);
+        (
+            net_cfg.hidden,
+            net_cfg.cond_hidden,
+            net_cfg.k_steps,
+            net_cfg.k_finetune,
+            net_cfg.horizon,
+        ) = (16, 8, 4, 4, 4);
+        let mut ps = ParamSet::new();
+        let net = Sdp::new(net_cfg, &mut ps, 5);
+        // Demonstrations: the chunk is a fixed function of the state.
+        let n = 64;
+        let obs = Mat::from_fn(4, n, |i, j| ((i * 7 + j * 3) as f32 * 0.3).sin());
+        let actions = Mat::from_fn(8, n, |i, j| 0.5 * obs[(i % 4, j)]);
+        let windows = crate::pretrain::Windows { obs, actions };
+        let bc_loss = |ft: &Finetuner| {
+            let sched = Schedule::new(4, 1e-3);
+            let mut rng = ChaCha8Rng::seed_from_u64(99);
+            let t: Vec<usize> = (0..n).map(|j| j % 4).collect();
+            let eps = Mat::from_fn(8, n, |_, _| normal(&mut rng));
+            let xt = sched.q_sample(&windows.actions, &t, &eps);
+            let (pred, _) = ft.net.forward(&ft.actor, &xt, &t, &windows.obs, 0.0);
+            crate::layers::mse(&pred, &eps).0
+        };
+        let cfg = FinetuneConfig {
+            steps_per_iter: 2,
+            update_epochs: 2,
+            minibatch: 16,
+            actor_lr: 3e-3,
+            critic_warmup_iters: 0,
+            bc_coef: 5.0,
+            bc_batch: 64,
+            ..Default::default()
+        };
+        let r = (vec![-1.0; 4], vec![1.0; 4]);
+        let mut ft = Finetuner::new(net, &ps, r, (vec![-1.0; 2], vec![1.0; 2]), cfg, 4, false)
+            .expect("finetuner");
+        ft.set_bc_data(windows.clone());
+        let before = bc_loss(&ft);
+        let mut envs: Vec<Reach> = (0..4).map(|_| Reach { t: 0 }).collect();
+        let mut tracker = EpisodeTracker::new(4);
+        for _ in 0..15 {
+            ft.iterate(&mut envs, &mut tracker).expect("iterate");
+        }
+        let after = bc_loss(&ft);
+        assert!(after < 0.8 * before, "BC loss {before} -> {after}");
     }
 
     #[test]
