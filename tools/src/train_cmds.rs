@@ -305,13 +305,15 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
         max_episode_steps: args.max_episode_steps,
         end_on_success: args.end_on_success,
     };
+
+    let checkpoint = is_checkpoint(&args.model)?;
     eprintln!(
         "evaluating {} episodes of {} on the {} backend…",
         args.episodes,
         args.task,
         backend.name()
     );
-    let r = if is_checkpoint(&args.model)? {
+    let r = if checkpoint {
         evaluate(&Checkpoint::load(&args.model)?, &cfg)?
     } else {
         let bytes = std::fs::read(&args.model)
