@@ -69,6 +69,37 @@ impl Default for OpCounts {
 }
 
 impl OpCounts {
+    /// Adds every counter of `other` (e.g. the counts of another episode) to `self`.
+    pub fn add(&mut self, other: &Self) {
+        for (a, b) in self.layers.iter_mut().zip(&other.layers) {
+            a.macs += b.macs;
+            a.acs += b.acs;
+            a.spikes_in += b.spikes_in;
+            a.spikes_out += b.spikes_out;
+            a.neuron_updates += b.neuron_updates;
+            a.layernorm_elems += b.layernorm_elems;
+            a.activation_evals += b.activation_evals;
+            a.calls += b.calls;
+        }
+        let pairs = [
+            (&mut self.step_macs[..], &other.step_macs[..]),
+            (&mut self.step_acs[..], &other.step_acs[..]),
+        ];
+        for (a, b) in pairs {
+            a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
+        }
+        self.timestep_acs
+            .iter_mut()
+            .zip(&other.timestep_acs)
+            .for_each(|(x, y)| *x += y);
+        self.sampler_ops += other.sampler_ops;
+        self.noise_draws += other.noise_draws;
+        self.sdli_gates += other.sdli_gates;
+        self.normalize_ops += other.normalize_ops;
+        self.denoise_steps += other.denoise_steps;
+        self.chunks += other.chunks;
+    }
+
     /// All MACs.
     pub fn macs(&self) -> u64 {
         self.layers.iter().map(|l| l.macs).sum()

@@ -564,6 +564,14 @@ fn acs_are_spike_counts_times_fan_out_per_layer() {
         assert_eq!(counts.timestep_acs.iter().sum::<u64>(), total);
         assert_eq!(counts.step_macs.iter().sum::<u64>(), counts.macs());
         assert_eq!(counts.denoise_steps, u64::from(spec.k_steps));
+        // Adding counts sums every field: twice one chunk is one chunk doubled.
+        let mut twice = counts;
+        twice.add(&counts);
+        assert_eq!(
+            (twice.macs(), twice.acs(), twice.chunks),
+            (2 * counts.macs(), 2 * counts.acs(), 2)
+        );
+        assert_eq!(twice.step_acs.iter().sum::<u64>(), 2 * total);
     }
 }
 

@@ -117,3 +117,11 @@ pub fn sample_with(
     }
     x.map(|v| v.clamp(-1.0, 1.0))
 }
+
+/// A standard normal sample (Box–Muller) from the trainer's seeded stream; used for the
+/// training noise ε and the fine-tuning rollouts (infer-core's integer sampler has its own).
+pub fn standard_normal(rng: &mut impl rand::Rng) -> f32 {
+    let u1: f32 = rng.random_range(f32::EPSILON..1.0);
+    let u2: f32 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
+}

@@ -176,7 +176,7 @@ pub fn evaluate_blob(blob: &[u8], ck: Option<&Checkpoint>, cfg: &EvalConfig) -> 
     let k = outs_ok.iter().filter(|o| o.success).count();
     let mut counts = OpCounts::default();
     for o in &outs_ok {
-        add_counts(&mut counts, &o.counts);
+        counts.add(&o.counts);
     }
     let chunks = counts.chunks.max(1) as f64;
     let per_chunk = |m: &EnergyModel| m.of(&counts) / chunks;
@@ -196,21 +196,6 @@ pub fn evaluate_blob(blob: &[u8], ck: Option<&Checkpoint>, cfg: &EvalConfig) -> 
             .map(|p| (p.name, per_chunk(p)))
             .collect(),
     })
-}
-
-fn add_counts(acc: &mut OpCounts, c: &OpCounts) {
-    for (a, b) in acc.layers.iter_mut().zip(&c.layers) {
-        a.macs += b.macs;
-        a.acs += b.acs;
-        a.spikes_in += b.spikes_in;
-        a.spikes_out += b.spikes_out;
-        a.neuron_updates += b.neuron_updates;
-        a.layernorm_elems += b.layernorm_elems;
-        a.activation_evals += b.activation_evals;
-        a.calls += b.calls;
-    }
-    acc.chunks += c.chunks;
-    acc.denoise_steps += c.denoise_steps;
 }
 
 /// FP32 energy of one chunk of the ANN diffusion MLP with this model's widths.

@@ -145,25 +145,31 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     std::fs::rename(&tmp, path).map_err(io)
 }
 
+/// DPPO's normalisation of one value to [−1, 1] with its dimension's min and max, in the
+/// order of operations infer-core's f32 path uses — the one formula training data,
+/// rollouts and evaluation share.
+pub fn to_unit(x: f32, lo: f32, hi: f32) -> f32 {
+    (x - lo) / (hi - lo + 1e-6) * 2.0 - 1.0
+}
+
+/// The inverse of [`to_unit`] for actions, clipping to [−1, 1] first.
+pub fn from_unit(v: f32, lo: f32, hi: f32) -> f32 {
+    (v.clamp(-1.0, 1.0) + 1.0) / 2.0 * (hi - lo + 1e-6) + lo
+}
+
 /// Normalises raw observations to [−1, 1] columns as the data pipeline and infer-core do.
 pub fn normalize_obs(norm: &Normalization, obs: &[f32]) -> Mat {
     Mat::from_fn(obs.len(), 1, |i, _| {
-        let (lo, hi) = (norm.obs_min[i], norm.obs_max[i]);
-        (obs[i] - lo) / (hi - lo + 1e-6) * 2.0 - 1.0
+        to_unit(obs[i], norm.obs_min[i], norm.obs_max[i])
     })
 }
 
 /// Un-normalises a normalised chunk (chunk × 1) into raw actions.
 pub fn unnormalize_actions(norm: &Normalization, x: &Mat, action_dim: usize) -> Vec<f32> {
+    let d = action_dim.max(1);
     x.iter()
         .enumerate()
-        .map(|(i, &v)| {
-            let (lo, hi) = (
-                norm.action_min[i % action_dim],
-                norm.action_max[i % action_dim],
-            );
-            (v.clamp(-1.0, 1.0) + 1.0) / 2.0 * (hi - lo + 1e-6) + lo
-        })
+        .map(|(i, &v)| from_unit(v, norm.action_min[i % d], norm.action_max[i % d]))
         .collect()
 }
 

@@ -18,11 +18,12 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::diffusion::Schedule;
+use crate::diffusion::{Schedule, standard_normal};
 use crate::dppo::{
     Critic, RewardScaler, StepEnd, clip_eps, denoising_discount, gae, gaussian_logprob,
     gaussian_logprob_grad_mu, psi, train_std,
 };
+use crate::export::{from_unit, to_unit};
 use crate::layers::{Mat, ParamSet};
 use crate::optim::AdamW;
 use crate::sdp::Sdp;
@@ -255,7 +256,7 @@ impl Finetuner {
         let t: Vec<usize> = (0..b)
             .map(|_| rng.random_range(0..self.net.config.k_steps))
             .collect();
-        let eps = Mat::from_fn(x0.nrows(), b, |_, _| normal(rng));
+        let eps = Mat::from_fn(x0.nrows(), b, |_, _| standard_normal(rng));
         let xt = sched.q_sample(&x0, &t, &eps);
         let (pred, cache) = self.net.forward(&self.actor, &xt, &t, &s, p);
         let (_, d) = crate::layers::mse(&pred, &eps);
@@ -265,7 +266,7 @@ impl Finetuner {
     fn normalize(&self, obs: &[f32]) -> Vec<f32> {
         obs.iter()
             .zip(self.obs_range.0.iter().zip(&self.obs_range.1))
-            .map(|(x, (lo, hi))| (x - lo) / (hi - lo + 1e-6) * 2.0 - 1.0)
+            .map(|(&x, (&lo, &hi))| to_unit(x, lo, hi))
             .collect()
     }
 
@@ -287,7 +288,7 @@ impl Finetuner {
     ) -> (Vec<Vec<Vec<f32>>>, Vec<Vec<f32>>) {
         let (k, kf) = (self.net.config.k_steps, self.net.config.k_finetune);
         let (a, b) = (self.net.config.chunk_len(), s.ncols());
-        let mut x = Mat::from_fn(a, b, |_, _| normal(rng));
+        let mut x = Mat::from_fn(a, b, |_, _| standard_normal(rng));
         let mut chains = vec![Vec::with_capacity(kf + 1); b];
         let mut logps = vec![Vec::with_capacity(kf); b];
         for t in (0..k).rev() {
@@ -309,7 +310,7 @@ impl Finetuner {
                     .collect();
                 let next: Vec<f32> = mu
                     .iter()
-                    .map(|m| m + std * normal(rng).clamp(-3.0, 3.0))
+                    .map(|m| m + std * standard_normal(rng).clamp(-3.0, 3.0))
                     .collect();
                 if fine {
                     logps[j].push(gaussian_logprob(&next, &mu, std));
@@ -327,10 +328,7 @@ impl Finetuner {
         let ad = self.net.config.action_dim;
         x0.iter()
             .enumerate()
-            .map(|(i, v)| {
-                let (lo, hi) = (self.act_range.0[i % ad], self.act_range.1[i % ad]);
-                (v.clamp(-1.0, 1.0) + 1.0) / 2.0 * (hi - lo + 1e-6) + lo
-            })
+            .map(|(i, v)| from_unit(*v, self.act_range.0[i % ad], self.act_range.1[i % ad]))
             .collect()
     }
 
@@ -654,12 +652,6 @@ impl EpisodeTracker {
     }
 }
 
-fn normal(rng: &mut ChaCha8Rng) -> f32 {
-    let u1: f32 = rng.random_range(f32::EPSILON..1.0);
-    let u2: f32 = rng.random();
-    (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -689,18 +681,19 @@ mod tests {
         }
     }
 
+    /// A small SDP for the reach task (obs 4, action 2, K = K' = 4, chunk of 4 steps).
+    fn reach_net(hidden: usize, cond_hidden: usize, seed: u64) -> (Sdp, ParamSet) {
+        let mut c = SdpConfig::cpu_default(4, 2);
+        (c.hidden, c.cond_hidden, c.k_steps, c.k_finetune, c.horizon) =
+            (hidden, cond_hidden, 4, 4, 4);
+        let mut ps = ParamSet::new();
+        let net = Sdp::new(c, &mut ps, seed);
+        (net, ps)
+    }
+
     #[test]
     fn bc_term_pulls_the_trainable_copy_toward_the_demonstrations() {
-        let mut net_cfg = SdpConfig::cpu_default(4, 2);
-        (
-            net_cfg.hidden,
-            net_cfg.cond_hidden,
-            net_cfg.k_steps,
-            net_cfg.k_finetune,
-            net_cfg.horizon,
-        ) = (16, 8, 4, 4, 4);
-        let mut ps = ParamSet::new();
-        let net = Sdp::new(net_cfg, &mut ps, 5);
+        let (net, ps) = reach_net(16, 8, 5);
         // Demonstrations: the chunk is a fixed function of the state.
         let n = 64;
         let obs = Mat::from_fn(4, n, |i, j| ((i * 7 + j * 3) as f32 * 0.3).sin());
@@ -710,7 +703,7 @@ mod tests {
             let sched = Schedule::new(4, 1e-3);
             let mut rng = ChaCha8Rng::seed_from_u64(99);
             let t: Vec<usize> = (0..n).map(|j| j % 4).collect();
-            let eps = Mat::from_fn(8, n, |_, _| normal(&mut rng));
+            let eps = Mat::from_fn(8, n, |_, _| standard_normal(&mut rng));
             let xt = sched.q_sample(&windows.actions, &t, &eps);
             let (pred, _) = ft.net.forward(&ft.actor, &xt, &t, &windows.obs, 0.0);
             crate::layers::mse(&pred, &eps).0
@@ -741,16 +734,7 @@ mod tests {
 
     #[test]
     fn ppo_over_the_denoising_chain_raises_the_return_of_a_reach_task() {
-        let mut net_cfg = SdpConfig::cpu_default(4, 2);
-        (
-            net_cfg.hidden,
-            net_cfg.cond_hidden,
-            net_cfg.k_steps,
-            net_cfg.k_finetune,
-            net_cfg.horizon,
-        ) = (32, 16, 4, 4, 4);
-        let mut ps = ParamSet::new();
-        let net = Sdp::new(net_cfg, &mut ps, 3);
+        let (net, ps) = reach_net(32, 16, 3);
         let cfg = FinetuneConfig {
             iterations: 0,
             steps_per_iter: 4,

@@ -20,7 +20,8 @@ use serde::{Deserialize, Serialize};
 use sim::Dataset;
 use sim::record::Normalization;
 
-use crate::diffusion::Schedule;
+use crate::diffusion::{Schedule, standard_normal};
+use crate::export::to_unit;
 use crate::layers::{Mat, ParamSet, mse};
 use crate::optim::{AdamW, cosine_lr, ema_update};
 use crate::sdp::{Sdp, SdpConfig};
@@ -84,10 +85,6 @@ pub struct Windows {
     pub actions: Mat,
 }
 
-fn norm(v: f32, lo: f32, hi: f32) -> f32 {
-    2.0 * (v - lo) / (hi - lo + 1e-6) - 1.0
-}
-
 impl Windows {
     /// Every (`obs[s]`, `actions[s..s+horizon]`) inside an episode of `data`.
     pub fn of(data: &Dataset, horizon: usize) -> Result<Self> {
@@ -106,7 +103,7 @@ impl Windows {
         }
         let obs = Mat::from_fn(od, cols.len(), |i, c| {
             let (e, s) = cols[c];
-            norm(
+            to_unit(
                 data.episodes[e].observations[s][i],
                 n.obs_min[i],
                 n.obs_max[i],
@@ -115,7 +112,7 @@ impl Windows {
         let actions = Mat::from_fn(horizon * ad, cols.len(), |i, c| {
             let (e, s) = cols[c];
             let (k, d) = (i / ad, i % ad);
-            norm(
+            to_unit(
                 data.episodes[e].actions[s + k][d],
                 n.action_min[d],
                 n.action_max[d],
@@ -223,12 +220,6 @@ pub struct EpochReport {
     pub lr: f32,
 }
 
-fn gaussian(rng: &mut ChaCha8Rng) -> f32 {
-    let u1: f32 = rng.random_range(f32::EPSILON..1.0);
-    let u2: f32 = rng.random();
-    (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
-}
-
 /// Trains from the checkpoint's epoch up to `until` epochs (at most the configured
 /// total), writing checkpoints to `ckpt_path` (if any) every `checkpoint_every` epochs
 /// and at the end. Calls `on_epoch` after every epoch.
@@ -262,7 +253,7 @@ pub fn train(
             });
             let s = Mat::from_fn(windows.obs.nrows(), b, |i, j| windows.obs[(i, idx[j])]);
             let t: Vec<usize> = (0..b).map(|_| rng.random_range(0..k)).collect();
-            let eps = Mat::from_fn(x0.nrows(), b, |_, _| gaussian(&mut rng));
+            let eps = Mat::from_fn(x0.nrows(), b, |_, _| standard_normal(&mut rng));
             let xt = sched.q_sample(&x0, &t, &eps);
             let per = b.div_ceil(cfg.chunks);
             let ranges: Vec<(usize, usize)> = (0..cfg.chunks)
