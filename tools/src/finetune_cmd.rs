@@ -55,6 +55,36 @@ pub struct FinetuneArgs {
     /// Demonstrations for the BC term (normalised with the checkpoint's statistics).
     #[arg(long)]
     pub demos: Option<PathBuf>,
+    /// Multiplier of the clip schedule ε_i (1 = the paper's 0.001 … 0.01).
+    #[arg(long, default_value_t = 1.0)]
+    pub clip_scale: f32,
+    /// Actor learning rate (AdamW).
+    #[arg(long, default_value_t = 1e-4)]
+    pub actor_lr: f32,
+    /// Critic learning rate (AdamW).
+    #[arg(long, default_value_t = 1e-3)]
+    pub critic_lr: f32,
+    /// Update epochs per iteration.
+    #[arg(long, default_value_t = 10)]
+    pub update_epochs: usize,
+    /// Minibatch size in (chunk step, denoising step) samples.
+    #[arg(long, default_value_t = 500)]
+    pub minibatch: usize,
+    /// Iterations that train only the critic before the actor moves.
+    #[arg(long, default_value_t = 2)]
+    pub critic_warmup: u32,
+    /// Weight c_e of the entropy term (paper Eq. 24).
+    #[arg(long, default_value_t = 0.0)]
+    pub ent_coef: f32,
+    /// SDLI warm-up N_w in PPO iterations (default: a quarter of --iterations).
+    #[arg(long)]
+    pub psi_warmup: Option<u32>,
+    /// SDLI final gate strength ψ_max.
+    #[arg(long, default_value_t = 0.2)]
+    pub psi_max: f32,
+    /// Use the inverted SDLI gate σ((δ − τ)/κ) (early SNN timesteps see more of the state).
+    #[arg(long)]
+    pub sdli_inverted: bool,
     /// Continue the state in --out.
     #[arg(long)]
     pub resume: bool,
@@ -67,6 +97,26 @@ pub struct FinetuneArgs {
 pub fn finetune(args: &FinetuneArgs) -> Result<()> {
     if args.envs == 0 {
         bail!("--envs must be at least 1");
+    }
+    for (name, v) in [
+        ("--clip-scale", args.clip_scale),
+        ("--actor-lr", args.actor_lr),
+        ("--critic-lr", args.critic_lr),
+    ] {
+        if !(v.is_finite() && v > 0.0) {
+            bail!("{name} must be a positive number, got {v}");
+        }
+    }
+    for (name, v) in [("--ent-coef", args.ent_coef), ("--bc-coef", args.bc_coef)] {
+        if !(v.is_finite() && v >= 0.0) {
+            bail!("{name} must be a non-negative number, got {v}");
+        }
+    }
+    if !(args.psi_max.is_finite() && (0.0..=1.0).contains(&args.psi_max)) {
+        bail!("--psi-max must lie in [0, 1], got {}", args.psi_max);
+    }
+    if args.update_epochs == 0 || args.minibatch == 0 {
+        bail!("--update-epochs and --minibatch must be at least 1");
     }
     let ck = Checkpoint::load(&args.ckpt)?;
     std::fs::create_dir_all(&args.out)
@@ -94,7 +144,9 @@ pub fn finetune(args: &FinetuneArgs) -> Result<()> {
         let use_sdli = args.method == Method::LSdppo;
         if use_sdli {
             net.config.sdli = Some(SdliConfig {
-                warmup_iters: (args.iterations / 4).max(1),
+                warmup_iters: args.psi_warmup.unwrap_or(args.iterations / 4).max(1),
+                psi_max: args.psi_max,
+                inverted: args.sdli_inverted,
                 ..Default::default()
             });
         }
@@ -104,6 +156,13 @@ pub fn finetune(args: &FinetuneArgs) -> Result<()> {
             steps_per_iter: episode_steps.div_ceil(net.config.horizon),
             seed: args.seed,
             bc_coef: args.bc_coef,
+            ent_coef: args.ent_coef,
+            clip_scale: args.clip_scale,
+            actor_lr: args.actor_lr,
+            critic_lr: args.critic_lr,
+            update_epochs: args.update_epochs,
+            minibatch: args.minibatch,
+            critic_warmup_iters: args.critic_warmup,
             ..Default::default()
         };
         Finetuner::new(
@@ -131,6 +190,26 @@ pub fn finetune(args: &FinetuneArgs) -> Result<()> {
         ft.set_bc_data(train::pretrain::Windows::of(&data, ft.net.config.horizon)?);
     }
     let metrics_path = args.out.join("metrics.jsonl");
+    // Lines of iterations the saved state does not hold (a crash between the metrics line
+    // and the state save) are dropped, so the file always matches the state.
+    let (mut srs, mut rets) = (Vec::new(), Vec::new());
+    let mut kept = String::new();
+    if args.resume && metrics_path.exists() {
+        let text = std::fs::read_to_string(&metrics_path)
+            .with_context(|| format!("reading {}", metrics_path.display()))?;
+        for line in text.lines() {
+            let v: serde_json::Value = serde_json::from_str(line)
+                .with_context(|| format!("malformed line in {}", metrics_path.display()))?;
+            let it = v["iteration"].as_u64().unwrap_or(u64::MAX);
+            if it <= u64::from(ft.iteration) {
+                srs.push(v["success_rate"].as_f64().unwrap_or(0.0) as f32);
+                rets.push(v["avg_return"].as_f64().unwrap_or(0.0) as f32);
+                kept.push_str(line);
+                kept.push('\n');
+            }
+        }
+    }
+    write_atomic(&metrics_path, kept.as_bytes())?;
     let mut metrics = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
@@ -147,7 +226,6 @@ pub fn finetune(args: &FinetuneArgs) -> Result<()> {
     pb.set_prefix(format!("finetune {}", ck.task));
     pb.set_position(u64::from(ft.iteration));
     let mut tracker = EpisodeTracker::new(args.envs);
-    let (mut srs, mut rets) = (Vec::new(), Vec::new());
     while ft.iteration < args.iterations {
         let st = ft.iterate(&mut envs, &mut tracker)?;
         pb.set_position(u64::from(st.iteration));
@@ -162,16 +240,18 @@ pub fn finetune(args: &FinetuneArgs) -> Result<()> {
         ft.save(&state_path)?;
     }
     pb.finish_and_clear();
-    let svg_sr = crate::quickstart::line_svg(
+    let svg_sr = crate::quickstart::lines_svg(
         &format!("{} success rate per iteration", ck.task),
+        "iteration",
         "SR",
-        &srs,
+        &[("", &srs)],
     );
     write_atomic(&args.out.join("success_rate.svg"), svg_sr.as_bytes())?;
-    let svg_ret = crate::quickstart::line_svg(
+    let svg_ret = crate::quickstart::lines_svg(
         &format!("{} return per iteration", ck.task),
+        "iteration",
         "return",
-        &rets,
+        &[("", &rets)],
     );
     write_atomic(&args.out.join("return.svg"), svg_ret.as_bytes())?;
     let task = sim::TASK_NAMES

@@ -10,5 +10,6 @@ pub mod demo_cmds;
 pub mod finetune_cmd;
 pub mod infer_cmds;
 pub mod quickstart;
+pub mod report_cmd;
 pub mod sim_cmds;
 pub mod train_cmds;

@@ -50,23 +50,33 @@ pub struct QuickstartArgs {
 
 /// An SVG line plot of `ys` against their index (epochs from 1).
 pub fn line_svg(title: &str, ylabel: &str, ys: &[f32]) -> String {
+    lines_svg(title, "epoch", ylabel, &[("", ys)])
+}
+
+/// Colours of the series of [`lines_svg`], in order.
+const PALETTE: [&str; 8] = [
+    "steelblue",
+    "darkorange",
+    "seagreen",
+    "crimson",
+    "purple",
+    "saddlebrown",
+    "deeppink",
+    "gray",
+];
+
+/// An SVG plot of several series against their index (from 1), with a legend when the
+/// series are named. The y range spans every series and includes 0.
+pub fn lines_svg(title: &str, xlabel: &str, ylabel: &str, series: &[(&str, &[f32])]) -> String {
     let (w, h, m) = (640.0, 360.0, 50.0);
-    let lo = ys.iter().copied().fold(f32::INFINITY, f32::min).min(0.0);
-    let hi = ys
-        .iter()
-        .copied()
+    let all = || series.iter().flat_map(|(_, ys)| ys.iter().copied());
+    let lo = all().filter(|v| v.is_finite()).fold(0.0f32, f32::min);
+    let hi = all()
+        .filter(|v| v.is_finite())
         .fold(f32::NEG_INFINITY, f32::max)
         .max(lo + 1e-6);
-    let n = ys.len().max(2) as f64;
-    let pts: Vec<String> = ys
-        .iter()
-        .enumerate()
-        .map(|(i, &y)| {
-            let x = m + (w - 2.0 * m) * i as f64 / (n - 1.0);
-            let yy = h - m - (h - 2.0 * m) * f64::from((y - lo) / (hi - lo));
-            format!("{x:.1},{yy:.1}")
-        })
-        .collect();
+    let len = series.iter().map(|(_, ys)| ys.len()).max().unwrap_or(0);
+    let n = len.max(2) as f64;
     let mut s = String::new();
     let _ = writeln!(
         s,
@@ -88,10 +98,9 @@ pub fn line_svg(title: &str, ylabel: &str, ys: &[f32]) -> String {
     );
     let _ = writeln!(
         s,
-        r#"<text x="{}" y="{}">epoch (1 … {})</text>"#,
+        r#"<text x="{}" y="{}">{xlabel} (1 … {len})</text>"#,
         w / 2.0 - 40.0,
         h - 15.0,
-        ys.len()
     );
     let _ = writeln!(
         s,
@@ -100,11 +109,35 @@ pub fn line_svg(title: &str, ylabel: &str, ys: &[f32]) -> String {
         h - m
     );
     let _ = writeln!(s, r#"<text x="5" y="{}">{ylabel}</text>"#, h / 2.0);
-    let _ = writeln!(
-        s,
-        r#"<polyline fill="none" stroke="steelblue" stroke-width="1.5" points="{}"/>"#,
-        pts.join(" ")
-    );
+    for (k, (name, ys)) in series.iter().enumerate() {
+        let colour = PALETTE[k % PALETTE.len()];
+        let pts: Vec<String> = ys
+            .iter()
+            .enumerate()
+            .filter(|(_, y)| y.is_finite())
+            .map(|(i, &y)| {
+                let x = m + (w - 2.0 * m) * i as f64 / (n - 1.0);
+                let yy = h - m - (h - 2.0 * m) * f64::from((y - lo) / (hi - lo));
+                format!("{x:.1},{yy:.1}")
+            })
+            .collect();
+        let _ = writeln!(
+            s,
+            r#"<polyline fill="none" stroke="{colour}" stroke-width="1.5" points="{}"/>"#,
+            pts.join(" ")
+        );
+        if !name.is_empty() {
+            let y = m + 14.0 * k as f64;
+            let _ = writeln!(
+                s,
+                r#"<line x1="{}" y1="{y}" x2="{}" y2="{y}" stroke="{colour}" stroke-width="3"/><text x="{}" y="{}">{name}</text>"#,
+                w - m - 110.0,
+                w - m - 90.0,
+                w - m - 85.0,
+                y + 4.0
+            );
+        }
+    }
     s.push_str("</svg>\n");
     s
 }

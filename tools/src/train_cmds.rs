@@ -277,6 +277,10 @@ pub struct EvalArgs {
     /// End each episode at its first success.
     #[arg(long)]
     pub end_on_success: bool,
+    /// Save the successful episode of lowest index as a one-episode dataset (poses for
+    /// `lsdppo plot-episode` and `lsdppo report`); nothing is written if none succeeded.
+    #[arg(long)]
+    pub save_success: Option<PathBuf>,
     /// Print one JSON object as the last line of stdout.
     #[arg(long)]
     pub json: bool,
@@ -320,6 +324,21 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
             .with_context(|| format!("reading {}", args.model.display()))?;
         evaluate_blob(&bytes, None, &cfg).with_context(|| args.model.display().to_string())?
     };
+    if let (Some(path), Some(ep)) = (&args.save_success, &r.first_success) {
+        let spec = sim::Env::new(&args.task, sim::Params::default())?
+            .spec()
+            .clone();
+        let mut data = sim::Dataset::new(spec, vec![ep.clone()])?;
+        data.generator = Some(sim::record::Generator {
+            source: format!("lsdppo eval --model {}", args.model.display()),
+            seed: args.seed,
+            noise: 0.0,
+            attempts: r.episodes,
+            successes: (r.success_rate * r.episodes as f64).round() as usize,
+        });
+        data.seal()?;
+        data.write(path)?;
+    }
     println!(
         "{} / {}: success {:.3} [{:.3}, {:.3}] over {} episodes, return {:.2}, length {:.1}, {:.2} µJ per chunk (ANN {:.2})",
         r.task,

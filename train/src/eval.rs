@@ -78,6 +78,9 @@ pub struct EvalResult {
     pub ann_energy_uj_per_chunk: f64,
     /// Counted energy per chunk under every preset.
     pub energy_uj_per_chunk_by_preset: Vec<(&'static str, f64)>,
+    /// The recorded successful episode of lowest index (poses for trajectory plots).
+    #[serde(skip)]
+    pub first_success: Option<sim::Episode>,
 }
 
 /// Wilson score interval for `k` successes in `n` trials at 95 %.
@@ -100,6 +103,7 @@ fn mix(a: u64, b: u64) -> u64 {
 }
 
 struct EpisodeOut {
+    episode: sim::Episode,
     success: bool,
     ret: f64,
     len: usize,
@@ -195,6 +199,7 @@ pub fn evaluate_blob(blob: &[u8], ck: Option<&Checkpoint>, cfg: &EvalConfig) -> 
             .iter()
             .map(|p| (p.name, per_chunk(p)))
             .collect(),
+        first_success: outs_ok.into_iter().find(|o| o.success).map(|o| o.episode),
     })
 }
 
@@ -240,6 +245,7 @@ fn run_episode(
     }
     let ep_seed = mix(cfg.seed, e as u64 + 1);
     let mut obs = env.reset(ep_seed);
+    let mut episode = sim::Episode::start(&env, &obs);
     let spec = model.spec();
     let ad = spec.action_dim as usize;
     let size = model.workspace_size();
@@ -303,6 +309,7 @@ fn run_episode(
         };
         for a in actions.chunks(ad) {
             let step = env.step(a)?;
+            episode.push(a, &step);
             ret += f64::from(step.reward);
             len += 1;
             success |= step.success;
@@ -313,6 +320,7 @@ fn run_episode(
         }
     }
     Ok(EpisodeOut {
+        episode,
         success,
         ret,
         len,

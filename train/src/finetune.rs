@@ -103,6 +103,13 @@ pub struct FinetuneConfig {
     /// Demonstration windows per BC minibatch.
     #[serde(default)]
     pub bc_batch: usize,
+    /// Weight c_e of the entropy term (paper Eq. 24, L_ENT = −ω). The Gaussian step's own
+    /// variance is fixed by the std floor, so ω is taken as the empirical variance of the
+    /// step means μ_θ over the minibatch samples at the same denoising index (per action
+    /// entry, averaged): the bonus rewards spread of the denoised actions across states and
+    /// has a gradient. 0 disables it.
+    #[serde(default)]
+    pub ent_coef: f32,
     /// Seed.
     pub seed: u64,
 }
@@ -124,6 +131,7 @@ impl Default for FinetuneConfig {
             clip_scale: 1.0,
             bc_coef: 0.0,
             bc_batch: 64,
+            ent_coef: 0.0,
             seed: 0,
         }
     }
@@ -148,6 +156,13 @@ pub struct IterStats {
     pub explained_variance: f64,
     /// SDLI ψ used.
     pub psi: f32,
+    /// Mean empirical action variance ω of the last update epoch (see
+    /// [`FinetuneConfig::ent_coef`]; 0 while only the critic trains).
+    pub action_variance: f64,
+    /// Wall-clock seconds spent in rollouts.
+    pub rollout_s: f64,
+    /// Wall-clock seconds spent in the update.
+    pub update_s: f64,
 }
 
 /// The fine-tuning state: frozen base, trainable actor, critic, optimizers.
@@ -359,6 +374,7 @@ impl Finetuner {
         let mut finals: Vec<Vec<Option<Vec<f32>>>> = vec![Vec::new(); n];
         let (ended_before, succ_before, ret_before) =
             (ep_stats.ended, ep_stats.successes, ep_stats.return_sum);
+        let t_rollout = std::time::Instant::now();
         for _ in 0..cfg.steps_per_iter {
             let norm: Vec<Vec<f32>> = obs.iter().map(|o| self.normalize(o)).collect();
             let s = Mat::from_fn(self.net.config.obs_dim, n, |i, j| norm[j][i]);
@@ -454,7 +470,10 @@ impl Finetuner {
                 ret_all[i] = ret[k];
             }
         }
+        let rollout_s = t_rollout.elapsed().as_secs_f64();
+        let t_update = std::time::Instant::now();
         let stats = self.update(&samples, &adv_all, &ret_all, &sched, p, &mut rng);
+        let update_s = t_update.elapsed().as_secs_f64();
         self.iteration += 1;
         let ended = ep_stats.ended - ended_before;
         Ok(IterStats {
@@ -474,11 +493,14 @@ impl Finetuner {
             clip_frac: stats.1,
             explained_variance: stats.2,
             psi: p,
+            action_variance: stats.3,
+            rollout_s,
+            update_s,
         })
     }
 
     /// PPO epochs over (sample, denoising index) pairs; returns (approx KL, clip fraction,
-    /// explained variance).
+    /// explained variance, mean empirical action variance ω).
     fn update(
         &mut self,
         samples: &[Sample],
@@ -487,7 +509,7 @@ impl Finetuner {
         sched: &Schedule,
         p: f32,
         rng: &mut ChaCha8Rng,
-    ) -> (f64, f64, f64) {
+    ) -> (f64, f64, f64, f64) {
         let cfg = self.config.clone();
         let kf = self.net.config.k_finetune;
         let od = self.net.config.obs_dim;
@@ -495,10 +517,11 @@ impl Finetuner {
             .flat_map(|j| (0..kf).map(move |i| (j, i)))
             .collect();
         let train_actor = self.iteration >= cfg.critic_warmup_iters;
-        let (mut kl_last, mut clip_last) = (0.0f64, 0.0f64);
+        let (mut kl_last, mut clip_last, mut omega_last) = (0.0f64, 0.0f64, 0.0f64);
         for _ in 0..cfg.update_epochs {
             pairs.shuffle(rng);
             let (mut kl_sum, mut clip_sum, mut count) = (0.0f64, 0.0f64, 0usize);
+            let (mut omega_sum, mut omega_n) = (0.0f64, 0usize);
             for mb in pairs.chunks(cfg.minibatch.max(1)) {
                 let b = mb.len();
                 // Critic on the distinct states of the minibatch.
@@ -525,17 +548,24 @@ impl Finetuner {
                 let std = (advs.iter().map(|x| (x - mean) * (x - mean)).sum::<f32>() / b as f32)
                     .sqrt()
                     .max(1e-8);
-                let mut deps = Mat::zeros(a, b);
-                for (c, &(j, i)) in mb.iter().enumerate() {
-                    let [c0, c1, m0, m1, sd] = sched.rows[t[c]];
-                    let stdv = train_std(sd);
-                    let xt: Vec<f32> = x.column(c).iter().copied().collect();
-                    let pre: Vec<f32> = (0..a).map(|r| c0 * xt[r] - c1 * eps[(r, c)]).collect();
+                // Step means μ_θ of every column (pre-clip values kept for the gradient).
+                let (mut pres, mut mus) = (Vec::with_capacity(b), Vec::with_capacity(b));
+                for c in 0..b {
+                    let [c0, c1, m0, m1, _] = sched.rows[t[c]];
+                    let pre: Vec<f32> = (0..a).map(|r| c0 * x[(r, c)] - c1 * eps[(r, c)]).collect();
                     let mu: Vec<f32> = (0..a)
-                        .map(|r| m0 * pre[r].clamp(-1.0, 1.0) + m1 * xt[r])
+                        .map(|r| m0 * pre[r].clamp(-1.0, 1.0) + m1 * x[(r, c)])
                         .collect();
+                    pres.push(pre);
+                    mus.push(mu);
+                }
+                // dL/dμ per column: the clipped PPO term, then the entropy term.
+                let mut dmu = vec![vec![0.0f32; a]; b];
+                for (c, &(j, i)) in mb.iter().enumerate() {
+                    let stdv = train_std(sched.rows[t[c]][4]);
+                    let mu = &mus[c];
                     let target = &samples[j].chain[i + 1];
-                    let new = gaussian_logprob(target, &mu, stdv);
+                    let new = gaussian_logprob(target, mu, stdv);
                     let ratio = (new - samples[j].logp[i]).exp();
                     kl_sum += f64::from((ratio - 1.0) - (new - samples[j].logp[i]));
                     let eps_i = clip_eps(i, kf) * cfg.clip_scale;
@@ -547,16 +577,24 @@ impl Finetuner {
                     if clipped {
                         continue; // the clipped branch of the PPO min has zero gradient
                     }
-                    // L = −adv·ratio/B; dL/dlogp = −adv·ratio/B; dlogp/dμ; dμ/dε̂ = −m0·c1.
+                    // L = −adv·ratio/B; dL/dlogp = −adv·ratio/B.
                     let dl = -adv_n * ratio / b as f32;
-                    let gmu = gaussian_logprob_grad_mu(target, &mu, stdv);
+                    let gmu = gaussian_logprob_grad_mu(target, mu, stdv);
                     for r in 0..a {
-                        let inside = pre[r].abs() < 1.0;
-                        deps[(r, c)] = if inside {
-                            dl * gmu[r] * (-m0 * c1)
-                        } else {
-                            0.0
-                        };
+                        dmu[c][r] = dl * gmu[r];
+                    }
+                }
+                let (omega, n_omega) = entropy_term(&mus, &t, cfg.ent_coef, &mut dmu);
+                omega_sum += omega;
+                omega_n += n_omega;
+                // dμ/dε̂ = −m0·c1 where the x0 prediction was not clipped.
+                let mut deps = Mat::zeros(a, b);
+                for c in 0..b {
+                    let [_, c1, m0, _, _] = sched.rows[t[c]];
+                    for r in 0..a {
+                        if pres[c][r].abs() < 1.0 {
+                            deps[(r, c)] = dmu[c][r] * (-m0 * c1);
+                        }
                     }
                 }
                 let mut ag = self.actor.zeros_like();
@@ -566,6 +604,7 @@ impl Finetuner {
             }
             kl_last = kl_sum / count.max(1) as f64;
             clip_last = clip_sum / count.max(1) as f64;
+            omega_last = omega_sum / omega_n.max(1) as f64;
             if train_actor && kl_last > f64::from(cfg.target_kl) {
                 break;
             }
@@ -592,8 +631,47 @@ impl Finetuner {
             } else {
                 0.0
             },
+            omega_last,
         )
     }
+}
+
+/// The entropy term of paper Eq. 24 on one minibatch: ω_c = (1/A)·Σ_r (μ_rc − μ̄_r,g)² where
+/// g groups the columns of the same denoising step `t` (their empirical action variance),
+/// and L = −(c_e/B)·Σ_c ω_c. Adds dL/dμ to `dmu` (when `coef` > 0) and returns (Σ_c ω_c,
+/// columns). The group mean's own derivative sums to zero over the group, so it drops out.
+fn entropy_term(mus: &[Vec<f32>], t: &[usize], coef: f32, dmu: &mut [Vec<f32>]) -> (f64, usize) {
+    let b = mus.len();
+    let a = mus.first().map_or(0, Vec::len);
+    if b == 0 || a == 0 {
+        return (0.0, 0);
+    }
+    let mut groups: std::collections::BTreeMap<usize, (Vec<f32>, usize)> = Default::default();
+    for (mu, &k) in mus.iter().zip(t) {
+        let g = groups.entry(k).or_insert_with(|| (vec![0.0; a], 0));
+        for (s, v) in g.0.iter_mut().zip(mu) {
+            *s += v;
+        }
+        g.1 += 1;
+    }
+    for g in groups.values_mut() {
+        let n = g.1 as f32;
+        g.0.iter_mut().for_each(|s| *s /= n);
+    }
+    let mut total = 0.0f64;
+    for (c, (mu, k)) in mus.iter().zip(t).enumerate() {
+        let mean = &groups[k].0;
+        let mut w = 0.0f32;
+        for r in 0..a {
+            let d = mu[r] - mean[r];
+            w += d * d / a as f32;
+            if coef > 0.0 {
+                dmu[c][r] -= coef * 2.0 * d / (a as f32 * b as f32);
+            }
+        }
+        total += f64::from(w);
+    }
+    (total, b)
 }
 
 /// Magic of fine-tuning state files.
@@ -689,6 +767,59 @@ mod tests {
         let mut ps = ParamSet::new();
         let net = Sdp::new(c, &mut ps, seed);
         (net, ps)
+    }
+
+    #[test]
+    fn the_update_recomputes_the_rollout_log_probs_exactly() {
+        // Before any step the PPO ratio must be 1: the update's forward (one batch mixing
+        // denoising steps and states) must give the log-probs the rollout recorded.
+        for sdli in [false, true] {
+            let (mut net, ps) = reach_net(16, 8, 7);
+            net.config.k_steps = 6;
+            if sdli {
+                net.config.sdli = Some(crate::sdp::SdliConfig::default());
+            }
+            let r = (vec![-1.0; 4], vec![1.0; 4]);
+            let ft = Finetuner::new(
+                net,
+                &ps,
+                r,
+                (vec![-1.0; 2], vec![1.0; 2]),
+                Default::default(),
+                5,
+                sdli,
+            )
+            .expect("finetuner");
+            let sched = Schedule::new(6, 1e-3);
+            let s = Mat::from_fn(4, 5, |i, j| ((i * 5 + j) as f32 * 0.37).sin());
+            let mut rng = ChaCha8Rng::seed_from_u64(1);
+            let p = if sdli { 0.2 } else { 0.0 };
+            let (chains, logps) = ft.sample_chain(&sched, &s, &mut rng, p);
+            let kf = ft.net.config.k_finetune;
+            let pairs: Vec<(usize, usize)> = (0..5)
+                .flat_map(|j| (0..kf).map(move |i| (j, i)))
+                .rev()
+                .collect();
+            let b = pairs.len();
+            let t: Vec<usize> = pairs.iter().map(|&(_, i)| kf - 1 - i).collect();
+            let x = Mat::from_fn(8, b, |r, c| chains[pairs[c].0][pairs[c].1][r]);
+            let sb = Mat::from_fn(4, b, |r, c| s[(r, pairs[c].0)]);
+            let (eps, _) = ft.net.forward(&ft.actor, &x, &t, &sb, p);
+            for (c, &(j, i)) in pairs.iter().enumerate() {
+                let [c0, c1, m0, m1, sd] = sched.rows[t[c]];
+                let mu: Vec<f32> = (0..8)
+                    .map(|r| {
+                        m0 * (c0 * x[(r, c)] - c1 * eps[(r, c)]).clamp(-1.0, 1.0) + m1 * x[(r, c)]
+                    })
+                    .collect();
+                let lp = gaussian_logprob(&chains[j][i + 1], &mu, train_std(sd));
+                assert!(
+                    (lp - logps[j][i]).abs() < 1e-4,
+                    "sdli {sdli}, env {j}, step {i}: {lp} vs {}",
+                    logps[j][i]
+                );
+            }
+        }
     }
 
     #[test]

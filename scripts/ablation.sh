@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# The SDP / SDPPO / L-SDPPO ablation of the README (paper Table III) at CPU scale.
+# For each task: the pretrained SDP of runs/study/<task> (see scripts/pretrain-study.sh) is
+# fine-tuned with SDPPO and with L-SDPPO, the two runs side by side (one core each); then
+# the three blobs are evaluated for 100 episodes with seed 1 on the fixed-point path.
+# Resumable: an interrupted fine-tuning continues from its state, finished evaluations
+# are kept. The table: `lsdppo report --runs runs/ablation`.
+# Usage: [ITERS=60] [ENVS=8] [EXTRA="--clip-scale 3"] scripts/ablation.sh [task ...]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+tasks=("$@")
+[ ${#tasks[@]} -gt 0 ] || tasks=(hatch stow cap panel drawer)
+iters=${ITERS:-60}
+envs=${ENVS:-8}
+extra=${EXTRA:-}
+cargo build --release -p tools --quiet
+bin=target/release/lsdppo
+out=runs/ablation
+for t in "${tasks[@]}"; do
+  src=runs/study/$t
+  [ -f "$src/pretrain.ckpt" ] || { echo "$t: no $src/pretrain.ckpt; run scripts/pretrain-study.sh $t first" >&2; exit 1; }
+  pids=()
+  for m in sdppo l-sdppo; do
+    d=$out/$t/$m
+    [ -f "$d/eval.json" ] && continue
+    mkdir -p "$d"
+    if [ -f "$d/finetune.state" ]; then resume=--resume; else resume=; fi
+    # shellcheck disable=SC2086
+    $bin finetune --ckpt "$src/pretrain.ckpt" --method $m --out "$d" --iterations "$iters" \
+      --envs "$envs" $extra $resume --json > "$d/finetune.log" 2>&1 &
+    pids+=($!)
+  done
+  for p in "${pids[@]}"; do wait "$p"; done
+  for m in sdp sdppo l-sdppo; do
+    d=$out/$t/$m
+    [ -f "$d/eval.json" ] && continue
+    mkdir -p "$d"
+    if [ "$m" = sdp ]; then model=$src/$t.sdp; else model=$d/finetuned.sdp; tail -1 "$d/finetune.log" > "$d/finetune.json"; fi
+    $bin eval --model "$model" --task "$t" --episodes 100 --seed 1 --backend fixed --json | tail -1 > "$d/eval.json.tmp"
+    mv "$d/eval.json.tmp" "$d/eval.json"
+    echo "$t/$m: $(cat "$d/eval.json")"
+  done
+done
