@@ -5,17 +5,23 @@
 # the three blobs are evaluated for 100 episodes with seed 1 on the fixed-point path.
 # Resumable: an interrupted fine-tuning continues from its state, finished evaluations
 # are kept. The table: `lsdppo report --runs runs/ablation`.
-# Usage: [ITERS=60] [ENVS=8] [EXTRA="--clip-scale 3"] scripts/ablation.sh [task ...]
+# The fine-tuning settings are the README's (decoder scope, actor lr 1e-3, clip ×3); each
+# run stops at ITERS iterations or MINUTES minutes, whichever comes first.
+# Usage: [ITERS=150] [MINUTES=22] [ENVS=8] [EXTRA="..."] scripts/ablation.sh [task ...]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 tasks=("$@")
 [ ${#tasks[@]} -gt 0 ] || tasks=(hatch stow cap panel drawer)
-iters=${ITERS:-60}
+iters=${ITERS:-150}
+minutes=${MINUTES:-22}
 envs=${ENVS:-8}
-extra=${EXTRA:-}
+extra=${EXTRA:---train-scope decoder --actor-lr 1e-3 --clip-scale 3}
 cargo build --release -p tools --quiet
-bin=target/release/lsdppo
 out=runs/ablation
+mkdir -p "$out"
+# A private copy, so rebuilding the workspace meanwhile does not touch the running study.
+bin=$out/.lsdppo
+cp target/release/lsdppo "$bin"
 for t in "${tasks[@]}"; do
   src=runs/study/$t
   [ -f "$src/pretrain.ckpt" ] || { echo "$t: no $src/pretrain.ckpt; run scripts/pretrain-study.sh $t first" >&2; exit 1; }
@@ -27,7 +33,7 @@ for t in "${tasks[@]}"; do
     if [ -f "$d/finetune.state" ]; then resume=--resume; else resume=; fi
     # shellcheck disable=SC2086
     $bin finetune --ckpt "$src/pretrain.ckpt" --method $m --out "$d" --iterations "$iters" \
-      --envs "$envs" $extra $resume --json > "$d/finetune.log" 2>&1 &
+      --envs "$envs" --max-minutes "$minutes" $extra $resume --json > "$d/finetune.log" 2>&1 &
     pids+=($!)
   done
   for p in "${pids[@]}"; do wait "$p"; done
@@ -35,8 +41,9 @@ for t in "${tasks[@]}"; do
     d=$out/$t/$m
     [ -f "$d/eval.json" ] && continue
     mkdir -p "$d"
-    if [ "$m" = sdp ]; then model=$src/$t.sdp; else model=$d/finetuned.sdp; tail -1 "$d/finetune.log" > "$d/finetune.json"; fi
-    $bin eval --model "$model" --task "$t" --episodes 100 --seed 1 --backend fixed --json | tail -1 > "$d/eval.json.tmp"
+    if [ "$m" = sdp ]; then model=$d/model.sdp; cp "$src/$t.sdp" "$model"; else model=$d/finetuned.sdp; tail -1 "$d/finetune.log" > "$d/finetune.json"; fi
+    $bin eval --model "$model" --task "$t" --episodes 100 --seed 1 --backend fixed \
+      --save-success "$d/episode.demos" --json | tail -1 > "$d/eval.json.tmp"
     mv "$d/eval.json.tmp" "$d/eval.json"
     echo "$t/$m: $(cat "$d/eval.json")"
   done

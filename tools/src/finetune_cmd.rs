@@ -12,7 +12,7 @@ use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 use train::export::{ExportOptions, blob_with, write_atomic};
-use train::finetune::{EpisodeTracker, FinetuneConfig, Finetuner};
+use train::finetune::{EpisodeTracker, FinetuneConfig, Finetuner, TrainScope};
 use train::pretrain::Checkpoint;
 use train::sdp::SdliConfig;
 
@@ -23,6 +23,15 @@ pub enum Method {
     Sdppo,
     /// SDPPO plus state-dependent latency injection.
     LSdppo,
+}
+
+/// Which weights PPO moves (`--train-scope`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Scope {
+    /// Every layer of the trainable copy.
+    All,
+    /// The decoder only.
+    Decoder,
 }
 
 /// Arguments of `lsdppo finetune`.
@@ -85,6 +94,14 @@ pub struct FinetuneArgs {
     /// Use the inverted SDLI gate σ((δ − τ)/κ) (early SNN timesteps see more of the state).
     #[arg(long)]
     pub sdli_inverted: bool,
+    /// Which actor weights PPO moves: all (the paper) or decoder (the read-out of the
+    /// spike rates only; exact gradients, see train::finetune::TrainScope).
+    #[arg(long, value_enum, default_value_t = Scope::All)]
+    pub train_scope: Scope,
+    /// Stop after the iteration that passes this many minutes of wall-clock time in this
+    /// invocation (the state is saved, the blob exported; `--resume` continues).
+    #[arg(long)]
+    pub max_minutes: Option<f64>,
     /// Continue the state in --out.
     #[arg(long)]
     pub resume: bool,
@@ -106,6 +123,11 @@ pub fn finetune(args: &FinetuneArgs) -> Result<()> {
         if !(v.is_finite() && v > 0.0) {
             bail!("{name} must be a positive number, got {v}");
         }
+    }
+    if let Some(m) = args.max_minutes
+        && !(m.is_finite() && m > 0.0)
+    {
+        bail!("--max-minutes must be a positive number, got {m}");
     }
     for (name, v) in [("--ent-coef", args.ent_coef), ("--bc-coef", args.bc_coef)] {
         if !(v.is_finite() && v >= 0.0) {
@@ -163,6 +185,10 @@ pub fn finetune(args: &FinetuneArgs) -> Result<()> {
             update_epochs: args.update_epochs,
             minibatch: args.minibatch,
             critic_warmup_iters: args.critic_warmup,
+            scope: match args.train_scope {
+                Scope::All => TrainScope::All,
+                Scope::Decoder => TrainScope::Decoder,
+            },
             ..Default::default()
         };
         Finetuner::new(
@@ -226,7 +252,17 @@ pub fn finetune(args: &FinetuneArgs) -> Result<()> {
     pb.set_prefix(format!("finetune {}", ck.task));
     pb.set_position(u64::from(ft.iteration));
     let mut tracker = EpisodeTracker::new(args.envs);
+    let started = std::time::Instant::now();
     while ft.iteration < args.iterations {
+        if let Some(m) = args.max_minutes
+            && started.elapsed().as_secs_f64() > m * 60.0
+        {
+            pb.println(format!(
+                "--max-minutes {m} reached after iteration {}; --resume continues",
+                ft.iteration
+            ));
+            break;
+        }
         let st = ft.iterate(&mut envs, &mut tracker)?;
         pb.set_position(u64::from(st.iteration));
         pb.set_message(format!(
@@ -283,7 +319,8 @@ pub fn finetune(args: &FinetuneArgs) -> Result<()> {
     if args.json {
         println!(
             "{}",
-            json!({"task": ck.task, "method": format!("{:?}", args.method).to_lowercase(), "iterations": ft.iteration,
+            json!({"task": ck.task, "method": match args.method { Method::Sdppo => "sdppo", Method::LSdppo => "l-sdppo" },
+                   "iterations": ft.iteration, "minutes": started.elapsed().as_secs_f64() / 60.0,
                    "success_rate": srs.last(), "avg_return": rets.last(), "blob": blob_path.display().to_string(),
                    "run_dir": args.out.display().to_string()})
         );

@@ -110,8 +110,25 @@ pub struct FinetuneConfig {
     /// has a gradient. 0 disables it.
     #[serde(default)]
     pub ent_coef: f32,
+    /// Which actor weights the PPO update moves (see [`TrainScope`]).
+    #[serde(default)]
+    pub scope: TrainScope,
     /// Seed.
     pub seed: u64,
+}
+
+/// Which weights of the trainable copy PPO moves.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum TrainScope {
+    /// Every layer (the paper). Through the Heaviside spikes only the surrogate gradient
+    /// exists; on the CPU-default SDP its PPO steps were measured to lower the clipped
+    /// surrogate they optimise (`surrogate_gain` < 0 in metrics.jsonl).
+    #[default]
+    All,
+    /// Only the decoder, the linear read-out of the spike rates: the spike pattern of the
+    /// trainable copy stays fixed, the gradient is exact and the log-probability moves
+    /// smoothly with the weights. The features are computed once per iteration.
+    Decoder,
 }
 
 impl Default for FinetuneConfig {
@@ -132,6 +149,7 @@ impl Default for FinetuneConfig {
             bc_coef: 0.0,
             bc_batch: 64,
             ent_coef: 0.0,
+            scope: TrainScope::All,
             seed: 0,
         }
     }
@@ -159,6 +177,10 @@ pub struct IterStats {
     /// Mean empirical action variance ω of the last update epoch (see
     /// [`FinetuneConfig::ent_coef`]; 0 while only the critic trains).
     pub action_variance: f64,
+    /// Mean clipped PPO surrogate of the last update epoch minus its value at the rollout
+    /// policy (min(rA, clip(r)A) − A, advantages normalised and discounted): positive when
+    /// the updates improved the objective they optimise.
+    pub surrogate_gain: f64,
     /// Wall-clock seconds spent in rollouts.
     pub rollout_s: f64,
     /// Wall-clock seconds spent in the update.
@@ -494,13 +516,14 @@ impl Finetuner {
             explained_variance: stats.2,
             psi: p,
             action_variance: stats.3,
+            surrogate_gain: stats.4,
             rollout_s,
             update_s,
         })
     }
 
     /// PPO epochs over (sample, denoising index) pairs; returns (approx KL, clip fraction,
-    /// explained variance, mean empirical action variance ω).
+    /// explained variance, mean empirical action variance ω, surrogate gain).
     fn update(
         &mut self,
         samples: &[Sample],
@@ -509,7 +532,7 @@ impl Finetuner {
         sched: &Schedule,
         p: f32,
         rng: &mut ChaCha8Rng,
-    ) -> (f64, f64, f64, f64) {
+    ) -> (f64, f64, f64, f64, f64) {
         let cfg = self.config.clone();
         let kf = self.net.config.k_finetune;
         let od = self.net.config.obs_dim;
@@ -517,32 +540,71 @@ impl Finetuner {
             .flat_map(|j| (0..kf).map(move |i| (j, i)))
             .collect();
         let train_actor = self.iteration >= cfg.critic_warmup_iters;
-        let (mut kl_last, mut clip_last, mut omega_last) = (0.0f64, 0.0f64, 0.0f64);
-        for _ in 0..cfg.update_epochs {
-            pairs.shuffle(rng);
-            let (mut kl_sum, mut clip_sum, mut count) = (0.0f64, 0.0f64, 0usize);
-            let (mut omega_sum, mut omega_n) = (0.0f64, 0usize);
-            for mb in pairs.chunks(cfg.minibatch.max(1)) {
+        let a = self.net.config.chunk_len();
+        // Decoder scope: the spike-rate features of every (sample, step) pair, once.
+        let feats = (train_actor && cfg.scope == TrainScope::Decoder).then(|| {
+            let mut f = Mat::zeros(self.net.config.hidden, pairs.len());
+            for (k, mb) in pairs.chunks(cfg.minibatch.max(1)).enumerate() {
                 let b = mb.len();
-                // Critic on the distinct states of the minibatch.
                 let s = Mat::from_fn(od, b, |i, c| samples[mb[c].0].obs[i]);
+                let t: Vec<usize> = mb.iter().map(|&(_, i)| kf - 1 - i).collect();
+                let x = Mat::from_fn(a, b, |r, c| samples[mb[c].0].chain[mb[c].1][r]);
+                let (_, cache) = self.net.forward(&self.actor, &x, &t, &s, p);
+                let start = k * cfg.minibatch.max(1);
+                f.columns_mut(start, b).copy_from(cache.features());
+            }
+            f
+        });
+        let feat_col = |(j, i): (usize, usize)| j * kf + i;
+        let n_mb = pairs.len().div_ceil(cfg.minibatch.max(1)).max(1);
+        let mut states: Vec<usize> = (0..samples.len()).collect();
+        let critic_mb = samples.len().div_ceil(n_mb).max(1);
+        let (mut kl_last, mut clip_last, mut omega_last) = (0.0f64, 0.0f64, 0.0f64);
+        let mut gain_last = 0.0f64;
+        for _ in 0..cfg.update_epochs {
+            // Critic: as many steps as actor minibatches, over the distinct states.
+            states.shuffle(rng);
+            for mb in states.chunks(critic_mb) {
+                let b = mb.len();
+                let s = Mat::from_fn(od, b, |i, c| samples[mb[c]].obs[i]);
                 let (v, vcache) = self.critic.forward(&self.critic_params, &s);
                 let dv = Mat::from_fn(1, b, |_, c| {
-                    cfg.vf_coef * (v[(0, c)] - ret[mb[c].0]) / b as f32
+                    cfg.vf_coef * (v[(0, c)] - ret[mb[c]]) / b as f32
                 });
                 let mut cg = self.critic_params.zeros_like();
                 self.critic
                     .backward(&self.critic_params, &mut cg, &vcache, &dv);
                 self.critic_opt
                     .step(&mut self.critic_params, &cg, cfg.critic_lr);
-                if !train_actor {
-                    continue;
-                }
-                // Actor: one forward over the minibatch with per-column steps.
-                let a = self.net.config.chunk_len();
+            }
+            if !train_actor {
+                continue;
+            }
+            pairs.shuffle(rng);
+            let (mut kl_sum, mut clip_sum, mut count) = (0.0f64, 0.0f64, 0usize);
+            let mut gain_sum = 0.0f64;
+            let (mut omega_sum, mut omega_n) = (0.0f64, 0usize);
+            for mb in pairs.chunks(cfg.minibatch.max(1)) {
+                let b = mb.len();
+                // Actor: one forward over the minibatch with per-column steps (or the
+                // decoder alone over the cached features).
                 let t: Vec<usize> = mb.iter().map(|&(_, i)| kf - 1 - i).collect();
                 let x = Mat::from_fn(a, b, |r, c| samples[mb[c].0].chain[mb[c].1][r]);
-                let (eps, cache) = self.net.forward(&self.actor, &x, &t, &s, p);
+                let (eps, cache, fmb) = match &feats {
+                    Some(f) => {
+                        let fmb = Mat::from_fn(f.nrows(), b, |r, c| f[(r, feat_col(mb[c]))]);
+                        (
+                            self.net.decoder().forward(&self.actor, &fmb),
+                            None,
+                            Some(fmb),
+                        )
+                    }
+                    None => {
+                        let s = Mat::from_fn(od, b, |i, c| samples[mb[c].0].obs[i]);
+                        let (eps, cache) = self.net.forward(&self.actor, &x, &t, &s, p);
+                        (eps, Some(cache), None)
+                    }
+                };
                 let advs: Vec<f32> = mb.iter().map(|&(j, _)| adv[j]).collect();
                 let mean = advs.iter().sum::<f32>() / b as f32;
                 let std = (advs.iter().map(|x| (x - mean) * (x - mean)).sum::<f32>() / b as f32)
@@ -572,6 +634,10 @@ impl Finetuner {
                     let adv_n = (advs[c] - mean) / std * denoising_discount(i, kf);
                     let clipped =
                         (ratio - 1.0).abs() > eps_i && (ratio - 1.0).signum() == adv_n.signum();
+                    // The clipped surrogate relative to the rollout policy (0 at ratio 1).
+                    gain_sum += f64::from(
+                        (ratio * adv_n).min(ratio.clamp(1.0 - eps_i, 1.0 + eps_i) * adv_n) - adv_n,
+                    );
                     clip_sum += f64::from(u8::from((ratio - 1.0).abs() > eps_i));
                     count += 1;
                     if clipped {
@@ -598,13 +664,28 @@ impl Finetuner {
                     }
                 }
                 let mut ag = self.actor.zeros_like();
-                self.net.backward(&self.actor, &mut ag, &cache, &deps);
+                match (&cache, &fmb) {
+                    (Some(cache), _) => self.net.backward(&self.actor, &mut ag, cache, &deps),
+                    (None, Some(f)) => {
+                        let _ = self.net.decoder().backward(&self.actor, &mut ag, f, &deps);
+                    }
+                    (None, None) => {}
+                }
                 self.bc_grads(sched, p, rng, &mut ag);
+                if cfg.scope == TrainScope::Decoder {
+                    let keep = [self.net.decoder().w, self.net.decoder().b];
+                    for (k, g) in ag.iter_mut().enumerate() {
+                        if !keep.contains(&k) {
+                            g.fill(0.0);
+                        }
+                    }
+                }
                 self.actor_opt.step(&mut self.actor, &ag, cfg.actor_lr);
             }
             kl_last = kl_sum / count.max(1) as f64;
             clip_last = clip_sum / count.max(1) as f64;
             omega_last = omega_sum / omega_n.max(1) as f64;
+            gain_last = gain_sum / count.max(1) as f64;
             if train_actor && kl_last > f64::from(cfg.target_kl) {
                 break;
             }
@@ -632,6 +713,7 @@ impl Finetuner {
                 0.0
             },
             omega_last,
+            gain_last,
         )
     }
 }
@@ -820,6 +902,101 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn entropy_term_gradient_matches_finite_differences() {
+        // L(μ) = −(c/B)·Σ_c ω_c with groups by denoising step; check dL/dμ numerically.
+        let t = vec![0, 1, 0, 1, 0];
+        let mus: Vec<Vec<f32>> = (0..5)
+            .map(|c| (0..3).map(|r| ((c * 3 + r) as f32 * 0.7).sin()).collect())
+            .collect();
+        let coef = 0.3;
+        let loss = |m: &[Vec<f32>]| {
+            let mut d = vec![vec![0.0; 3]; 5];
+            let (w, n) = entropy_term(m, &t, coef, &mut d);
+            -f64::from(coef) * w / n as f64
+        };
+        let mut grad = vec![vec![0.0f32; 3]; 5];
+        let (w, n) = entropy_term(&mus, &t, coef, &mut grad);
+        assert_eq!(n, 5);
+        assert!(w > 0.0);
+        for c in 0..5 {
+            for r in 0..3 {
+                let h = 1e-3f32;
+                let (mut up, mut dn) = (mus.clone(), mus.clone());
+                up[c][r] += h;
+                dn[c][r] -= h;
+                let fd = (loss(&up) - loss(&dn)) / (2.0 * f64::from(h));
+                assert!(
+                    (fd - f64::from(grad[c][r])).abs() < 1e-4,
+                    "({c}, {r}): fd {fd} vs {}",
+                    grad[c][r]
+                );
+            }
+        }
+        // Identical means within a group: no variance, no gradient.
+        let same = vec![vec![0.5f32; 3]; 5];
+        let mut g = vec![vec![0.0f32; 3]; 5];
+        assert_eq!(entropy_term(&same, &t, coef, &mut g).0, 0.0);
+        assert!(g.iter().flatten().all(|v| *v == 0.0));
+    }
+
+    #[test]
+    fn decoder_scope_moves_only_the_decoder_and_still_learns() {
+        let (net, ps) = reach_net(32, 16, 3);
+        let cfg = FinetuneConfig {
+            steps_per_iter: 4,
+            update_epochs: 4,
+            minibatch: 32,
+            actor_lr: 1e-2,
+            critic_lr: 3e-3,
+            critic_warmup_iters: 1,
+            clip_scale: 20.0,
+            gamma: 0.9,
+            scope: TrainScope::Decoder,
+            ..Default::default()
+        };
+        let range = (vec![-1.0; 4], vec![1.0; 4]);
+        let mut ft = Finetuner::new(
+            net,
+            &ps,
+            range,
+            (vec![-1.0; 2], vec![1.0; 2]),
+            cfg,
+            8,
+            false,
+        )
+        .expect("finetuner");
+        let mut envs: Vec<Reach> = (0..8).map(|_| Reach { t: 0 }).collect();
+        let mut tracker = EpisodeTracker::new(8);
+        let mut returns = Vec::new();
+        let mut gains = Vec::new();
+        for _ in 0..40 {
+            let st = ft.iterate(&mut envs, &mut tracker).expect("iterate");
+            returns.push(st.avg_return);
+            gains.push(st.surrogate_gain);
+        }
+        let dec = [ft.net.decoder().w, ft.net.decoder().b];
+        for (k, (a, b)) in ft.actor.tensors.iter().zip(&ft.base.tensors).enumerate() {
+            if dec.contains(&k) {
+                assert!(a != b, "decoder tensor {k} did not move");
+            } else {
+                assert!(a == b, "tensor {k} moved outside the decoder");
+            }
+        }
+        let first: f64 = returns[..5].iter().sum::<f64>() / 5.0;
+        let last: f64 = returns[35..].iter().sum::<f64>() / 5.0;
+        assert!(
+            last > first + 0.5,
+            "return {first:.2} -> {last:.2}: {returns:?}"
+        );
+        // With exact gradients the update improves the objective it optimises.
+        let positive = gains[1..].iter().filter(|g| **g > 0.0).count();
+        assert!(
+            positive * 4 >= 3 * (gains.len() - 1),
+            "surrogate gains {gains:?}"
+        );
     }
 
     #[test]

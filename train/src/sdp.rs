@@ -187,6 +187,13 @@ pub struct Sdp {
     pub spike: SpikeFn,
 }
 
+impl SdpCache {
+    /// The decoder's input: the temporal mean of the residual spike stream (hidden × B).
+    pub fn features(&self) -> &Mat {
+        &self.zbar
+    }
+}
+
 /// Everything the backward pass needs from one forward pass.
 #[derive(Debug, Clone)]
 pub struct SdpCache {
@@ -393,6 +400,11 @@ impl Sdp {
             spikes,
         };
         (eps, cache)
+    }
+
+    /// The decoder, the last weighted layer (spike rates → ε̂).
+    pub fn decoder(&self) -> &Linear {
+        &self.linears[5 + 2 * self.config.blocks]
     }
 
     /// Accumulates the parameter gradients of a forward pass given dL/dε̂.
