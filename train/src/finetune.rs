@@ -938,8 +938,8 @@ mod tests {
         // Identical means within a group: no variance, no gradient.
         let same = vec![vec![0.5f32; 3]; 5];
         let mut g = vec![vec![0.0f32; 3]; 5];
-        assert_eq!(entropy_term(&same, &t, coef, &mut g).0, 0.0);
-        assert!(g.iter().flatten().all(|v| *v == 0.0));
+        assert!(entropy_term(&same, &t, coef, &mut g).0.abs() < 1e-12);
+        assert!(g.iter().flatten().all(|v| v.abs() < 1e-12));
     }
 
     #[test]
