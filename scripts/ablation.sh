@@ -5,17 +5,19 @@
 # the three blobs are evaluated for 100 episodes with seed 1 on the fixed-point path.
 # Resumable: an interrupted fine-tuning continues from its state, finished evaluations
 # are kept. The table: `lsdppo report --runs runs/ablation`.
-# The fine-tuning settings are the README's (decoder scope, actor lr 1e-3, clip ×3); each
-# run stops at ITERS iterations or MINUTES minutes, whichever comes first.
-# Usage: [ITERS=150] [MINUTES=22] [ENVS=8] [EXTRA="..."] scripts/ablation.sh [task ...]
+# The fine-tuning settings are the README's (decoder scope, actor lr 3e-4, the paper's clip
+# schedule, 32 envs, validation every 8 iterations on seeds apart from the test seeds);
+# each run stops at ITERS iterations or MINUTES minutes, whichever comes first. Besides
+# the final blob (<method>/) the best-validation blob is evaluated too (<method>-best/).
+# Usage: [ITERS=150] [MINUTES=22] [ENVS=32] [EXTRA="..."] scripts/ablation.sh [task ...]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 tasks=("$@")
 [ ${#tasks[@]} -gt 0 ] || tasks=(hatch stow cap panel drawer)
 iters=${ITERS:-150}
 minutes=${MINUTES:-22}
-envs=${ENVS:-8}
-extra=${EXTRA:---train-scope decoder --actor-lr 1e-3 --clip-scale 3}
+envs=${ENVS:-32}
+extra=${EXTRA:---train-scope decoder --actor-lr 3e-4 --clip-scale 1 --minibatch 2000 --eval-every 8}
 cargo build --release -p tools --quiet
 out=runs/ablation
 mkdir -p "$out"
@@ -37,11 +39,17 @@ for t in "${tasks[@]}"; do
     pids+=($!)
   done
   for p in "${pids[@]}"; do wait "$p"; done
-  for m in sdp sdppo l-sdppo; do
+  for m in sdp sdppo l-sdppo sdppo-best l-sdppo-best; do
     d=$out/$t/$m
     [ -f "$d/eval.json" ] && continue
     mkdir -p "$d"
-    if [ "$m" = sdp ]; then model=$d/model.sdp; cp "$src/$t.sdp" "$model"; else model=$d/finetuned.sdp; tail -1 "$d/finetune.log" > "$d/finetune.json"; fi
+    case $m in
+      sdp) model=$d/model.sdp; cp "$src/$t.sdp" "$model" ;;
+      *-best) [ -f "$out/$t/${m%-best}/best.sdp" ] || continue
+              model=$d/model.sdp; cp "$out/$t/${m%-best}/best.sdp" "$model"
+              cp "$out/$t/${m%-best}/best.json" "$d/best.json" ;;
+      *) model=$d/finetuned.sdp; tail -1 "$d/finetune.log" > "$d/finetune.json" ;;
+    esac
     $bin eval --model "$model" --task "$t" --episodes 100 --seed 1 --backend fixed \
       --save-success "$d/episode.demos" --json | tail -1 > "$d/eval.json.tmp"
     mv "$d/eval.json.tmp" "$d/eval.json"

@@ -5,7 +5,9 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-use crate::{demo_cmds, finetune_cmd, infer_cmds, quickstart, report_cmd, sim_cmds, train_cmds};
+use crate::{
+    baseline_cmd, demo_cmds, finetune_cmd, infer_cmds, quickstart, report_cmd, sim_cmds, train_cmds,
+};
 
 /// Low-energy spiking diffusion policies for zero-g manipulation (L-SDPPO).
 #[derive(Debug, Parser)]
@@ -35,6 +37,9 @@ pub enum Command {
     Eval(train_cmds::EvalArgs),
     /// Count the operations of one action chunk and price them under every energy preset.
     Energy(infer_cmds::EnergyArgs),
+    /// Train and evaluate a baseline of the paper's Table II (so far: gbc).
+    #[command(subcommand)]
+    Baseline(baseline_cmd::BaselineCommand),
     /// Results tables (paper Tables II and III), learning curves and trajectory plots from run folders.
     Report(report_cmd::ReportArgs),
     /// Draw an episode's end-effector and object paths (three views, SVG).
@@ -81,6 +86,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             sim_cmds::plot_episode(&args).map(|()| ExitCode::SUCCESS)
         }
         Some(Command::Finetune(args)) => finetune_cmd::finetune(&args).map(|()| ExitCode::SUCCESS),
+        Some(Command::Baseline(cmd)) => baseline_cmd::baseline(&cmd).map(|()| ExitCode::SUCCESS),
         Some(Command::Report(args)) => report_cmd::report(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Energy(args)) => infer_cmds::energy(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Bench(BenchCommand::Infer(args))) => {

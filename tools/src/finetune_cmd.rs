@@ -12,7 +12,7 @@ use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 use train::export::{ExportOptions, blob_with, write_atomic};
-use train::finetune::{EpisodeTracker, FinetuneConfig, Finetuner, TrainScope};
+use train::finetune::{EpisodeTracker, FinetuneConfig, Finetuner, RewardMode, TrainScope};
 use train::pretrain::Checkpoint;
 use train::sdp::SdliConfig;
 
@@ -32,6 +32,15 @@ pub enum Scope {
     All,
     /// The decoder only.
     Decoder,
+}
+
+/// The fine-tuning reward (`--reward`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum RewardArg {
+    /// The environment's staged reward.
+    Env,
+    /// 1 per step in success.
+    Success,
 }
 
 /// Arguments of `lsdppo finetune`.
@@ -98,6 +107,20 @@ pub struct FinetuneArgs {
     /// spike rates only; exact gradients, see train::finetune::TrainScope).
     #[arg(long, value_enum, default_value_t = Scope::All)]
     pub train_scope: Scope,
+    /// The reward PPO maximises: env (the task's staged reward) or success (1 per step in
+    /// success, 0 otherwise).
+    #[arg(long, value_enum, default_value_t = RewardArg::Env)]
+    pub reward: RewardArg,
+    /// Every N iterations (0: never), evaluate the current policy on the fixed-point path
+    /// over validation seeds and keep the best one as best.sdp (validation.jsonl, best.json).
+    #[arg(long, default_value_t = 0)]
+    pub eval_every: u32,
+    /// Validation episodes.
+    #[arg(long, default_value_t = 50)]
+    pub eval_episodes: usize,
+    /// Base seed of the validation episodes (keep it apart from the test seeds).
+    #[arg(long, default_value_t = 1000)]
+    pub eval_seed: u64,
     /// Stop after the iteration that passes this many minutes of wall-clock time in this
     /// invocation (the state is saved, the blob exported; `--resume` continues).
     #[arg(long)]
@@ -154,7 +177,23 @@ pub fn finetune(args: &FinetuneArgs) -> Result<()> {
     let mut envs: Vec<sim::Env> = (0..args.envs).map(|_| make_env()).collect::<Result<_>>()?;
     let episode_steps = envs[0].spec().max_episode_steps;
     let mut ft = if args.resume {
-        Finetuner::load(&state_path)?
+        let ft = Finetuner::load(&state_path)?;
+        if ft.n_envs() != args.envs {
+            bail!(
+                "{} was run with --envs {}, not {}",
+                state_path.display(),
+                ft.n_envs(),
+                args.envs
+            );
+        }
+        if ft.use_sdli != (args.method == Method::LSdppo) {
+            bail!(
+                "{} is a {} run; resume it with that --method",
+                state_path.display(),
+                if ft.use_sdli { "l-sdppo" } else { "sdppo" }
+            );
+        }
+        ft
     } else {
         if state_path.exists() {
             bail!(
@@ -185,6 +224,10 @@ pub fn finetune(args: &FinetuneArgs) -> Result<()> {
             update_epochs: args.update_epochs,
             minibatch: args.minibatch,
             critic_warmup_iters: args.critic_warmup,
+            reward: match args.reward {
+                RewardArg::Env => RewardMode::Env,
+                RewardArg::Success => RewardMode::Success,
+            },
             scope: match args.train_scope {
                 Scope::All => TrainScope::All,
                 Scope::Decoder => TrainScope::Decoder,
@@ -251,6 +294,79 @@ pub fn finetune(args: &FinetuneArgs) -> Result<()> {
     );
     pb.set_prefix(format!("finetune {}", ck.task));
     pb.set_position(u64::from(ft.iteration));
+    let task = sim::TASK_NAMES
+        .iter()
+        .position(|t| *t == ck.task)
+        .map_or(255, |i| i as u8);
+    let blob_of = |ft: &Finetuner| -> Result<Vec<u8>> {
+        Ok(blob_with(
+            &ft.net,
+            &ft.base,
+            Some(&ft.actor),
+            &ck.normalization,
+            ExportOptions {
+                task,
+                ..Default::default()
+            },
+        )?)
+    };
+    let val_path = args.out.join("validation.jsonl");
+    let best_path = args.out.join("best.json");
+    let mut best: Option<(u32, f64)> = if args.resume && best_path.exists() {
+        let v: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(&best_path)
+                .with_context(|| format!("reading {}", best_path.display()))?,
+        )
+        .with_context(|| format!("{}: not JSON", best_path.display()))?;
+        match (v["iteration"].as_u64(), v["val_success_rate"].as_f64()) {
+            (Some(i), Some(sr)) => Some((i as u32, sr)),
+            _ => bail!(
+                "{}: needs iteration and val_success_rate",
+                best_path.display()
+            ),
+        }
+    } else {
+        None
+    };
+    let fresh = best.is_none();
+    let mut validate = |ft: &Finetuner, pb: &ProgressBar| -> Result<()> {
+        let bytes = blob_of(ft)?;
+        let cfg = train::eval::EvalConfig {
+            task: ck.task.clone(),
+            episodes: args.eval_episodes.max(1),
+            seed: args.eval_seed,
+            backend: train::eval::Backend::Fixed,
+            max_episode_steps: args.max_episode_steps,
+            end_on_success: false,
+        };
+        let r = train::eval::evaluate_blob(&bytes, None, &cfg)?;
+        let line = json!({"iteration": ft.iteration, "val_success_rate": r.success_rate,
+                          "val_ci95": r.success_ci95, "val_avg_return": r.avg_return,
+                          "val_episodes": r.episodes, "val_seed": args.eval_seed});
+        let mut f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&val_path)
+            .with_context(|| format!("opening {}", val_path.display()))?;
+        writeln!(f, "{line}").with_context(|| format!("writing {}", val_path.display()))?;
+        if best.is_none_or(|(_, b)| r.success_rate > b) {
+            write_atomic(&args.out.join("best.sdp"), &bytes)?;
+            write_atomic(&best_path, line.to_string().as_bytes())?;
+            best = Some((ft.iteration, r.success_rate));
+        }
+        pb.println(format!(
+            "validation at iteration {}: SR {:.2} over {} episodes (best {:.2} at {})",
+            ft.iteration,
+            r.success_rate,
+            r.episodes,
+            best.map_or(0.0, |b| b.1),
+            best.map_or(0, |b| b.0)
+        ));
+        Ok(())
+    };
+    if args.eval_every > 0 && ft.iteration == 0 && fresh {
+        validate(&ft, &pb)?;
+    }
     let mut tracker = EpisodeTracker::new(args.envs);
     let started = std::time::Instant::now();
     while ft.iteration < args.iterations {
@@ -274,6 +390,9 @@ pub fn finetune(args: &FinetuneArgs) -> Result<()> {
         srs.push(st.success_rate as f32);
         rets.push(st.avg_return as f32);
         ft.save(&state_path)?;
+        if args.eval_every > 0 && ft.iteration % args.eval_every == 0 {
+            validate(&ft, &pb)?;
+        }
     }
     pb.finish_and_clear();
     let svg_sr = crate::quickstart::lines_svg(
@@ -290,20 +409,7 @@ pub fn finetune(args: &FinetuneArgs) -> Result<()> {
         &[("", &rets)],
     );
     write_atomic(&args.out.join("return.svg"), svg_ret.as_bytes())?;
-    let task = sim::TASK_NAMES
-        .iter()
-        .position(|t| *t == ck.task)
-        .map_or(255, |i| i as u8);
-    let bytes = blob_with(
-        &ft.net,
-        &ft.base,
-        Some(&ft.actor),
-        &ck.normalization,
-        ExportOptions {
-            task,
-            ..Default::default()
-        },
-    )?;
+    let bytes = blob_of(&ft)?;
     let blob_path = args.out.join("finetuned.sdp");
     write_atomic(&blob_path, &bytes)?;
     println!(
@@ -321,6 +427,7 @@ pub fn finetune(args: &FinetuneArgs) -> Result<()> {
             "{}",
             json!({"task": ck.task, "method": match args.method { Method::Sdppo => "sdppo", Method::LSdppo => "l-sdppo" },
                    "iterations": ft.iteration, "minutes": started.elapsed().as_secs_f64() / 60.0,
+                   "best_validation": best.map(|(i, sr)| json!({"iteration": i, "val_success_rate": sr})),
                    "success_rate": srs.last(), "avg_return": rets.last(), "blob": blob_path.display().to_string(),
                    "run_dir": args.out.display().to_string()})
         );

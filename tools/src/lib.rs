@@ -5,6 +5,7 @@
 //! bars, `--json` summaries, reports and plots. What it is not for: any algorithm — those
 //! live in the crates it calls. It may depend on every crate of the workspace.
 
+pub mod baseline_cmd;
 pub mod cli;
 pub mod demo_cmds;
 pub mod finetune_cmd;

@@ -19,7 +19,7 @@ use serde_json::{Value, json};
 use train::export::write_atomic;
 
 /// Methods in the order of the paper's tables, with their printed names.
-pub const METHODS: [(&str, &str); 8] = [
+pub const METHODS: [(&str, &str); 10] = [
     ("gbc", "GBC"),
     ("ppo", "PPO"),
     ("gppo", "GPPO"),
@@ -28,10 +28,12 @@ pub const METHODS: [(&str, &str); 8] = [
     ("sdp", "SDP"),
     ("sdppo", "SDPPO"),
     ("l-sdppo", "L-SDPPO"),
+    ("sdppo-best", "SDPPO (best validation)"),
+    ("l-sdppo-best", "L-SDPPO (best validation)"),
 ];
 
 /// The methods of the ablation (Table III).
-pub const ABLATION: [&str; 3] = ["sdp", "sdppo", "l-sdppo"];
+pub const ABLATION: [&str; 5] = ["sdp", "sdppo", "l-sdppo", "sdppo-best", "l-sdppo-best"];
 
 /// Arguments of `lsdppo report`.
 #[derive(Debug, Args)]

@@ -10,7 +10,7 @@ use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 use sim::Dataset;
-use train::eval::{Backend, EvalConfig, evaluate, evaluate_blob};
+use train::eval::{Backend, EvalConfig, EvalResult, evaluate, evaluate_blob};
 use train::export::{ExportOptions, blob, safetensors_bytes, write_atomic};
 use train::pretrain::{
     Checkpoint, EpochReport, PretrainConfig, Windows, checkpoint_path, train as run_train,
@@ -324,22 +324,45 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
             .with_context(|| format!("reading {}", args.model.display()))?;
         evaluate_blob(&bytes, None, &cfg).with_context(|| args.model.display().to_string())?
     };
-    if let (Some(path), Some(ep)) = (&args.save_success, &r.first_success) {
-        let spec = sim::Env::new(&args.task, sim::Params::default())?
-            .spec()
-            .clone();
-        let mut data = sim::Dataset::new(spec, vec![ep.clone()])?;
-        data.generator = Some(sim::record::Generator {
-            source: format!("lsdppo eval --model {}", args.model.display()),
-            seed: args.seed,
-            noise: 0.0,
-            attempts: r.episodes,
-            successes: (r.success_rate * r.episodes as f64).round() as usize,
-        });
-        data.seal()?;
-        data.write(path)?;
+    if let Some(path) = &args.save_success {
+        save_success(
+            &r,
+            path,
+            &format!("lsdppo eval --model {}", args.model.display()),
+            args.seed,
+        )?;
     }
-    println!(
+    println!("{}", eval_line(&r));
+    if args.json {
+        println!("{}", eval_json(&r));
+    }
+    Ok(())
+}
+
+/// Writes the first successful episode of `r` (if any) as a one-episode dataset.
+pub fn save_success(r: &EvalResult, path: &Path, source: &str, seed: u64) -> Result<()> {
+    let Some(ep) = &r.first_success else {
+        return Ok(());
+    };
+    let spec = sim::Env::new(&r.task, sim::Params::default())?
+        .spec()
+        .clone();
+    let mut data = sim::Dataset::new(spec, vec![ep.clone()])?;
+    data.generator = Some(sim::record::Generator {
+        source: source.to_string(),
+        seed,
+        noise: 0.0,
+        attempts: r.episodes,
+        successes: (r.success_rate * r.episodes as f64).round() as usize,
+    });
+    data.seal()?;
+    data.write(path)?;
+    Ok(())
+}
+
+/// The human-readable summary line of an evaluation.
+pub fn eval_line(r: &EvalResult) -> String {
+    format!(
         "{} / {}: success {:.3} [{:.3}, {:.3}] over {} episodes, return {:.2}, length {:.1}, {:.2} µJ per chunk (ANN {:.2})",
         r.task,
         r.backend,
@@ -351,18 +374,23 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
         r.mean_length,
         r.energy_uj_per_chunk,
         r.ann_energy_uj_per_chunk
-    );
-    if args.json {
-        println!(
-            "{}",
-            json!({"task": r.task, "backend": r.backend, "episodes": r.episodes, "success_rate": r.success_rate,
-                   "success_ci95": r.success_ci95, "avg_return": r.avg_return, "mean_length": r.mean_length,
-                   "energy_uj_per_chunk": r.energy_uj_per_chunk, "ann_energy_uj_per_chunk": r.ann_energy_uj_per_chunk,
-                   "energy_uj_per_chunk_by_preset": r.energy_uj_per_chunk_by_preset.iter()
-                       .map(|(k, v)| (k.to_string(), json!(v))).collect::<serde_json::Map<_, _>>()})
-        );
-    }
-    Ok(())
+    )
+}
+
+/// The `--json` object of an evaluation (the shape `lsdppo report` reads).
+pub fn eval_json(r: &EvalResult) -> serde_json::Value {
+    let finite = |v: f64| {
+        if v.is_finite() {
+            json!(v)
+        } else {
+            serde_json::Value::Null
+        }
+    };
+    json!({"task": r.task, "backend": r.backend, "episodes": r.episodes, "success_rate": r.success_rate,
+           "success_ci95": r.success_ci95, "avg_return": r.avg_return, "mean_length": r.mean_length,
+           "energy_uj_per_chunk": finite(r.energy_uj_per_chunk), "ann_energy_uj_per_chunk": finite(r.ann_energy_uj_per_chunk),
+           "energy_uj_per_chunk_by_preset": r.energy_uj_per_chunk_by_preset.iter()
+               .map(|(k, v)| (k.to_string(), json!(v))).collect::<serde_json::Map<_, _>>()})
 }
 
 #[cfg(test)]

@@ -140,6 +140,11 @@ impl RewardScaler {
         }
     }
 
+    /// The number of environments.
+    pub fn n_envs(&self) -> usize {
+        self.ret.len()
+    }
+
     /// Scales one reward of env `i`: its running discounted return is updated, the
     /// statistics of all returns seen so far give the std; `done` resets the return after.
     pub fn scale_one(&mut self, i: usize, reward: f32, done: bool) -> f32 {

@@ -172,11 +172,41 @@ pub fn evaluate_blob(blob: &[u8], ck: Option<&Checkpoint>, cfg: &EvalConfig) -> 
             )
         })
         .collect();
+    summarize(cfg, outs, Some(ann_chunk_energy(&model)?))
+}
+
+/// Runs `cfg.episodes` episodes in parallel with a policy built per episode by `make`:
+/// the policy maps (raw observation, chunk seed, op counter) to one raw action chunk and
+/// counts the operations it executes. `ann_energy` is the ANN reference per chunk, if any.
+pub fn evaluate_policy<P, F>(
+    cfg: &EvalConfig,
+    make: F,
+    ann_energy: Option<f64>,
+) -> Result<EvalResult>
+where
+    F: Fn() -> P + Sync,
+    P: FnMut(&[f32], u64, &mut OpCounts) -> Result<Vec<f32>>,
+{
+    if cfg.episodes == 0 {
+        return Err(Error::Config("episodes must be at least 1"));
+    }
+    let outs: Vec<Result<EpisodeOut>> = (0..cfg.episodes)
+        .into_par_iter()
+        .map(|e| run_policy_episode(cfg, e, &mut make()))
+        .collect();
+    summarize(cfg, outs, ann_energy)
+}
+
+fn summarize(
+    cfg: &EvalConfig,
+    outs: Vec<Result<EpisodeOut>>,
+    ann_energy: Option<f64>,
+) -> Result<EvalResult> {
     let mut outs_ok = Vec::with_capacity(outs.len());
     for o in outs {
         outs_ok.push(o?);
     }
-    let n = outs_ok.len();
+    let n = outs_ok.len().max(1);
     let k = outs_ok.iter().filter(|o| o.success).count();
     let mut counts = OpCounts::default();
     for o in &outs_ok {
@@ -184,17 +214,16 @@ pub fn evaluate_blob(blob: &[u8], ck: Option<&Checkpoint>, cfg: &EvalConfig) -> 
     }
     let chunks = counts.chunks.max(1) as f64;
     let per_chunk = |m: &EnergyModel| m.of(&counts) / chunks;
-    let ann = ann_chunk_energy(&model)?;
     Ok(EvalResult {
         task: cfg.task.clone(),
         backend: cfg.backend.name(),
-        episodes: n,
+        episodes: outs_ok.len(),
         success_rate: k as f64 / n as f64,
         success_ci95: wilson95(k, n),
         avg_return: outs_ok.iter().map(|o| o.ret).sum::<f64>() / n as f64,
         mean_length: outs_ok.iter().map(|o| o.len as f64).sum::<f64>() / n as f64,
         energy_uj_per_chunk: per_chunk(&EnergyModel::FP32_45NM),
-        ann_energy_uj_per_chunk: ann,
+        ann_energy_uj_per_chunk: ann_energy.unwrap_or(f64::NAN),
         energy_uj_per_chunk_by_preset: EnergyModel::PRESETS
             .iter()
             .map(|p| (p.name, per_chunk(p)))
@@ -231,6 +260,9 @@ fn ann_chunk_energy(model: &Model<'_>) -> Result<f64> {
     Ok(EnergyModel::FP32_45NM.of(&counts))
 }
 
+/// A policy as evaluation drives it: (raw observation, chunk seed, op counter) → chunk.
+type ChunkPolicy<'a> = dyn FnMut(&[f32], u64, &mut OpCounts) -> Result<Vec<f32>> + 'a;
+
 type TrainerPolicy<'a> = Option<(&'a Checkpoint, &'a Schedule, f32)>;
 
 fn run_episode(
@@ -239,13 +271,6 @@ fn run_episode(
     cfg: &EvalConfig,
     e: usize,
 ) -> Result<EpisodeOut> {
-    let mut env = Env::new(&cfg.task, Params::default())?;
-    if let Some(n) = cfg.max_episode_steps {
-        env = env.with_max_episode_steps(n);
-    }
-    let ep_seed = mix(cfg.seed, e as u64 + 1);
-    let mut obs = env.reset(ep_seed);
-    let mut episode = sim::Episode::start(&env, &obs);
     let spec = model.spec();
     let ad = spec.action_dim as usize;
     let size = model.workspace_size();
@@ -256,16 +281,13 @@ fn run_episode(
     );
     let mut chunk_f = vec![0.0f32; spec.chunk_len()];
     let mut chunk_q = vec![I16F16::ZERO; spec.chunk_len()];
-    let mut counts = OpCounts::default();
-    let (mut ret, mut len, mut success) = (0.0f64, 0usize, false);
     let map = |e: infer_core::ActError| Error::Infer(e.to_string());
-    'episode: for c in 0.. {
-        let seed = mix(ep_seed, c as u64 + 1);
+    let mut act = |obs: &[f32], seed: u64, counts: &mut OpCounts| -> Result<Vec<f32>> {
         let opts = ActOptions {
             seed,
             noise: NoiseMode::Ddpm,
         };
-        let actions: Vec<f32> = match cfg.backend {
+        Ok(match cfg.backend {
             Backend::Fixed => {
                 let q: Vec<I16F16> = obs
                     .iter()
@@ -276,7 +298,7 @@ fn run_episode(
                     &q,
                     opts,
                     &mut Workspace::new(&mut vq, &mut sp),
-                    &mut counts,
+                    counts,
                     &mut chunk_q,
                 )
                 .map_err(map)?;
@@ -287,16 +309,16 @@ fn run_episode(
                 // path counts the operations of the same observation alongside.
                 infer_core::act(
                     model,
-                    &obs,
+                    obs,
                     opts,
                     &mut Workspace::new(&mut vf, &mut sp),
-                    &mut counts,
+                    counts,
                     &mut chunk_f,
                 )
                 .map_err(map)?;
                 match trainer {
                     Some((ck, sched, psi)) if cfg.backend == Backend::Trainer => {
-                        let s = normalize_obs(&ck.normalization, &obs);
+                        let s = normalize_obs(&ck.normalization, obs);
                         let x = sample(&ck.net, &ck.ema, sched, &s, &[seed], Noise::Ddpm, psi);
                         unnormalize_actions(&ck.normalization, &x, ad)
                     }
@@ -306,7 +328,37 @@ fn run_episode(
                     _ => chunk_f.clone(),
                 }
             }
-        };
+        })
+    };
+    run_policy_episode(cfg, e, &mut act)
+}
+
+/// One evaluation episode: reset from (seed, episode index), chunks from `act` executed
+/// open-loop until the time limit (or the first success with `end_on_success`).
+fn run_policy_episode(
+    cfg: &EvalConfig,
+    e: usize,
+    act: &mut ChunkPolicy<'_>,
+) -> Result<EpisodeOut> {
+    let mut env = Env::new(&cfg.task, Params::default())?;
+    if let Some(n) = cfg.max_episode_steps {
+        env = env.with_max_episode_steps(n);
+    }
+    let ad = env.spec().action_dim;
+    let ep_seed = mix(cfg.seed, e as u64 + 1);
+    let mut obs = env.reset(ep_seed);
+    let mut episode = sim::Episode::start(&env, &obs);
+    let mut counts = OpCounts::default();
+    let (mut ret, mut len, mut success) = (0.0f64, 0usize, false);
+    'episode: for c in 0.. {
+        let seed = mix(ep_seed, c as u64 + 1);
+        let actions = act(&obs, seed, &mut counts)?;
+        if actions.is_empty() || actions.len() % ad != 0 {
+            return Err(Error::Spec(format!(
+                "policy returned {} action values, not a multiple of {ad}",
+                actions.len()
+            )));
+        }
         for a in actions.chunks(ad) {
             let step = env.step(a)?;
             episode.push(a, &step);

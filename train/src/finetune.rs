@@ -113,8 +113,22 @@ pub struct FinetuneConfig {
     /// Which actor weights the PPO update moves (see [`TrainScope`]).
     #[serde(default)]
     pub scope: TrainScope,
+    /// The reward PPO maximises (see [`RewardMode`]).
+    #[serde(default)]
+    pub reward: RewardMode,
     /// Seed.
     pub seed: u64,
+}
+
+/// The reward of the fine-tuning rollouts.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum RewardMode {
+    /// The environment's staged reward (< 1 per step, exactly 1 on success steps).
+    #[default]
+    Env,
+    /// 1 on every step the task's success predicate holds, 0 otherwise (the sparse reward
+    /// DPPO fine-tunes with); the return then counts the steps spent in success.
+    Success,
 }
 
 /// Which weights of the trainable copy PPO moves.
@@ -150,6 +164,7 @@ impl Default for FinetuneConfig {
             bc_batch: 64,
             ent_coef: 0.0,
             scope: TrainScope::All,
+            reward: RewardMode::Env,
             seed: 0,
         }
     }
@@ -271,6 +286,12 @@ impl Finetuner {
             use_sdli,
             bc_data: None,
         })
+    }
+
+    /// The number of environments the state was built for (its reward scaler keeps one
+    /// running return per environment).
+    pub fn n_envs(&self) -> usize {
+        self.scaler.n_envs()
     }
 
     /// Demonstration windows (normalised as in pretraining) for the BC term.
@@ -414,7 +435,10 @@ impl Finetuner {
                         (0.0, StepEnd::Running, Vec::new(), false);
                     for a in acts.chunks(ad) {
                         let st = env.step(a)?;
-                        r += st.reward;
+                        r += match cfg.reward {
+                            RewardMode::Env => st.reward,
+                            RewardMode::Success => f32::from(u8::from(st.success)),
+                        };
                         success |= st.success;
                         last = st.obs;
                         if st.terminated {
@@ -997,6 +1021,68 @@ mod tests {
             positive * 4 >= 3 * (gains.len() - 1),
             "surrogate gains {gains:?}"
         );
+    }
+
+    /// Reach with a long horizon: 100 chunk steps per episode, γ 0.999.
+    struct LongReach {
+        t: usize,
+    }
+
+    impl RlEnv for LongReach {
+        fn reset(&mut self, _seed: u64) -> Vec<f32> {
+            self.t = 0;
+            vec![0.1, -0.1, 0.2, 0.0]
+        }
+        fn step(&mut self, a: &[f32]) -> Result<RlStep> {
+            self.t += 1;
+            let d = ((a[0] - 0.6).powi(2) + (a[1] + 0.4).powi(2)).sqrt();
+            Ok(RlStep {
+                obs: vec![0.1, -0.1, 0.2, (self.t as f32 / 400.0)],
+                reward: 1.0 - d,
+                success: d < 0.1,
+                terminated: false,
+                truncated: self.t >= 400,
+            })
+        }
+    }
+
+    #[test]
+    #[ignore = "diagnostic"]
+    fn long_horizon_reach_diag() {
+        for scope in [TrainScope::Decoder, TrainScope::All] {
+            let (net, ps) = reach_net(32, 16, 3);
+            let cfg = FinetuneConfig {
+                steps_per_iter: 100,
+                minibatch: 500,
+                actor_lr: 1e-3,
+                clip_scale: 1.0,
+                scope,
+                ..Default::default()
+            };
+            let range = (vec![-1.0; 4], vec![1.0; 4]);
+            let mut ft = Finetuner::new(
+                net,
+                &ps,
+                range,
+                (vec![-1.0; 2], vec![1.0; 2]),
+                cfg,
+                8,
+                false,
+            )
+            .expect("finetuner");
+            let mut envs: Vec<LongReach> = (0..8).map(|_| LongReach { t: 0 }).collect();
+            let mut tracker = EpisodeTracker::new(8);
+            let mut rets = Vec::new();
+            for _ in 0..30 {
+                let st = ft.iterate(&mut envs, &mut tracker).expect("iterate");
+                rets.push((st.avg_return, st.surrogate_gain, st.approx_kl));
+            }
+            eprintln!(
+                "{scope:?}: {:?}",
+                rets.iter().map(|r| r.0 as i64).collect::<Vec<_>>()
+            );
+            eprintln!("{scope:?} gain/kl: {:?}", &rets[rets.len() - 3..]);
+        }
     }
 
     #[test]

@@ -23,5 +23,6 @@ pub mod eval;
 pub mod export;
 pub mod files;
 pub mod finetune;
+pub mod gbc;
 pub mod optim;
 pub mod pretrain;
