@@ -23,6 +23,20 @@ pub enum Method {
     Sdppo,
     /// SDPPO plus state-dependent latency injection.
     LSdppo,
+    /// The DPPO baseline: the same DPPO code on an ANN diffusion checkpoint
+    /// (`lsdppo pretrain --kind ann`).
+    Dppo,
+}
+
+impl Method {
+    /// The name used in run folders and JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Sdppo => "sdppo",
+            Self::LSdppo => "l-sdppo",
+            Self::Dppo => "dppo",
+        }
+    }
 }
 
 /// Which weights PPO moves (`--train-scope`).
@@ -164,6 +178,24 @@ pub fn finetune(args: &FinetuneArgs) -> Result<()> {
         bail!("--update-epochs and --minibatch must be at least 1");
     }
     let ck = Checkpoint::load(&args.ckpt)?;
+    let ann = ck.net.config.kind == train::sdp::NetKind::Ann;
+    if ann != (args.method == Method::Dppo) {
+        bail!(
+            "{} holds {} network; --method {} needs {}",
+            args.ckpt.display(),
+            if ann {
+                "an ANN (DP)"
+            } else {
+                "a spiking (SDP)"
+            },
+            args.method.name(),
+            if args.method == Method::Dppo {
+                "an ANN checkpoint (lsdppo pretrain --kind ann)"
+            } else {
+                "a spiking checkpoint"
+            }
+        );
+    }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let state_path = args.out.join("finetune.state");
@@ -425,7 +457,7 @@ pub fn finetune(args: &FinetuneArgs) -> Result<()> {
     if args.json {
         println!(
             "{}",
-            json!({"task": ck.task, "method": match args.method { Method::Sdppo => "sdppo", Method::LSdppo => "l-sdppo" },
+            json!({"task": ck.task, "method": args.method.name(),
                    "iterations": ft.iteration, "minutes": started.elapsed().as_secs_f64() / 60.0,
                    "best_validation": best.map(|(i, sr)| json!({"iteration": i, "val_success_rate": sr})),
                    "success_rate": srs.last(), "avg_return": rets.last(), "blob": blob_path.display().to_string(),

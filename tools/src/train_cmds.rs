@@ -41,6 +41,10 @@ pub struct PretrainArgs {
     /// TOML file with `[net]` (SdpConfig) and/or `[train]` (PretrainConfig) tables.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Network kind: snn (the SDP) or ann (the DP baseline: the ANN diffusion MLP of the
+    /// same widths, two Mish layers); applied to the preset or the config's `[net]`.
+    #[arg(long, value_enum, default_value_t = KindArg::Snn)]
+    pub kind: KindArg,
     /// Epochs (overrides the config).
     #[arg(long)]
     pub epochs: Option<usize>,
@@ -53,6 +57,15 @@ pub struct PretrainArgs {
     /// Print one JSON object as the last line of stdout.
     #[arg(long)]
     pub json: bool,
+}
+
+/// `--kind` of `lsdppo pretrain`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum KindArg {
+    /// Spiking diffusion policy.
+    Snn,
+    /// ANN diffusion MLP (DP).
+    Ann,
 }
 
 #[derive(Debug, serde::Deserialize)]
@@ -110,10 +123,13 @@ pub fn pretrain(args: &PretrainArgs) -> Result<()> {
             },
         };
         let (od, ad) = (data.spec.obs_dim, data.spec.action_dim);
-        let net = file.net.unwrap_or_else(|| match args.preset {
+        let mut net = file.net.unwrap_or_else(|| match args.preset {
             NetPreset::Cpu => SdpConfig::cpu_default(od, ad),
             NetPreset::Paper => SdpConfig::paper(od, ad),
         });
+        if args.kind == KindArg::Ann {
+            net = net.ann_of();
+        }
         let mut cfg = file.train.unwrap_or_default();
         if let Some(e) = args.epochs {
             cfg.epochs = e;

@@ -335,11 +335,7 @@ fn run_episode(
 
 /// One evaluation episode: reset from (seed, episode index), chunks from `act` executed
 /// open-loop until the time limit (or the first success with `end_on_success`).
-fn run_policy_episode(
-    cfg: &EvalConfig,
-    e: usize,
-    act: &mut ChunkPolicy<'_>,
-) -> Result<EpisodeOut> {
+fn run_policy_episode(cfg: &EvalConfig, e: usize, act: &mut ChunkPolicy<'_>) -> Result<EpisodeOut> {
     let mut env = Env::new(&cfg.task, Params::default())?;
     if let Some(n) = cfg.max_episode_steps {
         env = env.with_max_episode_steps(n);
@@ -462,5 +458,91 @@ mod e2e {
         cfg.backend = Backend::Fixed;
         let err = evaluate_blob(&blob, None, &cfg).expect_err("dims differ");
         assert!(err.to_string().contains("panel"), "{err}");
+    }
+
+    /// The DP and DPPO baselines end to end: the ANN diffusion MLP pretrains, fine-tunes
+    /// with the same DPPO code for two iterations, exports a blob of the ANN kind with both
+    /// weight sets and runs on infer-core's fixed-point path with counted MACs and no ACs.
+    #[test]
+    fn dp_and_dppo_train_export_and_run_end_to_end() {
+        use crate::finetune::{EpisodeTracker, FinetuneConfig, Finetuner, TrainScope};
+        let data = toy_dataset(3, 16);
+        let cfg = PretrainConfig {
+            epochs: 2,
+            batch: 16,
+            warmup_epochs: 1,
+            ..Default::default()
+        };
+        let mut ck = Checkpoint::new("hatch", tiny_net(23).ann_of(), cfg, &data).expect("ann ckpt");
+        let windows = Windows::of(&data, 4).expect("windows");
+        train(&mut ck, &windows, 2, None, &mut |_| {}).expect("train");
+        let n = &ck.normalization;
+        for scope in [TrainScope::All, TrainScope::Decoder] {
+            let ft_cfg = FinetuneConfig {
+                steps_per_iter: 2,
+                update_epochs: 1,
+                minibatch: 16,
+                critic_warmup_iters: 1,
+                scope,
+                ..Default::default()
+            };
+            let mut ft = Finetuner::new(
+                ck.net.clone(),
+                &ck.ema,
+                (n.obs_min.clone(), n.obs_max.clone()),
+                (n.action_min.clone(), n.action_max.clone()),
+                ft_cfg,
+                2,
+                false,
+            )
+            .expect("finetuner");
+            let mut envs: Vec<Env> = (0..2)
+                .map(|_| {
+                    Env::new("hatch", Params::default())
+                        .expect("env")
+                        .with_max_episode_steps(8)
+                })
+                .collect();
+            let mut tracker = EpisodeTracker::new(2);
+            for _ in 0..2 {
+                let st = ft.iterate(&mut envs, &mut tracker).expect("iterate");
+                assert!(st.avg_return.is_finite());
+            }
+            assert!(ft.actor != ft.base, "the actor moved");
+            let blob = crate::export::blob_with(
+                &ft.net,
+                &ft.base,
+                Some(&ft.actor),
+                n,
+                crate::export::ExportOptions {
+                    task: 0,
+                    ..Default::default()
+                },
+            )
+            .expect("blob");
+            let model = Model::from_bytes(&blob).expect("valid");
+            assert_eq!(model.spec().kind, infer_core::ModelKind::Ann);
+            assert!(model.spec().has_finetuned);
+            let r = evaluate_blob(
+                &blob,
+                None,
+                &EvalConfig {
+                    task: "hatch".into(),
+                    episodes: 2,
+                    seed: 3,
+                    backend: Backend::Fixed,
+                    max_episode_steps: Some(8),
+                    end_on_success: false,
+                },
+            )
+            .expect("eval");
+            // An ANN pays only MACs: its energy per chunk equals the ANN reference.
+            assert!(r.energy_uj_per_chunk > 0.0);
+            assert!(
+                (r.energy_uj_per_chunk - r.ann_energy_uj_per_chunk).abs()
+                    < 1e-9 * r.ann_energy_uj_per_chunk,
+                "{r:?}"
+            );
+        }
     }
 }

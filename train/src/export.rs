@@ -195,10 +195,21 @@ mod tests {
 
     #[test]
     fn trainer_and_infer_core_f32_agree_on_the_exported_blob() {
-        for (sdli, ft) in [(false, false), (true, false), (false, true), (true, true)] {
+        let cases = [
+            (false, false, false),
+            (false, true, false),
+            (false, false, true),
+            (false, true, true),
+            (true, false, false),
+            (true, false, true),
+        ];
+        for (ann, sdli, ft) in cases {
             let mut cfg = SdpConfig::cpu_default(9, 3);
             (cfg.hidden, cfg.cond_hidden, cfg.k_steps, cfg.k_finetune) = (32, 24, 8, 4);
             cfg.sdli = sdli.then(SdliConfig::default);
+            if ann {
+                cfg = cfg.ann_of();
+            }
             let mut ps = ParamSet::new();
             let net = Sdp::new(cfg.clone(), &mut ps, 7);
             for n in &net.norms {
@@ -218,7 +229,7 @@ mod tests {
             let sched = Schedule::new(cfg.k_steps, 1e-3);
             let size = model.workspace_size();
             let (mut vals, mut spk) = (vec![0.0f32; size.values], vec![0u8; size.spikes]);
-            let mut spikes_seen = 0u64;
+            let (mut spikes_seen, mut acs_seen) = (0u64, 0u64);
             for seed in 0..4u64 {
                 let obs: Vec<f32> = (0..9)
                     .map(|i| ((i as f32 + seed as f32) * 0.37).sin())
@@ -251,16 +262,27 @@ mod tests {
                     )
                     .expect("act");
                     spikes_seen += counts.spikes();
+                    acs_seen += counts.acs();
+                    assert!(counts.macs() > 0);
                     for (i, (g, w)) in got.iter().zip(&want).enumerate() {
                         let range = nm.action_max[i % 3] - nm.action_min[i % 3];
                         assert!(
                             (g - w).abs() <= PARITY * range,
-                            "sdli {sdli} ft {ft} seed {seed} {noise:?} [{i}]: {g} vs {w}"
+                            "ann {ann} sdli {sdli} ft {ft} seed {seed} {noise:?} [{i}]: {g} vs {w}"
                         );
                     }
                 }
             }
-            assert!(spikes_seen > 0, "the test network spikes");
+            if ann {
+                assert_eq!(model.spec().kind, infer_core::ModelKind::Ann);
+                assert_eq!(
+                    (spikes_seen, acs_seen),
+                    (0, 0),
+                    "an ANN has no spikes and no ACs"
+                );
+            } else {
+                assert!(spikes_seen > 0, "the test network spikes");
+            }
         }
     }
 }

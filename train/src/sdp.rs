@@ -94,6 +94,21 @@ pub struct SdpConfig {
     /// SDLI, or none.
     #[serde(default)]
     pub sdli: Option<SdliConfig>,
+    /// Spiking network (the SDP) or the ANN diffusion MLP of the DP/DPPO baselines.
+    #[serde(default)]
+    pub kind: NetKind,
+}
+
+/// Which denoising network an [`Sdp`] wires.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum NetKind {
+    /// The spiking residual network (input projection + LN + LIF, M residual blocks).
+    #[default]
+    Snn,
+    /// The ANN diffusion MLP (DP): `blocks` Mish layers of width `hidden` on
+    /// [x, e_k, e_s], then the decoder; T, LIF and LayerNorm do not apply.
+    Ann,
 }
 
 impl SdpConfig {
@@ -118,6 +133,19 @@ impl SdpConfig {
             surrogate: 4.0,
             ln_eps: 1e-5,
             sdli: None,
+            kind: NetKind::Snn,
+        }
+    }
+
+    /// The DP baseline of the same widths: the ANN diffusion MLP with two Mish layers
+    /// (the layout of `infer_core::ModelSpec::ann_equivalent`).
+    pub fn ann_of(&self) -> Self {
+        Self {
+            kind: NetKind::Ann,
+            blocks: 2,
+            snn_t: 1,
+            sdli: None,
+            ..self.clone()
         }
     }
 
@@ -168,6 +196,13 @@ impl SdpConfig {
             eta: c.eta,
             inverted: c.inverted,
         });
+        if self.kind == NetKind::Ann {
+            if self.sdli.is_some() {
+                return Err(crate::Error::Config("SDLI needs the spiking network"));
+            }
+            s.kind = infer_core::ModelKind::Ann;
+            s.snn_t = 1;
+        }
         s.check().map_err(|e| crate::Error::Spec(e.to_string()))?;
         Ok(s)
     }
@@ -205,6 +240,17 @@ pub struct SdpCache {
     ch: Mat,
     chm: Mat,
     z: Mat,
+    snn: Option<SnnCache>,
+    ann_pre: Vec<Mat>,
+    ann_in: Vec<Mat>,
+    zbar: Mat,
+    /// Spikes emitted per layer (encoding, then block fc1/fc2 LIFs), for statistics.
+    pub spikes: Vec<f32>,
+}
+
+/// The spiking body's part of an [`SdpCache`].
+#[derive(Debug, Clone)]
+struct SnnCache {
     ln_in: NormCache,
     lif_in: LifCache,
     block_h: Vec<Mat>,
@@ -213,9 +259,6 @@ pub struct SdpCache {
     ln2: Vec<NormCache>,
     lif1: Vec<LifCache>,
     lif2: Vec<LifCache>,
-    zbar: Mat,
-    /// Spikes emitted per layer (encoding, then block fc1/fc2 LIFs), for statistics.
-    pub spikes: Vec<f32>,
 }
 
 /// Repeats the columns of `m` (n × b) `t` times into n × t·b.
@@ -263,10 +306,19 @@ impl Sdp {
             Linear::new(ps, "time.fc2", c.time_hidden, c.time_out, &mut rng),
             Linear::new(ps, "cond.fc1", c.obs_dim, c.cond_hidden, &mut rng),
             Linear::new(ps, "cond.fc2", c.cond_hidden, c.cond_out, &mut rng),
-            Linear::new(ps, "input_proj", z_in, c.hidden, &mut rng),
         ];
-        let mut norms = vec![LayerNorm::new(ps, "input_proj.norm", c.hidden, c.ln_eps)];
-        for m in 0..c.blocks {
+        let mut norms = Vec::new();
+        if c.kind == NetKind::Ann {
+            for m in 0..c.blocks {
+                let fan_in = if m == 0 { z_in } else { c.hidden };
+                let name = format!("body.fc{}", m + 1);
+                linears.push(Linear::new(ps, &name, fan_in, c.hidden, &mut rng));
+            }
+        } else {
+            linears.push(Linear::new(ps, "input_proj", z_in, c.hidden, &mut rng));
+            norms.push(LayerNorm::new(ps, "input_proj.norm", c.hidden, c.ln_eps));
+        }
+        for m in 0..c.blocks * usize::from(c.kind == NetKind::Snn) {
             for j in 1..=2 {
                 let name = format!("block{m}.fc{j}");
                 linears.push(Linear::new(ps, &name, c.hidden, c.hidden, &mut rng));
@@ -349,6 +401,33 @@ impl Sdp {
         z.rows_mut(c.chunk_len(), c.time_out).copy_from(&ekr);
         z.rows_mut(c.chunk_len() + c.time_out, c.cond_out)
             .copy_from(&es);
+        if c.kind == NetKind::Ann {
+            let mut h = z.clone();
+            let mut ann_pre = Vec::with_capacity(c.blocks);
+            let mut ann_in = Vec::with_capacity(c.blocks);
+            for m in 0..c.blocks {
+                let pre = self.linears[4 + m].forward(ps, &h);
+                ann_in.push(std::mem::replace(&mut h, mish(&pre)));
+                ann_pre.push(pre);
+            }
+            let eps = self.decoder().forward(ps, &h);
+            let cache = SdpCache {
+                b,
+                temb,
+                th,
+                thm,
+                cond_in,
+                ch,
+                chm,
+                z,
+                snn: None,
+                ann_pre,
+                ann_in,
+                zbar: h,
+                spikes: Vec::new(),
+            };
+            return (eps, cache);
+        }
         let pre = self.linears[4].forward(ps, &z);
         let (cur, ln_in) = self.norms[0].forward(ps, &pre);
         let cur = if reps > 1 { cur } else { repeat_time(&cur, tt) };
@@ -388,47 +467,64 @@ impl Sdp {
             ch,
             chm,
             z,
-            ln_in,
-            lif_in,
-            block_h: cache_h,
-            block_s1: cache_s1,
-            ln1,
-            ln2,
-            lif1,
-            lif2,
+            snn: Some(SnnCache {
+                ln_in,
+                lif_in,
+                block_h: cache_h,
+                block_s1: cache_s1,
+                ln1,
+                ln2,
+                lif1,
+                lif2,
+            }),
+            ann_pre: Vec::new(),
+            ann_in: Vec::new(),
             zbar,
             spikes,
         };
         (eps, cache)
     }
 
-    /// The decoder, the last weighted layer (spike rates → ε̂).
+    /// The decoder, the last weighted layer (spike rates, or the last Mish layer of the
+    /// ANN, → ε̂).
     pub fn decoder(&self) -> &Linear {
-        &self.linears[5 + 2 * self.config.blocks]
+        &self.linears[self.linears.len() - 1]
     }
 
     /// Accumulates the parameter gradients of a forward pass given dL/dε̂.
     pub fn backward(&self, ps: &ParamSet, grads: &mut [Mat], cache: &SdpCache, deps: &Mat) {
         let c = &self.config;
         let tt = c.snn_t;
-        let lif = self.lif();
-        let dzbar =
-            self.linears[5 + 2 * c.blocks].backward(ps, grads, &cache.zbar, deps) / tt as f32;
-        let mut dh = repeat_time(&dzbar, tt);
-        for m in (0..c.blocks).rev() {
-            let da2 = lif.backward(&cache.lif2[m], &dh, tt);
-            let dp2 = self.norms[2 + 2 * m].backward(ps, grads, &cache.ln2[m], &da2);
-            let ds1 = self.linears[6 + 2 * m].backward(ps, grads, &cache.block_s1[m], &dp2);
-            let da1 = lif.backward(&cache.lif1[m], &ds1, tt);
-            let dp1 = self.norms[1 + 2 * m].backward(ps, grads, &cache.ln1[m], &da1);
-            let dh_in = self.linears[5 + 2 * m].backward(ps, grads, &cache.block_h[m], &dp1);
-            dh += dh_in; // identity residual: h_next = h + S2
-        }
-        let dcur = lif.backward(&cache.lif_in, &dh, tt);
+        let dtop = self.decoder().backward(ps, grads, &cache.zbar, deps);
         let reps = cache.z.ncols() / cache.b.max(1);
-        let dcur = if reps > 1 { dcur } else { sum_time(&dcur, tt) };
-        let dpre = self.norms[0].backward(ps, grads, &cache.ln_in, &dcur);
-        let dz = self.linears[4].backward(ps, grads, &cache.z, &dpre);
+        let dz = match &cache.snn {
+            None => {
+                let mut dh = dtop;
+                for m in (0..c.blocks).rev() {
+                    let dpre = mish_backward(&cache.ann_pre[m], &dh);
+                    dh = self.linears[4 + m].backward(ps, grads, &cache.ann_in[m], &dpre);
+                }
+                dh
+            }
+            Some(sc) => {
+                let lif = self.lif();
+                let dzbar = dtop / tt as f32;
+                let mut dh = repeat_time(&dzbar, tt);
+                for m in (0..c.blocks).rev() {
+                    let da2 = lif.backward(&sc.lif2[m], &dh, tt);
+                    let dp2 = self.norms[2 + 2 * m].backward(ps, grads, &sc.ln2[m], &da2);
+                    let ds1 = self.linears[6 + 2 * m].backward(ps, grads, &sc.block_s1[m], &dp2);
+                    let da1 = lif.backward(&sc.lif1[m], &ds1, tt);
+                    let dp1 = self.norms[1 + 2 * m].backward(ps, grads, &sc.ln1[m], &da1);
+                    let dh_in = self.linears[5 + 2 * m].backward(ps, grads, &sc.block_h[m], &dp1);
+                    dh += dh_in; // identity residual: h_next = h + S2
+                }
+                let dcur = lif.backward(&sc.lif_in, &dh, tt);
+                let dcur = if reps > 1 { dcur } else { sum_time(&dcur, tt) };
+                let dpre = self.norms[0].backward(ps, grads, &sc.ln_in, &dcur);
+                self.linears[4].backward(ps, grads, &cache.z, &dpre)
+            }
+        };
         let (a, to) = (c.chunk_len(), c.time_out);
         let des = dz.rows(a + to, c.cond_out).into_owned();
         let dchm = self.linears[3].backward(ps, grads, &cache.chm, &des);
@@ -501,6 +597,47 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn ann_backward_matches_finite_differences_and_has_the_infer_core_layout() {
+        let cfg = tiny(false).ann_of();
+        let mut ps = ParamSet::new();
+        let net = Sdp::new(cfg.clone(), &mut ps, 4);
+        // time 2 + cond 2 + body 2 + decoder, no LayerNorm.
+        assert_eq!((net.linears.len(), net.norms.len()), (7, 0));
+        let spec = cfg.to_spec(255, 1e-3).expect("spec");
+        assert_eq!(spec.layer_count(), net.linears.len());
+        for (l, lin) in net.linears.iter().enumerate() {
+            let g = spec.layer(l);
+            assert_eq!(
+                ps.tensors[lin.w].shape(),
+                (g.fan_out, g.fan_in),
+                "layer {l} ({})",
+                spec.layer_name(l)
+            );
+        }
+        let b = 3;
+        let (x, s, w) = (mat(4, b, 1), mat(5, b, 2), mat(4, b, 3));
+        let t = [0, 2, 3];
+        let (_, cache) = net.forward(&ps, &x, &t, &s, 0.0);
+        assert!(cache.spikes.is_empty());
+        let mut grads = ps.zeros_like();
+        net.backward(&ps, &mut grads, &cache, &w);
+        for idx in 0..ps.tensors.len() {
+            let p0 = ps.tensors[idx].clone();
+            let e = check(&p0, &grads[idx], &mut |p| {
+                let mut q = ps.clone();
+                q.tensors[idx] = p.clone();
+                dot(&net.forward(&q, &x, &t, &s, 0.0).0, &w)
+            });
+            assert!(e < FD_TOL, "{} relative error {e}", ps.names[idx]);
+        }
+        let with_sdli = SdpConfig {
+            sdli: Some(SdliConfig::default()),
+            ..cfg
+        };
+        assert!(with_sdli.to_spec(255, 1e-3).is_err(), "SDLI needs the SNN");
     }
 
     #[test]
