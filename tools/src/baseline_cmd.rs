@@ -18,6 +18,54 @@ use train::gbc::{GbcCheckpoint, GbcConfig};
 pub enum BaselineCommand {
     /// Gaussian behaviour cloning (MLP mean and log-std of the action chunk).
     Gbc(GbcArgs),
+    /// PPO from scratch with a Gaussian policy of the same chunks.
+    Ppo(PpoArgs),
+    /// GPPO: PPO starting from a GBC checkpoint.
+    Gppo(PpoArgs),
+}
+
+/// Arguments of `lsdppo baseline ppo|gppo`.
+#[derive(Debug, Args)]
+pub struct PpoArgs {
+    /// Task (ppo; gppo takes it from the GBC checkpoint).
+    #[arg(long)]
+    pub task: Option<String>,
+    /// GBC checkpoint to start from (gppo).
+    #[arg(long)]
+    pub gbc: Option<PathBuf>,
+    /// Run directory (ppo.state, metrics.jsonl, curves, eval.json, episode.demos).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// PPO iterations (one episode per environment each).
+    #[arg(long, default_value_t = 100)]
+    pub iterations: u32,
+    /// Parallel environments.
+    #[arg(long, default_value_t = 16)]
+    pub envs: usize,
+    /// Actor learning rate.
+    #[arg(long, default_value_t = 3e-4)]
+    pub actor_lr: f32,
+    /// Critic-only iterations first.
+    #[arg(long, default_value_t = 0)]
+    pub critic_warmup: u32,
+    /// Stop after the iteration that passes this many minutes (state saved; --resume).
+    #[arg(long)]
+    pub max_minutes: Option<f64>,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Evaluation episodes at the end (0: none).
+    #[arg(long, default_value_t = 100)]
+    pub episodes: usize,
+    /// Base seed of the evaluation episodes.
+    #[arg(long, default_value_t = 1)]
+    pub eval_seed: u64,
+    /// Continue the state in --out.
+    #[arg(long)]
+    pub resume: bool,
+    /// Print one JSON object (the evaluation) as the last line of stdout.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Arguments of `lsdppo baseline gbc`.
@@ -56,7 +104,152 @@ pub struct GbcArgs {
 pub fn baseline(cmd: &BaselineCommand) -> Result<()> {
     match cmd {
         BaselineCommand::Gbc(args) => gbc(args),
+        BaselineCommand::Ppo(args) => ppo(args, false),
+        BaselineCommand::Gppo(args) => ppo(args, true),
     }
+}
+
+fn ppo(args: &PpoArgs, from_gbc: bool) -> Result<()> {
+    use train::gauss_ppo::{GaussPpo, PpoConfig};
+    if args.envs == 0 || args.iterations == 0 {
+        bail!("--envs and --iterations must be at least 1");
+    }
+    if !(args.actor_lr.is_finite() && args.actor_lr > 0.0) {
+        bail!("--actor-lr must be a positive number");
+    }
+    let name = if from_gbc { "gppo" } else { "ppo" };
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let state = args.out.join("ppo.state");
+    let mut ppo = if args.resume {
+        let p = GaussPpo::load(&state)?;
+        if p.n_envs() != args.envs {
+            bail!("{} was run with --envs {}", state.display(), p.n_envs());
+        }
+        p
+    } else {
+        if state.exists() {
+            bail!(
+                "{} exists; pass --resume or choose another --out",
+                state.display()
+            );
+        }
+        let mut cfg = PpoConfig {
+            actor_lr: args.actor_lr,
+            critic_warmup_iters: args.critic_warmup,
+            seed: args.seed,
+            ..Default::default()
+        };
+        if from_gbc {
+            let path = args.gbc.as_ref().context("gppo needs --gbc <gbc.ckpt>")?;
+            let ck = GbcCheckpoint::load(path)?;
+            if let Some(t) = &args.task
+                && *t != ck.task
+            {
+                bail!("--task {t} but {} is for `{}`", path.display(), ck.task);
+            }
+            let env = sim::Env::new(&ck.task, sim::Params::default())?;
+            cfg.steps_per_iter = env.spec().max_episode_steps.div_ceil(ck.config.horizon);
+            GaussPpo::from_gbc(&ck, args.envs, cfg)
+        } else {
+            let task = args.task.as_ref().context("ppo needs --task")?;
+            let env = sim::Env::new(task, sim::Params::default())?;
+            let spec = env.spec();
+            let horizon = GbcConfig::default().horizon;
+            cfg.steps_per_iter = spec.max_episode_steps.div_ceil(horizon);
+            GaussPpo::from_scratch(
+                task,
+                spec.obs_dim,
+                spec.action_dim,
+                horizon,
+                &GbcConfig::default().hidden,
+                args.envs,
+                cfg,
+            )
+        }
+    };
+    let mut envs: Vec<sim::Env> = (0..args.envs)
+        .map(|_| sim::Env::new(&ppo.task, sim::Params::default()))
+        .collect::<std::result::Result<_, _>>()?;
+    let metrics_path = args.out.join("metrics.jsonl");
+    let mut metrics = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&metrics_path)
+        .with_context(|| format!("opening {}", metrics_path.display()))?;
+    let pb = ProgressBar::new(u64::from(args.iterations));
+    pb.set_style(
+        ProgressStyle::with_template(
+            "{prefix} [{bar:30}] {pos}/{len} {msg} ({elapsed}, eta {eta})",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    pb.set_prefix(format!("{name} {}", ppo.task));
+    pb.set_position(u64::from(ppo.iteration));
+    let mut tracker = train::finetune::EpisodeTracker::new(args.envs);
+    let started = std::time::Instant::now();
+    while ppo.iteration < args.iterations {
+        if args
+            .max_minutes
+            .is_some_and(|m| started.elapsed().as_secs_f64() > m * 60.0)
+        {
+            break;
+        }
+        let st = ppo.iterate(&mut envs, &mut tracker)?;
+        writeln!(metrics, "{}", serde_json::to_string(&st)?)
+            .with_context(|| format!("writing {}", metrics_path.display()))?;
+        ppo.save(&state)?;
+        pb.set_position(u64::from(st.iteration));
+        pb.set_message(format!(
+            "SR {:.2}, return {:.1}, KL {:.4}, std {:.3}",
+            st.success_rate, st.avg_return, st.approx_kl, st.mean_std
+        ));
+    }
+    pb.finish_and_clear();
+    println!(
+        "{}: {name} at iteration {} ({} MACs per chunk); state {}",
+        ppo.task,
+        ppo.iteration,
+        ppo.macs(),
+        state.display()
+    );
+    if args.episodes == 0 {
+        return Ok(());
+    }
+    let cfg = EvalConfig {
+        task: ppo.task.clone(),
+        episodes: args.episodes,
+        seed: args.eval_seed,
+        backend: Backend::F32,
+        max_episode_steps: None,
+        end_on_success: false,
+    };
+    let r = train::gauss_ppo::evaluate(&ppo, &cfg)?;
+    finish_eval(&r, &args.out, name, args.eval_seed, args.json)
+}
+
+/// Writes eval.json and episode.demos of a baseline run and prints the summary.
+fn finish_eval(
+    r: &train::eval::EvalResult,
+    out: &std::path::Path,
+    name: &str,
+    seed: u64,
+    json: bool,
+) -> Result<()> {
+    let line = crate::train_cmds::eval_json(r);
+    write_atomic(&out.join("eval.json"), format!("{line}\n").as_bytes())?;
+    crate::train_cmds::save_success(
+        r,
+        &out.join("episode.demos"),
+        &format!("lsdppo baseline {name} --out {}", out.display()),
+        seed,
+    )?;
+    println!("{}", crate::train_cmds::eval_line(r));
+    if json {
+        println!("{line}");
+    }
+    Ok(())
 }
 
 fn gbc(args: &GbcArgs) -> Result<()> {
@@ -109,20 +302,7 @@ fn gbc(args: &GbcArgs) -> Result<()> {
         return Ok(());
     }
     let r = evaluate(&ck, args)?;
-    let mut f = std::fs::File::create(args.out.join("eval.json.tmp"))?;
-    writeln!(f, "{}", crate::train_cmds::eval_json(&r))?;
-    std::fs::rename(args.out.join("eval.json.tmp"), args.out.join("eval.json"))?;
-    crate::train_cmds::save_success(
-        &r,
-        &args.out.join("episode.demos"),
-        &format!("lsdppo baseline gbc --out {}", args.out.display()),
-        args.eval_seed,
-    )?;
-    println!("{}", crate::train_cmds::eval_line(&r));
-    if args.json {
-        println!("{}", crate::train_cmds::eval_json(&r));
-    }
-    Ok(())
+    finish_eval(&r, &args.out, "gbc", args.eval_seed, args.json)
 }
 
 fn evaluate(ck: &GbcCheckpoint, args: &GbcArgs) -> Result<train::eval::EvalResult> {

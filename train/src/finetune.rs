@@ -818,16 +818,16 @@ impl EpisodeTracker {
         }
     }
     /// Forgets partial episodes (all envs were just reset).
-    fn restart(&mut self) {
+    pub(crate) fn restart(&mut self) {
         self.ret.iter_mut().for_each(|r| *r = 0.0);
         self.succ.iter_mut().for_each(|s| *s = false);
     }
 
-    fn add_step(&mut self, j: usize, r: f32, success: bool) {
+    pub(crate) fn add_step(&mut self, j: usize, r: f32, success: bool) {
         self.ret[j] += f64::from(r);
         self.succ[j] |= success;
     }
-    fn end_episode(&mut self, j: usize) {
+    pub(crate) fn end_episode(&mut self, j: usize) {
         self.ended += 1;
         self.successes += usize::from(self.succ[j]);
         self.return_sum += self.ret[j];

@@ -23,6 +23,7 @@ pub mod eval;
 pub mod export;
 pub mod files;
 pub mod finetune;
+pub mod gauss_ppo;
 pub mod gbc;
 pub mod optim;
 pub mod pretrain;

@@ -1,0 +1,736 @@
+//! PPO with a Gaussian policy: the PPO baseline (from scratch) and GPPO (initialised from a
+//! GBC checkpoint) of the paper's Table II. The policy is the GBC network (mean and
+//! log-std of an action chunk, the same chunks the diffusion policies execute); the usual
+//! implementation details are in: running observation normalisation (from scratch; GPPO
+//! keeps its BC normalisation), running reward scaling, orthogonal initialisation (gain √2,
+//! 0.01 on the output layer), per-minibatch advantage normalisation, GAE with time-limit
+//! truncation bootstrapped by V(final observation), clipped ratio 0.2, value loss 0.5,
+//! global gradient-norm clipping, early stop on approximate KL. Determinism: every
+//! iteration draws from a ChaCha8 stream seeded by (seed, iteration), so a saved state
+//! resumes exactly. Not for diffusion policies (see `finetune`).
+
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::diffusion::standard_normal;
+use crate::dppo::{Critic, RewardScaler, StepEnd, gae};
+use crate::export::{from_unit, to_unit};
+use crate::finetune::{EpisodeTracker, RlEnv};
+use crate::gbc::{Gbc, GbcCheckpoint};
+use crate::layers::{Mat, ParamSet};
+use crate::optim::AdamW;
+use crate::{Error, Result};
+
+/// PPO hyper-parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PpoConfig {
+    /// Chunk steps per environment per iteration.
+    pub steps_per_iter: usize,
+    /// Update epochs per iteration.
+    pub update_epochs: usize,
+    /// Minibatch size (chunk steps).
+    pub minibatch: usize,
+    /// Actor learning rate.
+    pub actor_lr: f32,
+    /// Critic learning rate.
+    pub critic_lr: f32,
+    /// Discount per chunk step.
+    pub gamma: f32,
+    /// GAE λ.
+    pub lambda: f32,
+    /// Ratio clip.
+    pub clip: f32,
+    /// Value-loss coefficient.
+    pub vf_coef: f32,
+    /// Entropy bonus coefficient (Gaussian entropy = Σ log σ + const).
+    pub ent_coef: f32,
+    /// Global gradient-norm limit.
+    pub max_grad_norm: f32,
+    /// Early stop of an update when the approximate KL exceeds this.
+    pub target_kl: f32,
+    /// Iterations that update only the critic (GPPO: keep the BC policy until V is sane).
+    pub critic_warmup_iters: u32,
+    /// Seed.
+    pub seed: u64,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        Self {
+            steps_per_iter: 100,
+            update_epochs: 10,
+            minibatch: 256,
+            actor_lr: 3e-4,
+            critic_lr: 1e-3,
+            gamma: 0.99,
+            lambda: 0.95,
+            clip: 0.2,
+            vf_coef: 0.5,
+            ent_coef: 0.0,
+            max_grad_norm: 0.5,
+            target_kl: 0.05,
+            critic_warmup_iters: 0,
+            seed: 0,
+        }
+    }
+}
+
+/// Running mean and variance of observations (Welford, batched), clipped output ±5.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunningNorm {
+    mean: Vec<f64>,
+    m2: Vec<f64>,
+    count: f64,
+}
+
+impl RunningNorm {
+    /// Statistics of length `n`, empty.
+    pub fn new(n: usize) -> Self {
+        Self {
+            mean: vec![0.0; n],
+            m2: vec![0.0; n],
+            count: 0.0,
+        }
+    }
+
+    /// Adds one observation.
+    pub fn update(&mut self, x: &[f32]) {
+        self.count += 1.0;
+        for (i, &v) in x.iter().enumerate().take(self.mean.len()) {
+            let d = f64::from(v) - self.mean[i];
+            self.mean[i] += d / self.count;
+            self.m2[i] += d * (f64::from(v) - self.mean[i]);
+        }
+    }
+
+    /// (x − mean)/std, clipped to ±5 (identity before the first update).
+    pub fn apply(&self, x: &[f32]) -> Vec<f32> {
+        if self.count < 2.0 {
+            return x.to_vec();
+        }
+        x.iter()
+            .enumerate()
+            .map(|(i, &v)| {
+                let std = (self.m2[i] / self.count).sqrt().max(1e-8);
+                ((f64::from(v) - self.mean[i]) / std).clamp(-5.0, 5.0) as f32
+            })
+            .collect()
+    }
+}
+
+/// How observations enter the policy.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum ObsNorm {
+    /// Running mean/std, updated from the rollouts (PPO from scratch).
+    Running(RunningNorm),
+    /// The fixed min-max map of the BC data (GPPO).
+    MinMax(Vec<f32>, Vec<f32>),
+}
+
+impl ObsNorm {
+    fn apply(&self, x: &[f32]) -> Vec<f32> {
+        match self {
+            Self::Running(r) => r.apply(x),
+            Self::MinMax(lo, hi) => x
+                .iter()
+                .zip(lo.iter().zip(hi))
+                .map(|(&v, (&l, &h))| to_unit(v, l, h))
+                .collect(),
+        }
+    }
+}
+
+/// Statistics of one PPO iteration.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct PpoStats {
+    /// Iteration (1-based).
+    pub iteration: u32,
+    /// Episodes ended.
+    pub episodes: usize,
+    /// Their success rate.
+    pub success_rate: f64,
+    /// Their mean return.
+    pub avg_return: f64,
+    /// Approximate KL of the last epoch.
+    pub approx_kl: f64,
+    /// Clipped fraction of the last epoch.
+    pub clip_frac: f64,
+    /// Explained variance of the critic.
+    pub explained_variance: f64,
+    /// Mean policy std.
+    pub mean_std: f64,
+}
+
+/// The PPO state: policy, critic, optimisers, normalisers.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct GaussPpo {
+    /// Task name.
+    pub task: String,
+    /// Actions per chunk.
+    pub horizon: usize,
+    /// Action dimension.
+    pub action_dim: usize,
+    /// Policy network.
+    pub net: Gbc,
+    /// Policy weights.
+    pub params: ParamSet,
+    /// Critic.
+    pub critic: Critic,
+    /// Critic weights.
+    pub critic_params: ParamSet,
+    actor_opt: AdamW,
+    critic_opt: AdamW,
+    scaler: RewardScaler,
+    /// Observation normalisation.
+    pub obs_norm: ObsNorm,
+    /// Action range (normalised [−1, 1] ↦ raw).
+    pub act_range: (Vec<f32>, Vec<f32>),
+    /// Configuration.
+    pub config: PpoConfig,
+    /// Iterations done.
+    pub iteration: u32,
+}
+
+/// Orthogonal initialisation of every weight (gain √2, the last layer `last_gain`), zero
+/// biases.
+fn orthogonal_init(net: &Gbc, ps: &mut ParamSet, last_gain: f32, rng: &mut ChaCha8Rng) {
+    let n = net.layers.len();
+    for (k, l) in net.layers.iter().enumerate() {
+        let (r, c) = ps.tensors[l.w].shape();
+        let big = r.max(c);
+        let g = Mat::from_fn(big, big, |_, _| standard_normal(rng));
+        let q = g.qr().q();
+        let gain = if k + 1 == n {
+            last_gain
+        } else {
+            std::f32::consts::SQRT_2
+        };
+        ps.tensors[l.w] = Mat::from_fn(r, c, |i, j| gain * q[(i, j)]);
+        ps.tensors[l.b].fill(0.0);
+    }
+}
+
+struct Step {
+    obs: Vec<f32>,
+    action: Vec<f32>,
+    logp: f32,
+}
+
+fn logp_of(a: &[f32], mean: &[f32], log_std: &[f32]) -> f32 {
+    let c = 0.5 * (2.0 * std::f32::consts::PI).ln();
+    a.iter()
+        .zip(mean)
+        .zip(log_std)
+        .map(|((x, m), ls)| {
+            let z = (x - m) * (-ls).exp();
+            -0.5 * z * z - ls - c
+        })
+        .sum()
+}
+
+impl GaussPpo {
+    /// PPO from scratch on `task` (obs/action dims from the simulator's spec).
+    pub fn from_scratch(
+        task: &str,
+        obs_dim: usize,
+        action_dim: usize,
+        horizon: usize,
+        hidden: &[usize],
+        n_envs: usize,
+        config: PpoConfig,
+    ) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x9e0);
+        let mut params = ParamSet::new();
+        let net = Gbc::new(
+            &mut params,
+            obs_dim,
+            horizon * action_dim,
+            hidden,
+            (-5.0, 1.0),
+            &mut rng,
+        );
+        orthogonal_init(&net, &mut params, 0.01, &mut rng);
+        // Initial std e^{-0.5} ≈ 0.6 of the [−1, 1] action range.
+        let last = &net.layers[net.layers.len() - 1];
+        let c = horizon * action_dim;
+        for i in c..2 * c {
+            params.tensors[last.b][i] = -0.5;
+        }
+        Self::assemble(
+            task,
+            horizon,
+            action_dim,
+            net,
+            params,
+            ObsNorm::Running(RunningNorm::new(obs_dim)),
+            (vec![-1.0; action_dim], vec![1.0; action_dim]),
+            n_envs,
+            config,
+            &mut rng,
+        )
+    }
+
+    /// GPPO: PPO starting from a GBC checkpoint (its network, weights and normalisation).
+    pub fn from_gbc(ck: &GbcCheckpoint, n_envs: usize, config: PpoConfig) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x9e1);
+        let n = &ck.normalization;
+        Self::assemble(
+            &ck.task,
+            ck.config.horizon,
+            ck.action_dim,
+            ck.net.clone(),
+            ck.params.clone(),
+            ObsNorm::MinMax(n.obs_min.clone(), n.obs_max.clone()),
+            (n.action_min.clone(), n.action_max.clone()),
+            n_envs,
+            config,
+            &mut rng,
+        )
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn assemble(
+        task: &str,
+        horizon: usize,
+        action_dim: usize,
+        net: Gbc,
+        params: ParamSet,
+        obs_norm: ObsNorm,
+        act_range: (Vec<f32>, Vec<f32>),
+        n_envs: usize,
+        config: PpoConfig,
+        rng: &mut ChaCha8Rng,
+    ) -> Self {
+        let mut critic_params = ParamSet::new();
+        let critic = Critic::new(&mut critic_params, net.obs_dim, &[256, 256, 256], rng);
+        Self {
+            task: task.to_string(),
+            horizon,
+            action_dim,
+            actor_opt: AdamW::new(&params, 0.0),
+            critic_opt: AdamW::new(&critic_params, 0.0),
+            scaler: RewardScaler::new(n_envs),
+            net,
+            params,
+            critic,
+            critic_params,
+            obs_norm,
+            act_range,
+            config,
+            iteration: 0,
+        }
+    }
+
+    /// The number of environments the state was built for.
+    pub fn n_envs(&self) -> usize {
+        self.scaler.n_envs()
+    }
+
+    /// Normalised observation → raw action chunk of the mean policy.
+    pub fn act_mean(&self, obs: &[f32]) -> Vec<f32> {
+        let s = self.obs_norm.apply(obs);
+        let m = Mat::from_column_slice(s.len(), 1, &s);
+        let (mean, _, _) = self.net.forward(&self.params, &m);
+        self.to_raw(mean.as_slice())
+    }
+
+    fn to_raw(&self, a: &[f32]) -> Vec<f32> {
+        let ad = self.action_dim;
+        a.iter()
+            .enumerate()
+            .map(|(i, &v)| {
+                from_unit(
+                    v.clamp(-1.0, 1.0),
+                    self.act_range.0[i % ad],
+                    self.act_range.1[i % ad],
+                )
+            })
+            .collect()
+    }
+
+    /// One iteration: reset every env from (seed, iteration), roll out `steps_per_iter`
+    /// chunks (envs whose episode ends are reset), then update.
+    pub fn iterate<E: RlEnv>(
+        &mut self,
+        envs: &mut [E],
+        ep: &mut EpisodeTracker,
+    ) -> Result<PpoStats> {
+        let cfg = self.config.clone();
+        let n = envs.len();
+        if n != self.n_envs() {
+            return Err(Error::Config("environment count differs from the state's"));
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(
+            cfg.seed ^ u64::from(self.iteration + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+        );
+        let mut obs: Vec<Vec<f32>> = envs.iter_mut().map(|e| e.reset(rng.random())).collect();
+        ep.restart();
+        let (e0, s0, r0) = (ep.ended, ep.successes, ep.return_sum);
+        let mut steps: Vec<Step> = Vec::new();
+        let mut rewards = vec![Vec::new(); n];
+        let mut ends = vec![Vec::new(); n];
+        let mut finals: Vec<Vec<Option<Vec<f32>>>> = vec![Vec::new(); n];
+        let c = self.net.chunk_len;
+        for _ in 0..cfg.steps_per_iter {
+            if let ObsNorm::Running(r) = &mut self.obs_norm {
+                obs.iter().for_each(|o| r.update(o));
+            }
+            let norm: Vec<Vec<f32>> = obs.iter().map(|o| self.obs_norm.apply(o)).collect();
+            let s = Mat::from_fn(self.net.obs_dim, n, |i, j| norm[j][i]);
+            let (mean, log_std, _) = self.net.forward(&self.params, &s);
+            let acts: Vec<Vec<f32>> = (0..n)
+                .map(|j| {
+                    (0..c)
+                        .map(|i| mean[(i, j)] + log_std[(i, j)].exp() * standard_normal(&mut rng))
+                        .collect()
+                })
+                .collect();
+            let raw: Vec<Vec<f32>> = acts.iter().map(|a| self.to_raw(a)).collect();
+            let ad = self.action_dim;
+            let outs: Vec<Result<(f32, StepEnd, Vec<f32>, bool)>> = envs
+                .par_iter_mut()
+                .zip(raw.par_iter())
+                .map(|(env, a)| {
+                    let (mut r, mut end, mut last, mut ok) =
+                        (0.0, StepEnd::Running, Vec::new(), false);
+                    for step in a.chunks(ad) {
+                        let st = env.step(step)?;
+                        r += st.reward;
+                        ok |= st.success;
+                        last = st.obs;
+                        if st.terminated {
+                            end = StepEnd::Terminated;
+                            break;
+                        }
+                        if st.truncated {
+                            end = StepEnd::Truncated;
+                            break;
+                        }
+                    }
+                    Ok((r, end, last, ok))
+                })
+                .collect();
+            for (j, o) in outs.into_iter().enumerate() {
+                let (r, end, last, ok) = o?;
+                let ls: Vec<f32> = (0..c).map(|i| log_std[(i, j)]).collect();
+                let mu: Vec<f32> = (0..c).map(|i| mean[(i, j)]).collect();
+                steps.push(Step {
+                    obs: norm[j].clone(),
+                    logp: logp_of(&acts[j], &mu, &ls),
+                    action: acts[j].clone(),
+                });
+                rewards[j].push(r);
+                ends[j].push(end);
+                ep.add_step(j, r, ok);
+                if end == StepEnd::Running {
+                    finals[j].push(None);
+                    obs[j] = last;
+                } else {
+                    finals[j].push(Some(self.obs_norm.apply(&last)));
+                    ep.end_episode(j);
+                    obs[j] = envs[j].reset(rng.random());
+                }
+            }
+        }
+        let value = |states: &[Vec<f32>]| -> Vec<f32> {
+            if states.is_empty() {
+                return Vec::new();
+            }
+            let m = Mat::from_fn(self.net.obs_dim, states.len(), |i, j| states[j][i]);
+            self.critic
+                .forward(&self.critic_params, &m)
+                .0
+                .iter()
+                .copied()
+                .collect()
+        };
+        let total = steps.len();
+        let (mut adv, mut ret) = (vec![0.0f32; total], vec![0.0f32; total]);
+        for j in 0..n {
+            let idx: Vec<usize> = (0..cfg.steps_per_iter).map(|k| k * n + j).collect();
+            let states: Vec<Vec<f32>> = idx.iter().map(|&i| steps[i].obs.clone()).collect();
+            let v = value(&states);
+            let fin: Vec<Vec<f32>> = finals[j]
+                .iter()
+                .map(|f| f.clone().unwrap_or_else(|| vec![0.0; self.net.obs_dim]))
+                .collect();
+            let fv = value(&fin);
+            let nv = value(&[self.obs_norm.apply(&obs[j])])[0];
+            let scaled: Vec<f32> = rewards[j]
+                .iter()
+                .zip(&ends[j])
+                .map(|(&r, e)| self.scaler.scale_one(j, r, *e != StepEnd::Running))
+                .collect();
+            let (a, r) = gae(&scaled, &v, &ends[j], &fv, nv, cfg.gamma, cfg.lambda);
+            for (k, &i) in idx.iter().enumerate() {
+                adv[i] = a[k];
+                ret[i] = r[k];
+            }
+        }
+        let (kl, clip, ev, std) = self.update(&steps, &adv, &ret, &mut rng);
+        self.iteration += 1;
+        let ended = ep.ended - e0;
+        let per = |x: f64| if ended > 0 { x / ended as f64 } else { 0.0 };
+        Ok(PpoStats {
+            iteration: self.iteration,
+            episodes: ended,
+            success_rate: per((ep.successes - s0) as f64),
+            avg_return: per(ep.return_sum - r0),
+            approx_kl: kl,
+            clip_frac: clip,
+            explained_variance: ev,
+            mean_std: std,
+        })
+    }
+
+    fn update(
+        &mut self,
+        steps: &[Step],
+        adv: &[f32],
+        ret: &[f32],
+        rng: &mut ChaCha8Rng,
+    ) -> (f64, f64, f64, f64) {
+        let cfg = self.config.clone();
+        let od = self.net.obs_dim;
+        let c = self.net.chunk_len;
+        let mut order: Vec<usize> = (0..steps.len()).collect();
+        let train_actor = self.iteration >= cfg.critic_warmup_iters;
+        let (mut kl_last, mut clip_last, mut std_last) = (0.0f64, 0.0f64, 0.0f64);
+        for _ in 0..cfg.update_epochs {
+            order.shuffle(rng);
+            let (mut kl, mut clipped, mut count, mut stds) = (0.0f64, 0.0f64, 0usize, 0.0f64);
+            for mb in order.chunks(cfg.minibatch.max(1)) {
+                let b = mb.len();
+                let s = Mat::from_fn(od, b, |i, k| steps[mb[k]].obs[i]);
+                let (v, vc) = self.critic.forward(&self.critic_params, &s);
+                let dv = Mat::from_fn(1, b, |_, k| {
+                    cfg.vf_coef * (v[(0, k)] - ret[mb[k]]) / b as f32
+                });
+                let mut cg = self.critic_params.zeros_like();
+                self.critic.backward(&self.critic_params, &mut cg, &vc, &dv);
+                clip_norm(&mut cg, cfg.max_grad_norm);
+                self.critic_opt
+                    .step(&mut self.critic_params, &cg, cfg.critic_lr);
+                if !train_actor {
+                    continue;
+                }
+                let (mean, log_std, cache) = self.net.forward(&self.params, &s);
+                let a: Vec<f32> = mb.iter().map(|&i| adv[i]).collect();
+                let am = a.iter().sum::<f32>() / b as f32;
+                let asd = (a.iter().map(|x| (x - am).powi(2)).sum::<f32>() / b as f32)
+                    .sqrt()
+                    .max(1e-8);
+                let (mut dm, mut dl) = (Mat::zeros(c, b), Mat::zeros(c, b));
+                for (k, &i) in mb.iter().enumerate() {
+                    let mu: Vec<f32> = (0..c).map(|r| mean[(r, k)]).collect();
+                    let ls: Vec<f32> = (0..c).map(|r| log_std[(r, k)]).collect();
+                    let new = logp_of(&steps[i].action, &mu, &ls);
+                    let ratio = (new - steps[i].logp).exp();
+                    kl += f64::from((ratio - 1.0) - (new - steps[i].logp));
+                    let an = (a[k] - am) / asd;
+                    let out = (ratio - 1.0).abs() > cfg.clip;
+                    clipped += f64::from(u8::from(out));
+                    count += 1;
+                    stds += ls.iter().map(|l| f64::from(l.exp())).sum::<f64>() / c as f64;
+                    // Entropy bonus: −c_e·Σ log σ per sample.
+                    for r in 0..c {
+                        dl[(r, k)] -= cfg.ent_coef / b as f32;
+                    }
+                    if out && (ratio - 1.0).signum() == an.signum() {
+                        continue;
+                    }
+                    let g = -an * ratio / b as f32; // dL/dlogp
+                    for r in 0..c {
+                        let inv = (-ls[r]).exp();
+                        let z = (steps[i].action[r] - mu[r]) * inv;
+                        dm[(r, k)] += g * z * inv;
+                        dl[(r, k)] += g * (z * z - 1.0);
+                    }
+                }
+                let mut g = self.params.zeros_like();
+                self.net.backward(&self.params, &mut g, &cache, &dm, &dl);
+                clip_norm(&mut g, cfg.max_grad_norm);
+                self.actor_opt.step(&mut self.params, &g, cfg.actor_lr);
+            }
+            kl_last = kl / count.max(1) as f64;
+            clip_last = clipped / count.max(1) as f64;
+            std_last = stds / count.max(1) as f64;
+            if train_actor && kl_last > f64::from(cfg.target_kl) {
+                break;
+            }
+        }
+        let s = Mat::from_fn(od, steps.len(), |i, k| steps[k].obs[i]);
+        let v = self.critic.forward(&self.critic_params, &s).0;
+        let n = ret.len().max(1) as f64;
+        let mr = ret.iter().map(|&r| f64::from(r)).sum::<f64>() / n;
+        let vr = ret
+            .iter()
+            .map(|&r| (f64::from(r) - mr).powi(2))
+            .sum::<f64>()
+            / n;
+        let ve = ret
+            .iter()
+            .zip(v.iter())
+            .map(|(&r, &x)| f64::from(r - x).powi(2))
+            .sum::<f64>()
+            / n;
+        (
+            kl_last,
+            clip_last,
+            if vr > 0.0 { 1.0 - ve / vr } else { 0.0 },
+            std_last,
+        )
+    }
+
+    /// Writes the whole state atomically with a CRC.
+    pub fn save(&self, path: &std::path::Path) -> Result<()> {
+        crate::files::save(path, PPO_MAGIC, self)
+    }
+
+    /// Reads a state written by [`GaussPpo::save`].
+    pub fn load(path: &std::path::Path) -> Result<Self> {
+        crate::files::load(path, PPO_MAGIC, "PPO state")
+    }
+
+    /// Multiply-accumulates of one policy forward pass.
+    pub fn macs(&self) -> u64 {
+        self.net.macs(&self.params)
+    }
+}
+
+const PPO_MAGIC: &[u8; 8] = b"LSDPPPO1";
+
+/// Scales `grads` so their global L2 norm is at most `max` (no-op for max ≤ 0).
+fn clip_norm(grads: &mut [Mat], max: f32) {
+    if max <= 0.0 {
+        return;
+    }
+    let norm = grads.iter().map(|g| g.norm_squared()).sum::<f32>().sqrt();
+    if norm > max {
+        let k = max / norm;
+        grads.iter_mut().for_each(|g| *g *= k);
+    }
+}
+
+/// Evaluates the mean policy of a PPO state like every other method (MACs of one forward
+/// pass counted per chunk).
+pub fn evaluate(ppo: &GaussPpo, cfg: &crate::eval::EvalConfig) -> Result<crate::eval::EvalResult> {
+    if ppo.task != cfg.task {
+        return Err(Error::Spec(format!(
+            "PPO state is for task `{}`, not `{}`",
+            ppo.task, cfg.task
+        )));
+    }
+    let per_layer: Vec<u64> = ppo
+        .net
+        .layers
+        .iter()
+        .map(|l| ppo.params.tensors[l.w].len() as u64)
+        .collect();
+    crate::eval::evaluate_policy(
+        cfg,
+        || {
+            |obs: &[f32], _seed: u64, counts: &mut infer_core::OpCounts| {
+                for (l, m) in per_layer.iter().enumerate() {
+                    counts.layers[l].macs += m;
+                    counts.layers[l].calls += 1;
+                }
+                counts.chunks += 1;
+                Ok(ppo.act_mean(obs))
+            }
+        },
+        None,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::finetune::RlStep;
+
+    /// Reach: actions 0 and 1 should hit (0.6, −0.4); 8 steps per episode.
+    struct Reach {
+        t: usize,
+    }
+
+    impl RlEnv for Reach {
+        fn reset(&mut self, _seed: u64) -> Vec<f32> {
+            self.t = 0;
+            vec![0.3, -0.2, 0.1]
+        }
+        fn step(&mut self, a: &[f32]) -> Result<RlStep> {
+            self.t += 1;
+            let d = ((a[0] - 0.6).powi(2) + (a[1] + 0.4).powi(2)).sqrt();
+            Ok(RlStep {
+                obs: vec![0.3, -0.2, 0.1],
+                reward: 1.0 - d,
+                success: d < 0.1,
+                terminated: false,
+                truncated: self.t >= 8,
+            })
+        }
+    }
+
+    #[test]
+    fn orthogonal_init_gives_orthonormal_rows_or_columns() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut ps = ParamSet::new();
+        let net = Gbc::new(&mut ps, 6, 2, &[8], (-5.0, 1.0), &mut rng);
+        orthogonal_init(&net, &mut ps, 0.01, &mut rng);
+        let w = &ps.tensors[net.layers[0].w]; // 8 × 6: orthonormal columns × √2
+        let g = w.transpose() * w;
+        for i in 0..6 {
+            for j in 0..6 {
+                let want = if i == j { 2.0 } else { 0.0 };
+                assert!(
+                    (g[(i, j)] - want).abs() < 1e-4,
+                    "({i}, {j}) = {}",
+                    g[(i, j)]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn ppo_raises_the_return_of_a_reach_task_and_resumes_exactly() {
+        let cfg = PpoConfig {
+            steps_per_iter: 4,
+            minibatch: 16,
+            actor_lr: 3e-3,
+            gamma: 0.9,
+            ..Default::default()
+        };
+        let mut ppo = GaussPpo::from_scratch("reach", 3, 2, 2, &[32, 32], 8, cfg);
+        let mut envs: Vec<Reach> = (0..8).map(|_| Reach { t: 0 }).collect();
+        let mut tracker = EpisodeTracker::new(8);
+        let mut returns = Vec::new();
+        for _ in 0..40 {
+            returns.push(
+                ppo.iterate(&mut envs, &mut tracker)
+                    .expect("iterate")
+                    .avg_return,
+            );
+        }
+        let first = returns[..5].iter().sum::<f64>() / 5.0;
+        let last = returns[35..].iter().sum::<f64>() / 5.0;
+        assert!(last > first + 1.0, "{first:.2} -> {last:.2}: {returns:?}");
+        let path = std::env::temp_dir().join(format!("lsdppo-ppo-{}.state", std::process::id()));
+        ppo.save(&path).expect("save");
+        let mut back = GaussPpo::load(&path).expect("load");
+        let _ = std::fs::remove_file(&path);
+        let mut t2 = EpisodeTracker::new(8);
+        let a = ppo.iterate(&mut envs, &mut tracker).expect("iterate");
+        let b = back.iterate(&mut envs, &mut t2).expect("iterate");
+        assert_eq!(a.avg_return.to_bits(), b.avg_return.to_bits());
+        assert!(ppo.params == back.params);
+        let mut wrong: Vec<Reach> = (0..3).map(|_| Reach { t: 0 }).collect();
+        assert!(
+            ppo.iterate(&mut wrong, &mut EpisodeTracker::new(3))
+                .is_err()
+        );
+    }
+}
