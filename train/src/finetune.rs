@@ -234,7 +234,36 @@ pub struct Finetuner {
 }
 
 /// (chunk reward, how it ended, last observation, success seen).
-type ChunkOutcome = (f32, StepEnd, Vec<f32>, bool);
+pub(crate) type ChunkOutcome = (f32, StepEnd, Vec<f32>, bool);
+
+/// Executes one action chunk (`acts`, `ad` values per step) open-loop until it ends or the
+/// episode does; the chunk reward is summed under `reward`.
+pub(crate) fn run_chunk<E: RlEnv>(
+    env: &mut E,
+    acts: &[f32],
+    ad: usize,
+    reward: RewardMode,
+) -> Result<ChunkOutcome> {
+    let (mut r, mut end, mut last, mut success) = (0.0, StepEnd::Running, Vec::new(), false);
+    for a in acts.chunks(ad.max(1)) {
+        let st = env.step(a)?;
+        r += match reward {
+            RewardMode::Env => st.reward,
+            RewardMode::Success => f32::from(u8::from(st.success)),
+        };
+        success |= st.success;
+        last = st.obs;
+        if st.terminated {
+            end = StepEnd::Terminated;
+            break;
+        }
+        if st.truncated {
+            end = StepEnd::Truncated;
+            break;
+        }
+    }
+    Ok((r, end, last, success))
+}
 
 /// One recorded chunk step of one environment.
 struct Sample {
@@ -430,28 +459,7 @@ impl Finetuner {
             let results: Vec<Result<ChunkOutcome>> = envs
                 .par_iter_mut()
                 .zip(actions.par_iter())
-                .map(|(env, acts)| {
-                    let (mut r, mut end, mut last, mut success) =
-                        (0.0, StepEnd::Running, Vec::new(), false);
-                    for a in acts.chunks(ad) {
-                        let st = env.step(a)?;
-                        r += match cfg.reward {
-                            RewardMode::Env => st.reward,
-                            RewardMode::Success => f32::from(u8::from(st.success)),
-                        };
-                        success |= st.success;
-                        last = st.obs;
-                        if st.terminated {
-                            end = StepEnd::Terminated;
-                            break;
-                        }
-                        if st.truncated {
-                            end = StepEnd::Truncated;
-                            break;
-                        }
-                    }
-                    Ok((r, end, last, success))
-                })
+                .map(|(env, acts)| run_chunk(env, acts, ad, cfg.reward))
                 .collect();
             for (j, res) in results.into_iter().enumerate() {
                 let (r, end, last, success) = res?;

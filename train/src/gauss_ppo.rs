@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use crate::diffusion::standard_normal;
 use crate::dppo::{Critic, RewardScaler, StepEnd, gae};
 use crate::export::{from_unit, to_unit};
-use crate::finetune::{EpisodeTracker, RlEnv};
+use crate::finetune::{ChunkOutcome, EpisodeTracker, RewardMode, RlEnv, run_chunk};
 use crate::gbc::{Gbc, GbcCheckpoint};
 use crate::layers::{Mat, ParamSet};
 use crate::optim::AdamW;
@@ -391,28 +391,10 @@ impl GaussPpo {
                 .collect();
             let raw: Vec<Vec<f32>> = acts.iter().map(|a| self.to_raw(a)).collect();
             let ad = self.action_dim;
-            let outs: Vec<Result<(f32, StepEnd, Vec<f32>, bool)>> = envs
+            let outs: Vec<Result<ChunkOutcome>> = envs
                 .par_iter_mut()
                 .zip(raw.par_iter())
-                .map(|(env, a)| {
-                    let (mut r, mut end, mut last, mut ok) =
-                        (0.0, StepEnd::Running, Vec::new(), false);
-                    for step in a.chunks(ad) {
-                        let st = env.step(step)?;
-                        r += st.reward;
-                        ok |= st.success;
-                        last = st.obs;
-                        if st.terminated {
-                            end = StepEnd::Terminated;
-                            break;
-                        }
-                        if st.truncated {
-                            end = StepEnd::Truncated;
-                            break;
-                        }
-                    }
-                    Ok((r, end, last, ok))
-                })
+                .map(|(env, a)| run_chunk(env, a, ad, RewardMode::Env))
                 .collect();
             for (j, o) in outs.into_iter().enumerate() {
                 let (r, end, last, ok) = o?;
