@@ -1031,68 +1031,6 @@ mod tests {
         );
     }
 
-    /// Reach with a long horizon: 100 chunk steps per episode, γ 0.999.
-    struct LongReach {
-        t: usize,
-    }
-
-    impl RlEnv for LongReach {
-        fn reset(&mut self, _seed: u64) -> Vec<f32> {
-            self.t = 0;
-            vec![0.1, -0.1, 0.2, 0.0]
-        }
-        fn step(&mut self, a: &[f32]) -> Result<RlStep> {
-            self.t += 1;
-            let d = ((a[0] - 0.6).powi(2) + (a[1] + 0.4).powi(2)).sqrt();
-            Ok(RlStep {
-                obs: vec![0.1, -0.1, 0.2, (self.t as f32 / 400.0)],
-                reward: 1.0 - d,
-                success: d < 0.1,
-                terminated: false,
-                truncated: self.t >= 400,
-            })
-        }
-    }
-
-    #[test]
-    #[ignore = "diagnostic"]
-    fn long_horizon_reach_diag() {
-        for scope in [TrainScope::Decoder, TrainScope::All] {
-            let (net, ps) = reach_net(32, 16, 3);
-            let cfg = FinetuneConfig {
-                steps_per_iter: 100,
-                minibatch: 500,
-                actor_lr: 1e-3,
-                clip_scale: 1.0,
-                scope,
-                ..Default::default()
-            };
-            let range = (vec![-1.0; 4], vec![1.0; 4]);
-            let mut ft = Finetuner::new(
-                net,
-                &ps,
-                range,
-                (vec![-1.0; 2], vec![1.0; 2]),
-                cfg,
-                8,
-                false,
-            )
-            .expect("finetuner");
-            let mut envs: Vec<LongReach> = (0..8).map(|_| LongReach { t: 0 }).collect();
-            let mut tracker = EpisodeTracker::new(8);
-            let mut rets = Vec::new();
-            for _ in 0..30 {
-                let st = ft.iterate(&mut envs, &mut tracker).expect("iterate");
-                rets.push((st.avg_return, st.surrogate_gain, st.approx_kl));
-            }
-            eprintln!(
-                "{scope:?}: {:?}",
-                rets.iter().map(|r| r.0 as i64).collect::<Vec<_>>()
-            );
-            eprintln!("{scope:?} gain/kl: {:?}", &rets[rets.len() - 3..]);
-        }
-    }
-
     #[test]
     fn bc_term_pulls_the_trainable_copy_toward_the_demonstrations() {
         let (net, ps) = reach_net(16, 8, 5);
