@@ -333,6 +333,38 @@ mod tests {
     use super::*;
 
     #[test]
+    fn trained_mean_reproduces_a_deterministic_demonstrator_in_raw_units() {
+        // Actions are a smooth function of the observation: the mean policy must recover
+        // them through the normalisation round trip.
+        let data = crate::pretrain::tests::toy_dataset(4, 24);
+        let cfg = GbcConfig {
+            hidden: vec![64, 64],
+            epochs: 300,
+            batch: 32,
+            lr: 3e-3,
+            ..Default::default()
+        };
+        let ck = train(&data, &cfg, |_, _| {}).expect("train");
+        assert!(
+            ck.losses[ck.losses.len() - 1] < ck.losses[0] - 1.0,
+            "{:?}",
+            ck.losses
+        );
+        let (mut err, mut n) = (0.0f32, 0usize);
+        for ep in &data.episodes {
+            for t in 0..ep.actions.len() - cfg.horizon {
+                let chunk = ck.act(&ep.observations[t]);
+                for (k, a) in chunk.iter().enumerate() {
+                    err += (a - ep.actions[t + k / 7][k % 7]).abs();
+                    n += 1;
+                }
+            }
+        }
+        let mae = err / n as f32;
+        assert!(mae < 0.05, "mean absolute action error {mae}");
+    }
+
+    #[test]
     fn nll_gradients_match_finite_differences() {
         let t = Mat::from_fn(3, 2, |i, j| (i as f32 - j as f32) * 0.3);
         let m = Mat::from_fn(3, 2, |i, j| (i * j) as f32 * 0.1);

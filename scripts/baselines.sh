@@ -1,0 +1,61 @@
+#!/usr/bin/env bash
+# The baselines of Table II at CPU scale, into runs/ablation/<task>/<method>/ beside the
+# SDP / SDPPO / L-SDPPO runs of scripts/ablation.sh, so `lsdppo report` reads them all.
+#   gbc   Gaussian behaviour cloning on data/<task>.demos (100 epochs)
+#   dp    the ANN diffusion MLP pretrained like the SDP (configs/fast.toml, same epochs as
+#         the study: 300 for hatch/panel, 150 otherwise), exported, fixed-point eval
+#   ppo   Gaussian PPO from scratch            (MINUTES per task, default 20)
+#   gppo  PPO from the gbc checkpoint          (MINUTES per task)
+#   dppo  DPPO on the dp checkpoint (the same code and settings as scripts/ablation.sh)
+# Every evaluation: 100 episodes, seed 1. Resumable: finished evaluations are kept.
+# Usage: [TASKS="stow cap"] [MINUTES=20] scripts/baselines.sh [method ...]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+methods=("$@")
+[ ${#methods[@]} -gt 0 ] || methods=(gbc dp ppo gppo dppo)
+read -r -a tasks <<< "${TASKS:-hatch stow cap panel drawer}"
+minutes=${MINUTES:-20}
+cargo build --release -p tools --quiet
+out=runs/ablation
+mkdir -p "$out"
+bin=$out/.lsdppo-baselines
+cp target/release/lsdppo "$bin"
+for t in "${tasks[@]}"; do
+  [ -f "data/$t.demos" ] || { echo "$t: no data/$t.demos; run scripts/pretrain-study.sh $t first" >&2; exit 1; }
+  for m in "${methods[@]}"; do
+    d=$out/$t/$m
+    [ -f "$d/eval.json" ] && { echo "$t/$m: done"; continue; }
+    mkdir -p "$d"
+    case $m in
+      gbc) $bin baseline gbc --demos "data/$t.demos" --out "$d" --force --json | tail -1 > "$d/run.json" ;;
+      dp)
+        p=runs/study-dp/$t
+        mkdir -p "$p"
+        case $t in hatch|panel) epochs=300 ;; *) epochs=150 ;; esac
+        if [ -f "$p/pretrain.ckpt" ]; then resume=--resume; else resume=; fi
+        $bin pretrain --demos "data/$t.demos" --out "$p" --kind ann --config configs/fast.toml \
+          --epochs $epochs $resume --json | tail -1 > "$p/pretrain.json"
+        $bin export --ckpt "$p/pretrain.ckpt" --out "$d/model.sdp" --json | tail -1 > "$d/export.json"
+        $bin eval --model "$d/model.sdp" --task "$t" --episodes 100 --seed 1 --backend fixed \
+          --save-success "$d/episode.demos" --json | tail -1 > "$d/eval.json.tmp"
+        mv "$d/eval.json.tmp" "$d/eval.json" ;;
+      ppo|gppo)
+        if [ -f "$d/ppo.state" ]; then resume=--resume; else resume=; fi
+        src=(--task "$t"); [ "$m" = gppo ] && src=(--gbc "$out/$t/gbc/gbc.ckpt" --critic-warmup 2)
+        $bin baseline "$m" "${src[@]}" --out "$d" --iterations 400 --envs 16 \
+          --max-minutes "$minutes" $resume --json | tail -1 > "$d/run.json" ;;
+      dppo)
+        [ -f "runs/study-dp/$t/pretrain.ckpt" ] || { echo "$t: run the dp baseline first" >&2; exit 1; }
+        if [ -f "$d/finetune.state" ]; then resume=--resume; else resume=; fi
+        $bin finetune --ckpt "runs/study-dp/$t/pretrain.ckpt" --method dppo --out "$d" \
+          --iterations 150 --envs 32 --max-minutes "$minutes" --train-scope decoder --actor-lr 3e-4 \
+          --minibatch 2000 --eval-every 8 $resume --json > "$d/finetune.log" 2>&1
+        tail -1 "$d/finetune.log" > "$d/finetune.json"
+        $bin eval --model "$d/finetuned.sdp" --task "$t" --episodes 100 --seed 1 --backend fixed \
+          --save-success "$d/episode.demos" --json | tail -1 > "$d/eval.json.tmp"
+        mv "$d/eval.json.tmp" "$d/eval.json" ;;
+      *) echo "unknown method $m (gbc dp ppo gppo dppo)" >&2; exit 1 ;;
+    esac
+    [ -f "$d/eval.json" ] && echo "$t/$m: $(cat "$d/eval.json")"
+  done
+done
