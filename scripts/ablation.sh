@@ -5,21 +5,24 @@
 # the three blobs are evaluated for 100 episodes with seed 1 on the fixed-point path.
 # Resumable: an interrupted fine-tuning continues from its state, finished evaluations
 # are kept. The table: `lsdppo report --runs runs/ablation`.
-# The fine-tuning settings are the README's (decoder scope, actor lr 3e-4, the paper's clip
-# schedule, 32 envs, validation every 8 iterations on seeds apart from the test seeds);
-# each run stops at ITERS iterations or MINUTES minutes, whichever comes first. Besides
+# The fine-tuning settings are the README's: decoder scope, actor lr 1e-4, the paper's clip
+# schedule and batch (10,000), 32 envs, the BC term of Eq. 23 with c_b = BC (default 0.5)
+# on data/<task>.demos, validation every 8 iterations on seeds apart from the test seeds.
+# Each run stops at ITERS iterations or MINUTES minutes, whichever comes first. Besides
 # the final blob (<method>/) the best-validation blob is evaluated too (<method>-best/).
-# Usage: [ITERS=150] [MINUTES=22] [ENVS=32] [EXTRA="..."] scripts/ablation.sh [task ...]
+# Usage: [ITERS=150] [MINUTES=20] [ENVS=32] [BC=0.5] [EXTRA="..."] [OUT=runs/ablation]
+#        scripts/ablation.sh [task ...]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 tasks=("$@")
 [ ${#tasks[@]} -gt 0 ] || tasks=(hatch stow cap panel drawer)
 iters=${ITERS:-150}
-minutes=${MINUTES:-22}
+minutes=${MINUTES:-20}
+bc=${BC:-0.5}
 envs=${ENVS:-32}
-extra=${EXTRA:---train-scope decoder --actor-lr 3e-4 --clip-scale 1 --minibatch 2000 --eval-every 8}
+extra=${EXTRA:---train-scope decoder --actor-lr 1e-4 --clip-scale 1 --minibatch 10000 --eval-every 8}
 cargo build --release -p tools --quiet
-out=runs/ablation
+out=${OUT:-runs/ablation}
 mkdir -p "$out"
 # A private copy, so rebuilding the workspace meanwhile does not touch the running study.
 bin=$out/.lsdppo
@@ -35,7 +38,8 @@ for t in "${tasks[@]}"; do
     if [ -f "$d/finetune.state" ]; then resume=--resume; else resume=; fi
     # shellcheck disable=SC2086
     $bin finetune --ckpt "$src/pretrain.ckpt" --method $m --out "$d" --iterations "$iters" \
-      --envs "$envs" --max-minutes "$minutes" $extra $resume --json > "$d/finetune.log" 2>&1 &
+      --envs "$envs" --max-minutes "$minutes" $extra $resume \
+      --bc-coef "$bc" --demos "data/$t.demos" --json > "$d/finetune.log" 2>&1 &
     pids+=($!)
   done
   for p in "${pids[@]}"; do wait "$p"; done

@@ -307,7 +307,7 @@ fn is_checkpoint(path: &Path) -> Result<bool> {
     let mut f = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
     std::io::Read::read_exact(&mut f, &mut head)
         .with_context(|| format!("{}: too short to be a model", path.display()))?;
-    Ok(&head == b"LSDPCKPT")
+    Ok(&head == train::pretrain::CKPT_MAGIC || &head == train::pretrain::CKPT_MAGIC_V1)
 }
 
 /// `lsdppo eval`.

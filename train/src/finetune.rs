@@ -789,7 +789,7 @@ fn entropy_term(mus: &[Vec<f32>], t: &[usize], coef: f32, dmu: &mut [Vec<f32>]) 
 }
 
 /// Magic of fine-tuning state files.
-const FT_MAGIC: &[u8; 8] = b"LSDPFTUN";
+const FT_MAGIC: &[u8; 8] = b"LSDPFTU2";
 
 impl Finetuner {
     /// Writes the whole fine-tuning state (atomically, with a CRC).

@@ -157,8 +157,25 @@ pub struct Checkpoint {
     pub losses: Vec<f32>,
 }
 
-/// Magic of checkpoint files.
-const CKPT_MAGIC: &[u8; 8] = b"LSDPCKPT";
+/// Magic of checkpoint files (format 2: the network config carries its kind).
+pub const CKPT_MAGIC: &[u8; 8] = b"LSDPCKP2";
+/// Magic of format-1 checkpoints (spiking networks only), still read.
+pub const CKPT_MAGIC_V1: &[u8; 8] = b"LSDPCKPT";
+
+/// A format-1 checkpoint, as stored.
+#[derive(Deserialize)]
+struct CheckpointV1 {
+    task: String,
+    net: crate::sdp::SdpV1,
+    config: PretrainConfig,
+    params: ParamSet,
+    ema: ParamSet,
+    optim: AdamW,
+    epoch: usize,
+    global_step: u64,
+    normalization: Normalization,
+    losses: Vec<f32>,
+}
 
 impl Checkpoint {
     /// A fresh run for `data`.
@@ -201,7 +218,24 @@ impl Checkpoint {
 
     /// Reads a checkpoint, checking magic and CRC.
     pub fn load(path: &Path) -> Result<Self> {
-        crate::files::load(path, CKPT_MAGIC, "checkpoint")
+        match crate::files::load(path, CKPT_MAGIC, "checkpoint") {
+            Err(Error::BadFile { reason, .. }) if reason.contains("(magic)") => {
+                let v: CheckpointV1 = crate::files::load(path, CKPT_MAGIC_V1, "checkpoint")?;
+                Ok(Self {
+                    task: v.task,
+                    net: v.net.into(),
+                    config: v.config,
+                    params: v.params,
+                    ema: v.ema,
+                    optim: v.optim,
+                    epoch: v.epoch,
+                    global_step: v.global_step,
+                    normalization: v.normalization,
+                    losses: v.losses,
+                })
+            }
+            other => other,
+        }
     }
 }
 
@@ -385,6 +419,87 @@ pub(crate) mod tests {
             checkpoint_every: 1,
             ..Default::default()
         }
+    }
+
+    #[test]
+    fn format_1_checkpoints_still_load_as_spiking_networks() {
+        // A format-1 file is the format-2 layout without the config's trailing `kind`:
+        // write one by hand (postcard encodes structs as their fields in order).
+        #[derive(Serialize)]
+        struct V1<'a> {
+            task: &'a str,
+            config: (
+                usize,
+                usize,
+                usize,
+                usize,
+                usize,
+                usize,
+                usize,
+                usize,
+                usize,
+            ),
+            config2: (usize, usize, usize, usize, f32, f32, f32, f32),
+            sdli: Option<crate::sdp::SdliConfig>,
+            linears: &'a [crate::layers::Linear],
+            norms: &'a [crate::layers::norm::LayerNorm],
+            spike: crate::layers::lif::SpikeFn,
+            train: &'a PretrainConfig,
+            params: &'a ParamSet,
+            ema: &'a ParamSet,
+            optim: &'a AdamW,
+            epoch: usize,
+            global_step: u64,
+            normalization: &'a Normalization,
+            losses: &'a [f32],
+        }
+        let data = toy_dataset(2, 8);
+        let ck =
+            Checkpoint::new("hatch", tiny_net(23), PretrainConfig::default(), &data).expect("ckpt");
+        let c = &ck.net.config;
+        let v1 = V1 {
+            task: &ck.task,
+            config: (
+                c.obs_dim,
+                c.action_dim,
+                c.horizon,
+                c.k_steps,
+                c.k_finetune,
+                c.hidden,
+                c.blocks,
+                c.snn_t,
+                c.time_dim,
+            ),
+            config2: (
+                c.time_hidden,
+                c.time_out,
+                c.cond_hidden,
+                c.cond_out,
+                c.lif_beta,
+                c.lif_threshold,
+                c.surrogate,
+                c.ln_eps,
+            ),
+            sdli: c.sdli,
+            linears: &ck.net.linears,
+            norms: &ck.net.norms,
+            spike: ck.net.spike,
+            train: &ck.config,
+            params: &ck.params,
+            ema: &ck.ema,
+            optim: &ck.optim,
+            epoch: ck.epoch,
+            global_step: ck.global_step,
+            normalization: &ck.normalization,
+            losses: &ck.losses,
+        };
+        let path = std::env::temp_dir().join(format!("lsdppo-v1-{}.ckpt", std::process::id()));
+        crate::files::save(&path, CKPT_MAGIC_V1, &v1).expect("write v1");
+        let back = Checkpoint::load(&path).expect("format 1 loads");
+        let _ = std::fs::remove_file(&path);
+        assert_eq!(back.net, ck.net);
+        assert_eq!(back.net.config.kind, crate::sdp::NetKind::Snn);
+        assert!(back.ema == ck.ema && back.params == ck.params);
     }
 
     #[test]

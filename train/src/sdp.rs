@@ -99,6 +99,71 @@ pub struct SdpConfig {
     pub kind: NetKind,
 }
 
+/// The configuration as format-1 files stored it (before [`NetKind`]): read-only, for
+/// loading old checkpoints.
+#[derive(Debug, Clone, Deserialize)]
+pub(crate) struct SdpConfigV1 {
+    obs_dim: usize,
+    action_dim: usize,
+    horizon: usize,
+    k_steps: usize,
+    k_finetune: usize,
+    hidden: usize,
+    blocks: usize,
+    snn_t: usize,
+    time_dim: usize,
+    time_hidden: usize,
+    time_out: usize,
+    cond_hidden: usize,
+    cond_out: usize,
+    lif_beta: f32,
+    lif_threshold: f32,
+    surrogate: f32,
+    ln_eps: f32,
+    sdli: Option<SdliConfig>,
+}
+
+/// A format-1 [`Sdp`] (always spiking).
+#[derive(Debug, Clone, Deserialize)]
+pub(crate) struct SdpV1 {
+    config: SdpConfigV1,
+    linears: Vec<Linear>,
+    norms: Vec<LayerNorm>,
+    spike: SpikeFn,
+}
+
+impl From<SdpV1> for Sdp {
+    fn from(v: SdpV1) -> Self {
+        let c = v.config;
+        Self {
+            config: SdpConfig {
+                obs_dim: c.obs_dim,
+                action_dim: c.action_dim,
+                horizon: c.horizon,
+                k_steps: c.k_steps,
+                k_finetune: c.k_finetune,
+                hidden: c.hidden,
+                blocks: c.blocks,
+                snn_t: c.snn_t,
+                time_dim: c.time_dim,
+                time_hidden: c.time_hidden,
+                time_out: c.time_out,
+                cond_hidden: c.cond_hidden,
+                cond_out: c.cond_out,
+                lif_beta: c.lif_beta,
+                lif_threshold: c.lif_threshold,
+                surrogate: c.surrogate,
+                ln_eps: c.ln_eps,
+                sdli: c.sdli,
+                kind: NetKind::Snn,
+            },
+            linears: v.linears,
+            norms: v.norms,
+            spike: v.spike,
+        }
+    }
+}
+
 /// Which denoising network an [`Sdp`] wires.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
