@@ -466,3 +466,108 @@ pub fn finetune(args: &FinetuneArgs) -> Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(
+        ckpt: &std::path::Path,
+        out: &std::path::Path,
+        method: Method,
+        iterations: u32,
+    ) -> FinetuneArgs {
+        FinetuneArgs {
+            ckpt: ckpt.to_owned(),
+            method,
+            out: out.to_owned(),
+            iterations,
+            envs: 2,
+            max_episode_steps: Some(8),
+            seed: 0,
+            bc_coef: 0.0,
+            demos: None,
+            clip_scale: 1.0,
+            actor_lr: 1e-4,
+            critic_lr: 1e-3,
+            update_epochs: 1,
+            minibatch: 16,
+            critic_warmup: 0,
+            ent_coef: 0.0,
+            psi_warmup: None,
+            psi_max: 0.2,
+            sdli_inverted: false,
+            train_scope: Scope::Decoder,
+            reward: RewardArg::Env,
+            eval_every: 1,
+            eval_episodes: 1,
+            eval_seed: 1000,
+            max_minutes: None,
+            resume: false,
+            json: false,
+        }
+    }
+
+    #[test]
+    fn finetune_resumes_keeps_metrics_consistent_and_refuses_mismatches() {
+        let dir = std::env::temp_dir().join(format!("lsdppo-ftcmd-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("mkdir");
+        // A tiny untrained checkpoint of the hatch task.
+        let spec = sim::Env::new("hatch", sim::Params::default())
+            .expect("env")
+            .spec()
+            .clone();
+        let eps: Vec<sim::Episode> = (0..2)
+            .map(|s| {
+                sim::bench::random_episode("hatch", &sim::Params::default(), s, 12)
+                    .expect("episode")
+            })
+            .collect();
+        let data = sim::Dataset::new(spec.clone(), eps).expect("dataset");
+        let mut net = train::sdp::SdpConfig::cpu_default(spec.obs_dim, spec.action_dim);
+        (net.hidden, net.cond_hidden, net.k_steps, net.k_finetune) = (16, 16, 4, 2);
+        let ck = Checkpoint::new("hatch", net, Default::default(), &data).expect("ckpt");
+        let ckpt = dir.join("pretrain.ckpt");
+        ck.save(&ckpt).expect("save");
+        let out = dir.join("ft");
+        finetune(&args(&ckpt, &out, Method::Sdppo, 1)).expect("first run");
+        assert!(
+            finetune(&args(&ckpt, &out, Method::Sdppo, 2)).is_err(),
+            "no --resume"
+        );
+        // A line the state does not hold (as after a crash) is dropped on resume.
+        let m = out.join("metrics.jsonl");
+        let mut text = std::fs::read_to_string(&m).expect("metrics");
+        text.push_str("{\"iteration\":7,\"success_rate\":0.0,\"avg_return\":0.0}\n");
+        std::fs::write(&m, text).expect("write");
+        let mut a = args(&ckpt, &out, Method::Sdppo, 2);
+        a.resume = true;
+        finetune(&a).expect("resume");
+        let lines: Vec<serde_json::Value> = std::fs::read_to_string(&m)
+            .expect("metrics")
+            .lines()
+            .map(|l| serde_json::from_str(l).expect("json"))
+            .collect();
+        let its: Vec<u64> = lines
+            .iter()
+            .map(|v| v["iteration"].as_u64().expect("it"))
+            .collect();
+        assert_eq!(its, [1, 2]);
+        // Validation at iterations 0, 1, 2; the best blob and the final blob exist.
+        let val = std::fs::read_to_string(out.join("validation.jsonl")).expect("validation");
+        assert_eq!(val.lines().count(), 3);
+        assert!(out.join("best.sdp").exists() && out.join("finetuned.sdp").exists());
+        // Resuming with another env count or method is refused with the reason.
+        let mut b = args(&ckpt, &out, Method::Sdppo, 3);
+        (b.resume, b.envs) = (true, 3);
+        assert!(format!("{:#}", finetune(&b).expect_err("envs")).contains("--envs 2"));
+        let mut c = args(&ckpt, &out, Method::LSdppo, 3);
+        c.resume = true;
+        assert!(format!("{:#}", finetune(&c).expect_err("method")).contains("sdppo"));
+        // DPPO needs an ANN checkpoint.
+        let err = finetune(&args(&ckpt, &dir.join("d"), Method::Dppo, 1)).expect_err("kind");
+        assert!(format!("{err:#}").contains("ANN"), "{err:#}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
