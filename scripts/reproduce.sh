@@ -9,18 +9,18 @@ cd "$(dirname "$0")/.."
 weak=(stow cap drawer)
 strong=(hatch panel)
 # Durations measured on the 2-core reference machine (README): pretraining 4–8 min per
-# task, demonstrations < 1 min, fine-tuning 22 min per weak task and 7 min per strong one
+# task, demonstrations < 1 min, fine-tuning 20 min per weak task and 5 min per strong one
 # (the two methods side by side), five evaluations of 100 episodes ≈ 2–3 min per task.
 todo_min=0
 for t in "${weak[@]}" "${strong[@]}"; do
   [ -f "runs/study/$t/eval.json" ] || todo_min=$((todo_min + 9))
 done
-for t in "${weak[@]}"; do [ -f "runs/ablation/$t/l-sdppo-best/eval.json" ] || todo_min=$((todo_min + 25)); done
-for t in "${strong[@]}"; do [ -f "runs/ablation/$t/l-sdppo-best/eval.json" ] || todo_min=$((todo_min + 10)); done
+for t in "${weak[@]}"; do [ -f "runs/ablation/$t/l-sdppo-best/eval.json" ] || todo_min=$((todo_min + 23)); done
+for t in "${strong[@]}"; do [ -f "runs/ablation/$t/l-sdppo-best/eval.json" ] || todo_min=$((todo_min + 8)); done
 echo "estimated time left: about $todo_min minutes on 2 cores"
 [ "${1:-}" = "--dry-run" ] && exit 0
 scripts/pretrain-study.sh hatch panel
 EPOCHS=150 scripts/pretrain-study.sh stow cap drawer
-scripts/ablation.sh "${weak[@]}"
-ITERS=40 MINUTES=7 scripts/ablation.sh "${strong[@]}"
+ITERS=12 MINUTES=5 scripts/ablation.sh "${strong[@]}"
+ITERS=60 scripts/ablation.sh "${weak[@]}"
 target/release/lsdppo report --runs runs/ablation --paper-widths

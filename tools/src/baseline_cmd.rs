@@ -331,17 +331,7 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).expect("mkdir");
         // Two random-action episodes of the hatch task stand in for demonstrations.
-        let spec = sim::Env::new("hatch", sim::Params::default())
-            .expect("env")
-            .spec()
-            .clone();
-        let eps: Vec<sim::Episode> = (0..2)
-            .map(|s| {
-                sim::bench::random_episode("hatch", &sim::Params::default(), s, 40)
-                    .expect("episode")
-            })
-            .collect();
-        let data = sim::Dataset::new(spec, eps).expect("dataset");
+        let data = crate::test_support::random_hatch_dataset(40);
         let demos = dir.join("d.demos");
         data.write(&demos).expect("write");
         let args = GbcArgs {

@@ -514,17 +514,8 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).expect("mkdir");
         // A tiny untrained checkpoint of the hatch task.
-        let spec = sim::Env::new("hatch", sim::Params::default())
-            .expect("env")
-            .spec()
-            .clone();
-        let eps: Vec<sim::Episode> = (0..2)
-            .map(|s| {
-                sim::bench::random_episode("hatch", &sim::Params::default(), s, 12)
-                    .expect("episode")
-            })
-            .collect();
-        let data = sim::Dataset::new(spec.clone(), eps).expect("dataset");
+        let data = crate::test_support::random_hatch_dataset(12);
+        let spec = data.spec.clone();
         let mut net = train::sdp::SdpConfig::cpu_default(spec.obs_dim, spec.action_dim);
         (net.hidden, net.cond_hidden, net.k_steps, net.k_finetune) = (16, 16, 4, 2);
         let ck = Checkpoint::new("hatch", net, Default::default(), &data).expect("ckpt");

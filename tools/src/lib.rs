@@ -14,3 +14,22 @@ pub mod quickstart;
 pub mod report_cmd;
 pub mod sim_cmds;
 pub mod train_cmds;
+
+/// Fixtures shared by the unit tests of the subcommands.
+#[cfg(test)]
+pub(crate) mod test_support {
+    /// A dataset of two random-action hatch episodes of `steps` control steps each.
+    pub(crate) fn random_hatch_dataset(steps: usize) -> sim::Dataset {
+        let spec = sim::Env::new("hatch", sim::Params::default())
+            .expect("env")
+            .spec()
+            .clone();
+        let eps: Vec<sim::Episode> = (0..2)
+            .map(|s| {
+                sim::bench::random_episode("hatch", &sim::Params::default(), s, steps)
+                    .expect("episode")
+            })
+            .collect();
+        sim::Dataset::new(spec, eps).expect("dataset")
+    }
+}

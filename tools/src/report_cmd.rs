@@ -286,6 +286,20 @@ fn csv(entries: &[Entry], methods: &[String]) -> String {
     s
 }
 
+/// The SR and EC grids both tables start with.
+fn sr_and_ec(tasks: &[String], methods: &[String], map: &Lookup<'_>) -> String {
+    md_grid("SR", tasks, methods, map, &sr_cell, &|r| {
+        opt(average(r, |e| Some(e.sr)), 2)
+    }) + &md_grid(
+        "EC (µJ per chunk)",
+        tasks,
+        methods,
+        map,
+        &|e| opt(e.ec, 2),
+        &|r| opt(average(r, |e| e.ec), 2),
+    )
+}
+
 /// Table II (every method): Markdown and CSV.
 pub fn table2(entries: &[Entry]) -> (String, String) {
     let (tasks, methods, map) = (
@@ -297,17 +311,7 @@ pub fn table2(entries: &[Entry]) -> (String, String) {
         "### Table II — success rate (SR, Wilson 95 % interval), energy per action chunk (EC, µJ, \
          FP32 45 nm, counted by infer-core), average return (AR)\n\n",
     );
-    md += &md_grid("SR", &tasks, &methods, &map, &sr_cell, &|r| {
-        opt(average(r, |e| Some(e.sr)), 2)
-    });
-    md += &md_grid(
-        "EC (µJ per chunk)",
-        &tasks,
-        &methods,
-        &map,
-        &|e| opt(e.ec, 2),
-        &|r| opt(average(r, |e| e.ec), 2),
-    );
+    md += &sr_and_ec(&tasks, &methods, &map);
     md += &md_grid(
         "AR",
         &tasks,
@@ -336,17 +340,7 @@ pub fn table3(entries: &[Entry]) -> (String, String) {
     let mut md = String::from(
         "### Table III — ablation: success rate (Wilson 95 % interval) and energy per chunk\n\n",
     );
-    md += &md_grid("SR", &tasks, &methods, &map, &sr_cell, &|r| {
-        opt(average(r, |e| Some(e.sr)), 2)
-    });
-    md += &md_grid(
-        "EC (µJ per chunk)",
-        &tasks,
-        &methods,
-        &map,
-        &|e| opt(e.ec, 2),
-        &|r| opt(average(r, |e| e.ec), 2),
-    );
+    md += &sr_and_ec(&tasks, &methods, &map);
     (md, csv(entries, &methods))
 }
 

@@ -607,26 +607,7 @@ pub fn evaluate(ppo: &GaussPpo, cfg: &crate::eval::EvalConfig) -> Result<crate::
             ppo.task, cfg.task
         )));
     }
-    let per_layer: Vec<u64> = ppo
-        .net
-        .layers
-        .iter()
-        .map(|l| ppo.params.tensors[l.w].len() as u64)
-        .collect();
-    crate::eval::evaluate_policy(
-        cfg,
-        || {
-            |obs: &[f32], _seed: u64, counts: &mut infer_core::OpCounts| {
-                for (l, m) in per_layer.iter().enumerate() {
-                    counts.layers[l].macs += m;
-                    counts.layers[l].calls += 1;
-                }
-                counts.chunks += 1;
-                Ok(ppo.act_mean(obs))
-            }
-        },
-        None,
-    )
+    crate::gbc::evaluate_mlp(&ppo.net, &ppo.params, cfg, |obs| ppo.act_mean(obs))
 }
 
 #[cfg(test)]

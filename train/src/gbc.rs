@@ -165,12 +165,17 @@ impl Gbc {
         }
     }
 
-    /// Multiply-accumulates of one forward pass (one observation).
-    pub fn macs(&self, ps: &ParamSet) -> u64 {
+    /// Multiply-accumulates of every layer in one forward pass (one observation).
+    pub fn layer_macs(&self, ps: &ParamSet) -> Vec<u64> {
         self.layers
             .iter()
             .map(|l| ps.tensors[l.w].len() as u64)
-            .sum()
+            .collect()
+    }
+
+    /// Multiply-accumulates of one forward pass (one observation).
+    pub fn macs(&self, ps: &ParamSet) -> u64 {
+        self.layer_macs(ps).iter().sum()
     }
 }
 
@@ -301,15 +306,23 @@ pub fn evaluate(ck: &GbcCheckpoint, cfg: &EvalConfig) -> Result<EvalResult> {
             ck.task, cfg.task
         )));
     }
-    let per_layer: Vec<u64> = ck
-        .net
-        .layers
-        .iter()
-        .map(|l| ck.params.tensors[l.w].len() as u64)
-        .collect();
+    evaluate_mlp(&ck.net, &ck.params, cfg, |obs| ck.act(obs))
+}
+
+/// Evaluates a policy that runs one forward pass of `net` per chunk (`act` maps a raw
+/// observation to a raw chunk): the MACs of every layer are counted per chunk into
+/// infer-core's op counter and priced like every other method's. Shared by GBC and the
+/// Gaussian PPO baselines.
+pub fn evaluate_mlp(
+    net: &Gbc,
+    params: &ParamSet,
+    cfg: &EvalConfig,
+    act: impl Fn(&[f32]) -> Vec<f32> + Sync,
+) -> Result<EvalResult> {
+    let per_layer = net.layer_macs(params);
     if per_layer.len() > infer_core::OpCounts::default().layers.len() {
         return Err(Error::Config(
-            "GBC has more layers than the op counter holds",
+            "the MLP has more layers than the op counter holds",
         ));
     }
     evaluate_policy(
@@ -321,7 +334,7 @@ pub fn evaluate(ck: &GbcCheckpoint, cfg: &EvalConfig) -> Result<EvalResult> {
                     counts.layers[l].calls += 1;
                 }
                 counts.chunks += 1;
-                Ok(ck.act(obs))
+                Ok(act(obs))
             }
         },
         None,

@@ -466,7 +466,7 @@ impl Sdp {
         z.rows_mut(c.chunk_len(), c.time_out).copy_from(&ekr);
         z.rows_mut(c.chunk_len() + c.time_out, c.cond_out)
             .copy_from(&es);
-        if c.kind == NetKind::Ann {
+        let (snn, ann_pre, ann_in, zbar, spikes) = if c.kind == NetKind::Ann {
             let mut h = z.clone();
             let mut ann_pre = Vec::with_capacity(c.blocks);
             let mut ann_in = Vec::with_capacity(c.blocks);
@@ -475,25 +475,35 @@ impl Sdp {
                 ann_in.push(std::mem::replace(&mut h, mish(&pre)));
                 ann_pre.push(pre);
             }
-            let eps = self.decoder().forward(ps, &h);
-            let cache = SdpCache {
-                b,
-                temb,
-                th,
-                thm,
-                cond_in,
-                ch,
-                chm,
-                z,
-                snn: None,
-                ann_pre,
-                ann_in,
-                zbar: h,
-                spikes: Vec::new(),
-            };
-            return (eps, cache);
-        }
-        let pre = self.linears[4].forward(ps, &z);
+            (None, ann_pre, ann_in, h, Vec::new())
+        } else {
+            let (snn, zbar, spikes) = self.spiking_body(ps, &z, reps);
+            (Some(snn), Vec::new(), Vec::new(), zbar, spikes)
+        };
+        let eps = self.decoder().forward(ps, &zbar);
+        let cache = SdpCache {
+            b,
+            temb,
+            th,
+            thm,
+            cond_in,
+            ch,
+            chm,
+            z,
+            snn,
+            ann_pre,
+            ann_in,
+            zbar,
+            spikes,
+        };
+        (eps, cache)
+    }
+
+    /// The spiking body on the input-projection input `z` (time-stacked when `reps` > 1):
+    /// its cache, the decoder input z̄ = mean_τ h and the spikes per LIF layer.
+    fn spiking_body(&self, ps: &ParamSet, z: &Mat, reps: usize) -> (SnnCache, Mat, Vec<f32>) {
+        let tt = self.config.snn_t;
+        let pre = self.linears[4].forward(ps, z);
         let (cur, ln_in) = self.norms[0].forward(ps, &pre);
         let cur = if reps > 1 { cur } else { repeat_time(&cur, tt) };
         let lif = self.lif();
@@ -503,7 +513,7 @@ impl Sdp {
         let mut cache_s1 = Vec::new();
         let (mut ln1, mut ln2, mut lif1, mut lif2) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        for m in 0..c.blocks {
+        for m in 0..self.config.blocks {
             let p1 = self.linears[5 + 2 * m].forward(ps, &h);
             let (a1, n1) = self.norms[1 + 2 * m].forward(ps, &p1);
             let (s1, l1) = lif.forward(&a1, tt);
@@ -522,32 +532,17 @@ impl Sdp {
             h = h_next;
         }
         let zbar = sum_time(&h, tt) / tt as f32;
-        let eps = self.linears[5 + 2 * c.blocks].forward(ps, &zbar);
-        let cache = SdpCache {
-            b,
-            temb,
-            th,
-            thm,
-            cond_in,
-            ch,
-            chm,
-            z,
-            snn: Some(SnnCache {
-                ln_in,
-                lif_in,
-                block_h: cache_h,
-                block_s1: cache_s1,
-                ln1,
-                ln2,
-                lif1,
-                lif2,
-            }),
-            ann_pre: Vec::new(),
-            ann_in: Vec::new(),
-            zbar,
-            spikes,
+        let cache = SnnCache {
+            ln_in,
+            lif_in,
+            block_h: cache_h,
+            block_s1: cache_s1,
+            ln1,
+            ln2,
+            lif1,
+            lif2,
         };
-        (eps, cache)
+        (cache, zbar, spikes)
     }
 
     /// The decoder, the last weighted layer (spike rates, or the last Mish layer of the
