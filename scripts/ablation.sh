@@ -8,9 +8,12 @@
 # The fine-tuning settings are the README's: decoder scope, actor lr 1e-4, the paper's clip
 # schedule and batch (10,000), 32 envs, the BC term of Eq. 23 with c_b = BC (default 0.5)
 # on data/<task>.demos, validation every 8 iterations on seeds apart from the test seeds.
+# L-SDPPO first adapts the pretrained network to the SDLI gate at ψ_max (ADAPT epochs,
+# default 20, of the pretraining loss on the demonstrations, every layer; ADAPT=0 skips it
+# and ramps ψ over a quarter of ITERS instead, as the paper's warm-up) and then runs at ψ_max.
 # Each run stops at ITERS iterations or MINUTES minutes, whichever comes first. Besides
 # the final blob (<method>/) the best-validation blob is evaluated too (<method>-best/).
-# Usage: [ITERS=150] [MINUTES=20] [ENVS=32] [BC=0.5] [EXTRA="..."] [OUT=runs/ablation]
+# Usage: [ITERS=150] [MINUTES=20] [ENVS=32] [BC=0.5] [ADAPT=20] [EXTRA="..."] [OUT=runs/ablation]
 #        scripts/ablation.sh [task ...]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -20,6 +23,7 @@ iters=${ITERS:-150}
 minutes=${MINUTES:-20}
 bc=${BC:-0.5}
 envs=${ENVS:-32}
+adapt=${ADAPT:-20}
 extra=${EXTRA:---train-scope decoder --actor-lr 1e-4 --clip-scale 1 --minibatch 10000 --eval-every 8}
 cargo build --release -p tools --quiet
 out=${OUT:-runs/ablation}
@@ -36,9 +40,11 @@ for t in "${tasks[@]}"; do
     [ -f "$d/eval.json" ] && continue
     mkdir -p "$d"
     if [ -f "$d/finetune.state" ]; then resume=--resume; else resume=; fi
+    sdli=
+    if [ "$m" = l-sdppo ] && [ "$adapt" -gt 0 ]; then sdli="--sdli-adapt-epochs $adapt --psi-warmup 0"; fi
     # shellcheck disable=SC2086
     $bin finetune --ckpt "$src/pretrain.ckpt" --method $m --out "$d" --iterations "$iters" \
-      --envs "$envs" --max-minutes "$minutes" $extra $resume \
+      --envs "$envs" --max-minutes "$minutes" $extra $sdli $resume \
       --bc-coef "$bc" --demos "data/$t.demos" --json > "$d/finetune.log" 2>&1 &
     pids+=($!)
   done

@@ -48,8 +48,9 @@ for t in "${tasks[@]}"; do
         [ -f "runs/study-dp/$t/pretrain.ckpt" ] || { echo "$t: run the dp baseline first" >&2; exit 1; }
         if [ -f "$d/finetune.state" ]; then resume=--resume; else resume=; fi
         $bin finetune --ckpt "runs/study-dp/$t/pretrain.ckpt" --method dppo --out "$d" \
-          --iterations 150 --envs 32 --max-minutes "$minutes" --train-scope decoder --actor-lr 3e-4 \
-          --minibatch 2000 --eval-every 8 $resume --json > "$d/finetune.log" 2>&1
+          --iterations 150 --envs 32 --max-minutes "$minutes" --train-scope decoder --actor-lr 1e-4 \
+          --clip-scale 1 --minibatch 10000 --eval-every 8 --bc-coef 0.5 --demos "data/$t.demos" \
+          $resume --json > "$d/finetune.log" 2>&1
         tail -1 "$d/finetune.log" > "$d/finetune.json"
         $bin eval --model "$d/finetuned.sdp" --task "$t" --episodes 100 --seed 1 --backend fixed \
           --save-success "$d/episode.demos" --json | tail -1 > "$d/eval.json.tmp"

@@ -108,7 +108,8 @@ pub struct FinetuneArgs {
     /// Weight c_e of the entropy term (paper Eq. 24).
     #[arg(long, default_value_t = 0.0)]
     pub ent_coef: f32,
-    /// SDLI warm-up N_w in PPO iterations (default: a quarter of --iterations).
+    /// SDLI warm-up N_w in PPO iterations (default: a quarter of --iterations; 0: ψ_max
+    /// from the first iteration).
     #[arg(long)]
     pub psi_warmup: Option<u32>,
     /// SDLI final gate strength ψ_max.
@@ -117,6 +118,15 @@ pub struct FinetuneArgs {
     /// Use the inverted SDLI gate σ((δ − τ)/κ) (early SNN timesteps see more of the state).
     #[arg(long)]
     pub sdli_inverted: bool,
+    /// SDLI adaptation before PPO (l-sdppo only, needs --demos; not in the paper): epochs
+    /// of the pretraining ε-MSE on the demonstrations with the gate at ψ_max, every layer,
+    /// then both network copies start from the adapted weights (see
+    /// train::finetune::Finetuner::adapt_sdli). 0: none.
+    #[arg(long, default_value_t = 0)]
+    pub sdli_adapt_epochs: usize,
+    /// Learning rate of the SDLI adaptation (AdamW, constant).
+    #[arg(long, default_value_t = 1e-4)]
+    pub sdli_adapt_lr: f32,
     /// Which actor weights PPO moves: all (the paper) or decoder (the read-out of the
     /// spike rates only; exact gradients, see train::finetune::TrainScope).
     #[arg(long, value_enum, default_value_t = Scope::All)]
@@ -237,7 +247,7 @@ pub fn finetune(args: &FinetuneArgs) -> Result<()> {
         let use_sdli = args.method == Method::LSdppo;
         if use_sdli {
             net.config.sdli = Some(SdliConfig {
-                warmup_iters: args.psi_warmup.unwrap_or(args.iterations / 4).max(1),
+                warmup_iters: args.psi_warmup.unwrap_or((args.iterations / 4).max(1)),
                 psi_max: args.psi_max,
                 inverted: args.sdli_inverted,
                 ..Default::default()
@@ -289,6 +299,36 @@ pub fn finetune(args: &FinetuneArgs) -> Result<()> {
         // The BC windows use the pretraining normalisation, as the network expects.
         data.normalization = ck.normalization.clone();
         ft.set_bc_data(train::pretrain::Windows::of(&data, ft.net.config.horizon)?);
+    }
+    if args.sdli_adapt_epochs > 0 && !args.resume {
+        if args.method != Method::LSdppo {
+            bail!("--sdli-adapt-epochs applies to --method l-sdppo only");
+        }
+        if args.demos.is_none() {
+            bail!("--sdli-adapt-epochs needs --demos (the adaptation trains on them)");
+        }
+        let pb = ProgressBar::new(args.sdli_adapt_epochs as u64);
+        pb.set_style(
+            ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {msg} ({elapsed})")
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> "),
+        );
+        pb.set_prefix(format!("SDLI adaptation {}", ck.task));
+        let mut log = String::new();
+        ft.adapt_sdli(
+            args.sdli_adapt_epochs,
+            args.sdli_adapt_lr,
+            256,
+            &mut |e, loss| {
+                pb.set_position(e as u64);
+                pb.set_message(format!("loss {loss:.4}"));
+                log.push_str(&format!("{}\n", json!({"epoch": e, "loss": loss})));
+            },
+        )?;
+        pb.finish_and_clear();
+        write_atomic(&args.out.join("sdli_adapt.jsonl"), log.as_bytes())?;
+        // Saved at iteration 0, so a crash later resumes from the adapted weights.
+        ft.save(&state_path)?;
     }
     let metrics_path = args.out.join("metrics.jsonl");
     // Lines of iterations the saved state does not hold (a crash between the metrics line
@@ -497,6 +537,8 @@ mod tests {
             psi_warmup: None,
             psi_max: 0.2,
             sdli_inverted: false,
+            sdli_adapt_epochs: 0,
+            sdli_adapt_lr: 1e-4,
             train_scope: Scope::Decoder,
             reward: RewardArg::Env,
             eval_every: 1,
@@ -556,6 +598,23 @@ mod tests {
         let mut c = args(&ckpt, &out, Method::LSdppo, 3);
         c.resume = true;
         assert!(format!("{:#}", finetune(&c).expect_err("method")).contains("sdppo"));
+        // SDLI adaptation: L-SDPPO only, with demonstrations; it logs every epoch and saves
+        // the adapted state before the first iteration.
+        let demos = dir.join("hatch.demos");
+        data.write(&demos).expect("demos");
+        let mut e = args(&ckpt, &dir.join("a"), Method::Sdppo, 0);
+        (e.sdli_adapt_epochs, e.demos) = (2, Some(demos.clone()));
+        let err = finetune(&e).expect_err("sdppo");
+        assert!(format!("{err:#}").contains("l-sdppo only"), "{err:#}");
+        e.method = Method::LSdppo;
+        e.demos = None;
+        let err = finetune(&e).expect_err("no demos");
+        assert!(format!("{err:#}").contains("--demos"), "{err:#}");
+        e.demos = Some(demos);
+        finetune(&e).expect("adapt");
+        let log = std::fs::read_to_string(dir.join("a/sdli_adapt.jsonl")).expect("log");
+        assert_eq!(log.lines().count(), 2);
+        assert!(dir.join("a/finetune.state").exists());
         // DPPO needs an ANN checkpoint.
         let err = finetune(&args(&ckpt, &dir.join("d"), Method::Dppo, 1)).expect_err("kind");
         assert!(format!("{err:#}").contains("ANN"), "{err:#}");

@@ -328,6 +328,68 @@ impl Finetuner {
         self.bc_data = Some(windows);
     }
 
+    /// SDLI adaptation before PPO (a choice of ours, not in the paper): `epochs` epochs of
+    /// the pretraining ε-MSE on the BC demonstration windows with the gate at full strength
+    /// ψ_max, every layer trained (a fresh AdamW at constant `lr`, batches of `batch`, seed
+    /// from the configuration), then the frozen base takes the adapted weights too, so the
+    /// whole chain starts from a network that has seen gated input. Measured reason: the
+    /// pretrained SDP (constant input current, as the paper pretrains) lost all success at
+    /// ψ = 0.2 (cap 0.62 → 0.00 on validation), and PPO can only move the decoder reliably.
+    /// Calls `on_epoch(epoch, mean loss)`; returns the mean loss per epoch.
+    pub fn adapt_sdli(
+        &mut self,
+        epochs: usize,
+        lr: f32,
+        batch: usize,
+        on_epoch: &mut dyn FnMut(usize, f32),
+    ) -> Result<Vec<f32>> {
+        let Some(c) = self.net.config.sdli.filter(|_| self.use_sdli) else {
+            return Err(Error::Config("SDLI adaptation needs an L-SDPPO state"));
+        };
+        let Some(w) = self.bc_data.as_ref().filter(|w| !w.is_empty()) else {
+            return Err(Error::Config(
+                "SDLI adaptation needs demonstration windows (set_bc_data)",
+            ));
+        };
+        if batch == 0 || !(lr.is_finite() && lr > 0.0) {
+            return Err(Error::Config("SDLI adaptation needs batch ≥ 1 and lr > 0"));
+        }
+        let sched = Schedule::new(self.net.config.k_steps, 1e-3);
+        let mut opt = AdamW::new(&self.actor, 0.0);
+        let mut losses = Vec::with_capacity(epochs);
+        for e in 0..epochs {
+            let mut rng = ChaCha8Rng::seed_from_u64(
+                self.config.seed ^ 0x5D11 ^ (e as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+            );
+            let mut order: Vec<usize> = (0..w.len()).collect();
+            order.shuffle(&mut rng);
+            let (mut sum, mut n) = (0.0f64, 0usize);
+            for idx in order.chunks(batch) {
+                let (loss, grads) = crate::pretrain::denoise_batch_grads(
+                    &self.net,
+                    &self.actor,
+                    w,
+                    idx,
+                    &sched,
+                    c.psi_max,
+                    2,
+                    &mut rng,
+                );
+                if !loss.is_finite() {
+                    return Err(Error::Config("SDLI adaptation loss became non-finite"));
+                }
+                opt.step(&mut self.actor, &grads, lr);
+                sum += f64::from(loss);
+                n += 1;
+            }
+            let mean = (sum / n.max(1) as f64) as f32;
+            losses.push(mean);
+            on_epoch(e + 1, mean);
+        }
+        self.base = self.actor.clone();
+        Ok(losses)
+    }
+
     /// Adds c_b times the gradient of the ε-MSE on a random demonstration minibatch.
     fn bc_grads(&self, sched: &Schedule, p: f32, rng: &mut ChaCha8Rng, grads: &mut [Mat]) {
         let (Some(w), c) = (&self.bc_data, self.config.bc_coef) else {
@@ -1031,23 +1093,81 @@ mod tests {
         );
     }
 
+    /// Demonstrations of the reach net: the chunk is a fixed function of the state.
+    fn reach_windows(n: usize) -> crate::pretrain::Windows {
+        let obs = Mat::from_fn(4, n, |i, j| ((i * 7 + j * 3) as f32 * 0.3).sin());
+        let actions = Mat::from_fn(8, n, |i, j| 0.5 * obs[(i % 4, j)]);
+        crate::pretrain::Windows { obs, actions }
+    }
+
+    /// The ε-MSE of the trainable copy on `w` at SDLI strength `psi` (fixed noise draws).
+    fn eps_mse(ft: &Finetuner, w: &crate::pretrain::Windows, psi: f32) -> f32 {
+        let n = w.len();
+        let sched = Schedule::new(ft.net.config.k_steps, 1e-3);
+        let mut rng = ChaCha8Rng::seed_from_u64(99);
+        let t: Vec<usize> = (0..n).map(|j| j % ft.net.config.k_steps).collect();
+        let eps = Mat::from_fn(w.actions.nrows(), n, |_, _| standard_normal(&mut rng));
+        let xt = sched.q_sample(&w.actions, &t, &eps);
+        let (pred, _) = ft.net.forward(&ft.actor, &xt, &t, &w.obs, psi);
+        crate::layers::mse(&pred, &eps).0
+    }
+
+    #[test]
+    fn sdli_adaptation_fits_gated_input_and_moves_both_copies() {
+        let (mut net, ps) = reach_net(16, 8, 6);
+        net.config.sdli = Some(crate::sdp::SdliConfig::default());
+        let psi_max = crate::sdp::SdliConfig::default().psi_max;
+        let windows = reach_windows(64);
+        let r = (vec![-1.0; 4], vec![1.0; 4]);
+        let a = (vec![-1.0; 2], vec![1.0; 2]);
+        let cfg = FinetuneConfig::default();
+        // Refused without an L-SDPPO state or without demonstrations.
+        let mut plain = Finetuner::new(
+            net.clone(),
+            &ps,
+            r.clone(),
+            a.clone(),
+            cfg.clone(),
+            2,
+            false,
+        )
+        .expect("finetuner");
+        plain.set_bc_data(windows.clone());
+        assert!(plain.adapt_sdli(1, 1e-3, 16, &mut |_, _| {}).is_err());
+        let mut ft = Finetuner::new(net, &ps, r, a, cfg, 2, true).expect("finetuner");
+        assert!(
+            ft.adapt_sdli(1, 1e-3, 16, &mut |_, _| {}).is_err(),
+            "no data"
+        );
+        ft.set_bc_data(windows.clone());
+        let before = eps_mse(&ft, &windows, psi_max);
+        let mut seen = Vec::new();
+        let losses = ft
+            .adapt_sdli(40, 3e-3, 16, &mut |e, l| seen.push((e, l)))
+            .expect("adapt");
+        let after = eps_mse(&ft, &windows, psi_max);
+        assert_eq!(losses.len(), 40);
+        assert_eq!(seen.last().map(|x| x.0), Some(40));
+        assert!(after < 0.8 * before, "gated ε-MSE {before} -> {after}");
+        for (b, x) in ft.base.tensors.iter().zip(&ft.actor.tensors) {
+            assert_eq!(b, x, "the frozen copy takes the adapted weights");
+        }
+        assert!(
+            ft.actor
+                .tensors
+                .iter()
+                .zip(&ps.tensors)
+                .any(|(x, p)| x != p),
+            "the weights moved"
+        );
+    }
+
     #[test]
     fn bc_term_pulls_the_trainable_copy_toward_the_demonstrations() {
         let (net, ps) = reach_net(16, 8, 5);
-        // Demonstrations: the chunk is a fixed function of the state.
-        let n = 64;
-        let obs = Mat::from_fn(4, n, |i, j| ((i * 7 + j * 3) as f32 * 0.3).sin());
-        let actions = Mat::from_fn(8, n, |i, j| 0.5 * obs[(i % 4, j)]);
-        let windows = crate::pretrain::Windows { obs, actions };
-        let bc_loss = |ft: &Finetuner| {
-            let sched = Schedule::new(4, 1e-3);
-            let mut rng = ChaCha8Rng::seed_from_u64(99);
-            let t: Vec<usize> = (0..n).map(|j| j % 4).collect();
-            let eps = Mat::from_fn(8, n, |_, _| standard_normal(&mut rng));
-            let xt = sched.q_sample(&windows.actions, &t, &eps);
-            let (pred, _) = ft.net.forward(&ft.actor, &xt, &t, &windows.obs, 0.0);
-            crate::layers::mse(&pred, &eps).0
-        };
+
+        let windows = reach_windows(64);
+        let bc_loss = |ft: &Finetuner| eps_mse(ft, &windows, 0.0);
         let cfg = FinetuneConfig {
             steps_per_iter: 2,
             update_epochs: 2,

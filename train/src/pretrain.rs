@@ -267,7 +267,6 @@ pub fn train(
     let cfg = ck.config.clone();
     let until = until.min(cfg.epochs);
     let sched = Schedule::new(ck.net.config.k_steps, 1e-3);
-    let k = ck.net.config.k_steps;
     let n = windows.len();
     while ck.epoch < until {
         let start = Instant::now();
@@ -281,46 +280,9 @@ pub fn train(
         let mut loss_sum = 0.0f64;
         let mut batches = 0usize;
         for idx in order.chunks(cfg.batch) {
-            let b = idx.len();
-            let x0 = Mat::from_fn(windows.actions.nrows(), b, |i, j| {
-                windows.actions[(i, idx[j])]
-            });
-            let s = Mat::from_fn(windows.obs.nrows(), b, |i, j| windows.obs[(i, idx[j])]);
-            let t: Vec<usize> = (0..b).map(|_| rng.random_range(0..k)).collect();
-            let eps = Mat::from_fn(x0.nrows(), b, |_, _| standard_normal(&mut rng));
-            let xt = sched.q_sample(&x0, &t, &eps);
-            let per = b.div_ceil(cfg.chunks);
-            let ranges: Vec<(usize, usize)> = (0..cfg.chunks)
-                .map(|c| (c * per, ((c + 1) * per).min(b)))
-                .filter(|(a, e)| a < e)
-                .collect();
-            let results: Vec<(f32, Vec<Mat>)> = ranges
-                .par_iter()
-                .map(|&(a, e)| {
-                    let w = e - a;
-                    let (pred, cache) = ck.net.forward(
-                        &ck.params,
-                        &xt.columns(a, w).into_owned(),
-                        &t[a..e],
-                        &s.columns(a, w).into_owned(),
-                        0.0,
-                    );
-                    let (loss, mut d) = mse(&pred, &eps.columns(a, w).into_owned());
-                    // The batch loss is the mean over all columns: weight each chunk by its share.
-                    d *= w as f32 / b as f32;
-                    let mut grads = ck.params.zeros_like();
-                    ck.net.backward(&ck.params, &mut grads, &cache, &d);
-                    (loss * w as f32 / b as f32, grads)
-                })
-                .collect();
-            let mut grads = ck.params.zeros_like();
-            let mut loss = 0.0;
-            for (l, g) in results {
-                loss += l;
-                for (acc, gi) in grads.iter_mut().zip(g) {
-                    *acc += gi;
-                }
-            }
+            let (loss, grads) = denoise_batch_grads(
+                &ck.net, &ck.params, windows, idx, &sched, 0.0, cfg.chunks, &mut rng,
+            );
             if !loss.is_finite() {
                 return Err(Error::Config("training loss became non-finite"));
             }
@@ -354,6 +316,65 @@ pub fn train(
         });
     }
     Ok(())
+}
+
+/// The ε-MSE of `net`/`params` on the windows `idx` (one batch: t ~ U{0..K−1} and ε drawn
+/// from `rng` in that order) and its gradient, with the SDLI strength `psi`. The batch is
+/// split into `chunks` column ranges computed in parallel and summed in range order, so the
+/// result does not depend on the thread count.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn denoise_batch_grads(
+    net: &Sdp,
+    params: &ParamSet,
+    windows: &Windows,
+    idx: &[usize],
+    sched: &Schedule,
+    psi: f32,
+    chunks: usize,
+    rng: &mut ChaCha8Rng,
+) -> (f32, Vec<Mat>) {
+    let b = idx.len();
+    let k = net.config.k_steps;
+    let x0 = Mat::from_fn(windows.actions.nrows(), b, |i, j| {
+        windows.actions[(i, idx[j])]
+    });
+    let s = Mat::from_fn(windows.obs.nrows(), b, |i, j| windows.obs[(i, idx[j])]);
+    let t: Vec<usize> = (0..b).map(|_| rng.random_range(0..k)).collect();
+    let eps = Mat::from_fn(x0.nrows(), b, |_, _| standard_normal(rng));
+    let xt = sched.q_sample(&x0, &t, &eps);
+    let per = b.div_ceil(chunks.max(1));
+    let ranges: Vec<(usize, usize)> = (0..chunks.max(1))
+        .map(|c| (c * per, ((c + 1) * per).min(b)))
+        .filter(|(a, e)| a < e)
+        .collect();
+    let results: Vec<(f32, Vec<Mat>)> = ranges
+        .par_iter()
+        .map(|&(a, e)| {
+            let w = e - a;
+            let (pred, cache) = net.forward(
+                params,
+                &xt.columns(a, w).into_owned(),
+                &t[a..e],
+                &s.columns(a, w).into_owned(),
+                psi,
+            );
+            let (loss, mut d) = mse(&pred, &eps.columns(a, w).into_owned());
+            // The batch loss is the mean over all columns: weight each chunk by its share.
+            d *= w as f32 / b as f32;
+            let mut grads = params.zeros_like();
+            net.backward(params, &mut grads, &cache, &d);
+            (loss * w as f32 / b as f32, grads)
+        })
+        .collect();
+    let mut grads = params.zeros_like();
+    let mut loss = 0.0;
+    for (l, g) in results {
+        loss += l;
+        for (acc, gi) in grads.iter_mut().zip(g) {
+            *acc += gi;
+        }
+    }
+    (loss, grads)
 }
 
 /// Default checkpoint path of a run directory.
