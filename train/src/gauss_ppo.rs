@@ -50,7 +50,11 @@ pub struct PpoConfig {
     pub ent_coef: f32,
     /// Global gradient-norm limit.
     pub max_grad_norm: f32,
-    /// Early stop of an update when the approximate KL exceeds this.
+    /// Early stop of an update: no further actor step once a minibatch's approximate KL
+    /// (measured before its step) exceeds 1.5 × this, and no further epoch once the
+    /// epoch's mean does. The per-minibatch check matters for GPPO: the GBC's log-std is
+    /// small on some action entries, and a few steps at the PPO learning rate already
+    /// moved the policy by KL > 10 within the first epoch (hatch, 5 minutes).
     pub target_kl: f32,
     /// Iterations that update only the critic (GPPO: keep the BC policy until V is sane).
     pub critic_warmup_iters: u32,
@@ -482,6 +486,7 @@ impl GaussPpo {
         let mut order: Vec<usize> = (0..steps.len()).collect();
         let train_actor = self.iteration >= cfg.critic_warmup_iters;
         let (mut kl_last, mut clip_last, mut std_last) = (0.0f64, 0.0f64, 0.0f64);
+        let mut stop = false;
         for _ in 0..cfg.update_epochs {
             order.shuffle(rng);
             let (mut kl, mut clipped, mut count, mut stds) = (0.0f64, 0.0f64, 0usize, 0.0f64);
@@ -497,9 +502,10 @@ impl GaussPpo {
                 clip_norm(&mut cg, cfg.max_grad_norm);
                 self.critic_opt
                     .step(&mut self.critic_params, &cg, cfg.critic_lr);
-                if !train_actor {
+                if !train_actor || stop {
                     continue;
                 }
+                let kl_before = kl;
                 let (mean, log_std, cache) = self.net.forward(&self.params, &s);
                 let a: Vec<f32> = mb.iter().map(|&i| adv[i]).collect();
                 let am = a.iter().sum::<f32>() / b as f32;
@@ -533,6 +539,10 @@ impl GaussPpo {
                         dl[(r, k)] += g * (z * z - 1.0);
                     }
                 }
+                if (kl - kl_before) / b as f64 > 1.5 * f64::from(cfg.target_kl) {
+                    stop = true;
+                    continue;
+                }
                 let mut g = self.params.zeros_like();
                 self.net.backward(&self.params, &mut g, &cache, &dm, &dl);
                 clip_norm(&mut g, cfg.max_grad_norm);
@@ -541,7 +551,7 @@ impl GaussPpo {
             kl_last = kl / count.max(1) as f64;
             clip_last = clipped / count.max(1) as f64;
             std_last = stds / count.max(1) as f64;
-            if train_actor && kl_last > f64::from(cfg.target_kl) {
+            if train_actor && (stop || kl_last > f64::from(cfg.target_kl)) {
                 break;
             }
         }
@@ -656,6 +666,31 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn the_kl_stop_ends_the_update_at_the_first_minibatch_past_the_limit() {
+        // 8 envs × 4 steps = 32 samples in minibatches of 8: up to 4 steps per epoch.
+        let run = |target_kl: f32| {
+            let cfg = PpoConfig {
+                steps_per_iter: 4,
+                minibatch: 8,
+                update_epochs: 3,
+                actor_lr: 3e-3,
+                target_kl,
+                ..Default::default()
+            };
+            let mut ppo = GaussPpo::from_scratch("reach", 3, 2, 2, &[16], 8, cfg);
+            let mut envs: Vec<Reach> = (0..8).map(|_| Reach { t: 0 }).collect();
+            ppo.iterate(&mut envs, &mut EpisodeTracker::new(8))
+                .expect("iterate");
+            ppo.actor_opt.step
+        };
+        // No limit: every minibatch of every epoch steps.
+        assert_eq!(run(f32::INFINITY), 12);
+        // A tiny limit: the first minibatch sees ratio 1 (KL 0) and steps; the second
+        // already exceeds it and ends the update.
+        assert_eq!(run(1e-12), 1);
     }
 
     #[test]
