@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The baselines of Table II at CPU scale, into runs/ablation/<task>/<method>/ beside the
 # SDP / SDPPO / L-SDPPO runs of scripts/ablation.sh, so `lsdppo report` reads them all.
-#   gbc   Gaussian behaviour cloning on data/<task>.demos (100 epochs)
+#   gbc   Gaussian behaviour cloning on data/<task>.demos (100 epochs), acting with the mean
+#   gbc-sample  the same checkpoint evaluated with seeded draws from its Gaussian
 #   dp    the ANN diffusion MLP pretrained like the SDP (configs/fast.toml, same epochs as
 #         the study: 300 for hatch/panel, 150 otherwise), exported, fixed-point eval
 #   ppo   Gaussian PPO from scratch            (MINUTES per task, default 20)
@@ -12,14 +13,16 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 methods=("$@")
-[ ${#methods[@]} -gt 0 ] || methods=(gbc dp ppo gppo dppo)
+[ ${#methods[@]} -gt 0 ] || methods=(gbc gbc-sample dp ppo gppo dppo)
 read -r -a tasks <<< "${TASKS:-hatch stow cap panel drawer}"
 minutes=${MINUTES:-20}
 cargo build --release -p tools --quiet
 out=runs/ablation
 mkdir -p "$out"
 bin=$out/.lsdppo-baselines
-cp target/release/lsdppo "$bin"
+# Replaced by rename, so a copy still running from another invocation is not disturbed.
+cp target/release/lsdppo "$bin.tmp"
+mv "$bin.tmp" "$bin"
 for t in "${tasks[@]}"; do
   [ -f "data/$t.demos" ] || { echo "$t: no data/$t.demos; run scripts/pretrain-study.sh $t first" >&2; exit 1; }
   for m in "${methods[@]}"; do
@@ -28,6 +31,10 @@ for t in "${tasks[@]}"; do
     mkdir -p "$d"
     case $m in
       gbc) $bin baseline gbc --demos "data/$t.demos" --out "$d" --force --json | tail -1 > "$d/run.json" ;;
+      gbc-sample)
+        [ -f "$out/$t/gbc/gbc.ckpt" ] || { echo "$t: run the gbc baseline first" >&2; exit 1; }
+        cp "$out/$t/gbc/gbc.ckpt" "$d/gbc.ckpt"
+        $bin baseline gbc --out "$d" --eval-only --act sample --json | tail -1 > "$d/run.json" ;;
       dp)
         p=runs/study-dp/$t
         mkdir -p "$p"
@@ -55,7 +62,7 @@ for t in "${tasks[@]}"; do
         $bin eval --model "$d/finetuned.sdp" --task "$t" --episodes 100 --seed 1 --backend fixed \
           --save-success "$d/episode.demos" --json | tail -1 > "$d/eval.json.tmp"
         mv "$d/eval.json.tmp" "$d/eval.json" ;;
-      *) echo "unknown method $m (gbc dp ppo gppo dppo)" >&2; exit 1 ;;
+      *) echo "unknown method $m (gbc gbc-sample dp ppo gppo dppo)" >&2; exit 1 ;;
     esac
     [ -f "$d/eval.json" ] && echo "$t/$m: $(cat "$d/eval.json")"
   done

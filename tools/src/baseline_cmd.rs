@@ -68,12 +68,21 @@ pub struct PpoArgs {
     pub json: bool,
 }
 
+/// How the GBC policy acts in evaluation (`--act`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ActArg {
+    /// The Gaussian's mean chunk.
+    Mean,
+    /// A seeded draw from the Gaussian per chunk.
+    Sample,
+}
+
 /// Arguments of `lsdppo baseline gbc`.
 #[derive(Debug, Args)]
 pub struct GbcArgs {
     /// Demonstrations (`lsdppo demos`).
-    #[arg(long)]
-    pub demos: PathBuf,
+    #[arg(long, required_unless_present = "eval_only")]
+    pub demos: Option<PathBuf>,
     /// Run directory (gbc.ckpt, metrics.jsonl, loss.svg, eval.json, episode.demos).
     #[arg(long)]
     pub out: PathBuf,
@@ -95,6 +104,12 @@ pub struct GbcArgs {
     /// Replace an existing gbc.ckpt in --out.
     #[arg(long)]
     pub force: bool,
+    /// Evaluation: act with the mean chunk or a seeded draw from the Gaussian.
+    #[arg(long, value_enum, default_value_t = ActArg::Mean)]
+    pub act: ActArg,
+    /// Only evaluate the gbc.ckpt already in --out (rewrites its eval.json).
+    #[arg(long, conflicts_with_all = ["demos", "force"])]
+    pub eval_only: bool,
     /// Print one JSON object (the evaluation) as the last line of stdout.
     #[arg(long)]
     pub json: bool,
@@ -254,10 +269,22 @@ fn finish_eval(
 
 fn gbc(args: &GbcArgs) -> Result<()> {
     let ckpt = args.out.join("gbc.ckpt");
+    if args.eval_only {
+        if args.episodes == 0 {
+            bail!("--eval-only needs --episodes ≥ 1");
+        }
+        let ck = GbcCheckpoint::load(&ckpt)
+            .with_context(|| format!("--eval-only reads {}", ckpt.display()))?;
+        let r = evaluate(&ck, args)?;
+        return finish_eval(&r, &args.out, "gbc", args.eval_seed, args.json);
+    }
     if ckpt.exists() && !args.force {
         bail!("{} exists; pass --force to retrain", ckpt.display());
     }
-    let data = sim::Dataset::read(&args.demos, None)?;
+    let Some(demos) = &args.demos else {
+        bail!("--demos is needed to train");
+    };
+    let data = sim::Dataset::read(demos, None)?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let cfg = GbcConfig {
@@ -314,11 +341,15 @@ fn evaluate(ck: &GbcCheckpoint, args: &GbcArgs) -> Result<train::eval::EvalResul
         max_episode_steps: None,
         end_on_success: false,
     };
+    let mode = match args.act {
+        ActArg::Mean => train::gbc::ActMode::Mean,
+        ActArg::Sample => train::gbc::ActMode::Sample,
+    };
     eprintln!(
-        "evaluating {} episodes of GBC on {}…",
+        "evaluating {} episodes of GBC ({mode:?}) on {}…",
         args.episodes, ck.task
     );
-    Ok(train::gbc::evaluate(ck, &cfg)?)
+    Ok(train::gbc::evaluate(ck, &cfg, mode)?)
 }
 
 #[cfg(test)]
@@ -334,8 +365,8 @@ mod tests {
         let data = crate::test_support::random_hatch_dataset(40);
         let demos = dir.join("d.demos");
         data.write(&demos).expect("write");
-        let args = GbcArgs {
-            demos,
+        let mut args = GbcArgs {
+            demos: Some(demos),
             out: dir.join("gbc"),
             epochs: 3,
             lr: 1e-3,
@@ -343,6 +374,8 @@ mod tests {
             episodes: 2,
             eval_seed: 1,
             force: false,
+            act: ActArg::Mean,
+            eval_only: false,
             json: false,
         };
         gbc(&args).expect("train and evaluate");
@@ -365,6 +398,25 @@ mod tests {
             gbc(&args).is_err(),
             "an existing checkpoint is not overwritten"
         );
+        // Re-evaluating the checkpoint with sampled actions: same episodes and energy,
+        // different chunks (the mean and a draw differ), the checkpoint untouched.
+        let before = std::fs::read(args.out.join("gbc.ckpt")).expect("ckpt");
+        (args.eval_only, args.act, args.demos) = (true, ActArg::Sample, None);
+        gbc(&args).expect("eval only");
+        let s: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(args.out.join("eval.json")).expect("eval.json"),
+        )
+        .expect("json");
+        assert_eq!(s["episodes"], 2);
+        assert_eq!(s["energy_uj_per_chunk"], v["energy_uj_per_chunk"]);
+        assert_ne!(s["avg_return"], v["avg_return"], "sampled chunks differ");
+        assert_eq!(
+            before,
+            std::fs::read(args.out.join("gbc.ckpt")).expect("ckpt")
+        );
+        let obs = vec![0.0; ck.net.obs_dim];
+        assert_eq!(ck.act_sampled(&obs, 5), ck.act_sampled(&obs, 5), "seeded");
+        assert_ne!(ck.act_sampled(&obs, 5), ck.act(&obs));
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

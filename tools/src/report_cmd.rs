@@ -19,8 +19,9 @@ use serde_json::{Value, json};
 use train::export::write_atomic;
 
 /// Methods in the order of the paper's tables, with their printed names.
-pub const METHODS: [(&str, &str); 10] = [
+pub const METHODS: [(&str, &str); 11] = [
     ("gbc", "GBC"),
+    ("gbc-sample", "GBC (sampled actions)"),
     ("ppo", "PPO"),
     ("gppo", "GPPO"),
     ("dp", "DP"),

@@ -617,7 +617,7 @@ pub fn evaluate(ppo: &GaussPpo, cfg: &crate::eval::EvalConfig) -> Result<crate::
             ppo.task, cfg.task
         )));
     }
-    crate::gbc::evaluate_mlp(&ppo.net, &ppo.params, cfg, |obs| ppo.act_mean(obs))
+    crate::gbc::evaluate_mlp(&ppo.net, &ppo.params, cfg, |obs, _| ppo.act_mean(obs))
 }
 
 #[cfg(test)]

@@ -234,6 +234,19 @@ impl GbcCheckpoint {
         let (mean, _, _) = self.net.forward(&self.params, &s);
         unnormalize_actions(&self.normalization, &mean, self.action_dim)
     }
+
+    /// A chunk drawn from the policy's Gaussian (normalised units, clamped to [−1, 1],
+    /// then raw) with the noise of `seed`.
+    pub fn act_sampled(&self, obs: &[f32], seed: u64) -> Vec<f32> {
+        let s = normalize_obs(&self.normalization, obs);
+        let (mean, log_std, _) = self.net.forward(&self.params, &s);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let x = Mat::from_fn(mean.nrows(), 1, |i, _| {
+            (mean[(i, 0)] + log_std[(i, 0)].exp() * crate::diffusion::standard_normal(&mut rng))
+                .clamp(-1.0, 1.0)
+        });
+        unnormalize_actions(&self.normalization, &x, self.action_dim)
+    }
 }
 
 /// Trains GBC on `data`; `progress(epoch, loss)` is called after every epoch.
@@ -299,25 +312,38 @@ pub fn train(
 
 /// Evaluates the mean policy; its MACs per chunk are counted into the op counter (one
 /// forward pass per chunk) and priced like every other method's.
-pub fn evaluate(ck: &GbcCheckpoint, cfg: &EvalConfig) -> Result<EvalResult> {
+pub fn evaluate(ck: &GbcCheckpoint, cfg: &EvalConfig, mode: ActMode) -> Result<EvalResult> {
     if ck.task != cfg.task {
         return Err(Error::Spec(format!(
             "GBC checkpoint is for task `{}`, not `{}`",
             ck.task, cfg.task
         )));
     }
-    evaluate_mlp(&ck.net, &ck.params, cfg, |obs| ck.act(obs))
+    evaluate_mlp(&ck.net, &ck.params, cfg, |obs, seed| match mode {
+        ActMode::Mean => ck.act(obs),
+        ActMode::Sample => ck.act_sampled(obs, seed),
+    })
+}
+
+/// How a Gaussian policy acts in evaluation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ActMode {
+    /// The mean chunk (deterministic).
+    #[default]
+    Mean,
+    /// A draw from the Gaussian, seeded per chunk by the evaluation.
+    Sample,
 }
 
 /// Evaluates a policy that runs one forward pass of `net` per chunk (`act` maps a raw
-/// observation to a raw chunk): the MACs of every layer are counted per chunk into
+/// observation and the chunk's seed to a raw chunk): the MACs of every layer are counted per chunk into
 /// infer-core's op counter and priced like every other method's. Shared by GBC and the
 /// Gaussian PPO baselines.
 pub fn evaluate_mlp(
     net: &Gbc,
     params: &ParamSet,
     cfg: &EvalConfig,
-    act: impl Fn(&[f32]) -> Vec<f32> + Sync,
+    act: impl Fn(&[f32], u64) -> Vec<f32> + Sync,
 ) -> Result<EvalResult> {
     let per_layer = net.layer_macs(params);
     if per_layer.len() > infer_core::OpCounts::default().layers.len() {
@@ -328,13 +354,13 @@ pub fn evaluate_mlp(
     evaluate_policy(
         cfg,
         || {
-            |obs: &[f32], _seed: u64, counts: &mut infer_core::OpCounts| {
+            |obs: &[f32], seed: u64, counts: &mut infer_core::OpCounts| {
                 for (l, m) in per_layer.iter().enumerate() {
                     counts.layers[l].macs += m;
                     counts.layers[l].calls += 1;
                 }
                 counts.chunks += 1;
-                Ok(act(obs))
+                Ok(act(obs, seed))
             }
         },
         None,
