@@ -7,13 +7,14 @@
 #         the study: 300 for hatch/panel, 150 otherwise), exported, fixed-point eval
 #   ppo   Gaussian PPO from scratch            (MINUTES per task, default 20)
 #   gppo  PPO from the gbc checkpoint          (MINUTES per task)
+#   ppo-sample, gppo-sample  those states evaluated with seeded draws (as they act in training)
 #   dppo  DPPO on the dp checkpoint (the same code and settings as scripts/ablation.sh)
 # Every evaluation: 100 episodes, seed 1. Resumable: finished evaluations are kept.
 # Usage: [TASKS="stow cap"] [MINUTES=20] scripts/baselines.sh [method ...]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 methods=("$@")
-[ ${#methods[@]} -gt 0 ] || methods=(gbc gbc-sample dp ppo gppo dppo)
+[ ${#methods[@]} -gt 0 ] || methods=(gbc gbc-sample dp ppo ppo-sample gppo gppo-sample dppo)
 read -r -a tasks <<< "${TASKS:-hatch stow cap panel drawer}"
 minutes=${MINUTES:-20}
 cargo build --release -p tools --quiet
@@ -51,6 +52,11 @@ for t in "${tasks[@]}"; do
         src=(--task "$t"); [ "$m" = gppo ] && src=(--gbc "$out/$t/gbc/gbc.ckpt" --critic-warmup 2)
         $bin baseline "$m" "${src[@]}" --out "$d" --iterations 400 --envs 16 \
           --max-minutes "$minutes" $resume --json | tail -1 > "$d/run.json" ;;
+      ppo-sample|gppo-sample)
+        src=$out/$t/${m%-sample}
+        [ -f "$src/ppo.state" ] || { echo "$t: run the ${m%-sample} baseline first" >&2; exit 1; }
+        cp "$src/ppo.state" "$d/ppo.state"
+        $bin baseline "${m%-sample}" --out "$d" --eval-only --act sample --json | tail -1 > "$d/run.json" ;;
       dppo)
         [ -f "runs/study-dp/$t/pretrain.ckpt" ] || { echo "$t: run the dp baseline first" >&2; exit 1; }
         if [ -f "$d/finetune.state" ]; then resume=--resume; else resume=; fi
@@ -62,7 +68,7 @@ for t in "${tasks[@]}"; do
         $bin eval --model "$d/finetuned.sdp" --task "$t" --episodes 100 --seed 1 --backend fixed \
           --save-success "$d/episode.demos" --json | tail -1 > "$d/eval.json.tmp"
         mv "$d/eval.json.tmp" "$d/eval.json" ;;
-      *) echo "unknown method $m (gbc gbc-sample dp ppo gppo dppo)" >&2; exit 1 ;;
+      *) echo "unknown method $m (gbc gbc-sample dp ppo ppo-sample gppo gppo-sample dppo)" >&2; exit 1 ;;
     esac
     [ -f "$d/eval.json" ] && echo "$t/$m: $(cat "$d/eval.json")"
   done

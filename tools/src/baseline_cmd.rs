@@ -57,6 +57,12 @@ pub struct PpoArgs {
     /// Evaluation episodes at the end (0: none).
     #[arg(long, default_value_t = 100)]
     pub episodes: usize,
+    /// Evaluation: act with the mean chunk or a seeded draw from the Gaussian.
+    #[arg(long, value_enum, default_value_t = ActArg::Mean)]
+    pub act: ActArg,
+    /// Only evaluate the ppo.state already in --out (rewrites its eval.json).
+    #[arg(long, conflicts_with = "resume")]
+    pub eval_only: bool,
     /// Base seed of the evaluation episodes.
     #[arg(long, default_value_t = 1)]
     pub eval_seed: u64,
@@ -68,13 +74,22 @@ pub struct PpoArgs {
     pub json: bool,
 }
 
-/// How the GBC policy acts in evaluation (`--act`).
+/// How a Gaussian policy (GBC, PPO, GPPO) acts in evaluation (`--act`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum ActArg {
     /// The Gaussian's mean chunk.
     Mean,
     /// A seeded draw from the Gaussian per chunk.
     Sample,
+}
+
+impl ActArg {
+    fn mode(self) -> train::gbc::ActMode {
+        match self {
+            Self::Mean => train::gbc::ActMode::Mean,
+            Self::Sample => train::gbc::ActMode::Sample,
+        }
+    }
 }
 
 /// Arguments of `lsdppo baseline gbc`.
@@ -133,9 +148,17 @@ fn ppo(args: &PpoArgs, from_gbc: bool) -> Result<()> {
         bail!("--actor-lr must be a positive number");
     }
     let name = if from_gbc { "gppo" } else { "ppo" };
+    let state = args.out.join("ppo.state");
+    if args.eval_only {
+        if args.episodes == 0 {
+            bail!("--eval-only needs --episodes ≥ 1");
+        }
+        let ppo = GaussPpo::load(&state)
+            .with_context(|| format!("--eval-only reads {}", state.display()))?;
+        return evaluate_ppo(&ppo, args, name);
+    }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
-    let state = args.out.join("ppo.state");
     let mut ppo = if args.resume {
         let p = GaussPpo::load(&state)?;
         if p.n_envs() != args.envs {
@@ -232,6 +255,10 @@ fn ppo(args: &PpoArgs, from_gbc: bool) -> Result<()> {
     if args.episodes == 0 {
         return Ok(());
     }
+    evaluate_ppo(&ppo, args, name)
+}
+
+fn evaluate_ppo(ppo: &train::gauss_ppo::GaussPpo, args: &PpoArgs, name: &str) -> Result<()> {
     let cfg = EvalConfig {
         task: ppo.task.clone(),
         episodes: args.episodes,
@@ -240,7 +267,7 @@ fn ppo(args: &PpoArgs, from_gbc: bool) -> Result<()> {
         max_episode_steps: None,
         end_on_success: false,
     };
-    let r = train::gauss_ppo::evaluate(&ppo, &cfg)?;
+    let r = train::gauss_ppo::evaluate(ppo, &cfg, args.act.mode())?;
     finish_eval(&r, &args.out, name, args.eval_seed, args.json)
 }
 
@@ -341,10 +368,7 @@ fn evaluate(ck: &GbcCheckpoint, args: &GbcArgs) -> Result<train::eval::EvalResul
         max_episode_steps: None,
         end_on_success: false,
     };
-    let mode = match args.act {
-        ActArg::Mean => train::gbc::ActMode::Mean,
-        ActArg::Sample => train::gbc::ActMode::Sample,
-    };
+    let mode = args.act.mode();
     eprintln!(
         "evaluating {} episodes of GBC ({mode:?}) on {}…",
         args.episodes, ck.task
@@ -417,6 +441,74 @@ mod tests {
         let obs = vec![0.0; ck.net.obs_dim];
         assert_eq!(ck.act_sampled(&obs, 5), ck.act_sampled(&obs, 5), "seeded");
         assert_ne!(ck.act_sampled(&obs, 5), ck.act(&obs));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn ppo_and_gppo_train_and_evaluate_end_to_end() {
+        let dir = std::env::temp_dir().join(format!("lsdppo-ppo-cmd-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("mkdir");
+        let data = crate::test_support::random_hatch_dataset(40);
+        let demos = dir.join("d.demos");
+        data.write(&demos).expect("write");
+        let g = GbcArgs {
+            demos: Some(demos),
+            out: dir.join("gbc"),
+            epochs: 2,
+            lr: 1e-3,
+            seed: 0,
+            episodes: 0,
+            eval_seed: 1,
+            force: false,
+            act: ActArg::Mean,
+            eval_only: false,
+            json: false,
+        };
+        gbc(&g).expect("gbc");
+        let args = |out: &str, gbc: Option<PathBuf>| PpoArgs {
+            task: Some("hatch".into()),
+            gbc,
+            out: dir.join(out),
+            iterations: 2,
+            envs: 2,
+            actor_lr: 3e-4,
+            critic_warmup: 0,
+            max_minutes: None,
+            seed: 0,
+            episodes: 2,
+            act: ActArg::Mean,
+            eval_only: false,
+            eval_seed: 1,
+            resume: false,
+            json: false,
+        };
+        let read = |p: &std::path::Path| -> serde_json::Value {
+            serde_json::from_str(&std::fs::read_to_string(p).expect("eval.json")).expect("json")
+        };
+        let p = args("ppo", None);
+        ppo(&p, false).expect("ppo");
+        let gp = args("gppo", Some(dir.join("gbc/gbc.ckpt")));
+        ppo(&gp, true).expect("gppo");
+        for (a, name) in [(&p, "ppo"), (&gp, "gppo")] {
+            let metrics = std::fs::read_to_string(a.out.join("metrics.jsonl")).expect("metrics");
+            assert_eq!(metrics.lines().count(), 2, "{name}: one line per iteration");
+            let v = read(&a.out.join("eval.json"));
+            assert_eq!(v["episodes"], 2);
+            let entry = crate::report_cmd::read_entry("hatch", name, &a.out.join("eval.json"))
+                .expect("report entry");
+            assert!(entry.ec.is_some(), "{name}: MACs priced");
+        }
+        // A second fresh run into the same folder is refused.
+        assert!(ppo(&p, false).is_err());
+        // Sampled re-evaluation of the saved state: same energy, other chunks.
+        let mean = read(&p.out.join("eval.json"));
+        let mut e = args("ppo", None);
+        (e.eval_only, e.act) = (true, ActArg::Sample);
+        ppo(&e, false).expect("eval only");
+        let sampled = read(&p.out.join("eval.json"));
+        assert_eq!(sampled["energy_uj_per_chunk"], mean["energy_uj_per_chunk"]);
+        assert_ne!(sampled["avg_return"], mean["avg_return"]);
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

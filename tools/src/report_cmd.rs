@@ -19,11 +19,13 @@ use serde_json::{Value, json};
 use train::export::write_atomic;
 
 /// Methods in the order of the paper's tables, with their printed names.
-pub const METHODS: [(&str, &str); 11] = [
+pub const METHODS: [(&str, &str); 13] = [
     ("gbc", "GBC"),
     ("gbc-sample", "GBC (sampled actions)"),
     ("ppo", "PPO"),
+    ("ppo-sample", "PPO (sampled actions)"),
     ("gppo", "GPPO"),
+    ("gppo-sample", "GPPO (sampled actions)"),
     ("dp", "DP"),
     ("dppo", "DPPO"),
     ("sdp", "SDP"),

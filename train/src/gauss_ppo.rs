@@ -342,6 +342,21 @@ impl GaussPpo {
         self.to_raw(mean.as_slice())
     }
 
+    /// A raw action chunk drawn from the policy's Gaussian with the noise of `seed` (as the
+    /// rollouts act; the draw is clamped to the action range like the rollouts' actions).
+    pub fn act_sampled(&self, obs: &[f32], seed: u64) -> Vec<f32> {
+        let s = self.obs_norm.apply(obs);
+        let m = Mat::from_column_slice(s.len(), 1, &s);
+        let (mean, log_std, _) = self.net.forward(&self.params, &m);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let a: Vec<f32> = mean
+            .iter()
+            .zip(log_std.iter())
+            .map(|(&mu, &ls)| mu + ls.exp() * standard_normal(&mut rng))
+            .collect();
+        self.to_raw(&a)
+    }
+
     fn to_raw(&self, a: &[f32]) -> Vec<f32> {
         let ad = self.action_dim;
         a.iter()
@@ -608,16 +623,23 @@ fn clip_norm(grads: &mut [Mat], max: f32) {
     }
 }
 
-/// Evaluates the mean policy of a PPO state like every other method (MACs of one forward
-/// pass counted per chunk).
-pub fn evaluate(ppo: &GaussPpo, cfg: &crate::eval::EvalConfig) -> Result<crate::eval::EvalResult> {
+/// Evaluates a PPO state like every other method (MACs of one forward pass counted per
+/// chunk), acting with the mean or with seeded draws.
+pub fn evaluate(
+    ppo: &GaussPpo,
+    cfg: &crate::eval::EvalConfig,
+    mode: crate::gbc::ActMode,
+) -> Result<crate::eval::EvalResult> {
     if ppo.task != cfg.task {
         return Err(Error::Spec(format!(
             "PPO state is for task `{}`, not `{}`",
             ppo.task, cfg.task
         )));
     }
-    crate::gbc::evaluate_mlp(&ppo.net, &ppo.params, cfg, |obs, _| ppo.act_mean(obs))
+    crate::gbc::evaluate_mlp(&ppo.net, &ppo.params, cfg, |obs, seed| match mode {
+        crate::gbc::ActMode::Mean => ppo.act_mean(obs),
+        crate::gbc::ActMode::Sample => ppo.act_sampled(obs, seed),
+    })
 }
 
 #[cfg(test)]
