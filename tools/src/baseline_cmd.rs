@@ -488,8 +488,27 @@ mod tests {
         };
         let p = args("ppo", None);
         ppo(&p, false).expect("ppo");
-        let gp = args("gppo", Some(dir.join("gbc/gbc.ckpt")));
+        // A GBC that is sure of itself: its log-std head sits at the clamp (std 0.007).
+        let mut sure = GbcCheckpoint::load(&dir.join("gbc/gbc.ckpt")).expect("gbc");
+        let (c, out_b) = (
+            sure.net.chunk_len,
+            sure.net.layers.last().expect("layers").b,
+        );
+        for r in c..2 * c {
+            sure.params.tensors[out_b][(r, 0)] = -50.0;
+        }
+        sure.save(&dir.join("sure.ckpt")).expect("save");
+        let gp = args("gppo", Some(dir.join("sure.ckpt")));
         ppo(&gp, true).expect("gppo");
+        // GPPO samples and scores with its std floored at GPPO_MIN_STD.
+        let st = train::gauss_ppo::GaussPpo::load(&gp.out.join("ppo.state")).expect("state");
+        let s =
+            train::layers::Mat::from_fn(data.spec.obs_dim, 8, |i, j| ((i + 3 * j) as f32).sin());
+        let floor = train::gauss_ppo::GPPO_MIN_STD.ln();
+        let (_, own, _) = sure.net.forward(&sure.params, &s);
+        assert!(own.max() < floor, "the GBC's own stds lie below the floor");
+        let (_, ls, _) = st.net.forward(&st.params, &s);
+        assert!(ls.iter().all(|&l| l >= floor - 1e-6), "min {}", ls.min());
         for (a, name) in [(&p, "ppo"), (&gp, "gppo")] {
             let metrics = std::fs::read_to_string(a.out.join("metrics.jsonl")).expect("metrics");
             assert_eq!(metrics.lines().count(), 2, "{name}: one line per iteration");

@@ -62,6 +62,9 @@ pub struct PpoConfig {
     pub seed: u64,
 }
 
+/// The smallest policy std (normalised action units) GPPO samples and scores with.
+pub const GPPO_MIN_STD: f32 = 0.1;
+
 impl Default for PpoConfig {
     fn default() -> Self {
         Self {
@@ -282,11 +285,17 @@ impl GaussPpo {
     pub fn from_gbc(ck: &GbcCheckpoint, n_envs: usize, config: PpoConfig) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x9e1);
         let n = &ck.normalization;
+        // The GBC fits log-stds down to its clamp (std 0.007) on some action entries; one
+        // Adam step then moved the mean by many of those stds (approximate KL 10³ on stow,
+        // every iteration). PPO samples and scores with the std floored at GPPO_MIN_STD,
+        // the floor DPPO uses for its denoising steps.
+        let mut net = ck.net.clone();
+        net.log_std_range.0 = net.log_std_range.0.max(GPPO_MIN_STD.ln());
         Self::assemble(
             &ck.task,
             ck.config.horizon,
             ck.action_dim,
-            ck.net.clone(),
+            net,
             ck.params.clone(),
             ObsNorm::MinMax(n.obs_min.clone(), n.obs_max.clone()),
             (n.action_min.clone(), n.action_max.clone()),
