@@ -30,8 +30,8 @@ out=${OUT:-runs/ablation}
 mkdir -p "$out"
 # A private copy, so rebuilding the workspace meanwhile does not touch the running study.
 bin=$out/.lsdppo
-cp target/release/lsdppo "$bin.tmp"
-mv "$bin.tmp" "$bin"
+cp target/release/lsdppo "$bin.tmp.$$"
+mv "$bin.tmp.$$" "$bin"
 for t in "${tasks[@]}"; do
   src=runs/study/$t
   [ -f "$src/pretrain.ckpt" ] || { echo "$t: no $src/pretrain.ckpt; run scripts/pretrain-study.sh $t first" >&2; exit 1; }

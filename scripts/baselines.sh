@@ -6,7 +6,7 @@
 #   dp    the ANN diffusion MLP pretrained like the SDP (configs/fast.toml, same epochs as
 #         the study: 300 for hatch/panel, 150 otherwise), exported, fixed-point eval
 #   ppo   Gaussian PPO from scratch            (MINUTES per task, default 20)
-#   gppo  PPO from the gbc checkpoint          (MINUTES per task)
+#   gppo  PPO from the gbc checkpoint          (MINUTES per task, actor lr 3e-5)
 #   ppo-sample, gppo-sample  those states evaluated with seeded draws (as they act in training)
 #   dppo  DPPO on the dp checkpoint (the same code and settings as scripts/ablation.sh)
 # Every evaluation: 100 episodes, seed 1. Resumable: finished evaluations are kept.
@@ -22,8 +22,8 @@ out=runs/ablation
 mkdir -p "$out"
 bin=$out/.lsdppo-baselines
 # Replaced by rename, so a copy still running from another invocation is not disturbed.
-cp target/release/lsdppo "$bin.tmp"
-mv "$bin.tmp" "$bin"
+cp target/release/lsdppo "$bin.tmp.$$"
+mv "$bin.tmp.$$" "$bin"
 for t in "${tasks[@]}"; do
   [ -f "data/$t.demos" ] || { echo "$t: no data/$t.demos; run scripts/pretrain-study.sh $t first" >&2; exit 1; }
   for m in "${methods[@]}"; do
@@ -49,7 +49,9 @@ for t in "${tasks[@]}"; do
         mv "$d/eval.json.tmp" "$d/eval.json" ;;
       ppo|gppo)
         if [ -f "$d/ppo.state" ]; then resume=--resume; else resume=; fi
-        src=(--task "$t"); [ "$m" = gppo ] && src=(--gbc "$out/$t/gbc/gbc.ckpt" --critic-warmup 2)
+        # GPPO steps 10x smaller: its policy starts at the GBC's small stds (floored at
+        # 0.1), where one Adam step at 3e-4 already moved it by an approximate KL of 20-60.
+        src=(--task "$t"); [ "$m" = gppo ] && src=(--gbc "$out/$t/gbc/gbc.ckpt" --critic-warmup 2 --actor-lr 3e-5)
         $bin baseline "$m" "${src[@]}" --out "$d" --iterations 400 --envs 16 \
           --max-minutes "$minutes" $resume --json | tail -1 > "$d/run.json" ;;
       ppo-sample|gppo-sample)
