@@ -8,7 +8,6 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
-use indicatif::{ProgressBar, ProgressStyle};
 use train::eval::{Backend, EvalConfig};
 use train::export::write_atomic;
 use train::gbc::{GbcCheckpoint, GbcConfig};
@@ -215,15 +214,7 @@ fn ppo(args: &PpoArgs, from_gbc: bool) -> Result<()> {
         .append(true)
         .open(&metrics_path)
         .with_context(|| format!("opening {}", metrics_path.display()))?;
-    let pb = ProgressBar::new(u64::from(args.iterations));
-    pb.set_style(
-        ProgressStyle::with_template(
-            "{prefix} [{bar:30}] {pos}/{len} {msg} ({elapsed}, eta {eta})",
-        )
-        .unwrap_or_else(|_| ProgressStyle::default_bar())
-        .progress_chars("=> "),
-    );
-    pb.set_prefix(format!("{name} {}", ppo.task));
+    let pb = crate::train_cmds::bar(u64::from(args.iterations), &format!("{name} {}", ppo.task));
     pb.set_position(u64::from(ppo.iteration));
     let mut tracker = train::finetune::EpisodeTracker::new(args.envs);
     let started = std::time::Instant::now();
@@ -320,15 +311,7 @@ fn gbc(args: &GbcArgs) -> Result<()> {
         seed: args.seed,
         ..Default::default()
     };
-    let pb = ProgressBar::new(args.epochs as u64);
-    pb.set_style(
-        ProgressStyle::with_template(
-            "{prefix} [{bar:30}] {pos}/{len} {msg} ({elapsed}, eta {eta})",
-        )
-        .unwrap_or_else(|_| ProgressStyle::default_bar())
-        .progress_chars("=> "),
-    );
-    pb.set_prefix(format!("gbc {}", data.spec.name));
+    let pb = crate::train_cmds::bar(args.epochs as u64, &format!("gbc {}", data.spec.name));
     let ck = train::gbc::train(&data, &cfg, |e, loss| {
         pb.set_position(e as u64);
         pb.set_message(format!("NLL {loss:.4}"));

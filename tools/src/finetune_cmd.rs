@@ -9,7 +9,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 use serde_json::json;
 use train::export::{ExportOptions, blob_with, write_atomic};
 use train::finetune::{EpisodeTracker, FinetuneConfig, Finetuner, RewardMode, TrainScope};
@@ -307,13 +307,10 @@ pub fn finetune(args: &FinetuneArgs) -> Result<()> {
         if args.demos.is_none() {
             bail!("--sdli-adapt-epochs needs --demos (the adaptation trains on them)");
         }
-        let pb = ProgressBar::new(args.sdli_adapt_epochs as u64);
-        pb.set_style(
-            ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {msg} ({elapsed})")
-                .unwrap_or_else(|_| ProgressStyle::default_bar())
-                .progress_chars("=> "),
+        let pb = crate::train_cmds::bar(
+            args.sdli_adapt_epochs as u64,
+            &format!("SDLI adaptation {}", ck.task),
         );
-        pb.set_prefix(format!("SDLI adaptation {}", ck.task));
         let mut log = String::new();
         ft.adapt_sdli(
             args.sdli_adapt_epochs,
@@ -356,15 +353,7 @@ pub fn finetune(args: &FinetuneArgs) -> Result<()> {
         .append(true)
         .open(&metrics_path)
         .with_context(|| format!("opening {}", metrics_path.display()))?;
-    let pb = ProgressBar::new(u64::from(args.iterations));
-    pb.set_style(
-        ProgressStyle::with_template(
-            "{prefix} [{bar:30}] {pos}/{len} {msg} ({elapsed}, eta {eta})",
-        )
-        .unwrap_or_else(|_| ProgressStyle::default_bar())
-        .progress_chars("=> "),
-    );
-    pb.set_prefix(format!("finetune {}", ck.task));
+    let pb = crate::train_cmds::bar(u64::from(args.iterations), &format!("finetune {}", ck.task));
     pb.set_position(u64::from(ft.iteration));
     let task = sim::TASK_NAMES
         .iter()

@@ -75,7 +75,8 @@ struct ConfigFile {
     train: Option<PretrainConfig>,
 }
 
-fn bar(len: u64, prefix: &str) -> ProgressBar {
+/// The progress bar of the long subcommands (position, message, elapsed time, ETA).
+pub(crate) fn bar(len: u64, prefix: &str) -> ProgressBar {
     let pb = ProgressBar::new(len);
     pb.set_style(
         ProgressStyle::with_template(
