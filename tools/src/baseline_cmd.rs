@@ -363,6 +363,23 @@ fn evaluate(ck: &GbcCheckpoint, args: &GbcArgs) -> Result<train::eval::EvalResul
 mod tests {
     use super::*;
 
+    /// `baseline gbc` arguments for a tiny run: mean actions, evaluation seed 1.
+    fn gbc_args(demos: PathBuf, out: PathBuf, epochs: usize, episodes: usize) -> GbcArgs {
+        GbcArgs {
+            demos: Some(demos),
+            out,
+            epochs,
+            lr: 1e-3,
+            seed: 0,
+            episodes,
+            eval_seed: 1,
+            force: false,
+            act: ActArg::Mean,
+            eval_only: false,
+            json: false,
+        }
+    }
+
     #[test]
     fn gbc_trains_and_evaluates_end_to_end_on_a_tiny_dataset() {
         let dir = std::env::temp_dir().join(format!("lsdppo-gbc-{}", std::process::id()));
@@ -372,19 +389,7 @@ mod tests {
         let data = crate::test_support::random_hatch_dataset(40);
         let demos = dir.join("d.demos");
         data.write(&demos).expect("write");
-        let mut args = GbcArgs {
-            demos: Some(demos),
-            out: dir.join("gbc"),
-            epochs: 3,
-            lr: 1e-3,
-            seed: 0,
-            episodes: 2,
-            eval_seed: 1,
-            force: false,
-            act: ActArg::Mean,
-            eval_only: false,
-            json: false,
-        };
+        let mut args = gbc_args(demos, dir.join("gbc"), 3, 2);
         gbc(&args).expect("train and evaluate");
         let v: serde_json::Value = serde_json::from_str(
             &std::fs::read_to_string(args.out.join("eval.json")).expect("eval.json"),
@@ -435,19 +440,7 @@ mod tests {
         let data = crate::test_support::random_hatch_dataset(40);
         let demos = dir.join("d.demos");
         data.write(&demos).expect("write");
-        let g = GbcArgs {
-            demos: Some(demos),
-            out: dir.join("gbc"),
-            epochs: 2,
-            lr: 1e-3,
-            seed: 0,
-            episodes: 0,
-            eval_seed: 1,
-            force: false,
-            act: ActArg::Mean,
-            eval_only: false,
-            json: false,
-        };
+        let g = gbc_args(demos, dir.join("gbc"), 2, 0);
         gbc(&g).expect("gbc");
         let args = |out: &str, gbc: Option<PathBuf>| PpoArgs {
             task: Some("hatch".into()),

@@ -357,13 +357,7 @@ impl GaussPpo {
         let s = self.obs_norm.apply(obs);
         let m = Mat::from_column_slice(s.len(), 1, &s);
         let (mean, log_std, _) = self.net.forward(&self.params, &m);
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let a: Vec<f32> = mean
-            .iter()
-            .zip(log_std.iter())
-            .map(|(&mu, &ls)| mu + ls.exp() * standard_normal(&mut rng))
-            .collect();
-        self.to_raw(&a)
+        self.to_raw(&crate::gbc::gaussian_draw(&mean, &log_std, seed))
     }
 
     fn to_raw(&self, a: &[f32]) -> Vec<f32> {

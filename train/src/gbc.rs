@@ -240,13 +240,25 @@ impl GbcCheckpoint {
     pub fn act_sampled(&self, obs: &[f32], seed: u64) -> Vec<f32> {
         let s = normalize_obs(&self.normalization, obs);
         let (mean, log_std, _) = self.net.forward(&self.params, &s);
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let x = Mat::from_fn(mean.nrows(), 1, |i, _| {
-            (mean[(i, 0)] + log_std[(i, 0)].exp() * crate::diffusion::standard_normal(&mut rng))
-                .clamp(-1.0, 1.0)
-        });
-        unnormalize_actions(&self.normalization, &x, self.action_dim)
+        let x = gaussian_draw(&mean, &log_std, seed);
+        unnormalize_actions(
+            &self.normalization,
+            &Mat::from_column_slice(x.len(), 1, &x),
+            self.action_dim,
+        )
     }
+}
+
+/// One draw from the diagonal Gaussian (`mean`, exp(`log_std`)) of a single column, with
+/// the noise of `seed`, clamped to the normalised action range [−1, 1].
+pub(crate) fn gaussian_draw(mean: &Mat, log_std: &Mat, seed: u64) -> Vec<f32> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    mean.iter()
+        .zip(log_std.iter())
+        .map(|(&mu, &ls)| {
+            (mu + ls.exp() * crate::diffusion::standard_normal(&mut rng)).clamp(-1.0, 1.0)
+        })
+        .collect()
 }
 
 /// Trains GBC on `data`; `progress(epoch, loss)` is called after every epoch.
