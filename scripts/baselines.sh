@@ -49,8 +49,8 @@ for t in "${tasks[@]}"; do
         mv "$d/eval.json.tmp" "$d/eval.json" ;;
       ppo|gppo)
         if [ -f "$d/ppo.state" ]; then resume=--resume; else resume=; fi
-        # GPPO steps 10x smaller: its policy starts at the GBC's small stds (floored at
-        # 0.1), where one Adam step at 3e-4 already moved it by an approximate KL of 20-60.
+        # GPPO steps 10x smaller: from the GBC checkpoint (std floored at 0.1) updates at
+        # lr 3e-4 still moved the policy by an approximate KL of 13-190 (cap).
         src=(--task "$t"); [ "$m" = gppo ] && src=(--gbc "$out/$t/gbc/gbc.ckpt" --critic-warmup 2 --actor-lr 3e-5)
         $bin baseline "$m" "${src[@]}" --out "$d" --iterations 400 --envs 16 \
           --max-minutes "$minutes" $resume --json | tail -1 > "$d/run.json" ;;

@@ -121,7 +121,8 @@ pub struct FinetuneArgs {
     /// SDLI adaptation before PPO (l-sdppo only, needs --demos; not in the paper): epochs
     /// of the pretraining ε-MSE on the demonstrations with the gate at ψ_max, every layer,
     /// then both network copies start from the adapted weights (see
-    /// train::finetune::Finetuner::adapt_sdli). 0: none.
+    /// train::finetune::Finetuner::adapt_sdli). 0: none. Ignored with --resume: the saved
+    /// state already holds the adapted weights.
     #[arg(long, default_value_t = 0)]
     pub sdli_adapt_epochs: usize,
     /// Learning rate of the SDLI adaptation (AdamW, constant).

@@ -52,9 +52,9 @@ pub struct PpoConfig {
     pub max_grad_norm: f32,
     /// Early stop of an update: no further actor step once a minibatch's approximate KL
     /// (measured before its step) exceeds 1.5 × this, and no further epoch once the
-    /// epoch's mean does. The per-minibatch check matters for GPPO: the GBC's log-std is
-    /// small on some action entries, and a few steps at the PPO learning rate already
-    /// moved the policy by KL > 10 within the first epoch (hatch, 5 minutes).
+    /// epoch's mean does. The per-minibatch check matters for GPPO: started from the GBC,
+    /// the per-epoch check alone let the last epoch of an update reach an approximate KL
+    /// of 1.7–250 (hatch, lr 3e-4).
     pub target_kl: f32,
     /// Iterations that update only the critic (GPPO: keep the BC policy until V is sane).
     pub critic_warmup_iters: u32,
@@ -285,10 +285,12 @@ impl GaussPpo {
     pub fn from_gbc(ck: &GbcCheckpoint, n_envs: usize, config: PpoConfig) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x9e1);
         let n = &ck.normalization;
-        // The GBC fits log-stds down to its clamp (std 0.007) on some action entries; one
-        // Adam step then moved the mean by many of those stds (approximate KL 10³ on stow,
-        // every iteration). PPO samples and scores with the std floored at GPPO_MIN_STD,
-        // the floor DPPO uses for its denoising steps.
+        // From the GBC's fitted stds (its clamp allows down to 0.007) PPO at lr 3e-4 moved
+        // the policy by an approximate KL of 370–15,000 per update on stow even with the
+        // per-minibatch stop (one step per update). PPO samples and scores with the std
+        // floored at GPPO_MIN_STD, the floor DPPO uses for its denoising steps; with it and
+        // lr 3e-5 it stayed at 0.04–0.06 on hatch and 0.04–0.52 on stow. The floor alone,
+        // at lr 3e-4, still gave 13–190 on cap.
         let mut net = ck.net.clone();
         net.log_std_range.0 = net.log_std_range.0.max(GPPO_MIN_STD.ln());
         Self::assemble(
