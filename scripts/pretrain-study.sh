@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The pretraining study of the README: for each task, 200 expert demonstrations, the
+# The pretraining study of docs/RESULTS.md: for each task, 200 expert demonstrations, the
 # CPU-default SDP pretrained with configs/fast.toml, exported, and evaluated for 100
 # episodes on the fixed-point path. Resumable: a task whose eval.json exists is skipped.
 # Usage: [EPOCHS=N] scripts/pretrain-study.sh [task ...]   (default: all five tasks, 300 epochs)

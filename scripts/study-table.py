@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Prints the README's pretraining-study table from runs/study/<task>/*.json."""
+"""Prints the pretraining-study table of docs/RESULTS.md from runs/study/<task>/*.json."""
 import json
 import pathlib
 import sys
