@@ -1,0 +1,34 @@
+//! The model blob, in three parts: `header` (the fixed 128-byte header and its codec,
+//! including the stored fixed-point constants), `layout` (the tensors a spec implies, in
+//! blob order, and their aligned offsets) and `model` (the one-time validation that turns
+//! `&[u8]` into a [`Model`] borrowing its weights). The layout is documented byte by byte
+//! in the crate docs ("The model blob"). Every public item is re-exported here, so
+//! `infer_core::format::X` names it whichever file holds it. Not for running the network
+//! (see `forward`) or producing blobs (see `writer`, which uses the same tables).
+
+mod header;
+mod layout;
+mod model;
+
+pub(crate) use header::write_header;
+pub use header::{FORMAT_VERSION, FixedParams, HEADER_LEN, MAGIC, SdliFixed, to_q16};
+pub(crate) use layout::layout;
+pub use layout::{
+    DESCRIPTOR_LEN, DType, MAX_TENSORS, MAX_WEIGHT_FRAC, SCHED_COLS, TENSOR_ALIGN, TensorKind,
+    TensorList, TensorSlot, align_up,
+};
+pub use model::{LayerView, Model};
+
+/// Fractional bits of every Q16.16 value (activations, biases, tables).
+pub const Q: u32 = 16;
+
+/// Little-endian readers over a byte slice that return `None` past its end.
+pub(crate) fn rd_u16(b: &[u8], at: usize) -> Option<u16> {
+    Some(u16::from_le_bytes(b.get(at..at + 2)?.try_into().ok()?))
+}
+pub(crate) fn rd_u32(b: &[u8], at: usize) -> Option<u32> {
+    Some(u32::from_le_bytes(b.get(at..at + 4)?.try_into().ok()?))
+}
+pub(crate) fn rd_f32(b: &[u8], at: usize) -> Option<f32> {
+    rd_u32(b, at).map(f32::from_bits)
+}
