@@ -1,0 +1,206 @@
+//! The blob format and its validation: round trip and reproducibility, borrowed weights,
+//! every single-byte corruption and every truncation rejected, header edits behind a valid
+//! checksum caught, random resealed corruptions never panicking, and bad `act` inputs
+//! returned as errors. Not for what a valid blob computes (see the other test files).
+
+use std::vec;
+
+use super::fixtures::{blob_of, obs_of, run, small_spec, three_specs, to_fixed};
+use crate::synthetic::SyntheticSource;
+use crate::*;
+
+#[test]
+fn blob_round_trip_keeps_the_spec_and_is_reproducible() {
+    for spec in three_specs() {
+        let src = SyntheticSource::new(spec, 3);
+        let a = blob_of(&spec, &src);
+        let b = blob_of(&spec, &src);
+        assert_eq!(a, b, "writing twice gives the same bytes");
+        let model = Model::from_bytes(&a).expect("valid blob");
+        assert_eq!(*model.spec(), spec);
+        assert_eq!(model.bytes().len(), a.len());
+        // Trailing flash padding is ignored.
+        let mut padded = a.clone();
+        padded.extend_from_slice(&[0xFF; 37]);
+        assert_eq!(*Model::from_bytes(&padded).expect("padded").spec(), spec);
+    }
+}
+
+#[test]
+fn weights_are_borrowed_not_copied() {
+    let spec = small_spec(false);
+    let blob = blob_of(&spec, &SyntheticSource::new(spec, 1));
+    let model = Model::from_bytes(&blob).expect("valid");
+    let range = blob.as_ptr_range();
+    let w = model.layer(5).expect("layer").w_q.as_ptr();
+    assert!(range.contains(&w), "quantized weights point into the blob");
+}
+
+fn tiny_spec() -> ModelSpec {
+    let mut s = small_spec(true);
+    s.obs_dim = 3;
+    s.action_dim = 2;
+    s.horizon = 1;
+    s.hidden = 4;
+    s.cond_hidden = 3;
+    s.cond_out = 2;
+    s.time_dim = 4;
+    s.time_hidden = 3;
+    s.time_out = 2;
+    s.k_steps = 2;
+    s.k_finetune = 1;
+    s.blocks = 1;
+    s.weight_bits = 8;
+    s
+}
+
+#[test]
+fn every_single_byte_corruption_is_rejected() {
+    let spec = tiny_spec();
+    let blob = blob_of(&spec, &SyntheticSource::new(spec, 9));
+    assert!(Model::from_bytes(&blob).is_ok());
+    let mut bad = blob.clone();
+    for i in 0..blob.len() {
+        for v in 0..=255u8 {
+            if v == blob[i] {
+                continue;
+            }
+            bad[i] = v;
+            assert!(
+                Model::from_bytes(&bad).is_err(),
+                "byte {i} set to {v} was accepted"
+            );
+        }
+        bad[i] = blob[i];
+    }
+}
+
+#[test]
+fn every_truncation_is_rejected() {
+    let spec = small_spec(true);
+    let blob = blob_of(&spec, &SyntheticSource::new(spec, 9));
+    for n in 0..blob.len() {
+        assert!(
+            Model::from_bytes(&blob[..n]).is_err(),
+            "truncated to {n} bytes was accepted"
+        );
+    }
+}
+
+/// Sets the CRC so a deliberately edited blob reaches the deeper checks.
+fn reseal(b: &mut [u8]) {
+    let n = b.len();
+    let crc = crc::crc32(&b[..n - 4]);
+    b[n - 4..].copy_from_slice(&crc.to_le_bytes());
+}
+
+#[test]
+fn header_edits_with_a_valid_checksum_are_caught_by_validation() {
+    let spec = small_spec(false);
+    let blob = blob_of(&spec, &SyntheticSource::new(spec, 2));
+    let cases: [(usize, &[u8], &str); 6] = [
+        (16, &[9], "kind"),
+        (18, &[12], "weight bits"),
+        (20, &[12, 0], "obs_dim changes tensor lengths"),
+        (26, &[0, 0], "K = 0"),
+        (48, &1.5f32.to_le_bytes(), "beta > 1"),
+        (84, &[1, 2, 3, 4], "fixed constants disagree"),
+    ];
+    for (at, bytes, what) in cases {
+        let mut b = blob.clone();
+        b[at..at + bytes.len()].copy_from_slice(bytes);
+        reseal(&mut b);
+        assert!(Model::from_bytes(&b).is_err(), "{what} accepted");
+    }
+    // A NaN weight in the f32 tensors.
+    let model = Model::from_bytes(&blob).expect("valid");
+    let off = model.layer(0).expect("layer").w_f32.as_ptr() as usize - blob.as_ptr() as usize;
+    let mut b = blob.clone();
+    b[off..off + 4].copy_from_slice(&f32::NAN.to_le_bytes());
+    reseal(&mut b);
+    assert_eq!(
+        Model::from_bytes(&b).err(),
+        Some(ModelError::BadValue("non-finite f32 weight"))
+    );
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(300))]
+    /// Random byte edits, resealed so they pass the CRC: validation either rejects the
+    /// blob or accepts one that both paths then run without panicking.
+    #[test]
+    fn resealed_corruptions_never_panic(edits in proptest::collection::vec((0usize..100_000, proptest::prelude::any::<u8>()), 1..6)) {
+        let spec = small_spec(true);
+        let mut b = blob_of(&spec, &SyntheticSource::new(spec, 5));
+        let n = b.len() - 4;
+        for (at, v) in edits {
+            b[at % n] = v;
+        }
+        reseal(&mut b);
+        if let Ok(model) = Model::from_bytes(&b) {
+            let obs = obs_of(model.spec(), 1);
+            let r = run::<I16F16>(&model, &to_fixed(&obs), 4, NoiseMode::Ddpm);
+            proptest::prop_assert_eq!(r.out.len(), model.spec().chunk_len());
+            if model.spec().has_f32 {
+                let _ = run::<f32>(&model, &obs, 4, NoiseMode::Ddpm);
+            }
+        }
+    }
+}
+
+#[test]
+fn bad_inputs_are_errors_not_panics() {
+    let spec = small_spec(false);
+    let blob = blob_of(&spec, &SyntheticSource::new(spec, 2));
+    let model = Model::from_bytes(&blob).expect("valid");
+    let size = model.workspace_size();
+    let mut values = vec![0.0f32; size.values];
+    let mut spikes = vec![0u8; size.spikes];
+    let mut counts = OpCounts::default();
+    let mut out = vec![0.0f32; spec.chunk_len()];
+    let opts = ActOptions {
+        seed: 0,
+        noise: NoiseMode::Ddpm,
+    };
+    let mut obs = obs_of(&spec, 0);
+    let mut ws = Workspace::new(&mut values, &mut spikes);
+    assert_eq!(
+        act(&model, &obs[1..], opts, &mut ws, &mut counts, &mut out),
+        Err(ActError::ObsLength {
+            expected: 11,
+            got: 10
+        })
+    );
+    assert!(matches!(
+        act(&model, &obs, opts, &mut ws, &mut counts, &mut out[1..]),
+        Err(ActError::OutLength { .. })
+    ));
+    obs[4] = f32::NAN;
+    assert_eq!(
+        act(&model, &obs, opts, &mut ws, &mut counts, &mut out),
+        Err(ActError::NonFiniteObs(4))
+    );
+    obs[4] = f32::INFINITY;
+    assert_eq!(
+        act(&model, &obs, opts, &mut ws, &mut counts, &mut out),
+        Err(ActError::NonFiniteObs(4))
+    );
+    obs[4] = 0.0;
+    let mut short = Workspace::new(&mut values[1..], &mut spikes);
+    assert_eq!(
+        act(&model, &obs, opts, &mut short, &mut counts, &mut out),
+        Err(ActError::WorkspaceTooSmall)
+    );
+    assert_eq!(counts, OpCounts::default(), "refused calls count nothing");
+    // A fixed-only blob refuses the f32 path.
+    let mut fixed_only = spec;
+    fixed_only.has_f32 = false;
+    let blob = blob_of(&fixed_only, &SyntheticSource::new(fixed_only, 2));
+    let model = Model::from_bytes(&blob).expect("valid");
+    let mut ws = Workspace::new(&mut values, &mut spikes);
+    assert_eq!(
+        act(&model, &obs, opts, &mut ws, &mut counts, &mut out),
+        Err(ActError::NoF32Weights)
+    );
+    assert!(blob.len() < blob_of(&spec, &SyntheticSource::new(spec, 2)).len());
+}
