@@ -84,14 +84,11 @@ impl OpCounts {
         let pairs = [
             (&mut self.step_macs[..], &other.step_macs[..]),
             (&mut self.step_acs[..], &other.step_acs[..]),
+            (&mut self.timestep_acs[..], &other.timestep_acs[..]),
         ];
         for (a, b) in pairs {
             a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
         }
-        self.timestep_acs
-            .iter_mut()
-            .zip(&other.timestep_acs)
-            .for_each(|(x, y)| *x += y);
         self.sampler_ops += other.sampler_ops;
         self.noise_draws += other.noise_draws;
         self.sdli_gates += other.sdli_gates;
@@ -130,33 +127,26 @@ pub struct EnergyModel {
 }
 
 impl EnergyModel {
+    /// A named cost table: `e_mac_pj` per MAC, `e_ac_pj` per AC.
+    const fn preset(name: &'static str, e_mac_pj: f64, e_ac_pj: f64) -> Self {
+        Self {
+            name,
+            e_mac_pj,
+            e_ac_pj,
+        }
+    }
+
     /// The paper's 45 nm FP32 figures (Horowitz, ISSCC 2014): MAC 4.6 pJ (3.7 mult + 0.9
     /// add), AC 0.9 pJ. For comparison with the literature.
-    pub const FP32_45NM: Self = Self {
-        name: "fp32_45nm",
-        e_mac_pj: 4.6,
-        e_ac_pj: 0.9,
-    };
+    pub const FP32_45NM: Self = Self::preset("fp32_45nm", 4.6, 0.9);
     /// 32-bit integer from the same table: MAC 3.1 (mult) + 0.1 (add), AC 0.1. What this
     /// crate's fixed path executes (i32 activations × i8/i16 weights, wide accumulators).
-    pub const INT32_45NM: Self = Self {
-        name: "int32_45nm",
-        e_mac_pj: 3.2,
-        e_ac_pj: 0.1,
-    };
+    pub const INT32_45NM: Self = Self::preset("int32_45nm", 3.2, 0.1);
     /// 16-bit adds (0.05 pJ) for ACs, with the 32-bit multiply for MACs (the table has no
     /// 16-bit multiply): a core with 16-bit synaptic accumulators.
-    pub const INT16_45NM: Self = Self {
-        name: "int16_45nm",
-        e_mac_pj: 3.15,
-        e_ac_pj: 0.05,
-    };
+    pub const INT16_45NM: Self = Self::preset("int16_45nm", 3.15, 0.05);
     /// 8-bit from the same table: MAC 0.2 (mult) + 0.03 (add), AC 0.03. An int8 accelerator.
-    pub const INT8_45NM: Self = Self {
-        name: "int8_45nm",
-        e_mac_pj: 0.23,
-        e_ac_pj: 0.03,
-    };
+    pub const INT8_45NM: Self = Self::preset("int8_45nm", 0.23, 0.03);
     /// Every preset, the paper's first.
     pub const PRESETS: [Self; 4] = [
         Self::FP32_45NM,

@@ -53,18 +53,8 @@ pub(crate) fn dense_f32(
     out: &mut [f32],
     c: &mut LayerCounts,
 ) {
-    dense_part_f32(
-        l,
-        Cols {
-            start: 0,
-            len: l.geom.fan_in,
-            bias: true,
-        },
-        x,
-        out,
-        c,
-    );
-    post_f32(l, eps, out, c);
+    dense_part_f32(l, Cols::all(l.geom.fan_in), x, out, c);
+    finish_f32(l, eps, out, c);
 }
 
 /// Which input columns of a dense layer a partial product covers, and whether it adds
@@ -75,6 +65,17 @@ pub(crate) struct Cols {
     pub(crate) start: usize,
     pub(crate) len: usize,
     pub(crate) bias: bool,
+}
+
+impl Cols {
+    /// Every one of `fan_in` columns, with the bias: the whole product.
+    pub(crate) const fn all(fan_in: usize) -> Self {
+        Self {
+            start: 0,
+            len: fan_in,
+            bias: true,
+        }
+    }
 }
 
 /// `out = W[:, cols] x (+ b)`, f32, without the Mish/LayerNorm that follow the layer.
@@ -115,11 +116,6 @@ pub(crate) fn dense_part_f32(
     }
 }
 
-/// The Mish or LayerNorm after a dense layer whose product was computed in parts.
-pub(crate) fn finish_f32(l: &LayerView<'_>, eps: f32, out: &mut [f32], c: &mut LayerCounts) {
-    post_f32(l, eps, out, c);
-}
-
 /// `out = Σ_j spikes[j] · W[j, :] + b` (then LayerNorm), spike-driven, f32. A spike count
 /// c adds the row c times: c · fan_out accumulates.
 pub(crate) fn synaptic_f32(
@@ -143,21 +139,38 @@ pub(crate) fn synaptic_f32(
     for (o, b) in out.iter_mut().zip(f32s(l.b_f32)) {
         *o += b;
     }
-    post_f32(l, eps, out, c);
+    finish_f32(l, eps, out, c);
 }
 
-fn post_f32(l: &LayerView<'_>, eps: f32, out: &mut [f32], c: &mut LayerCounts) {
+/// What follows every weighted layer on either path: the call is counted, then Mish
+/// and/or LayerNorm run as the layer's geometry says, each counting the elements it
+/// touches. The arithmetic is the path's own (`mish`, `layer_norm`).
+fn finish<V: Copy>(
+    l: &LayerView<'_>,
+    out: &mut [V],
+    c: &mut LayerCounts,
+    mish: impl Fn(V) -> V,
+    layer_norm: impl FnOnce(&mut [V]),
+) {
     c.calls += 1;
     if l.geom.mish {
         for o in out.iter_mut() {
-            *o = mish_f32(*o);
+            *o = mish(*o);
         }
         c.activation_evals += out.len() as u64;
     }
     if l.geom.layer_norm {
-        layer_norm_f32(l.ln_f32.0, l.ln_f32.1, eps, out);
+        layer_norm(out);
         c.layernorm_elems += out.len() as u64;
     }
+}
+
+/// The Mish or LayerNorm after a dense or synaptic layer, f32 (called directly after a
+/// product computed in parts).
+pub(crate) fn finish_f32(l: &LayerView<'_>, eps: f32, out: &mut [f32], c: &mut LayerCounts) {
+    finish(l, out, c, mish_f32, |x| {
+        layer_norm_f32(l.ln_f32.0, l.ln_f32.1, eps, x)
+    });
 }
 
 /// LayerNorm with population variance, in place.
@@ -331,22 +344,13 @@ pub(crate) fn dense_q(
     out: &mut [I16F16],
     c: &mut LayerCounts,
 ) {
-    let cols = Cols {
-        start: 0,
-        len: l.geom.fan_in,
-        bias: true,
-    };
+    let cols = Cols::all(l.geom.fan_in);
     if bits8 {
         dense_q_impl::<W8>(l, cols, x, out, c);
     } else {
         dense_q_impl::<W16>(l, cols, x, out, c);
     }
-    post_q(l, eps_q32, out, c);
-}
-
-/// The Mish or LayerNorm after a dense layer whose product was computed in parts.
-pub(crate) fn finish_q(l: &LayerView<'_>, eps_q32: u32, out: &mut [I16F16], c: &mut LayerCounts) {
-    post_q(l, eps_q32, out, c);
+    finish_q(l, eps_q32, out, c);
 }
 
 fn synaptic_q_impl<W: WeightBytes>(
@@ -394,21 +398,16 @@ pub(crate) fn synaptic_q(
     } else {
         synaptic_q_impl::<W16>(l, spikes, out, c);
     }
-    post_q(l, eps_q32, out, c);
+    finish_q(l, eps_q32, out, c);
 }
 
-fn post_q(l: &LayerView<'_>, eps_q32: u32, out: &mut [I16F16], c: &mut LayerCounts) {
-    c.calls += 1;
-    if l.geom.mish {
-        for o in out.iter_mut() {
-            *o = I16F16::from_bits(mish_q16(o.to_bits()));
-        }
-        c.activation_evals += out.len() as u64;
-    }
-    if l.geom.layer_norm {
-        layer_norm_q(l.ln_q.0, l.ln_q.1, eps_q32, out);
-        c.layernorm_elems += out.len() as u64;
-    }
+/// The Mish or LayerNorm after a dense or synaptic layer, integer-only (called directly
+/// after a product computed in parts).
+pub(crate) fn finish_q(l: &LayerView<'_>, eps_q32: u32, out: &mut [I16F16], c: &mut LayerCounts) {
+    let mish = |v: I16F16| I16F16::from_bits(mish_q16(v.to_bits()));
+    finish(l, out, c, mish, |x| {
+        layer_norm_q(l.ln_q.0, l.ln_q.1, eps_q32, x)
+    });
 }
 
 /// Integer LayerNorm in place. Deviations are pre-shifted by `s` bits so their squares sum

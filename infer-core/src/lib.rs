@@ -202,31 +202,26 @@ mod sealed {
     impl Sealed for fixed::types::I16F16 {}
 }
 
-impl Numeric for f32 {
-    fn run_chain(
-        model: &Model<'_>,
-        obs: &[f32],
-        opts: ActOptions,
-        ws: &mut Workspace<'_, f32>,
-        counts: &mut OpCounts,
-        out: &mut [f32],
-    ) -> Result<(), ActError> {
-        forward::run::<forward::F32>(model, obs, opts, ws, counts, out)
-    }
+/// Implements [`Numeric`] for a number type by naming the `forward` backend that runs it.
+macro_rules! numeric_path {
+    ($v:ty => $backend:ty) => {
+        impl Numeric for $v {
+            fn run_chain(
+                model: &Model<'_>,
+                obs: &[$v],
+                opts: ActOptions,
+                ws: &mut Workspace<'_, $v>,
+                counts: &mut OpCounts,
+                out: &mut [$v],
+            ) -> Result<(), ActError> {
+                forward::run::<$backend>(model, obs, opts, ws, counts, out)
+            }
+        }
+    };
 }
 
-impl Numeric for I16F16 {
-    fn run_chain(
-        model: &Model<'_>,
-        obs: &[I16F16],
-        opts: ActOptions,
-        ws: &mut Workspace<'_, I16F16>,
-        counts: &mut OpCounts,
-        out: &mut [I16F16],
-    ) -> Result<(), ActError> {
-        forward::run::<forward::Fixed>(model, obs, opts, ws, counts, out)
-    }
-}
+numeric_path!(f32 => forward::F32);
+numeric_path!(I16F16 => forward::Fixed);
 
 /// Runs the whole denoising chain for one observation and writes the un-normalised action
 /// chunk (`horizon × action_dim`, step-major) into `out`, adding every executed operation
