@@ -68,18 +68,19 @@ impl Default for OpCounts {
     }
 }
 
+/// `a.f += b.f` for every listed field `f`.
+macro_rules! add_fields {
+    ($a:expr, $b:expr; $($field:ident),+ $(,)?) => {
+        $($a.$field += $b.$field;)+
+    };
+}
+
 impl OpCounts {
     /// Adds every counter of `other` (e.g. the counts of another episode) to `self`.
     pub fn add(&mut self, other: &Self) {
         for (a, b) in self.layers.iter_mut().zip(&other.layers) {
-            a.macs += b.macs;
-            a.acs += b.acs;
-            a.spikes_in += b.spikes_in;
-            a.spikes_out += b.spikes_out;
-            a.neuron_updates += b.neuron_updates;
-            a.layernorm_elems += b.layernorm_elems;
-            a.activation_evals += b.activation_evals;
-            a.calls += b.calls;
+            add_fields!(a, b; macs, acs, spikes_in, spikes_out, neuron_updates,
+                layernorm_elems, activation_evals, calls);
         }
         let pairs = [
             (&mut self.step_macs[..], &other.step_macs[..]),
@@ -89,12 +90,8 @@ impl OpCounts {
         for (a, b) in pairs {
             a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
         }
-        self.sampler_ops += other.sampler_ops;
-        self.noise_draws += other.noise_draws;
-        self.sdli_gates += other.sdli_gates;
-        self.normalize_ops += other.normalize_ops;
-        self.denoise_steps += other.denoise_steps;
-        self.chunks += other.chunks;
+        add_fields!(self, other; sampler_ops, noise_draws, sdli_gates, normalize_ops,
+            denoise_steps, chunks);
     }
 
     /// All MACs.

@@ -151,6 +151,7 @@
 extern crate std;
 
 mod act_tables;
+mod backend;
 pub mod counts;
 pub mod crc;
 pub mod error;
@@ -202,7 +203,7 @@ mod sealed {
     impl Sealed for fixed::types::I16F16 {}
 }
 
-/// Implements [`Numeric`] for a number type by naming the `forward` backend that runs it.
+/// Implements [`Numeric`] for a number type by naming the backend that runs it.
 macro_rules! numeric_path {
     ($v:ty => $backend:ty) => {
         impl Numeric for $v {
@@ -220,8 +221,8 @@ macro_rules! numeric_path {
     };
 }
 
-numeric_path!(f32 => forward::F32);
-numeric_path!(I16F16 => forward::Fixed);
+numeric_path!(f32 => backend::F32);
+numeric_path!(I16F16 => backend::Fixed);
 
 /// Runs the whole denoising chain for one observation and writes the un-normalised action
 /// chunk (`horizon × action_dim`, step-major) into `out`, adding every executed operation
