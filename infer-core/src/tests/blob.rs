@@ -5,7 +5,7 @@
 
 use std::vec;
 
-use super::fixtures::{blob_of, obs_of, run, small_spec, three_specs, to_fixed};
+use super::fixtures::{blob_of, obs_of, run, small_spec, synthetic_blob, three_specs, to_fixed};
 use crate::synthetic::SyntheticSource;
 use crate::*;
 
@@ -29,7 +29,7 @@ fn blob_round_trip_keeps_the_spec_and_is_reproducible() {
 #[test]
 fn weights_are_borrowed_not_copied() {
     let spec = small_spec(false);
-    let blob = blob_of(&spec, &SyntheticSource::new(spec, 1));
+    let blob = synthetic_blob(&spec, 1);
     let model = Model::from_bytes(&blob).expect("valid");
     let range = blob.as_ptr_range();
     let w = model.layer(5).expect("layer").w_q.as_ptr();
@@ -57,7 +57,7 @@ fn tiny_spec() -> ModelSpec {
 #[test]
 fn every_single_byte_corruption_is_rejected() {
     let spec = tiny_spec();
-    let blob = blob_of(&spec, &SyntheticSource::new(spec, 9));
+    let blob = synthetic_blob(&spec, 9);
     assert!(Model::from_bytes(&blob).is_ok());
     let mut bad = blob.clone();
     for i in 0..blob.len() {
@@ -78,7 +78,7 @@ fn every_single_byte_corruption_is_rejected() {
 #[test]
 fn every_truncation_is_rejected() {
     let spec = small_spec(true);
-    let blob = blob_of(&spec, &SyntheticSource::new(spec, 9));
+    let blob = synthetic_blob(&spec, 9);
     for n in 0..blob.len() {
         assert!(
             Model::from_bytes(&blob[..n]).is_err(),
@@ -97,7 +97,7 @@ fn reseal(b: &mut [u8]) {
 #[test]
 fn header_edits_with_a_valid_checksum_are_caught_by_validation() {
     let spec = small_spec(false);
-    let blob = blob_of(&spec, &SyntheticSource::new(spec, 2));
+    let blob = synthetic_blob(&spec, 2);
     let cases: [(usize, &[u8], &str); 6] = [
         (16, &[9], "kind"),
         (18, &[12], "weight bits"),
@@ -131,7 +131,7 @@ proptest::proptest! {
     #[test]
     fn resealed_corruptions_never_panic(edits in proptest::collection::vec((0usize..100_000, proptest::prelude::any::<u8>()), 1..6)) {
         let spec = small_spec(true);
-        let mut b = blob_of(&spec, &SyntheticSource::new(spec, 5));
+        let mut b = synthetic_blob(&spec, 5);
         let n = b.len() - 4;
         for (at, v) in edits {
             b[at % n] = v;
@@ -151,7 +151,7 @@ proptest::proptest! {
 #[test]
 fn bad_inputs_are_errors_not_panics() {
     let spec = small_spec(false);
-    let blob = blob_of(&spec, &SyntheticSource::new(spec, 2));
+    let blob = synthetic_blob(&spec, 2);
     let model = Model::from_bytes(&blob).expect("valid");
     let size = model.workspace_size();
     let mut values = vec![0.0f32; size.values];
@@ -195,12 +195,12 @@ fn bad_inputs_are_errors_not_panics() {
     // A fixed-only blob refuses the f32 path.
     let mut fixed_only = spec;
     fixed_only.has_f32 = false;
-    let blob = blob_of(&fixed_only, &SyntheticSource::new(fixed_only, 2));
+    let blob = synthetic_blob(&fixed_only, 2);
     let model = Model::from_bytes(&blob).expect("valid");
     let mut ws = Workspace::new(&mut values, &mut spikes);
     assert_eq!(
         act(&model, &obs, opts, &mut ws, &mut counts, &mut out),
         Err(ActError::NoF32Weights)
     );
-    assert!(blob.len() < blob_of(&spec, &SyntheticSource::new(spec, 2)).len());
+    assert!(blob.len() < synthetic_blob(&spec, 2).len());
 }

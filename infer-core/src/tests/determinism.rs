@@ -6,15 +6,14 @@
 use std::vec::Vec;
 
 use super::fixtures::{
-    assert_same_f32_run, blob_of, obs_of, run, small_spec, three_specs, to_fixed,
+    assert_same_f32_run, obs_of, run, small_spec, synthetic_blob, three_specs, to_fixed,
 };
-use crate::synthetic::SyntheticSource;
 use crate::*;
 
 #[test]
 fn same_seed_same_bits_and_counts() {
     for spec in three_specs() {
-        let blob = blob_of(&spec, &SyntheticSource::new(spec, 8));
+        let blob = synthetic_blob(&spec, 8);
         let model = Model::from_bytes(&blob).expect("valid");
         let obs = obs_of(&spec, 3);
         assert_same_f32_run(
@@ -39,7 +38,7 @@ fn same_seed_same_bits_and_counts() {
 #[test]
 fn fixed_path_golden_chunk() {
     let spec = small_spec(true);
-    let blob = blob_of(&spec, &SyntheticSource::new(spec, 2024));
+    let blob = synthetic_blob(&spec, 2024);
     let model = Model::from_bytes(&blob).expect("valid");
     let r = run::<I16F16>(&model, &to_fixed(&obs_of(&spec, 5)), 11, NoiseMode::Ddpm);
     let bits: Vec<i32> = r.out.iter().map(|v| v.to_bits()).collect();

@@ -6,6 +6,7 @@ use std::vec;
 use std::vec::Vec;
 
 use crate::rng::SplitMix64;
+use crate::synthetic::SyntheticSource;
 use crate::*;
 
 /// A small SNN spec used by most tests.
@@ -43,6 +44,11 @@ pub(super) fn blob_of(spec: &ModelSpec, src: &dyn TensorSource) -> Vec<u8> {
     let n = write_blob(spec, src, &mut b).expect("write");
     assert_eq!(n, b.len());
     b
+}
+
+/// The blob of `spec` with the seeded synthetic weights of `seed`.
+pub(super) fn synthetic_blob(spec: &ModelSpec, seed: u64) -> Vec<u8> {
+    blob_of(spec, &SyntheticSource::new(*spec, seed))
 }
 
 /// A seeded observation with entries in [−1, 1).

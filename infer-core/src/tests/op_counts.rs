@@ -4,14 +4,14 @@
 //! and a network that never spikes counts no AC on either path. Not for energy figures
 //! (those are a read-out of these counts, see `counts::EnergyModel`).
 
-use super::fixtures::{blob_of, obs_of, run, small_spec, to_fixed};
+use super::fixtures::{blob_of, obs_of, run, small_spec, synthetic_blob, to_fixed};
 use crate::synthetic::SyntheticSource;
 use crate::*;
 
 #[test]
 fn acs_are_spike_counts_times_fan_out_per_layer() {
     let spec = small_spec(false);
-    let blob = blob_of(&spec, &SyntheticSource::new(spec, 8));
+    let blob = synthetic_blob(&spec, 8);
     let model = Model::from_bytes(&blob).expect("valid");
     let obs = obs_of(&spec, 3);
     for counts in [
