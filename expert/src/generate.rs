@@ -20,9 +20,10 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use sim::record::Episode;
+use sim::seed;
 use sim::{Env, Params};
 
-use crate::policy::make_expert;
+use crate::tasks::make_expert;
 use crate::{ExpertError, Result};
 
 /// What to generate.
@@ -92,10 +93,9 @@ pub struct Attempt {
 
 /// The env seed of attempt `i` under base seed `base` (SplitMix64 of both).
 pub fn attempt_seed(base: u64, i: usize) -> u64 {
-    let mut z = base.wrapping_add((i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
+    // SplitMix64's own stream: the (i + 1)-th output of a generator seeded with `base`
+    // (the counter is added, not XORed as in `sim::seed::mix`).
+    seed::scramble(base.wrapping_add((i as u64 + 1).wrapping_mul(seed::GOLDEN)))
 }
 
 /// A standard normal sample (Box–Muller) from `rng`.

@@ -15,7 +15,8 @@ pub mod policy;
 mod tasks;
 
 pub use generate::{GenConfig, Generated, generate};
-pub use policy::{Expert, make_expert};
+pub use policy::Expert;
+pub use tasks::make_expert;
 
 /// Errors of the experts.
 #[derive(Debug, thiserror::Error)]

@@ -1,18 +1,18 @@
-//! The interface every task expert implements, and lookup by task name.
+//! The interface every task expert implements.
 //!
 //! What it is for: one object per episode that turns observations into the same 7-D
 //! action a policy produces — a phase machine choosing the target, the [`crate::mpc`] QP
 //! producing the motion, and the gripper entry from the phase. An expert may read
 //! documented privileged simulator state through the `&Env` it is given; the policy
 //! trained on its demonstrations only ever sees the observation. What it is not for:
-//! running episodes or writing files (see [`mod@crate::generate`]).
+//! running episodes or writing files (see [`mod@crate::generate`]), nor naming the tasks:
+//! construction by task name is [`crate::make_expert`], beside the experts themselves.
 
 use rand_chacha::ChaCha8Rng;
 use sim::Env;
 
+use crate::Result;
 use crate::mpc::SolveStats;
-use crate::tasks;
-use crate::{ExpertError, Result};
 
 /// A scripted expert for one task.
 pub trait Expert: Send + std::fmt::Debug {
@@ -40,21 +40,4 @@ pub trait Expert: Send + std::fmt::Debug {
 
     /// Timing and status counts of the QP solves so far.
     fn qp_stats(&self) -> &SolveStats;
-}
-
-/// The expert of task `name` (one of [`sim::TASK_NAMES`]).
-pub fn make_expert(name: &str) -> Result<Box<dyn Expert>> {
-    match name {
-        _ if !sim::TASK_NAMES.contains(&name) => {
-            Err(ExpertError::Sim(sim::SimError::UnknownTask {
-                name: name.to_owned(),
-            }))
-        }
-        "cap" => Ok(Box::new(tasks::cap::Cap::new()?)),
-        "drawer" => Ok(Box::new(tasks::drawer::Drawer::new()?)),
-        "hatch" => Ok(Box::new(tasks::hatch::Hatch::new()?)),
-        "panel" => Ok(Box::new(tasks::panel::Panel::new()?)),
-        "stow" => Ok(Box::new(tasks::stow::Stow::new()?)),
-        _ => Err(ExpertError::Config("no expert for this task yet")),
-    }
 }

@@ -62,6 +62,7 @@ pub mod grasp;
 pub mod params;
 pub mod record;
 pub mod robot;
+pub mod seed;
 pub mod tasks;
 pub mod vec_env;
 pub mod world;
@@ -70,7 +71,7 @@ pub use env::{Env, Obs, Step, StepInfo};
 pub use error::{Result, SimError};
 pub use params::Params;
 pub use record::{Dataset, Episode};
-pub use tasks::TaskSpec;
+pub use tasks::{TaskSpec, task_index};
 pub use vec_env::{VecEnv, VecStep};
 
 /// The command-line and file names of the five tasks, in the paper's order (I–V).

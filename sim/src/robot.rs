@@ -55,6 +55,15 @@ const LINK_MASS: [f32; ARM_DOF] = [2.74, 2.74, 2.38, 2.43, 3.5, 1.47, 1.27];
 const LINK_RADIUS: [f32; ARM_DOF] = [0.055, 0.055, 0.05, 0.05, 0.045, 0.045, 0.04];
 /// Finger travel (opening of each finger from the centre line), m.
 pub const FINGER_MAX: f32 = 0.04;
+/// Opening of each finger above which the hand counts as fully open, m: within 2 mm of
+/// [`FINGER_MAX`] (0.038). This is what a controller that commanded "open" waits for
+/// before it moves in on something (the experts use it); it is not part of any task's
+/// success predicate (that is [`RELEASE_OPENING`]).
+pub const FULLY_OPEN: f32 = FINGER_MAX - 0.002;
+/// Opening of each finger at or above which a task's success predicate counts a held
+/// object as let go (stow and cap), m (0.03): a hand still opening past it already counts,
+/// so it is well below [`FULLY_OPEN`].
+pub const RELEASE_OPENING: f32 = 0.03;
 /// Finger pad half extents (width, thickness, length), m.
 pub const PAD_HALF: [f32; 3] = [0.01, 0.005, 0.025];
 /// Mass of each finger, kg.
@@ -350,5 +359,19 @@ impl Robot {
                 FINGER_MOTOR_FACTOR,
             );
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The gripper thresholds were literals (0.038 in the experts, 0.03 in the stow and
+    /// cap predicates) before they were defined here; demonstrations depend on their bits.
+    #[test]
+    fn gripper_thresholds_keep_their_former_bits() {
+        assert_eq!(FULLY_OPEN.to_bits(), 0.038_f32.to_bits());
+        assert_eq!(RELEASE_OPENING.to_bits(), 0.03_f32.to_bits());
+        const { assert!(RELEASE_OPENING < FULLY_OPEN && FULLY_OPEN < FINGER_MAX) };
     }
 }

@@ -6,22 +6,22 @@
 //! episode's last observation is kept in `final_obs`. What it is not for: anything a
 //! single [`Env`] does differently; each environment is an ordinary `Env`.
 //!
-//! Seeds: episode k of environment i uses `episode_seed(base, i, k)`, a SplitMix64 mix,
-//! so the whole batch is reproducible from `base` whatever the thread count.
+//! Seeds: episode k of environment i uses `episode_seed(base, i, k)`, a SplitMix64 mix
+//! ([`crate::seed::derive`]), so the whole batch is reproducible from `base` whatever the
+//! thread count.
 
 use rayon::prelude::*;
 
 use crate::env::{Env, Obs, Step};
 use crate::error::{Result, SimError};
 use crate::params::Params;
+use crate::seed;
 use crate::tasks::TaskSpec;
 
 /// Seed of episode `k` of environment `i` in a batch seeded with `base`.
 pub fn episode_seed(base: u64, i: usize, k: u64) -> u64 {
-    let mut z = base ^ ((i as u64) << 40) ^ k.wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
+    // The environment index goes into the high bits, the episode count through the mix.
+    seed::derive(base ^ ((i as u64) << 40), k)
 }
 
 /// The result of stepping every environment once.

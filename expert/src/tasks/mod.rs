@@ -1,16 +1,19 @@
-//! The five task experts and the pieces they share.
+//! The five task experts, their construction by task name, and the pieces they share.
 //!
-//! What it is for: reading the robot part of an observation, turning a phase's goal (a
-//! position that may drift, an orientation, an optional approach half-space) into the
-//! 7-D action through one [`EefMpc`] per expert, and the per-task phase machines in the
-//! submodules. The free-object catch (intercept, velocity-match, squeeze, re-grasp) is
-//! written once in [`catch`]. What it is not for: the QP itself ([`crate::mpc`]) or
+//! What it is for: [`make_expert`] (the one place that names every task), reading the
+//! robot part of an observation, turning a phase's goal (a position that may drift, an
+//! orientation, an optional approach half-space) into the 7-D action through one
+//! [`EefMpc`] per expert, and the per-task phase machines in the submodules. The
+//! free-object catch (intercept, velocity-match, squeeze, re-grasp) is written once in
+//! [`catch`]. Task modules use these shared pieces and never each other. What it is not
+//! for: the [`Expert`] interface ([`crate::policy`]), the QP itself ([`crate::mpc`]) or
 //! running episodes ([`mod@crate::generate`]).
 
 use rapier3d::prelude::{Rotation, Vector};
 
-use crate::Result;
 use crate::mpc::{EefMpc, MpcConfig, MpcTarget, MpcWeights, SolveStats};
+use crate::policy::Expert;
+use crate::{ExpertError, Result};
 
 pub(crate) mod cap;
 pub(crate) mod catch;
@@ -19,8 +22,25 @@ pub(crate) mod hatch;
 pub(crate) mod panel;
 pub(crate) mod stow;
 
-/// Finger opening (each finger, m) above which the gripper counts as open.
-pub(crate) const OPEN: f32 = 0.038;
+/// The expert of task `name` (one of [`sim::TASK_NAMES`]).
+pub fn make_expert(name: &str) -> Result<Box<dyn Expert>> {
+    sim::task_index(name)?;
+    match name {
+        "cap" => Ok(Box::new(cap::Cap::new()?)),
+        "drawer" => Ok(Box::new(drawer::Drawer::new()?)),
+        "hatch" => Ok(Box::new(hatch::Hatch::new()?)),
+        "panel" => Ok(Box::new(panel::Panel::new()?)),
+        "stow" => Ok(Box::new(stow::Stow::new()?)),
+        _ => Err(ExpertError::Config("no expert for this task yet")),
+    }
+}
+
+/// Finger opening (each finger, m) above which the gripper counts as open: the
+/// simulator's [`sim::robot::FULLY_OPEN`] (0.038, 2 mm short of full travel). Stricter than
+/// the 0.03 m the stow and cap success predicates call released
+/// ([`sim::robot::RELEASE_OPENING`]): the expert waits for a fully open hand before it
+/// closes in again.
+pub(crate) const OPEN: f32 = sim::robot::FULLY_OPEN;
 
 /// MPC horizon of the experts, control steps: three steps cover the resolved-rate
 /// controller's settling (63 % per step) and keep the QP at 18 variables, which is what

@@ -27,8 +27,8 @@ use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::*;
 
 use super::parts::{open_box, random_rotation};
-use super::stow::OPEN;
 use super::{HOLD_STEPS, Task, jitter, push_quat, push_vec, random_direction, reach};
+use crate::robot::RELEASE_OPENING;
 use crate::world::Cabin;
 
 const PLATE: [f32; 3] = [0.005, 0.045, 0.045];
@@ -141,7 +141,7 @@ impl Task for Cap {
         let height = (local.x - (INNER[0] + PLATE[0])).abs();
         self.seated = offset <= MAX_OFFSET && self.tilt <= MAX_TILT && height <= MAX_HEIGHT;
         let fingers = cabin.robot.finger_positions(&cabin.world);
-        let released = fingers.iter().all(|f| *f >= OPEN)
+        let released = fingers.iter().all(|f| *f >= RELEASE_OPENING)
             && !self.parts.iter().any(|c| cabin.robot_touches(*c));
         if self.seated && released {
             self.hold += 1;

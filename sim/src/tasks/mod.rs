@@ -91,6 +91,18 @@ pub(crate) fn make(name: &str) -> Result<Box<dyn Task>> {
     }
 }
 
+/// Position of task `name` in [`crate::TASK_NAMES`] (0 = `hatch` … 4 = `drawer`): the task
+/// id callers store, for example in an exported model's header. An unknown name is
+/// [`SimError::UnknownTask`].
+pub fn task_index(name: &str) -> Result<usize> {
+    crate::TASK_NAMES
+        .iter()
+        .position(|t| *t == name)
+        .ok_or_else(|| SimError::UnknownTask {
+            name: name.to_owned(),
+        })
+}
+
 /// Uniform sample in [-r, r].
 pub(crate) fn jitter(rng: &mut ChaCha8Rng, r: f32) -> f32 {
     rng.random_range(-r..=r)
@@ -121,4 +133,24 @@ pub(crate) fn push_vec(out: &mut Vec<f32>, v: Vector) {
 pub(crate) fn push_quat(out: &mut Vec<f32>, q: Rotation) {
     let q = if q.w < 0.0 { -q } else { q };
     out.extend_from_slice(&[q.x, q.y, q.z, q.w]);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn task_index_follows_task_names_and_rejects_unknown_names() {
+        for (i, name) in crate::TASK_NAMES.iter().enumerate() {
+            assert_eq!(task_index(name).unwrap(), i);
+            assert_eq!(make(name).unwrap().name(), *name);
+        }
+        assert_eq!(task_index("cap").unwrap(), 2);
+        for bad in ["", "Cap", "cap ", "rocket"] {
+            match task_index(bad) {
+                Err(SimError::UnknownTask { name }) => assert_eq!(name, bad),
+                other => panic!("{bad:?}: {other:?}"),
+            }
+        }
+    }
 }

@@ -26,6 +26,7 @@ use rapier3d::prelude::*;
 
 use super::parts::{inside, open_box, random_rotation, set_drift};
 use super::{HOLD_STEPS, Task, jitter, push_quat, push_vec, reach};
+use crate::robot::RELEASE_OPENING;
 use crate::world::Cabin;
 
 const CUBE_HALF: f32 = 0.02;
@@ -34,8 +35,6 @@ const CUBE_MASS: f32 = 0.2;
 pub const INNER: [f32; 3] = [0.05, 0.09, 0.08];
 /// Relative speed below which the cube counts as at rest, m/s.
 pub const REST_SPEED: f32 = 0.01;
-/// Finger opening that counts as "gripper open", m.
-pub const OPEN: f32 = 0.03;
 
 /// State of the stow task.
 #[derive(Debug, Default)]
@@ -102,7 +101,7 @@ impl Task for Stow {
         self.inside = inside(&self.container, Vector::from(INNER), p);
         let fingers = cabin.robot.finger_positions(&cabin.world);
         let at_rest = cabin.world.bodies[body].linvel().length() < REST_SPEED;
-        let released = fingers.iter().all(|f| *f >= OPEN) && !cabin.robot_touches(col);
+        let released = fingers.iter().all(|f| *f >= RELEASE_OPENING) && !cabin.robot_touches(col);
         if self.inside && at_rest && released {
             self.hold += 1;
         } else {
