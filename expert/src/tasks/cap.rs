@@ -8,30 +8,23 @@
 //! the jitter) → release → retreat. A lost grasp goes back to the catch; a lid that is
 //! not seated after the release is caught again. Modes: the approach side of the catch
 //! (front, from above, from below) times the height of the alignment point above the
-//! mouth (near, far). What it is not for: motion (the [`super::Motion`] QP).
+//! mouth (near, far). What it is not for: catching and carrying (the shared
+//! [`super::carry`] core) or motion (the [`super::Motion`] QP).
 
-use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::{Rotation, Vector};
 use sim::Env;
 
-use super::catch::{Catch, Object};
-use super::stow::APPROACHES;
-use super::{FINE, Goal, MATCH, Motion, Robot, TRANSIT, Timer, carrot, descend, quat, v3};
+use super::carry::{Carrier, carry, catch_modes};
+use super::catch::Object;
+use super::{FINE, Goal, Robot, TRANSIT, Timer, carrot, descend, quat, v3};
 use crate::Result;
 use crate::mpc::SolveStats;
 use crate::policy::Expert;
 
 /// Heights of the alignment point above the seat, m.
 const HEIGHTS: [f32; 2] = [0.04, 0.07];
-const MODES: [&str; 6] = [
-    "front/near",
-    "front/far",
-    "above/near",
-    "above/far",
-    "below/near",
-    "below/far",
-];
+const MODES: [&str; 6] = catch_modes!("near", "far");
 /// Grasp point beyond the knob's centre along the lid axis, m (pad tips clear the plate).
 const KNOB_OUT: f32 = 0.01;
 /// How far past the seat the press aims, m.
@@ -57,26 +50,20 @@ enum Phase {
 /// The cap expert.
 #[derive(Debug)]
 pub(crate) struct Cap {
-    motion: Motion,
-    catch: Catch,
+    carrier: Carrier,
     phase: Phase,
     timer: Timer,
     seated: Timer,
-    mode: usize,
-    home: Rotation,
 }
 
 impl Cap {
     /// A cap expert (mode drawn at reset).
     pub(crate) fn new() -> Result<Self> {
         Ok(Self {
-            motion: Motion::new()?,
-            catch: Catch::new(APPROACHES[0]),
+            carrier: Carrier::new(&MODES, HEIGHTS.len())?,
             phase: Phase::Catch,
             timer: Timer::default(),
             seated: Timer::default(),
-            mode: 0,
-            home: Rotation::IDENTITY,
         })
     }
 
@@ -104,11 +91,8 @@ fn nearest_fit(mouth: Rotation, lid: Rotation) -> Rotation {
 
 impl Expert for Cap {
     fn reset(&mut self, _env: &Env, obs: &[f32], rng: &mut ChaCha8Rng) {
-        self.mode = rng.random_range(0..MODES.len());
-        self.catch = Catch::new(APPROACHES[self.mode / HEIGHTS.len()]);
-        self.home = Robot::read(obs).rot;
+        self.carrier.reset(obs, rng);
         self.enter(Phase::Catch);
-        self.motion.reset();
     }
 
     fn act(&mut self, _env: &Env, obs: &[f32]) -> Result<[f32; 7]> {
@@ -129,29 +113,33 @@ impl Expert for Cap {
         let fit = nearest_fit(mouth, lid_rot);
         let align = (fit * lid_rot.inverse() * robot.rot).normalize();
         let tilt = fit.angle_between(lid_rot);
-        let carry = |p: Vector| robot.ee + (p - lid);
-        let above = seat + axis * HEIGHTS[self.mode % HEIGHTS.len()];
+        let above = seat + axis * HEIGHTS[self.carrier.variant()];
         let pressed = seat - axis * PRESS;
         if matches!(self.phase, Phase::Align | Phase::Descend | Phase::Press)
-            && !self.catch.keep(&robot, &obj)
+            && !self.carrier.holding(&robot, &obj)
         {
             self.enter(Phase::Catch);
         }
-        let (goal, weights, grip) = match self.phase {
-            Phase::Catch => match self.catch.step(&robot, &obj, self.home) {
-                Some(g) => g,
-                None => {
+        let command = match self.phase {
+            Phase::Catch => {
+                // Once caught, hold still at the hand's current orientation.
+                let (command, caught) = self.carrier.catching(&robot, &obj, robot.rot);
+                if caught {
                     self.enter(Phase::Align);
-                    (Goal::at(robot.ee, robot.rot), MATCH, 1.0)
                 }
-            },
+                command
+            }
             Phase::Align => {
                 let off = (above - lid).length();
                 let late = self.timer.tick(60);
                 if (off < 0.004 && tilt < 0.03) || (late && off < 0.008 && tilt < 0.05) {
                     self.enter(Phase::Descend);
                 }
-                (Goal::at(carry(above), align).turning(0.15), TRANSIT, 1.0)
+                (
+                    Goal::at(carry(&robot, lid, above), align).turning(0.15),
+                    TRANSIT,
+                    1.0,
+                )
             }
             Phase::Descend => {
                 // Lower the lid onto the mouth and keep a light push along its axis: the
@@ -165,7 +153,11 @@ impl Expert for Cap {
                     self.enter(Phase::Align);
                 }
                 (
-                    Goal::at(carry(descend(lid, pressed, axis, DESCEND_STEP)), align).turning(0.05),
+                    Goal::at(
+                        carry(&robot, lid, descend(lid, pressed, axis, DESCEND_STEP)),
+                        align,
+                    )
+                    .turning(0.05),
                     FINE,
                     1.0,
                 )
@@ -182,7 +174,11 @@ impl Expert for Cap {
                     // Not seating: lift back to the alignment point and try again.
                     self.enter(Phase::Align);
                 }
-                (Goal::at(carry(pressed), align).turning(0.05), FINE, 1.0)
+                (
+                    Goal::at(carry(&robot, lid, pressed), align).turning(0.05),
+                    FINE,
+                    1.0,
+                )
             }
             Phase::Relax => {
                 // Ease off the press before letting go: a lid pressed into the rim is
@@ -191,7 +187,7 @@ impl Expert for Cap {
                     self.enter(Phase::Release);
                 }
                 (
-                    Goal::at(carry(seat + axis * RELAX), align).turning(0.05),
+                    Goal::at(carry(&robot, lid, seat + axis * RELAX), align).turning(0.05),
                     FINE,
                     1.0,
                 )
@@ -206,14 +202,14 @@ impl Expert for Cap {
             }
             Phase::Retreat => {
                 if !seated && self.timer.tick(12) {
-                    self.catch.restart();
+                    self.carrier.catch_again();
                     self.enter(Phase::Catch);
                 }
                 let out = seat + axis * 0.15;
                 (Goal::at(carrot(robot.ee, out, 0.01), robot.rot), FINE, -1.0)
             }
         };
-        self.motion.act(&robot, &goal, weights, grip)
+        self.carrier.base.act(&robot, command)
     }
 
     fn delicate(&self) -> bool {
@@ -225,7 +221,7 @@ impl Expert for Cap {
 
     fn phase(&self) -> &'static str {
         match self.phase {
-            Phase::Catch => self.catch.phase().name(),
+            Phase::Catch => self.carrier.catch_phase(),
             Phase::Align => "align",
             Phase::Descend => "descend",
             Phase::Press => "press",
@@ -236,10 +232,10 @@ impl Expert for Cap {
     }
 
     fn mode(&self) -> &'static str {
-        MODES[self.mode]
+        self.carrier.base.mode_name()
     }
 
     fn qp_stats(&self) -> &SolveStats {
-        self.motion.stats()
+        self.carrier.base.stats()
     }
 }

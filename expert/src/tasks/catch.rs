@@ -12,6 +12,14 @@ use rapier3d::prelude::{Rotation, Vector};
 use super::{Goal, MATCH, Robot, TRANSIT, Timer, carrot};
 use crate::mpc::MpcWeights;
 
+/// Stand-offs (offset from the grasp point, m) of the three approach sides a catch can take:
+/// from the front, from above and from below. The experts that catch name their modes
+/// `front/…`, `above/…`, `below/…` in this order.
+pub(crate) const APPROACHES: [Vector; 3] = [
+    Vector::new(0.08, 0.0, 0.0),
+    Vector::new(0.07, 0.0, 0.04),
+    Vector::new(0.07, 0.0, -0.04),
+];
 /// Closing-in speed cap: metres per control step the goal runs ahead of the gripper.
 const CLOSE_STEP: f32 = 0.01;
 /// Distance to the stand-off point that counts as arrived, m.

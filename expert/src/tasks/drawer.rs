@@ -4,20 +4,19 @@
 //! What it is for: the phase machine over the observation (layout in `sim::tasks::drawer`):
 //! handle stand-off → reach → grip → pull open → let go → back off → catch (shared) →
 //! above the drawer → lower in → release → back out → shove the handle shut with the
-//! closed fingers. Fallbacks: a handle that slips while pulling is gripped again; a lost cube is caught again; a cube that
-//! leaves the drawer before it is shut is caught again (re-opening the drawer first if it
-//! is no longer open enough). Modes: the approach side of the catch (front, from above,
-//! from below) times the drop spot in the drawer (far end, high, far and high). What it is not
-//! for: motion (the [`super::Motion`] QP).
+//! closed fingers. Fallbacks: a handle that slips while pulling is gripped again; a lost
+//! cube is caught again; a cube that leaves the drawer before it is shut is caught again
+//! (re-opening the drawer first if it is no longer open enough). Modes: the approach side
+//! of the catch (front, from above, from below) times the drop spot in the drawer (far
+//! end, high, far and high). What it is not for: catching and carrying (the shared
+//! [`super::carry`] core) or motion (the [`super::Motion`] QP).
 
-use rand::Rng;
 use rand_chacha::ChaCha8Rng;
-use rapier3d::prelude::{Rotation, Vector};
+use rapier3d::prelude::Vector;
 use sim::Env;
 
-use super::catch::{Catch, Object};
-use super::stow::APPROACHES;
-use super::{FINE, Goal, MATCH, Motion, Robot, TRANSIT, Timer, carrot, descend, v3};
+use super::carry::{Carrier, carry, catch_modes};
+use super::{FINE, Goal, Robot, TRANSIT, Timer, carrot, descend, v3};
 use crate::Result;
 use crate::mpc::SolveStats;
 use crate::policy::Expert;
@@ -30,17 +29,7 @@ const SPOTS: [Vector; 3] = [
     Vector::new(0.0, 0.0, 0.03),
     Vector::new(0.0, -0.03, 0.03),
 ];
-const MODES: [&str; 9] = [
-    "front/far",
-    "front/high",
-    "front/far-high",
-    "above/far",
-    "above/high",
-    "above/far-high",
-    "below/far",
-    "below/high",
-    "below/far-high",
-];
+const MODES: [&str; 9] = catch_modes!("far", "high", "far-high");
 /// Where the handle bar is gripped, in front of its centre (near its top), m.
 const GRIP_AT: Vector = Vector::new(0.018, 0.0, 0.0);
 /// Stand-off in front of the handle, m.
@@ -81,26 +70,20 @@ enum Phase {
 /// The drawer expert.
 #[derive(Debug)]
 pub(crate) struct Drawer {
-    motion: Motion,
-    catch: Catch,
+    carrier: Carrier,
     phase: Phase,
     timer: Timer,
     outside: Timer,
-    mode: usize,
-    home: Rotation,
 }
 
 impl Drawer {
     /// A drawer expert (mode drawn at reset).
     pub(crate) fn new() -> Result<Self> {
         Ok(Self {
-            motion: Motion::new()?,
-            catch: Catch::new(APPROACHES[0]),
+            carrier: Carrier::new(&MODES, SPOTS.len())?,
             phase: Phase::Front,
             timer: Timer::default(),
             outside: Timer::default(),
-            mode: 0,
-            home: Rotation::IDENTITY,
         })
     }
 
@@ -112,12 +95,9 @@ impl Drawer {
 
 impl Expert for Drawer {
     fn reset(&mut self, _env: &Env, obs: &[f32], rng: &mut ChaCha8Rng) {
-        self.mode = rng.random_range(0..MODES.len());
-        self.catch = Catch::new(APPROACHES[self.mode / SPOTS.len()]);
-        self.home = Robot::read(obs).rot;
+        self.carrier.reset(obs, rng);
         self.outside.restart();
         self.enter(Phase::Front);
-        self.motion.reset();
     }
 
     fn act(&mut self, _env: &Env, obs: &[f32]) -> Result<[f32; 7]> {
@@ -128,19 +108,15 @@ impl Expert for Drawer {
         let drawer = cube - v3(obs, 22);
         let vel = v3(obs, 25);
         let inside = obs[29] > 0.5;
-        let obj = Object {
-            grasp: self.catch.cube_grasp(cube),
-            vel,
-        };
-        let drop = drawer + Vector::new(DROP_DEPTH, 0.0, 0.0) + SPOTS[self.mode % SPOTS.len()];
+        let obj = self.carrier.cube(cube, vel);
+        let drop = drawer + Vector::new(DROP_DEPTH, 0.0, 0.0) + SPOTS[self.carrier.variant()];
         let grip_at = handle + GRIP_AT;
         let near = |p: Vector, tol: f32| (p - robot.ee).length() < tol;
-        let carry = |p: Vector| robot.ee + (p - cube);
         // A cube that left the drawer after the release is caught again.
         if matches!(self.phase, Phase::Out | Phase::ShoveFront | Phase::Shove) {
             if !inside && self.outside.tick(4) {
                 self.outside.restart();
-                self.catch.restart();
+                self.carrier.catch_again();
                 self.enter(if opening < REOPEN {
                     Phase::Front
                 } else {
@@ -150,11 +126,12 @@ impl Expert for Drawer {
                 self.outside.restart();
             }
         }
-        if matches!(self.phase, Phase::Above | Phase::Lower) && !self.catch.keep(&robot, &obj) {
+        if matches!(self.phase, Phase::Above | Phase::Lower) && !self.carrier.holding(&robot, &obj)
+        {
             self.enter(Phase::Catch);
         }
-        let home = self.home;
-        let (goal, weights, grip) = match self.phase {
+        let home = self.carrier.base.home;
+        let command = match self.phase {
             Phase::Front => {
                 if near(handle + HANDLE_FRONT, 0.008) && robot.open() {
                     self.enter(Phase::Reach);
@@ -201,26 +178,29 @@ impl Expert for Drawer {
                 }
                 (Goal::at(carrot(robot.ee, away, 0.02), home), TRANSIT, -1.0)
             }
-            Phase::Catch => match self.catch.step(&robot, &obj, home) {
-                Some(g) => g,
-                None => {
+            Phase::Catch => {
+                let (command, caught) = self.carrier.catching(&robot, &obj, home);
+                if caught {
                     self.enter(Phase::Above);
-                    (Goal::at(robot.ee, home), MATCH, 1.0)
                 }
-            },
+                command
+            }
             Phase::Above => {
                 let above = drop + Vector::new(ABOVE, 0.0, 0.0);
                 if (above - cube).length() < 0.008 || self.timer.tick(40) {
                     self.enter(Phase::Lower);
                 }
-                (Goal::at(carry(above), home), TRANSIT, 1.0)
+                (Goal::at(carry(&robot, cube, above), home), TRANSIT, 1.0)
             }
             Phase::Lower => {
                 if (drop - cube).length() < 0.005 || (inside && self.timer.tick(40)) {
                     self.enter(Phase::Release);
                 }
                 (
-                    Goal::at(carry(descend(cube, drop, Vector::X, 0.01)), home),
+                    Goal::at(
+                        carry(&robot, cube, descend(cube, drop, Vector::X, 0.01)),
+                        home,
+                    ),
                     FINE,
                     1.0,
                 )
@@ -262,7 +242,7 @@ impl Expert for Drawer {
                 (Goal::at(push, home), FINE, 1.0)
             }
         };
-        self.motion.act(&robot, &goal, weights, grip)
+        self.carrier.base.act(&robot, command)
     }
 
     fn delicate(&self) -> bool {
@@ -277,7 +257,7 @@ impl Expert for Drawer {
             Phase::Pull => "pull",
             Phase::LetGo => "let-go",
             Phase::BackOff => "back-off",
-            Phase::Catch => self.catch.phase().name(),
+            Phase::Catch => self.carrier.catch_phase(),
             Phase::Above => "above",
             Phase::Lower => "lower",
             Phase::Release => "release",
@@ -288,10 +268,10 @@ impl Expert for Drawer {
     }
 
     fn mode(&self) -> &'static str {
-        MODES[self.mode]
+        self.carrier.base.mode_name()
     }
 
     fn qp_stats(&self) -> &SolveStats {
-        self.motion.stats()
+        self.carrier.base.stats()
     }
 }

@@ -7,12 +7,11 @@
 //! along the hatch's current normal. Modes: the side the handle is approached from
 //! (front, from above, from below). What it is not for: motion (the [`super::Motion`] QP).
 
-use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::{Rotation, Vector};
 use sim::Env;
 
-use super::{FINE, Goal, Motion, Robot, TRANSIT, Timer, carrot, v3};
+use super::{Base, FINE, Goal, Robot, TRANSIT, Timer, carrot, v3};
 use crate::Result;
 use crate::mpc::SolveStats;
 use crate::policy::Expert;
@@ -48,12 +47,10 @@ enum Phase {
 /// The hatch expert.
 #[derive(Debug)]
 pub(crate) struct Hatch {
-    motion: Motion,
+    base: Base,
     phase: Phase,
     timer: Timer,
     slip: Timer,
-    mode: usize,
-    home: Rotation,
     /// Gripper orientation and hinge angle when the turn ended.
     turned: (Rotation, f32),
 }
@@ -62,12 +59,10 @@ impl Hatch {
     /// A hatch expert (mode drawn at reset).
     pub(crate) fn new() -> Result<Self> {
         Ok(Self {
-            motion: Motion::new()?,
+            base: Base::new(&MODES)?,
             phase: Phase::Approach,
             timer: Timer::default(),
             slip: Timer::default(),
-            mode: 0,
-            home: Rotation::IDENTITY,
             turned: (Rotation::IDENTITY, 0.0),
         })
     }
@@ -81,11 +76,9 @@ impl Hatch {
 
 impl Expert for Hatch {
     fn reset(&mut self, _env: &Env, obs: &[f32], rng: &mut ChaCha8Rng) {
-        self.mode = rng.random_range(0..MODES.len());
-        self.home = Robot::read(obs).rot;
-        self.turned = (self.home, 0.0);
+        self.base.reset(obs, rng);
+        self.turned = (self.base.home, 0.0);
         self.enter(Phase::Approach);
-        self.motion.reset();
     }
 
     fn act(&mut self, _env: &Env, obs: &[f32]) -> Result<[f32; 7]> {
@@ -96,8 +89,8 @@ impl Expert for Hatch {
         // The hatch frame turns about the hinge axis (+z): approach along its normal.
         let swing = Rotation::from_rotation_z(hinge);
         let normal = swing * Vector::X;
-        let standoff = handle + swing * STANDOFFS[self.mode];
-        let grasp_rot = swing * self.home;
+        let standoff = handle + swing * STANDOFFS[self.base.mode];
+        let grasp_rot = swing * self.base.home;
         let dist = (handle - robot.ee).length();
         if matches!(self.phase, Phase::Turn | Phase::Swing) {
             let lost = dist > SLIP || robot.fingers.iter().all(|f| *f < 0.004);
@@ -107,7 +100,7 @@ impl Expert for Hatch {
                 self.slip.restart();
             }
         }
-        let (goal, weights, grip) = match self.phase {
+        let command = match self.phase {
             Phase::Approach => {
                 if (standoff - robot.ee).length() < 0.01 && robot.open() {
                     self.enter(Phase::Reach);
@@ -161,7 +154,7 @@ impl Expert for Hatch {
                 )
             }
         };
-        self.motion.act(&robot, &goal, weights, grip)
+        self.base.act(&robot, command)
     }
 
     fn phase(&self) -> &'static str {
@@ -176,10 +169,10 @@ impl Expert for Hatch {
     }
 
     fn mode(&self) -> &'static str {
-        MODES[self.mode]
+        self.base.mode_name()
     }
 
     fn qp_stats(&self) -> &SolveStats {
-        self.motion.stats()
+        self.base.stats()
     }
 }

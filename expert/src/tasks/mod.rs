@@ -9,6 +9,8 @@
 //! for: the [`Expert`] interface ([`crate::policy`]), the QP itself ([`crate::mpc`]) or
 //! running episodes ([`mod@crate::generate`]).
 
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::{Rotation, Vector};
 
 use crate::mpc::{EefMpc, MpcConfig, MpcTarget, MpcWeights, SolveStats};
@@ -16,6 +18,7 @@ use crate::policy::Expert;
 use crate::{ExpertError, Result};
 
 pub(crate) mod cap;
+pub(crate) mod carry;
 pub(crate) mod catch;
 pub(crate) mod drawer;
 pub(crate) mod hatch;
@@ -245,6 +248,59 @@ impl Motion {
         };
         let u = self.mpc.solve(arr(robot.ee), &target)?;
         Ok([u[0], u[1], u[2], u[3], u[4], u[5], grip])
+    }
+}
+
+/// What a phase asks for in one control step: the end-effector goal, the cost weights and
+/// the gripper command (−1 open … +1 close).
+pub(crate) type Command = (Goal, MpcWeights, f32);
+
+/// What every expert keeps besides its phase machine: the motion layer, the mode drawn at
+/// reset (an index into the expert's table of mode names) and the hand's orientation at
+/// reset, which most phases hold.
+#[derive(Debug)]
+pub(crate) struct Base {
+    motion: Motion,
+    modes: &'static [&'static str],
+    /// Index of the mode drawn at reset.
+    pub(crate) mode: usize,
+    /// Orientation of the hand at reset.
+    pub(crate) home: Rotation,
+}
+
+impl Base {
+    /// The shared state of an expert whose modes are named `modes` (mode drawn at reset).
+    pub(crate) fn new(modes: &'static [&'static str]) -> Result<Self> {
+        Ok(Self {
+            motion: Motion::new()?,
+            modes,
+            mode: 0,
+            home: Rotation::IDENTITY,
+        })
+    }
+
+    /// Starts an episode: draws the mode (the one draw from `rng`), takes the hand's
+    /// orientation in `obs` as home and forgets the motion layer's history.
+    pub(crate) fn reset(&mut self, obs: &[f32], rng: &mut ChaCha8Rng) {
+        self.mode = rng.random_range(0..self.modes.len());
+        self.home = Robot::read(obs).rot;
+        self.motion.reset();
+    }
+
+    /// One control step carrying out `command`.
+    pub(crate) fn act(&mut self, robot: &Robot, command: Command) -> Result<[f32; 7]> {
+        let (goal, weights, grip) = command;
+        self.motion.act(robot, &goal, weights, grip)
+    }
+
+    /// Name of the mode drawn at reset.
+    pub(crate) fn mode_name(&self) -> &'static str {
+        self.modes[self.mode]
+    }
+
+    /// Solve statistics so far.
+    pub(crate) fn stats(&self) -> &SolveStats {
+        self.motion.stats()
     }
 }
 

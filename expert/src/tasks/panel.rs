@@ -7,12 +7,11 @@
 //! it slips. Modes: the side every part is approached from (front, from above, from
 //! below). What it is not for: motion (the [`super::Motion`] QP).
 
-use rand::Rng;
 use rand_chacha::ChaCha8Rng;
-use rapier3d::prelude::{Rotation, Vector};
+use rapier3d::prelude::Vector;
 use sim::Env;
 
-use super::{FINE, Goal, Motion, Robot, TRANSIT, Timer, carrot, v3};
+use super::{Base, FINE, Goal, Robot, TRANSIT, Timer, carrot, v3};
 use crate::Result;
 use crate::mpc::SolveStats;
 use crate::policy::Expert;
@@ -49,22 +48,18 @@ enum Phase {
 /// The panel expert.
 #[derive(Debug)]
 pub(crate) struct Panel {
-    motion: Motion,
+    base: Base,
     phase: Phase,
     timer: Timer,
-    mode: usize,
-    home: Rotation,
 }
 
 impl Panel {
     /// A panel expert (mode drawn at reset).
     pub(crate) fn new() -> Result<Self> {
         Ok(Self {
-            motion: Motion::new()?,
+            base: Base::new(&MODES)?,
             phase: Phase::Front(0),
             timer: Timer::default(),
-            mode: 0,
-            home: Rotation::IDENTITY,
         })
     }
 
@@ -76,10 +71,8 @@ impl Panel {
 
 impl Expert for Panel {
     fn reset(&mut self, _env: &Env, obs: &[f32], rng: &mut ChaCha8Rng) {
-        self.mode = rng.random_range(0..MODES.len());
-        self.home = Robot::read(obs).rot;
+        self.base.reset(obs, rng);
         self.enter(Phase::Front(0));
-        self.motion.reset();
     }
 
     fn act(&mut self, _env: &Env, obs: &[f32]) -> Result<[f32; 7]> {
@@ -87,10 +80,10 @@ impl Expert for Panel {
         let buttons = [v3(obs, 9), v3(obs, 12)];
         let plug = v3(obs, 15);
         let flags = [obs[30] > 0.5, obs[31] > 0.5];
-        let standoff = STANDOFFS[self.mode];
+        let standoff = STANDOFFS[self.base.mode];
         let grip_at = plug + Vector::new(GRIP_AT, 0.0, 0.0);
         let near = |p: Vector, tol: f32| (p - robot.ee).length() < tol;
-        let home = self.home;
+        let home = self.base.home;
         let (pos, weights, grip) = match self.phase {
             Phase::Front(i) => {
                 if flags[i] {
@@ -151,7 +144,7 @@ impl Expert for Panel {
                 (carrot(robot.ee, plug + standoff, 0.01), FINE, -1.0)
             }
         };
-        self.motion.act(&robot, &Goal::at(pos, home), weights, grip)
+        self.base.act(&robot, (Goal::at(pos, home), weights, grip))
     }
 
     fn phase(&self) -> &'static str {
@@ -169,10 +162,10 @@ impl Expert for Panel {
     }
 
     fn mode(&self) -> &'static str {
-        MODES[self.mode]
+        self.base.mode_name()
     }
 
     fn qp_stats(&self) -> &SolveStats {
-        self.motion.stats()
+        self.base.stats()
     }
 }

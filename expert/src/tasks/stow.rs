@@ -7,38 +7,22 @@
 //! grasp during the carry goes back to the catch; a cube that ends up outside after the
 //! release is caught again. Modes: the approach side of the catch (front, from above,
 //! from below) times the placement height inside the container (low, middle, high).
-//! What it is not for: motion (the [`super::Motion`] QP) or episode bookkeeping.
+//! What it is not for: catching and carrying (the shared [`super::carry`] core), motion
+//! (the [`super::Motion`] QP) or episode bookkeeping.
 
-use rand::Rng;
 use rand_chacha::ChaCha8Rng;
-use rapier3d::prelude::{Rotation, Vector};
+use rapier3d::prelude::Vector;
 use sim::Env;
 
-use super::catch::{Catch, Object};
-use super::{FINE, Goal, MATCH, Motion, Robot, TRANSIT, Timer, carrot, descend, v3};
+use super::carry::{Carrier, carry, catch_modes};
+use super::{FINE, Goal, Robot, TRANSIT, Timer, carrot, descend, v3};
 use crate::Result;
 use crate::mpc::SolveStats;
 use crate::policy::Expert;
 
-/// Catch stand-offs (offset from the grasp point, m) of the approach modes.
-pub(crate) const APPROACHES: [Vector; 3] = [
-    Vector::new(0.08, 0.0, 0.0),
-    Vector::new(0.07, 0.0, 0.04),
-    Vector::new(0.07, 0.0, -0.04),
-];
 /// Placement heights inside the container (z offset from the opening's centre), m.
 const PLACES: [f32; 3] = [-0.025, 0.0, 0.025];
-const MODES: [&str; 9] = [
-    "front/low",
-    "front/mid",
-    "front/high",
-    "above/low",
-    "above/mid",
-    "above/high",
-    "below/low",
-    "below/mid",
-    "below/high",
-];
+const MODES: [&str; 9] = catch_modes!("low", "mid", "high");
 /// Depth of the placement spot behind the opening, m.
 const DEPTH: f32 = 0.045;
 /// Control steps after the release before a cube that is not at rest is caught again.
@@ -63,24 +47,18 @@ enum Phase {
 /// The stow expert.
 #[derive(Debug)]
 pub(crate) struct Stow {
-    motion: Motion,
-    catch: Catch,
+    carrier: Carrier,
     phase: Phase,
     timer: Timer,
-    mode: usize,
-    home: Rotation,
 }
 
 impl Stow {
     /// A stow expert (mode drawn at reset).
     pub(crate) fn new() -> Result<Self> {
         Ok(Self {
-            motion: Motion::new()?,
-            catch: Catch::new(APPROACHES[0]),
+            carrier: Carrier::new(&MODES, PLACES.len())?,
             phase: Phase::Catch,
             timer: Timer::default(),
-            mode: 0,
-            home: Rotation::IDENTITY,
         })
     }
 
@@ -92,12 +70,8 @@ impl Stow {
 
 impl Expert for Stow {
     fn reset(&mut self, _env: &Env, obs: &[f32], rng: &mut ChaCha8Rng) {
-        self.mode = rng.random_range(0..MODES.len());
-        self.catch = Catch::new(APPROACHES[self.mode / PLACES.len()]);
-        self.phase = Phase::Catch;
-        self.timer.restart();
-        self.home = Robot::read(obs).rot;
-        self.motion.reset();
+        self.carrier.reset(obs, rng);
+        self.enter(Phase::Catch);
     }
 
     fn act(&mut self, _env: &Env, obs: &[f32]) -> Result<[f32; 7]> {
@@ -106,70 +80,66 @@ impl Expert for Stow {
         let vel = v3(obs, 16);
         let opening = cube - v3(obs, 25);
         let inside = obs[29] > 0.5;
-        let obj = Object {
-            grasp: self.catch.cube_grasp(cube),
-            vel,
-        };
-        let lift = Vector::new(0.0, 0.0, PLACES[self.mode % PLACES.len()]);
+        let obj = self.carrier.cube(cube, vel);
+        let lift = Vector::new(0.0, 0.0, PLACES[self.carrier.variant()]);
         let front = opening + Vector::new(FRONT, 0.0, 0.0) + lift;
         let place = opening - Vector::new(DEPTH, 0.0, 0.0) + lift;
-        // Moving the held cube to `p` means moving the gripper by `p − cube`.
-        let carry = |p: Vector| robot.ee + (p - cube);
+        let home = self.carrier.base.home;
         if matches!(self.phase, Phase::Carry | Phase::Insert | Phase::Settle)
-            && !self.catch.keep(&robot, &obj)
+            && !self.carrier.holding(&robot, &obj)
         {
             self.enter(Phase::Catch);
         }
-        let (goal, weights, grip) = match self.phase {
-            Phase::Catch => match self.catch.step(&robot, &obj, self.home) {
-                Some(g) => g,
-                None => {
+        let command = match self.phase {
+            Phase::Catch => {
+                let (command, caught) = self.carrier.catching(&robot, &obj, home);
+                if caught {
                     self.enter(Phase::Carry);
-                    (Goal::at(robot.ee, self.home), MATCH, 1.0)
                 }
-            },
+                command
+            }
             Phase::Carry => {
                 if (front - cube).length() < 0.008 {
                     self.enter(Phase::Insert);
                 }
-                (Goal::at(carry(front), self.home), TRANSIT, 1.0)
+                (Goal::at(carry(&robot, cube, front), home), TRANSIT, 1.0)
             }
             Phase::Insert => {
                 if (place - cube).length() < 0.005 || (inside && self.timer.tick(30)) {
                     self.enter(Phase::Settle);
                 }
                 let to = descend(cube, place, Vector::X, 0.01);
-                (Goal::at(carry(to), self.home), FINE, 1.0)
+                (Goal::at(carry(&robot, cube, to), home), FINE, 1.0)
             }
             Phase::Settle => {
                 if vel.length() < 0.003 || self.timer.tick(30) {
                     self.enter(Phase::Release);
                 }
-                (Goal::at(carry(place), self.home), FINE, 1.0)
+                (Goal::at(carry(&robot, cube, place), home), FINE, 1.0)
             }
             Phase::Release => {
                 // Open with the hand held still (one step, then back out).
                 if self.timer.tick(0) {
                     self.enter(Phase::Retreat);
                 }
-                (Goal::at(robot.ee, self.home), TRANSIT, -1.0)
+                (Goal::at(robot.ee, home), TRANSIT, -1.0)
             }
             Phase::Retreat => {
                 // A cube that did not stay inside, or does not come to rest there, is
                 // caught again and released once more.
                 if self.timer.tick(RETRY) && (!inside || vel.length() > REST) {
-                    self.catch.restart();
+                    self.carrier.catch_again();
                     self.enter(Phase::Catch);
                 }
                 let out = place + Vector::new(0.14, 0.0, 0.0);
                 (
-                    Goal::at(carrot(robot.ee, out, RETREAT), self.home),
+                    Goal::at(carrot(robot.ee, out, RETREAT), home),
                     TRANSIT,
                     -1.0,
                 )
             }
         };
-        self.motion.act(&robot, &goal, weights, grip)
+        self.carrier.base.act(&robot, command)
     }
 
     fn delicate(&self) -> bool {
@@ -178,7 +148,7 @@ impl Expert for Stow {
 
     fn phase(&self) -> &'static str {
         match self.phase {
-            Phase::Catch => self.catch.phase().name(),
+            Phase::Catch => self.carrier.catch_phase(),
             Phase::Carry => "carry",
             Phase::Insert => "insert",
             Phase::Settle => "settle",
@@ -188,10 +158,10 @@ impl Expert for Stow {
     }
 
     fn mode(&self) -> &'static str {
-        MODES[self.mode]
+        self.carrier.base.mode_name()
     }
 
     fn qp_stats(&self) -> &SolveStats {
-        self.motion.stats()
+        self.carrier.base.stats()
     }
 }
