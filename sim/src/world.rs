@@ -117,6 +117,14 @@ impl Cabin {
         mb.link_mut(id).map(|l| &mut l.joint.data)
     }
 
+    /// Turns off contacts between the links of the multibody that `joint` belongs to (a
+    /// mechanism's parts touch their own frame by design).
+    pub fn disable_self_contacts(&mut self, joint: MultibodyJointHandle) {
+        if let Some((mb, _)) = self.world.multibody_joints.get_mut(joint) {
+            mb.set_self_contacts_enabled(false);
+        }
+    }
+
     /// True when collider `a` presses on collider `b`: the pair's contact impulse in the
     /// last physics step exceeds [`TOUCH_IMPULSE`]. (Rapier keeps speculative contacts a
     /// few cm apart as "active", so activity alone does not mean touching.)

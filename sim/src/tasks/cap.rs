@@ -22,13 +22,11 @@
 //! Reset: lid at (0.34, 0.12, 0.40) m ± 3 cm, knob toward +x tilted by up to 10°; the
 //! container's interior centre at (0.10, −0.15, 0.40) m ± 1 cm.
 
-use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::*;
 
-use super::parts::{open_box, random_rotation};
-use super::{HOLD_STEPS, Task, jitter, push_quat, push_vec, random_direction, reach};
-use crate::robot::RELEASE_OPENING;
+use super::parts::{FreeObject, Hold, free_pose, jittered, open_box, set_drift_tumbling};
+use super::{Task, push_quat, push_vec, reach};
 use crate::world::Cabin;
 
 const PLATE: [f32; 3] = [0.005, 0.045, 0.045];
@@ -49,28 +47,24 @@ const LID_TUMBLE: [f32; 2] = [0.05, 0.15];
 /// State of the cap task.
 #[derive(Debug, Default)]
 pub(crate) struct Cap {
-    lid: Option<RigidBodyHandle>,
-    knob: Option<ColliderHandle>,
-    parts: Vec<ColliderHandle>,
+    /// The lid, held by its knob.
+    lid: FreeObject,
     container: Pose,
     pinched: bool,
     seated: bool,
     tilt: f32,
-    hold: u32,
+    hold: Hold,
 }
 
 impl Cap {
-    fn lid_pose(&self, cabin: &Cabin) -> Pose {
-        self.lid
-            .map_or(Pose::IDENTITY, |b| *cabin.world.bodies[b].position())
-    }
     /// Where a seated lid's centre is: plate resting on the rim.
     fn seat(&self) -> Vector {
         self.container
             .transform_point(Vector::new(INNER[0] + PLATE[0], 0.0, 0.0))
     }
     fn knob_pos(&self, cabin: &Cabin) -> Vector {
-        self.lid_pose(cabin)
+        self.lid
+            .pose(cabin)
             .transform_point(Vector::new(PLATE[0] + KNOB[0], 0.0, 0.0))
     }
 }
@@ -88,19 +82,10 @@ impl Task for Cap {
 
     fn build(&mut self, cabin: &mut Cabin, rng: &mut ChaCha8Rng) {
         *self = Self::default();
-        let c = Vector::new(
-            0.10 + jitter(rng, 0.01),
-            -0.15 + jitter(rng, 0.01),
-            0.40 + jitter(rng, 0.01),
-        );
+        let c = jittered(rng, [0.10, -0.15, 0.40], [0.01; 3]);
         self.container = Pose::from_translation(c);
         open_box(cabin, self.container, Vector::from(INNER), 0.01);
-        let p = Vector::new(
-            0.34 + jitter(rng, 0.03),
-            0.12 + jitter(rng, 0.03),
-            0.40 + jitter(rng, 0.03),
-        );
-        let pose = Pose::from_parts(p, random_rotation(rng, 10f32.to_radians()));
+        let pose = free_pose(rng, [0.34, 0.12, 0.40], 0.03, 10f32.to_radians());
         let lid = cabin
             .world
             .insert_body(RigidBodyBuilder::dynamic().pose(pose).can_sleep(false));
@@ -119,20 +104,16 @@ impl Task for Cap {
             Vector::from(KNOB),
             density,
         );
-        let v = random_direction(rng)
-            * rng.random_range(super::parts::DRIFT[0]..=super::parts::DRIFT[1]);
-        let w = random_direction(rng) * rng.random_range(LID_TUMBLE[0]..=LID_TUMBLE[1]);
-        cabin.world.bodies[lid].set_linvel(v, true);
-        cabin.world.bodies[lid].set_angvel(w, true);
-        self.lid = Some(lid);
-        self.knob = Some(knob);
-        self.parts = vec![plate, lip, knob];
+        set_drift_tumbling(cabin, lid, rng, LID_TUMBLE);
+        self.lid = FreeObject::new(lid, knob, vec![plate, lip, knob]);
     }
 
     fn update(&mut self, cabin: &Cabin) {
-        let Some(knob) = self.knob else { return };
-        self.pinched = cabin.pinched(knob);
-        let pose = self.lid_pose(cabin);
+        if self.lid.body().is_none() {
+            return;
+        }
+        self.pinched = self.lid.pinched(cabin);
+        let pose = self.lid.pose(cabin);
         let local = self.container.inverse_transform_point(pose.translation);
         let axis = pose.rotation * Vector::X;
         let mouth_axis = self.container.rotation * Vector::X;
@@ -140,27 +121,13 @@ impl Task for Cap {
         let offset = Vector::new(0.0, local.y, local.z).length();
         let height = (local.x - (INNER[0] + PLATE[0])).abs();
         self.seated = offset <= MAX_OFFSET && self.tilt <= MAX_TILT && height <= MAX_HEIGHT;
-        let fingers = cabin.robot.finger_positions(&cabin.world);
-        let released = fingers.iter().all(|f| *f >= RELEASE_OPENING)
-            && !self.parts.iter().any(|c| cabin.robot_touches(*c));
-        if self.seated && released {
-            self.hold += 1;
-        } else {
-            self.hold = 0;
-        }
+        self.hold.count(self.seated && self.lid.released(cabin));
     }
 
     fn observe(&self, cabin: &Cabin, out: &mut Vec<f32>) {
         let ee = cabin.robot.ee_pose(&cabin.world).translation;
-        let pose = self.lid_pose(cabin);
-        let (v, w) = self.lid.map_or((Vector::ZERO, Vector::ZERO), |b| {
-            let rb = &cabin.world.bodies[b];
-            (rb.linvel(), rb.angvel())
-        });
-        push_vec(out, pose.translation);
-        push_quat(out, pose.rotation);
-        push_vec(out, v);
-        push_vec(out, w);
+        let pose = self.lid.pose(cabin);
+        self.lid.push_motion(cabin, out);
         push_vec(out, ee - self.knob_pos(cabin));
         push_vec(out, pose.translation - self.seat());
         push_quat(out, pose.rotation.inverse() * self.container.rotation);
@@ -171,7 +138,7 @@ impl Task for Cap {
     fn shaped_reward(&self, cabin: &Cabin) -> f32 {
         let ee = cabin.robot.ee_pose(&cabin.world).translation;
         let pinched = f32::from(u8::from(self.pinched));
-        let d = (self.lid_pose(cabin).translation - self.seat()).length();
+        let d = (self.lid.pose(cabin).translation - self.seat()).length();
         0.2 * reach((ee - self.knob_pos(cabin)).length())
             + 0.15 * pinched
             + 0.3 * pinched * (1.0 - (10.0 * d).tanh())
@@ -180,7 +147,7 @@ impl Task for Cap {
     }
 
     fn success(&self) -> bool {
-        self.hold >= HOLD_STEPS
+        self.hold.done()
     }
 
     fn stage(&self) -> u32 {
@@ -194,14 +161,14 @@ impl Task for Cap {
     }
 
     fn object_pose(&self, cabin: &Cabin) -> Pose {
-        self.lid_pose(cabin)
+        self.lid.pose(cabin)
     }
 
     fn free_bodies(&self) -> Vec<RigidBodyHandle> {
-        self.lid.into_iter().collect()
+        self.lid.free_bodies()
     }
 
     fn graspable(&self) -> Vec<(RigidBodyHandle, ColliderHandle)> {
-        self.lid.zip(self.knob).into_iter().collect()
+        self.lid.graspable()
     }
 }

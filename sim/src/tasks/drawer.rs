@@ -27,8 +27,8 @@
 use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::*;
 
-use super::parts::{box_plates, inside, random_rotation, set_drift};
-use super::{HOLD_STEPS, Task, jitter, push_vec, reach};
+use super::parts::{Detent, FreeObject, Hold, body_pose, box_plates, inside, jittered};
+use super::{Task, push_vec, reach};
 use crate::world::{Cabin, joint_coord};
 
 /// Interior half extents of the drawer (depth, width, height), m.
@@ -46,36 +46,32 @@ const SLIDE_FRICTION: f32 = 0.5;
 /// Handle bar half extents and its centre in the drawer frame, m.
 const HANDLE: [f32; 3] = [0.03, 0.01, 0.04];
 const HANDLE_AT: [f32; 3] = [INNER[0] + 0.03, INNER[1] + 0.5 * WALL, 0.0];
-const CUBE_HALF: f32 = 0.02;
-const CUBE_MASS: f32 = 0.2;
 
 /// State of the drawer task.
 #[derive(Debug, Default)]
 pub(crate) struct Drawer {
     slide: Option<MultibodyJointHandle>,
     drawer: Option<RigidBodyHandle>,
-    cube: Option<(RigidBodyHandle, ColliderHandle)>,
+    cube: FreeObject,
     handle: Option<ColliderHandle>,
-    detent_on: bool,
+    detent: Detent,
     opening: f32,
     opened: bool,
     inside: bool,
     pinched: bool,
-    hold: u32,
+    hold: Hold,
 }
 
 impl Drawer {
     fn drawer_pose(&self, cabin: &Cabin) -> Pose {
-        self.drawer
-            .map_or(Pose::IDENTITY, |b| *cabin.world.bodies[b].position())
+        body_pose(cabin, self.drawer)
     }
     fn handle_pos(&self, cabin: &Cabin) -> Vector {
         self.drawer_pose(cabin)
             .transform_point(Vector::from(HANDLE_AT))
     }
     fn cube_pos(&self, cabin: &Cabin) -> Vector {
-        self.cube
-            .map_or(Vector::ZERO, |(b, _)| cabin.world.bodies[b].translation())
+        self.cube.position(cabin)
     }
 }
 
@@ -92,14 +88,10 @@ impl Task for Drawer {
 
     fn build(&mut self, cabin: &mut Cabin, rng: &mut ChaCha8Rng) {
         *self = Self {
-            detent_on: true,
+            detent: Detent::new(DETENT_TRAVEL, DETENT_FORCE, SLIDE_FRICTION),
             ..Self::default()
         };
-        let c = Vector::new(
-            0.10 + jitter(rng, 0.01),
-            -0.20 + jitter(rng, 0.01),
-            0.33 + jitter(rng, 0.01),
-        );
+        let c = jittered(rng, [0.10, -0.20, 0.33], [0.01; 3]);
         let cabinet = cabin.add_fixed(Pose::from_translation(c));
         // Cover over the closed drawer, 2 mm above its rim, leaving the handle free.
         let cover_half = Vector::new(
@@ -130,37 +122,23 @@ impl Task for Drawer {
         ));
         // Slide along +y: the joint's x axis is turned onto y.
         let x_to_y = Pose::from_rotation(Rotation::from_rotation_z(std::f32::consts::FRAC_PI_2));
-        let joint = GenericJointBuilder::new(JointAxesMask::LOCKED_PRISMATIC_AXES)
-            .local_frame1(x_to_y)
-            .local_frame2(x_to_y)
-            .limits(JointAxis::LinX, [0.0, TRAVEL])
-            .motor_model(JointAxis::LinX, MotorModel::ForceBased)
-            .motor_velocity(JointAxis::LinX, 0.0, 200.0)
-            .motor_max_force(JointAxis::LinX, DETENT_FORCE)
+        let joint = self
+            .detent
+            .motor(
+                GenericJointBuilder::new(JointAxesMask::LOCKED_PRISMATIC_AXES)
+                    .local_frame1(x_to_y)
+                    .local_frame2(x_to_y)
+                    .limits(JointAxis::LinX, [0.0, TRAVEL]),
+            )
             .build();
         self.slide = cabin.world.insert_multibody_joint(cabinet, drawer, joint);
         self.drawer = Some(drawer);
-        let p = Vector::new(
-            0.32 + jitter(rng, 0.03),
-            0.02 + jitter(rng, 0.03),
-            0.56 + jitter(rng, 0.03),
-        );
-        let pose = Pose::from_parts(p, random_rotation(rng, std::f32::consts::PI));
-        let cube = cabin.add_free_cuboid(pose, Vector::splat(CUBE_HALF), CUBE_MASS);
-        set_drift(cabin, cube.0, rng);
-        self.cube = Some(cube);
+        self.cube = FreeObject::cube(cabin, rng, [0.32, 0.02, 0.56]);
     }
 
     fn substep(&mut self, cabin: &mut Cabin) {
         let Some(slide) = self.slide else { return };
-        let detent = joint_coord(&cabin.world, slide, 0) < DETENT_TRAVEL;
-        if detent != self.detent_on {
-            self.detent_on = detent;
-            let force = if detent { DETENT_FORCE } else { SLIDE_FRICTION };
-            if let Some(j) = cabin.joint_mut(slide) {
-                j.set_motor_max_force(JointAxis::LinX, force);
-            }
-        }
+        self.detent.substep(cabin, slide);
     }
 
     fn update(&mut self, cabin: &Cabin) {
@@ -168,27 +146,23 @@ impl Task for Drawer {
         if self.opening >= OPENED {
             self.opened = true;
         }
-        let Some((_, col)) = self.cube else { return };
-        self.pinched = cabin.pinched(col);
+        if self.cube.body().is_none() {
+            return;
+        }
+        self.pinched = self.cube.pinched(cabin);
         self.inside = inside(
             &self.drawer_pose(cabin),
             Vector::from(INNER),
             self.cube_pos(cabin),
         );
-        if self.inside && self.opening < CLOSED {
-            self.hold += 1;
-        } else {
-            self.hold = 0;
-        }
+        self.hold.count(self.inside && self.opening < CLOSED);
     }
 
     fn observe(&self, cabin: &Cabin, out: &mut Vec<f32>) {
         let ee = cabin.robot.ee_pose(&cabin.world).translation;
         let handle = self.handle_pos(cabin);
         let cube = self.cube_pos(cabin);
-        let v = self
-            .cube
-            .map_or(Vector::ZERO, |(b, _)| cabin.world.bodies[b].linvel());
+        let (v, _) = self.cube.velocity(cabin);
         out.push(self.opening);
         push_vec(out, handle);
         push_vec(out, ee - handle);
@@ -218,7 +192,7 @@ impl Task for Drawer {
     }
 
     fn success(&self) -> bool {
-        self.hold >= HOLD_STEPS
+        self.hold.done()
     }
 
     fn stage(&self) -> u32 {
@@ -232,16 +206,16 @@ impl Task for Drawer {
     }
 
     fn object_pose(&self, cabin: &Cabin) -> Pose {
-        self.cube
-            .map_or(Pose::IDENTITY, |(b, _)| *cabin.world.bodies[b].position())
+        self.cube.pose(cabin)
     }
 
     fn free_bodies(&self) -> Vec<RigidBodyHandle> {
-        self.cube.map(|(b, _)| b).into_iter().collect()
+        self.cube.free_bodies()
     }
 
     fn graspable(&self) -> Vec<(RigidBodyHandle, ColliderHandle)> {
-        let handle = self.drawer.zip(self.handle);
-        self.cube.into_iter().chain(handle).collect()
+        let mut graspable = self.cube.graspable();
+        graspable.extend(self.drawer.zip(self.handle));
+        graspable
     }
 }

@@ -22,7 +22,8 @@
 use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::*;
 
-use super::{Task, jitter, push_vec, reach};
+use super::parts::{body_pose, body_position, jittered};
+use super::{Task, push_vec, reach};
 use crate::world::Cabin;
 
 const HALF: [f32; 3] = [0.01, 0.2, 0.2];
@@ -56,12 +57,10 @@ fn coord(world: &PhysicsWorld, h: Option<MultibodyJointHandle>, i: usize) -> f32
 
 impl Hatch {
     fn handle_pos(&self, cabin: &Cabin) -> Vector {
-        self.handle_body
-            .map_or(Vector::ZERO, |h| cabin.world.bodies[h].translation())
+        body_position(cabin, self.handle_body)
     }
     fn panel_pos(&self, cabin: &Cabin) -> Vector {
-        self.panel_body
-            .map_or(Vector::ZERO, |h| cabin.world.bodies[h].translation())
+        body_position(cabin, self.panel_body)
     }
 }
 
@@ -81,11 +80,7 @@ impl Task for Hatch {
             latched: true,
             ..Self::default()
         };
-        let centre = Vector::new(
-            0.10 + jitter(rng, 0.01),
-            jitter(rng, 0.03),
-            0.42 + jitter(rng, 0.03),
-        );
+        let centre = jittered(rng, [0.10, 0.0, 0.42], [0.01, 0.03, 0.03]);
         let hinge_pos = centre + Vector::new(0.0, HALF[1], 0.0);
         let frame = cabin.add_fixed(Pose::from_translation(hinge_pos));
         let panel = cabin.world.insert_body(
@@ -131,11 +126,8 @@ impl Task for Hatch {
             .motor_position(JointAxis::AngX, 0.0, HANDLE_SPRING, 0.02)
             .build();
         self.handle = cabin.world.insert_multibody_joint(panel, handle, lever);
-        if let Some((mb, _)) = self
-            .hinge
-            .and_then(|h| cabin.world.multibody_joints.get_mut(h))
-        {
-            mb.set_self_contacts_enabled(false);
+        if let Some(hinge) = self.hinge {
+            cabin.disable_self_contacts(hinge);
         }
         self.panel_body = Some(panel);
         self.handle_body = Some(handle);
@@ -198,7 +190,6 @@ impl Task for Hatch {
     }
 
     fn object_pose(&self, cabin: &Cabin) -> Pose {
-        self.handle_body
-            .map_or(Pose::IDENTITY, |h| *cabin.world.bodies[h].position())
+        body_pose(cabin, self.handle_body)
     }
 }

@@ -24,7 +24,8 @@
 use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::*;
 
-use super::{Task, jitter, push_vec, reach};
+use super::parts::{Detent, body_pose, body_position, jittered};
+use super::{Task, push_vec, reach};
 use crate::world::{Cabin, joint_coord};
 
 /// Button depth that activates it, m.
@@ -51,7 +52,7 @@ pub(crate) struct Panel {
     joints: Vec<MultibodyJointHandle>,
     bodies: Vec<RigidBodyHandle>,
     plug_collider: Option<ColliderHandle>,
-    detent_on: bool,
+    detent: Detent,
     depth: [f32; 2],
     plug: f32,
     flags: [bool; 3],
@@ -59,9 +60,7 @@ pub(crate) struct Panel {
 
 impl Panel {
     fn pos(&self, cabin: &Cabin, i: usize) -> Vector {
-        self.bodies
-            .get(i)
-            .map_or(Vector::ZERO, |h| cabin.world.bodies[*h].translation())
+        body_position(cabin, self.bodies.get(i).copied())
     }
     fn read(&self, cabin: &Cabin) -> ([f32; 2], f32) {
         let c = |i: usize| {
@@ -86,14 +85,10 @@ impl Task for Panel {
 
     fn build(&mut self, cabin: &mut Cabin, rng: &mut ChaCha8Rng) {
         *self = Self {
-            detent_on: true,
+            detent: Detent::new(DETENT_TRAVEL, DETENT_FORCE, PLUG_FRICTION),
             ..Self::default()
         };
-        let centre = Vector::new(
-            0.12 + jitter(rng, 0.01),
-            jitter(rng, 0.03),
-            0.40 + jitter(rng, 0.03),
-        );
+        let centre = jittered(rng, [0.12, 0.0, 0.40], [0.01, 0.03, 0.03]);
         let plate = cabin.add_fixed(Pose::from_translation(centre));
         cabin.add_part(
             plate,
@@ -128,13 +123,13 @@ impl Task for Panel {
                     .motor_position(JointAxis::LinX, 0.0, SPRING, 5.0)
                     .build()
             } else {
-                GenericJointBuilder::new(JointAxesMask::LOCKED_PRISMATIC_AXES)
-                    .local_frame1(Pose::from_translation(offset))
-                    .local_frame2(Pose::IDENTITY)
-                    .limits(JointAxis::LinX, [0.0, PLUG_MAX])
-                    .motor_model(JointAxis::LinX, MotorModel::ForceBased)
-                    .motor_velocity(JointAxis::LinX, 0.0, 200.0)
-                    .motor_max_force(JointAxis::LinX, DETENT_FORCE)
+                self.detent
+                    .motor(
+                        GenericJointBuilder::new(JointAxesMask::LOCKED_PRISMATIC_AXES)
+                            .local_frame1(Pose::from_translation(offset))
+                            .local_frame2(Pose::IDENTITY)
+                            .limits(JointAxis::LinX, [0.0, PLUG_MAX]),
+                    )
                     .build()
             };
             let h = cabin
@@ -144,23 +139,12 @@ impl Task for Panel {
             self.joints.push(h);
             self.bodies.push(body);
         }
-        if let Some((mb, _)) = cabin.world.multibody_joints.get_mut(self.joints[0]) {
-            mb.set_self_contacts_enabled(false);
-        }
+        cabin.disable_self_contacts(self.joints[0]);
     }
 
     fn substep(&mut self, cabin: &mut Cabin) {
-        let plug = self
-            .joints
-            .get(2)
-            .map_or(0.0, |h| joint_coord(&cabin.world, *h, 0));
-        let detent = plug < DETENT_TRAVEL;
-        if detent != self.detent_on {
-            self.detent_on = detent;
-            let force = if detent { DETENT_FORCE } else { PLUG_FRICTION };
-            if let Some(j) = cabin.joint_mut(self.joints[2]) {
-                j.set_motor_max_force(JointAxis::LinX, force);
-            }
+        if let Some(&plug) = self.joints.get(2) {
+            self.detent.substep(cabin, plug);
         }
     }
 
@@ -211,9 +195,7 @@ impl Task for Panel {
     }
 
     fn object_pose(&self, cabin: &Cabin) -> Pose {
-        self.bodies
-            .get(2)
-            .map_or(Pose::IDENTITY, |h| *cabin.world.bodies[*h].position())
+        body_pose(cabin, self.bodies.get(2).copied())
     }
 
     fn graspable(&self) -> Vec<(RigidBodyHandle, ColliderHandle)> {

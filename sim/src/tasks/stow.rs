@@ -24,13 +24,10 @@
 use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::*;
 
-use super::parts::{inside, open_box, random_rotation, set_drift};
-use super::{HOLD_STEPS, Task, jitter, push_quat, push_vec, reach};
-use crate::robot::RELEASE_OPENING;
+use super::parts::{FreeObject, Hold, inside, jittered, open_box};
+use super::{Task, push_vec, reach};
 use crate::world::Cabin;
 
-const CUBE_HALF: f32 = 0.02;
-const CUBE_MASS: f32 = 0.2;
 /// Interior half extents of the container (depth, width, height), m.
 pub const INNER: [f32; 3] = [0.05, 0.09, 0.08];
 /// Relative speed below which the cube counts as at rest, m/s.
@@ -39,18 +36,14 @@ pub const REST_SPEED: f32 = 0.01;
 /// State of the stow task.
 #[derive(Debug, Default)]
 pub(crate) struct Stow {
-    cube: Option<(RigidBodyHandle, ColliderHandle)>,
+    cube: FreeObject,
     container: Pose,
     pinched: bool,
     inside: bool,
-    hold: u32,
+    hold: Hold,
 }
 
 impl Stow {
-    fn cube_pose(&self, cabin: &Cabin) -> Pose {
-        self.cube
-            .map_or(Pose::IDENTITY, |(b, _)| *cabin.world.bodies[b].position())
-    }
     /// Centre of the container's opening (cabin frame).
     fn opening(&self) -> Vector {
         self.container
@@ -76,50 +69,28 @@ impl Task for Stow {
 
     fn build(&mut self, cabin: &mut Cabin, rng: &mut ChaCha8Rng) {
         *self = Self::default();
-        let c = Vector::new(
-            0.10 + jitter(rng, 0.01),
-            -0.20 + jitter(rng, 0.01),
-            0.36 + jitter(rng, 0.01),
-        );
+        let c = jittered(rng, [0.10, -0.20, 0.36], [0.01; 3]);
         self.container = Pose::from_translation(c);
         open_box(cabin, self.container, Vector::from(INNER), 0.01);
-        let p = Vector::new(
-            0.34 + jitter(rng, 0.03),
-            0.12 + jitter(rng, 0.03),
-            0.40 + jitter(rng, 0.03),
-        );
-        let pose = Pose::from_parts(p, random_rotation(rng, std::f32::consts::PI));
-        let cube = cabin.add_free_cuboid(pose, Vector::splat(CUBE_HALF), CUBE_MASS);
-        set_drift(cabin, cube.0, rng);
-        self.cube = Some(cube);
+        self.cube = FreeObject::cube(cabin, rng, [0.34, 0.12, 0.40]);
     }
 
     fn update(&mut self, cabin: &Cabin) {
-        let Some((body, col)) = self.cube else { return };
-        self.pinched = cabin.pinched(col);
-        let p = cabin.world.bodies[body].translation();
-        self.inside = inside(&self.container, Vector::from(INNER), p);
-        let fingers = cabin.robot.finger_positions(&cabin.world);
-        let at_rest = cabin.world.bodies[body].linvel().length() < REST_SPEED;
-        let released = fingers.iter().all(|f| *f >= RELEASE_OPENING) && !cabin.robot_touches(col);
-        if self.inside && at_rest && released {
-            self.hold += 1;
-        } else {
-            self.hold = 0;
+        if self.cube.body().is_none() {
+            return;
         }
+        self.pinched = self.cube.pinched(cabin);
+        let p = self.cube.position(cabin);
+        self.inside = inside(&self.container, Vector::from(INNER), p);
+        let at_rest = self.cube.velocity(cabin).0.length() < REST_SPEED;
+        self.hold
+            .count(self.inside && at_rest && self.cube.released(cabin));
     }
 
     fn observe(&self, cabin: &Cabin, out: &mut Vec<f32>) {
         let ee = cabin.robot.ee_pose(&cabin.world).translation;
-        let pose = self.cube_pose(cabin);
-        let (v, w) = self.cube.map_or((Vector::ZERO, Vector::ZERO), |(b, _)| {
-            let rb = &cabin.world.bodies[b];
-            (rb.linvel(), rb.angvel())
-        });
-        push_vec(out, pose.translation);
-        push_quat(out, pose.rotation);
-        push_vec(out, v);
-        push_vec(out, w);
+        let pose = self.cube.pose(cabin);
+        self.cube.push_motion(cabin, out);
         push_vec(out, ee - pose.translation);
         push_vec(out, pose.translation - self.opening());
         out.push(f32::from(u8::from(self.pinched)));
@@ -128,7 +99,7 @@ impl Task for Stow {
 
     fn shaped_reward(&self, cabin: &Cabin) -> f32 {
         let ee = cabin.robot.ee_pose(&cabin.world).translation;
-        let p = self.cube_pose(cabin).translation;
+        let p = self.cube.pose(cabin).translation;
         let pinched = f32::from(u8::from(self.pinched));
         0.25 * reach((ee - p).length())
             + 0.15 * pinched
@@ -137,7 +108,7 @@ impl Task for Stow {
     }
 
     fn success(&self) -> bool {
-        self.hold >= HOLD_STEPS
+        self.hold.done()
     }
 
     fn stage(&self) -> u32 {
@@ -151,14 +122,14 @@ impl Task for Stow {
     }
 
     fn object_pose(&self, cabin: &Cabin) -> Pose {
-        self.cube_pose(cabin)
+        self.cube.pose(cabin)
     }
 
     fn free_bodies(&self) -> Vec<RigidBodyHandle> {
-        self.cube.map(|(b, _)| b).into_iter().collect()
+        self.cube.free_bodies()
     }
 
     fn graspable(&self) -> Vec<(RigidBodyHandle, ColliderHandle)> {
-        self.cube.into_iter().collect()
+        self.cube.graspable()
     }
 }
