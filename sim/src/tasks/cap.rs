@@ -25,7 +25,9 @@
 use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::*;
 
-use super::parts::{FreeObject, Hold, free_pose, jittered, open_box, set_drift_tumbling};
+use super::parts::{
+    FreeObject, Hold, free_pose, jittered, open_box, place_stage, set_drift_tumbling,
+};
 use super::{Task, push_quat, push_vec, reach};
 use crate::world::Cabin;
 
@@ -151,24 +153,14 @@ impl Task for Cap {
     }
 
     fn stage(&self) -> u32 {
-        if self.seated {
-            3
-        } else if self.pinched {
-            2
-        } else {
-            0
-        }
+        place_stage(self.pinched, self.seated)
     }
 
     fn object_pose(&self, cabin: &Cabin) -> Pose {
         self.lid.pose(cabin)
     }
 
-    fn free_bodies(&self) -> Vec<RigidBodyHandle> {
-        self.lid.free_bodies()
-    }
-
-    fn graspable(&self) -> Vec<(RigidBodyHandle, ColliderHandle)> {
-        self.lid.graspable()
+    fn free_object(&self) -> Option<&FreeObject> {
+        Some(&self.lid)
     }
 }

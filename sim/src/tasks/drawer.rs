@@ -209,8 +209,8 @@ impl Task for Drawer {
         self.cube.pose(cabin)
     }
 
-    fn free_bodies(&self) -> Vec<RigidBodyHandle> {
-        self.cube.free_bodies()
+    fn free_object(&self) -> Option<&FreeObject> {
+        Some(&self.cube)
     }
 
     fn graspable(&self) -> Vec<(RigidBodyHandle, ColliderHandle)> {

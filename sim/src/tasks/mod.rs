@@ -67,13 +67,20 @@ pub(crate) trait Task: Send + std::fmt::Debug {
     fn stage(&self) -> u32;
     /// Pose of the main object, for recording and plots.
     fn object_pose(&self, cabin: &Cabin) -> Pose;
-    /// Free bodies that seeded disturbances may push.
-    fn free_bodies(&self) -> Vec<RigidBodyHandle> {
-        Vec::new()
+    /// The free object to catch, if the task has one.
+    fn free_object(&self) -> Option<&parts::FreeObject> {
+        None
     }
-    /// Bodies (with the collider to pinch) the grasp-stabilising constraint may hold.
+    /// Free bodies that seeded disturbances may push (by default the free object's).
+    fn free_bodies(&self) -> Vec<RigidBodyHandle> {
+        self.free_object()
+            .map_or_else(Vec::new, parts::FreeObject::free_bodies)
+    }
+    /// Bodies (with the collider to pinch) the grasp-stabilising constraint may hold (by
+    /// default the free object).
     fn graspable(&self) -> Vec<(RigidBodyHandle, ColliderHandle)> {
-        Vec::new()
+        self.free_object()
+            .map_or_else(Vec::new, parts::FreeObject::graspable)
     }
 }
 

@@ -214,6 +214,19 @@ impl FreeObject {
     }
 }
 
+/// Stage of a catch-and-place task (stow, cap): 3 once the object is in place, 2 while it
+/// is pinched, else 0. The grasp stage 1 of their stage lists is not told apart from the
+/// carry: a pinched object counts as being carried.
+pub(crate) fn place_stage(pinched: bool, placed: bool) -> u32 {
+    if placed {
+        3
+    } else if pinched {
+        2
+    } else {
+        0
+    }
+}
+
 /// A counter of consecutive control steps a predicate held ("… for 5 steps").
 #[derive(Debug, Default, Clone, Copy)]
 pub(crate) struct Hold(u32);

@@ -24,7 +24,7 @@
 use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::*;
 
-use super::parts::{FreeObject, Hold, inside, jittered, open_box};
+use super::parts::{FreeObject, Hold, inside, jittered, open_box, place_stage};
 use super::{Task, push_vec, reach};
 use crate::world::Cabin;
 
@@ -112,24 +112,14 @@ impl Task for Stow {
     }
 
     fn stage(&self) -> u32 {
-        if self.inside {
-            3
-        } else if self.pinched {
-            2
-        } else {
-            0
-        }
+        place_stage(self.pinched, self.inside)
     }
 
     fn object_pose(&self, cabin: &Cabin) -> Pose {
         self.cube.pose(cabin)
     }
 
-    fn free_bodies(&self) -> Vec<RigidBodyHandle> {
-        self.cube.free_bodies()
-    }
-
-    fn graspable(&self) -> Vec<(RigidBodyHandle, ColliderHandle)> {
-        self.cube.graspable()
+    fn free_object(&self) -> Option<&FreeObject> {
+        Some(&self.cube)
     }
 }
