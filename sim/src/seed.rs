@@ -5,7 +5,7 @@
 //! constant is written once and every call site says which formula it uses. [`mix`]
 //! spreads the counter over the bits with the 64-bit golden ratio and XORs it into the
 //! base; [`scramble`] is SplitMix64's output function (Steele, Lea & Flood, 2014), which
-//! turns such nearby inputs into unrelated outputs; [`derive`] is the two together. What
+//! turns such nearby inputs into unrelated outputs; [`derive()`] is the two together. What
 //! it is not for: random numbers themselves (ChaCha8 does that) or anything that must be
 //! cryptographically unpredictable. Changing a formula here changes every reset seed and
 //! with it the golden hashes and demonstrations: these functions are frozen.

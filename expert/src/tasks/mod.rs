@@ -5,9 +5,11 @@
 //! orientation, an optional approach half-space) into the 7-D action through one
 //! [`EefMpc`] per expert, and the per-task phase machines in the submodules. The
 //! free-object catch (intercept, velocity-match, squeeze, re-grasp) is written once in
-//! [`catch`]. Task modules use these shared pieces and never each other. What it is not
-//! for: the [`Expert`] interface ([`crate::policy`]), the QP itself ([`crate::mpc`]) or
-//! running episodes ([`mod@crate::generate`]).
+//! [`catch`], and the catch-and-carry state the stow, cap and drawer experts share in
+//! [`carry`]; [`Base`] is what every expert keeps besides its phases. Task modules use
+//! these shared pieces and never each other. What it is not for: the [`Expert`] interface
+//! ([`crate::policy`]), the QP itself ([`crate::mpc`]) or running episodes
+//! ([`mod@crate::generate`]).
 
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;

@@ -3,11 +3,11 @@
 //!
 //! What it is for: seeded placement (a point jittered per axis; a free object's pose), the
 //! seeded drift/tumble reset of free objects (0.5–2 cm/s in a random direction, 0.1–0.5
-//! rad/s about a random axis, or a task's own tumble range), the [`FreeObject`] handle
+//! rad/s about a random axis, or a task's own tumble range), the `FreeObject` handle
 //! with what the stow, cap and drawer tasks read from it (pose, velocities, pinch,
 //! release, its observation block), the 4 cm cube of stow and drawer, an open box built
-//! from five plates and the "inside the box" test, a [`Detent`] on a prismatic joint
-//! (panel plug, drawer slide), and the [`Hold`] counter. What it is not for: task rewards
+//! from five plates and the "inside the box" test, a `Detent` on a prismatic joint
+//! (panel plug, drawer slide), and the `Hold` counter. What it is not for: task rewards
 //! or stages, which stay in each task's module beside their documented formulas.
 
 use rand::Rng;
