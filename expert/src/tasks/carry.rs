@@ -112,3 +112,39 @@ impl Carrier {
 pub(crate) fn carry(robot: &Robot, at: Vector, to: Vector) -> Vector {
     robot.ee + (to - at)
 }
+
+#[cfg(test)]
+mod tests {
+    /// The mode names are part of what generation reports (per-mode counts): the macro
+    /// must spell the tables the experts used to write out by hand.
+    #[test]
+    fn catch_modes_spell_approach_major_names() {
+        let stow: [&str; 9] = catch_modes!("low", "mid", "high");
+        assert_eq!(
+            stow,
+            [
+                "front/low",
+                "front/mid",
+                "front/high",
+                "above/low",
+                "above/mid",
+                "above/high",
+                "below/low",
+                "below/mid",
+                "below/high",
+            ]
+        );
+        let cap: [&str; 6] = catch_modes!("near", "far");
+        assert_eq!(
+            cap,
+            [
+                "front/near",
+                "front/far",
+                "above/near",
+                "above/far",
+                "below/near",
+                "below/far",
+            ]
+        );
+    }
+}
