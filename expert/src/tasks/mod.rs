@@ -1,26 +1,51 @@
-//! The five task experts and the pieces they share.
+//! The five task experts, their construction by task name, and the pieces they share.
 //!
-//! What it is for: reading the robot part of an observation, turning a phase's goal (a
-//! position that may drift, an orientation, an optional approach half-space) into the
-//! 7-D action through one [`EefMpc`] per expert, and the per-task phase machines in the
-//! submodules. The free-object catch (intercept, velocity-match, squeeze, re-grasp) is
-//! written once in [`catch`]. What it is not for: the QP itself ([`crate::mpc`]) or
-//! running episodes ([`mod@crate::generate`]).
+//! What it is for: [`make_expert`] (the one place that names every task), reading the
+//! robot part of an observation, turning a phase's goal (a position that may drift, an
+//! orientation, an optional approach half-space) into the 7-D action through one
+//! [`EefMpc`] per expert, and the per-task phase machines in the submodules. The
+//! free-object catch (intercept, velocity-match, squeeze, re-grasp) is written once in
+//! [`catch`], and the catch-and-carry state the stow, cap and drawer experts share in
+//! [`carry`]; [`Base`] is what every expert keeps besides its phases. Task modules use
+//! these shared pieces and never each other. What it is not for: the [`Expert`] interface
+//! ([`crate::policy`]), the QP itself ([`crate::mpc`]) or running episodes
+//! ([`mod@crate::generate`]).
 
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::{Rotation, Vector};
 
-use crate::Result;
 use crate::mpc::{EefMpc, MpcConfig, MpcTarget, MpcWeights, SolveStats};
+use crate::policy::Expert;
+use crate::{ExpertError, Result};
 
 pub(crate) mod cap;
+pub(crate) mod carry;
 pub(crate) mod catch;
 pub(crate) mod drawer;
 pub(crate) mod hatch;
 pub(crate) mod panel;
 pub(crate) mod stow;
 
-/// Finger opening (each finger, m) above which the gripper counts as open.
-pub(crate) const OPEN: f32 = 0.038;
+/// The expert of task `name` (one of [`sim::TASK_NAMES`]).
+pub fn make_expert(name: &str) -> Result<Box<dyn Expert>> {
+    sim::task_index(name)?;
+    match name {
+        "cap" => Ok(Box::new(cap::Cap::new()?)),
+        "drawer" => Ok(Box::new(drawer::Drawer::new()?)),
+        "hatch" => Ok(Box::new(hatch::Hatch::new()?)),
+        "panel" => Ok(Box::new(panel::Panel::new()?)),
+        "stow" => Ok(Box::new(stow::Stow::new()?)),
+        _ => Err(ExpertError::Config("no expert for this task yet")),
+    }
+}
+
+/// Finger opening (each finger, m) above which the gripper counts as open: the
+/// simulator's [`sim::robot::FULLY_OPEN`] (0.038, 2 mm short of full travel). Stricter than
+/// the 0.03 m the stow and cap success predicates call released
+/// ([`sim::robot::RELEASE_OPENING`]): the expert waits for a fully open hand before it
+/// closes in again.
+pub(crate) const OPEN: f32 = sim::robot::FULLY_OPEN;
 
 /// MPC horizon of the experts, control steps: three steps cover the resolved-rate
 /// controller's settling (63 % per step) and keep the QP at 18 variables, which is what
@@ -225,6 +250,59 @@ impl Motion {
         };
         let u = self.mpc.solve(arr(robot.ee), &target)?;
         Ok([u[0], u[1], u[2], u[3], u[4], u[5], grip])
+    }
+}
+
+/// What a phase asks for in one control step: the end-effector goal, the cost weights and
+/// the gripper command (−1 open … +1 close).
+pub(crate) type Command = (Goal, MpcWeights, f32);
+
+/// What every expert keeps besides its phase machine: the motion layer, the mode drawn at
+/// reset (an index into the expert's table of mode names) and the hand's orientation at
+/// reset, which most phases hold.
+#[derive(Debug)]
+pub(crate) struct Base {
+    motion: Motion,
+    modes: &'static [&'static str],
+    /// Index of the mode drawn at reset.
+    pub(crate) mode: usize,
+    /// Orientation of the hand at reset.
+    pub(crate) home: Rotation,
+}
+
+impl Base {
+    /// The shared state of an expert whose modes are named `modes` (mode drawn at reset).
+    pub(crate) fn new(modes: &'static [&'static str]) -> Result<Self> {
+        Ok(Self {
+            motion: Motion::new()?,
+            modes,
+            mode: 0,
+            home: Rotation::IDENTITY,
+        })
+    }
+
+    /// Starts an episode: draws the mode (the one draw from `rng`), takes the hand's
+    /// orientation in `obs` as home and forgets the motion layer's history.
+    pub(crate) fn reset(&mut self, obs: &[f32], rng: &mut ChaCha8Rng) {
+        self.mode = rng.random_range(0..self.modes.len());
+        self.home = Robot::read(obs).rot;
+        self.motion.reset();
+    }
+
+    /// One control step carrying out `command`.
+    pub(crate) fn act(&mut self, robot: &Robot, command: Command) -> Result<[f32; 7]> {
+        let (goal, weights, grip) = command;
+        self.motion.act(robot, &goal, weights, grip)
+    }
+
+    /// Name of the mode drawn at reset.
+    pub(crate) fn mode_name(&self) -> &'static str {
+        self.modes[self.mode]
+    }
+
+    /// Solve statistics so far.
+    pub(crate) fn stats(&self) -> &SolveStats {
+        self.motion.stats()
     }
 }
 
