@@ -2,9 +2,8 @@
 //! formula, JSON shape, blob files, and clear errors for bad files.
 
 use infer_core::{EnergyModel, ModelKind};
-use tools::infer_cmds::{
-    EnergyArgs, Kind, Path, Preset, energy_report, preset_spec, synthetic_blob,
-};
+use tools::infer_cmds::{EnergyArgs, Kind, Path, Preset, energy_report, preset_spec};
+use train::energy::synthetic_blob;
 
 fn args(random: Option<Preset>, kind: Kind) -> EnergyArgs {
     EnergyArgs {

@@ -7,12 +7,9 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
-use infer_core::synthetic::SyntheticSource;
-use infer_core::{
-    ActOptions, EnergyModel, I16F16, Model, ModelKind, ModelSpec, NoiseMode, Numeric, OpCounts,
-    Workspace, act, blob_len, write_blob,
-};
+use infer_core::{EnergyModel, I16F16, Model, ModelKind, ModelSpec, OpCounts};
 use serde_json::{Value, json};
+use train::energy::{self, Buffers, act_options, count_chunk, observation, synthetic_blob};
 
 /// Named model shapes for synthetic models.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -67,90 +64,36 @@ pub struct EnergyArgs {
     pub json: bool,
 }
 
-/// The spec of a synthetic preset.
+impl From<Preset> for energy::Preset {
+    fn from(p: Preset) -> Self {
+        match p {
+            Preset::Cpu => Self::Cpu,
+            Preset::Paper => Self::Paper,
+        }
+    }
+}
+
+impl From<Kind> for ModelKind {
+    fn from(k: Kind) -> Self {
+        match k {
+            Kind::Snn => Self::Snn,
+            Kind::Ann => Self::Ann,
+        }
+    }
+}
+
+impl From<Path> for energy::Path {
+    fn from(p: Path) -> Self {
+        match p {
+            Path::Fixed => Self::Fixed,
+            Path::F32 => Self::F32,
+        }
+    }
+}
+
+/// The spec of a synthetic preset ([`energy::preset_spec`] with the command-line names).
 pub fn preset_spec(preset: Preset, kind: Kind, obs_dim: u16) -> ModelSpec {
-    let snn = match preset {
-        Preset::Cpu => ModelSpec::cpu_default(obs_dim, 7),
-        Preset::Paper => ModelSpec::paper(obs_dim, 7),
-    };
-    match kind {
-        Kind::Snn => snn,
-        Kind::Ann => snn.ann_equivalent(),
-    }
-}
-
-/// Writes the synthetic blob of `spec`.
-pub fn synthetic_blob(spec: &ModelSpec, seed: u64) -> Result<Vec<u8>> {
-    let mut blob = vec![0u8; blob_len(spec)?];
-    write_blob(spec, &SyntheticSource::new(*spec, seed), &mut blob)?;
-    Ok(blob)
-}
-
-/// An observation inside the model's normalisation range, from `seed`.
-pub fn observation(model: &Model<'_>, seed: u64) -> Vec<f32> {
-    let mut rng = infer_core::rng::SplitMix64::new(seed ^ 0x0b5e_7a7e);
-    (0..model.spec().obs_dim as usize)
-        .map(|i| {
-            let (lo, hi) = model.obs_bounds(i).unwrap_or((-1.0, 1.0));
-            let u = (rng.next_u64() >> 40) as f32 / (1u64 << 24) as f32;
-            lo + (hi - lo) * u
-        })
-        .collect()
-}
-
-/// Caller-owned buffers for `act` on one model.
-#[derive(Debug)]
-pub struct Buffers<V> {
-    values: Vec<V>,
-    spikes: Vec<u8>,
-    out: Vec<V>,
-}
-
-impl<V: Numeric> Buffers<V> {
-    /// Buffers sized for `model`.
-    pub fn new(model: &Model<'_>) -> Self {
-        let size = model.workspace_size();
-        Self {
-            values: vec![V::default(); size.values],
-            spikes: vec![0; size.spikes],
-            out: vec![V::default(); model.spec().chunk_len()],
-        }
-    }
-
-    /// One action chunk; the counts are added to `counts`.
-    pub fn act(
-        &mut self,
-        model: &Model<'_>,
-        obs: &[V],
-        opts: ActOptions,
-        counts: &mut OpCounts,
-    ) -> Result<&[V]> {
-        let mut ws = Workspace::new(&mut self.values, &mut self.spikes);
-        act(model, obs, opts, &mut ws, counts, &mut self.out)?;
-        Ok(&self.out)
-    }
-}
-
-/// Runs one chunk on `path` and returns the counts.
-pub fn count_chunk(model: &Model<'_>, obs: &[f32], seed: u64, path: Path) -> Result<OpCounts> {
-    let mut counts = OpCounts::default();
-    let opts = ActOptions {
-        seed,
-        noise: NoiseMode::Ddpm,
-    };
-    match path {
-        Path::F32 => {
-            Buffers::<f32>::new(model).act(model, obs, opts, &mut counts)?;
-        }
-        Path::Fixed => {
-            let q: Vec<I16F16> = obs
-                .iter()
-                .map(|&v| I16F16::saturating_from_num(v))
-                .collect();
-            Buffers::<I16F16>::new(model).act(model, &q, opts, &mut counts)?;
-        }
-    }
-    Ok(counts)
+    energy::preset_spec(preset.into(), kind.into(), obs_dim)
 }
 
 fn energy_object(counts: &OpCounts) -> Value {
@@ -198,14 +141,11 @@ pub fn energy_report(args: &EnergyArgs) -> Result<EnergyReport> {
     })?;
     let spec = *model.spec();
     let obs = observation(&model, args.seed);
-    let counts = count_chunk(&model, &obs, args.seed, args.path)?;
+    let counts = count_chunk(&model, &obs, args.seed, args.path.into())?;
     // The ANN-equivalent of the same widths, counted by the same kernel.
     let ann_counts = match spec.kind {
         ModelKind::Snn => {
-            let ann_spec = spec.ann_equivalent();
-            let ann_blob = synthetic_blob(&ann_spec, args.seed)?;
-            let ann = Model::from_bytes(&ann_blob)?;
-            count_chunk(&ann, &observation(&ann, args.seed), args.seed, args.path)?
+            energy::synthetic_counts(&spec.ann_equivalent(), args.seed, args.path.into())?
         }
         ModelKind::Ann => counts,
     };
@@ -354,27 +294,21 @@ pub fn bench_infer(args: &BenchInferArgs) -> Result<()> {
         let blob = synthetic_blob(&spec, 1)?;
         let model = Model::from_bytes(&blob)?;
         let obs = observation(&model, 1);
-        let obs_q: Vec<I16F16> = obs
-            .iter()
-            .map(|&v| I16F16::saturating_from_num(v))
-            .collect();
-        let opts = ActOptions {
-            seed: 1,
-            noise: NoiseMode::Ddpm,
-        };
+        let obs_q = energy::quantize(&obs);
+        let opts = act_options(1);
         for path in [Path::Fixed, Path::F32] {
             let mut counts = OpCounts::default();
             let us = match path {
                 Path::Fixed => {
                     let mut b = Buffers::<I16F16>::new(&model);
                     median_us(args.seconds, || {
-                        b.act(&model, &obs_q, opts, &mut counts).map(|_| ())
+                        Ok(b.act(&model, &obs_q, opts, &mut counts).map(|_| ())?)
                     })?
                 }
                 Path::F32 => {
                     let mut b = Buffers::<f32>::new(&model);
                     median_us(args.seconds, || {
-                        b.act(&model, &obs, opts, &mut counts).map(|_| ())
+                        Ok(b.act(&model, &obs, opts, &mut counts).map(|_| ())?)
                     })?
                 }
             };

@@ -14,7 +14,6 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use infer_core::{EnergyModel, Model, ModelKind, ModelSpec};
 use serde_json::{Value, json};
 use train::export::write_atomic;
 
@@ -378,37 +377,11 @@ fn blob_of(dir: &Path) -> Option<PathBuf> {
         .find(|p| p.exists())
 }
 
-/// The paper-width version of `spec`: same kind, chunk, K, K', T and SDLI; widths of the
-/// paper preset.
-pub fn paper_width_spec(spec: &ModelSpec) -> ModelSpec {
-    let wide = ModelSpec::paper(spec.obs_dim, spec.action_dim);
-    let snn = ModelSpec {
-        horizon: spec.horizon,
-        k_steps: spec.k_steps,
-        k_finetune: spec.k_finetune,
-        snn_t: spec.snn_t,
-        sdli: spec.sdli,
-        has_finetuned: false,
-        task: spec.task,
-        ..wide
-    };
-    match spec.kind {
-        ModelKind::Snn => snn,
-        ModelKind::Ann => snn.ann_equivalent(),
-    }
-}
-
 /// FP32 45 nm energy of one chunk of the paper-width version of the blob at `path`.
 fn paper_width_energy(path: &Path) -> Result<f64> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    let model =
-        Model::from_bytes(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-    let spec = paper_width_spec(model.spec());
-    let blob = crate::infer_cmds::synthetic_blob(&spec, 0)?;
-    let wide = Model::from_bytes(&blob)?;
-    let obs = crate::infer_cmds::observation(&wide, 0);
-    let counts = crate::infer_cmds::count_chunk(&wide, &obs, 0, crate::infer_cmds::Path::Fixed)?;
-    Ok(EnergyModel::FP32_45NM.of(&counts))
+    train::energy::paper_width_energy(&bytes)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 
 /// `lsdppo report`.
@@ -577,16 +550,5 @@ mod tests {
         std::fs::create_dir_all(&empty).expect("mkdir");
         assert!(format!("{:#}", collect(&empty).expect_err("empty")).contains("eval.json"));
         let _ = std::fs::remove_dir_all(&empty);
-    }
-
-    #[test]
-    fn paper_width_spec_keeps_the_chain_and_widens_the_layers() {
-        let s = ModelSpec::cpu_default(30, 7);
-        let w = paper_width_spec(&s);
-        assert_eq!(
-            (w.hidden, w.blocks, w.k_steps, w.horizon),
-            (2048, 1, s.k_steps, s.horizon)
-        );
-        assert_eq!(paper_width_spec(&s.ann_equivalent()).kind, ModelKind::Ann);
     }
 }

@@ -4,7 +4,6 @@
 //! chunk counted by infer-core on the code that runs (for the trainer backend, infer-core's
 //! f32 path counts the same observations alongside). Not for training.
 
-use infer_core::synthetic::SyntheticSource;
 use infer_core::{ActOptions, EnergyModel, I16F16, Model, NoiseMode, OpCounts, Workspace};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -172,7 +171,11 @@ pub fn evaluate_blob(blob: &[u8], ck: Option<&Checkpoint>, cfg: &EvalConfig) -> 
             )
         })
         .collect();
-    summarize(cfg, outs, Some(ann_chunk_energy(&model)?))
+    summarize(
+        cfg,
+        outs,
+        Some(crate::energy::ann_reference_energy(model.spec())?),
+    )
 }
 
 /// Runs `cfg.episodes` episodes in parallel with a policy built per episode by `make`:
@@ -230,34 +233,6 @@ fn summarize(
             .collect(),
         first_success: outs_ok.into_iter().find(|o| o.success).map(|o| o.episode),
     })
-}
-
-/// FP32 energy of one chunk of the ANN diffusion MLP with this model's widths.
-fn ann_chunk_energy(model: &Model<'_>) -> Result<f64> {
-    let spec = model.spec().ann_equivalent();
-    let len = infer_core::blob_len(&spec).map_err(|e| Error::Infer(e.to_string()))?;
-    let mut blob = vec![0u8; len];
-    infer_core::write_blob(&spec, &SyntheticSource::new(spec, 0), &mut blob)
-        .map_err(|e| Error::Infer(e.to_string()))?;
-    let ann = Model::from_bytes(&blob).map_err(|e| Error::Infer(e.to_string()))?;
-    let size = ann.workspace_size();
-    let (mut v, mut s) = (vec![0.0f32; size.values], vec![0u8; size.spikes]);
-    let mut out = vec![0.0f32; spec.chunk_len()];
-    let mut counts = OpCounts::default();
-    let obs = vec![0.0f32; spec.obs_dim as usize];
-    infer_core::act(
-        &ann,
-        &obs,
-        ActOptions {
-            seed: 0,
-            noise: NoiseMode::Ddpm,
-        },
-        &mut Workspace::new(&mut v, &mut s),
-        &mut counts,
-        &mut out,
-    )
-    .map_err(|e| Error::Infer(e.to_string()))?;
-    Ok(EnergyModel::FP32_45NM.of(&counts))
 }
 
 /// A policy as evaluation drives it: (raw observation, chunk seed, op counter) → chunk.

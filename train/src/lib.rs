@@ -19,6 +19,7 @@ pub mod sdp;
 pub use error::{Error, Result};
 pub mod diffusion;
 pub mod dppo;
+pub mod energy;
 pub mod eval;
 pub mod export;
 pub mod files;
