@@ -1,13 +1,15 @@
 //! `lsdppo bench sim` and `lsdppo plot-episode`: simulator throughput and a picture of an
 //! episode's end-effector and object paths. Not for simulation logic — that is `sim`.
 
-use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use serde_json::json;
-use sim::{Dataset, Episode, Params, TASK_NAMES};
+use sim::{Dataset, Params, TASK_NAMES};
+
+/// The trajectory figure of `lsdppo plot-episode` and `lsdppo report`.
+pub use report::plot::episode_svg;
 
 /// Arguments of `lsdppo bench sim`.
 #[derive(Debug, Clone, Args)]
@@ -149,115 +151,6 @@ pub fn plot_episode(args: &PlotEpisodeArgs) -> Result<()> {
     Ok(())
 }
 
-const PANEL: f64 = 300.0;
-const MARGIN: f64 = 40.0;
-
-/// The SVG text: three panels (top x–y, side x–z, front y–z) in the cabin frame, metres.
-pub fn episode_svg(ep: &Episode) -> String {
-    let views: [(&str, usize, usize); 3] = [
-        ("top view (x, y)", 0, 1),
-        ("side view (x, z)", 0, 2),
-        ("front view (y, z)", 1, 2),
-    ];
-    let axis = ["x", "y", "z"];
-    let width = 3.0 * (PANEL + MARGIN) + MARGIN;
-    let height = PANEL + 2.5 * MARGIN + 30.0;
-    let mut s = String::new();
-    let _ = writeln!(
-        s,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" font-family="sans-serif" font-size="12">"#
-    );
-    let _ = writeln!(s, r#"<rect width="100%" height="100%" fill="white"/>"#);
-    let _ = writeln!(
-        s,
-        r#"<text x="{MARGIN}" y="20" font-size="14">{} — seed {}, {} steps, success: {} (blue: end effector, orange: object; ○ start, □ end)</text>"#,
-        ep.task,
-        ep.seed,
-        ep.len(),
-        ep.succeeded()
-    );
-    for (k, (title, a, b)) in views.iter().enumerate() {
-        let pts = |poses: &[[f32; 7]]| {
-            poses
-                .iter()
-                .map(|p| (f64::from(p[*a]), f64::from(p[*b])))
-                .collect::<Vec<_>>()
-        };
-        let ee = pts(&ep.ee_poses);
-        let obj = pts(&ep.object_poses);
-        let (mut lo_u, mut hi_u, mut lo_v, mut hi_v) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-        for (u, v) in ee.iter().chain(&obj) {
-            lo_u = lo_u.min(*u);
-            hi_u = hi_u.max(*u);
-            lo_v = lo_v.min(*v);
-            hi_v = hi_v.max(*v);
-        }
-        // Same scale on both axes, with 10 % padding.
-        let span = (hi_u - lo_u).max(hi_v - lo_v).max(0.02) * 1.1;
-        let (cu, cv) = ((lo_u + hi_u) / 2.0, (lo_v + hi_v) / 2.0);
-        let ox = MARGIN + k as f64 * (PANEL + MARGIN);
-        let oy = 40.0;
-        let map = |(u, v): (f64, f64)| {
-            (
-                ox + (u - cu) / span * PANEL + PANEL / 2.0,
-                oy + PANEL / 2.0 - (v - cv) / span * PANEL,
-            )
-        };
-        let _ = writeln!(
-            s,
-            r##"<rect x="{ox}" y="{oy}" width="{PANEL}" height="{PANEL}" fill="none" stroke="#888"/>"##
-        );
-        let _ = writeln!(
-            s,
-            r#"<text x="{}" y="{}">{title}</text>"#,
-            ox,
-            oy + PANEL + 18.0
-        );
-        let _ = writeln!(
-            s,
-            r##"<text x="{}" y="{}" fill="#555">{} → ({:.3}…{:.3} m), {} ↑ ({:.3}…{:.3} m)</text>"##,
-            ox,
-            oy + PANEL + 34.0,
-            axis[*a],
-            cu - span / 2.0,
-            cu + span / 2.0,
-            axis[*b],
-            cv - span / 2.0,
-            cv + span / 2.0
-        );
-        for (path, colour) in [(&ee, "steelblue"), (&obj, "darkorange")] {
-            let line: Vec<String> = path
-                .iter()
-                .map(|p| {
-                    let (x, y) = map(*p);
-                    format!("{x:.1},{y:.1}")
-                })
-                .collect();
-            let _ = writeln!(
-                s,
-                r#"<polyline points="{}" fill="none" stroke="{colour}" stroke-width="1.5"/>"#,
-                line.join(" ")
-            );
-            if let (Some(first), Some(last)) = (path.first(), path.last()) {
-                let (x0, y0) = map(*first);
-                let (x1, y1) = map(*last);
-                let _ = writeln!(
-                    s,
-                    r#"<circle cx="{x0:.1}" cy="{y0:.1}" r="4" fill="none" stroke="{colour}"/>"#
-                );
-                let _ = writeln!(
-                    s,
-                    r#"<rect x="{:.1}" y="{:.1}" width="8" height="8" fill="{colour}"/>"#,
-                    x1 - 4.0,
-                    y1 - 4.0
-                );
-            }
-        }
-    }
-    s.push_str("</svg>\n");
-    s
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -279,11 +172,12 @@ mod tests {
         let svg = std::fs::read_to_string(&out).unwrap();
         assert!(svg.starts_with("<svg"));
         assert_eq!(
-            svg.matches("<polyline").count(),
+            report::plot::series_lines(&svg),
             6,
             "two paths in three views"
         );
-        assert!(svg.contains("steelblue") && svg.contains("darkorange"));
+        // steelblue and darkorange, as plotters writes them.
+        assert!(svg.contains("#4682B4") && svg.contains("#FF8C00"));
     }
 
     #[test]

@@ -1,0 +1,106 @@
+//! Plots as SVG text, drawn with `plotters`: learning and loss curves against the
+//! iteration or epoch ([`curves_svg`], [`line_svg`], [`lines_svg`]) and the three
+//! orthogonal views of an episode's paths ([`episode_svg`]).
+//!
+//! What it is for: figures with ticks, a grid, a legend, a logarithmic y axis for loss
+//! curves and the same scale on both axes of a trajectory view. What it is not for:
+//! choosing what to plot (the commands and [`crate::folder`] do) or writing files.
+//!
+//! A plot with nothing to draw (no series, or no finite value) is not an error for the
+//! `String` functions: they return a plot that says "no data" in the middle of its frame,
+//! so a run with an empty log still gets a figure a reader understands. [`curves_svg`]
+//! returns that case as [`Error::Plot`] for callers that want to know.
+
+mod curves;
+mod trajectory;
+
+pub use curves::{YScale, curves_svg, line_svg, lines_svg};
+pub use trajectory::episode_svg;
+
+use plotters::prelude::*;
+
+use crate::Error;
+
+/// Colours of the series, in order (steelblue, darkorange, seagreen, crimson, purple,
+/// saddlebrown, deeppink, gray).
+pub const PALETTE: [RGBColor; 8] = [
+    RGBColor(70, 130, 180),
+    RGBColor(255, 140, 0),
+    RGBColor(46, 139, 87),
+    RGBColor(220, 20, 60),
+    RGBColor(128, 0, 128),
+    RGBColor(139, 69, 19),
+    RGBColor(255, 20, 147),
+    RGBColor(128, 128, 128),
+];
+
+/// The marker an empty plot carries (tests and readers look for it).
+pub const NO_DATA: &str = "no data";
+
+/// The data lines of an SVG drawn here: polylines stroked in a [`PALETTE`] colour (axes
+/// and grid lines are grey or black). For tests that count the series of a figure.
+pub fn series_lines(svg: &str) -> usize {
+    let colours: Vec<String> = PALETTE
+        .iter()
+        .map(|c| format!("stroke=\"#{:02X}{:02X}{:02X}\"", c.0, c.1, c.2))
+        .collect();
+    svg.lines()
+        .filter(|l| l.starts_with("<polyline") && colours.iter().any(|c| l.contains(c.as_str())))
+        .count()
+}
+
+/// The texts of an SVG drawn here (titles, tick labels, axis titles, legend entries), in
+/// drawing order. For tests that look for a label.
+pub fn texts(svg: &str) -> Vec<&str> {
+    svg.split("<text")
+        .skip(1)
+        .filter_map(|t| {
+            let body = &t[t.find('>')? + 1..];
+            Some(body[..body.find("</text>")?].trim())
+        })
+        .collect()
+}
+
+/// Font family of every text.
+const FONT: &str = "sans-serif";
+
+fn plot_err(e: impl std::fmt::Display) -> Error {
+    Error::Plot(e.to_string())
+}
+
+/// A plot of `width` × `height` with a title, a frame and `NO_DATA: reason` in the middle.
+fn empty_svg(title: &str, reason: &str, (width, height): (u32, u32)) -> String {
+    let mut s = String::new();
+    let drawn = (|| -> Result<(), Error> {
+        let root = SVGBackend::with_string(&mut s, (width, height)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_err)?;
+        let area = root.titled(title, (FONT, 18)).map_err(plot_err)?;
+        let (w, h) = area.dim_in_pixel();
+        let (w, h) = (w as i32, h as i32);
+        area.draw(&Rectangle::new(
+            [(20, 10), (w - 20, h - 20)],
+            BLACK.stroke_width(1),
+        ))
+        .map_err(plot_err)?;
+        let style = TextStyle::from((FONT, 16).into_font()).color(&BLACK).pos(
+            plotters::style::text_anchor::Pos::new(
+                plotters::style::text_anchor::HPos::Center,
+                plotters::style::text_anchor::VPos::Center,
+            ),
+        );
+        area.draw(&Text::new(
+            format!("{NO_DATA}: {reason}"),
+            (w / 2, h / 2),
+            style,
+        ))
+        .map_err(plot_err)?;
+        root.present().map_err(plot_err)
+    })();
+    if drawn.is_err() || s.is_empty() {
+        // The backend cannot fail on a String; this keeps the promise of never panicking.
+        s = format!(
+            "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{width}\" height=\"{height}\"><text x=\"20\" y=\"40\">{NO_DATA}: {reason}</text></svg>\n"
+        );
+    }
+    s
+}

@@ -1,0 +1,226 @@
+//! The paper's results tables as text: Table II (SR, EC and AR of every method) and
+//! Table III (the SDP / SDPPO / L-SDPPO ablation), each as Markdown (methods as rows, tasks
+//! and their average as columns) and as CSV (one row per task and method).
+//!
+//! What it is for: formatting [`Entry`] rows. What it is not for: reading run folders
+//! (see [`crate::runs`]) or writing files (see [`crate::folder`]).
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+
+use crate::runs::{ABLATION, Entry, display, methods_of, tasks_of};
+
+fn sr_cell(e: &Entry) -> String {
+    format!("{:.2} [{:.2}, {:.2}]", e.sr, e.ci[0], e.ci[1])
+}
+
+fn opt(v: Option<f64>, digits: usize) -> String {
+    v.map_or_else(|| "—".to_string(), |x| format!("{x:.digits$}"))
+}
+
+/// Means over the tasks a method has; the count says how many.
+fn average(rows: &[&Entry], f: impl Fn(&Entry) -> Option<f64>) -> Option<f64> {
+    let v: Vec<f64> = rows.iter().filter_map(|e| f(e)).collect();
+    (!v.is_empty() && v.len() == rows.len()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}
+
+type Lookup<'a> = BTreeMap<(&'a str, &'a str), &'a Entry>;
+
+fn lookup(entries: &[Entry]) -> Lookup<'_> {
+    entries
+        .iter()
+        .map(|e| ((e.task.as_str(), e.method.as_str()), e))
+        .collect()
+}
+
+/// One Markdown sub-table: methods as rows, tasks (and the average) as columns.
+fn md_grid(
+    title: &str,
+    tasks: &[String],
+    methods: &[String],
+    map: &Lookup<'_>,
+    cell: &dyn Fn(&Entry) -> String,
+    avg: &dyn Fn(&[&Entry]) -> String,
+) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "**{title}**\n");
+    let _ = writeln!(s, "| Method | {} | Average |", tasks.join(" | "));
+    let _ = writeln!(s, "|---|{}---|", "---|".repeat(tasks.len()));
+    for m in methods {
+        let rows: Vec<&Entry> = tasks
+            .iter()
+            .filter_map(|t| map.get(&(t.as_str(), m.as_str())).copied())
+            .collect();
+        let cells: Vec<String> = tasks
+            .iter()
+            .map(|t| {
+                map.get(&(t.as_str(), m.as_str()))
+                    .map_or("—".into(), |e| cell(e))
+            })
+            .collect();
+        let a = if rows.len() == tasks.len() {
+            avg(&rows)
+        } else {
+            format!("— ({}/{} tasks)", rows.len(), tasks.len())
+        };
+        let _ = writeln!(s, "| {} | {} | {a} |", display(m), cells.join(" | "));
+    }
+    s.push('\n');
+    s
+}
+
+fn csv(entries: &[Entry], methods: &[String]) -> String {
+    let mut s = String::from("task,method,episodes,sr,sr_ci_lo,sr_ci_hi,ec_uj,ar,ec_paper_uj\n");
+    for e in entries.iter().filter(|e| methods.contains(&e.method)) {
+        let _ = writeln!(
+            s,
+            "{},{},{},{:.4},{:.4},{:.4},{},{:.3},{}",
+            e.task,
+            display(&e.method),
+            e.episodes,
+            e.sr,
+            e.ci[0],
+            e.ci[1],
+            e.ec.map_or(String::new(), |x| format!("{x:.4}")),
+            e.ar,
+            e.ec_paper.map_or(String::new(), |x| format!("{x:.3}")),
+        );
+    }
+    s
+}
+
+/// The SR and EC grids both tables start with.
+fn sr_and_ec(tasks: &[String], methods: &[String], map: &Lookup<'_>) -> String {
+    md_grid("SR", tasks, methods, map, &sr_cell, &|r| {
+        opt(average(r, |e| Some(e.sr)), 2)
+    }) + &md_grid(
+        "EC (µJ per chunk)",
+        tasks,
+        methods,
+        map,
+        &|e| opt(e.ec, 2),
+        &|r| opt(average(r, |e| e.ec), 2),
+    )
+}
+
+/// One results table in both forms.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Table {
+    /// Markdown: a title and one sub-table per quantity.
+    pub markdown: String,
+    /// CSV: a header and one row per (task, method).
+    pub csv: String,
+}
+
+/// Table II (every method): Markdown and CSV.
+pub fn table2(entries: &[Entry]) -> Table {
+    let (tasks, methods, map) = (
+        tasks_of(entries),
+        methods_of(entries, None),
+        lookup(entries),
+    );
+    let mut md = String::from(
+        "### Table II — success rate (SR, Wilson 95 % interval), energy per action chunk (EC, µJ, \
+         FP32 45 nm, counted by infer-core), average return (AR)\n\n",
+    );
+    md += &sr_and_ec(&tasks, &methods, &map);
+    md += &md_grid(
+        "AR",
+        &tasks,
+        &methods,
+        &map,
+        &|e| format!("{:.1}", e.ar),
+        &|r| opt(average(r, |e| Some(e.ar)), 1),
+    );
+    if entries.iter().any(|e| e.ec_paper.is_some()) {
+        md += &md_grid(
+            "EC at the paper's widths (µJ per chunk, seeded random weights, 45 nm)",
+            &tasks,
+            &methods,
+            &map,
+            &|e| opt(e.ec_paper, 1),
+            &|r| opt(average(r, |e| e.ec_paper), 1),
+        );
+    }
+    Table {
+        markdown: md,
+        csv: csv(entries, &methods),
+    }
+}
+
+/// Table III (SDP, SDPPO, L-SDPPO): Markdown and CSV.
+pub fn table3(entries: &[Entry]) -> Table {
+    let (tasks, map) = (tasks_of(entries), lookup(entries));
+    let methods = methods_of(entries, Some(&ABLATION));
+    let mut md = String::from(
+        "### Table III — ablation: success rate (Wilson 95 % interval) and energy per chunk\n\n",
+    );
+    md += &sr_and_ec(&tasks, &methods, &map);
+    Table {
+        markdown: md,
+        csv: csv(entries, &methods),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::runs::collect;
+    use std::path::{Path, PathBuf};
+
+    fn fixture() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/report-runs")
+    }
+
+    #[test]
+    fn the_fixture_gives_the_expected_tables() {
+        let entries = collect(&fixture()).expect("fixture reads");
+        assert_eq!(entries.len(), 7);
+        let Table {
+            markdown: md3,
+            csv: csv3,
+        } = table3(&entries);
+        let Table {
+            markdown: md2,
+            csv: csv2,
+        } = table2(&entries);
+        let golden = |name: &str| {
+            std::fs::read_to_string(fixture().join("expected").join(name))
+                .expect("golden file")
+                .replace("\r\n", "\n")
+        };
+        assert_eq!(md3, golden("table3.md"), "table3.md:\n{md3}");
+        assert_eq!(csv3, golden("table3.csv"), "table3.csv:\n{csv3}");
+        assert_eq!(md2, golden("table2.md"), "table2.md:\n{md2}");
+        assert_eq!(csv2, golden("table2.csv"), "table2.csv:\n{csv2}");
+    }
+
+    #[test]
+    fn averages_are_means_over_tasks_and_gaps_are_marked() {
+        let entries = collect(&fixture()).expect("fixture reads");
+        let md3 = table3(&entries).markdown;
+        // SDP: hatch 1.00 and stow 0.49 → 0.745 → "0.74" or "0.75" by rounding of 0.745.
+        let sdp = md3
+            .lines()
+            .find(|l| l.starts_with("| SDP |"))
+            .expect("SDP row");
+        assert!(
+            sdp.ends_with(&format!("| {:.2} |", (1.0 + 0.49) / 2.0)),
+            "{sdp}"
+        );
+        // GBC has no energy in the fixture: shown as a dash, not a number.
+        let md2 = table2(&entries).markdown;
+        let gbc_ec = md2
+            .split("**EC (µJ per chunk)**")
+            .nth(1)
+            .and_then(|s| s.lines().find(|l| l.starts_with("| GBC |")))
+            .expect("GBC EC row");
+        assert!(gbc_ec.contains("—"), "{gbc_ec}");
+        // L-SDPPO ran on one of two tasks only.
+        let l = md3
+            .lines()
+            .find(|l| l.starts_with("| L-SDPPO |"))
+            .expect("row");
+        assert!(l.contains("(1/2 tasks)"), "{l}");
+    }
+}
