@@ -17,10 +17,12 @@ use serde_json::json;
 use sim::Dataset;
 use train::eval::{Backend, EvalConfig, EvalResult, evaluate, evaluate_blob};
 use train::export::{ExportOptions, blob, safetensors_bytes, write_atomic};
-use train::layers::{Mat, ParamSet, mse};
+use train::layers::{Mat, ParamSet};
 use train::optim::AdamW;
 use train::pretrain::{Checkpoint, PretrainConfig, Windows, checkpoint_path, train as run_train};
-use train::sdp::{Sdp, SdpConfig};
+use train::sdp::SdpConfig;
+
+use crate::train_cmds::ConfigFile;
 
 /// Arguments of `lsdppo quickstart`.
 #[derive(Debug, Args)]
@@ -51,6 +53,36 @@ pub struct QuickstartArgs {
 /// The curve plots of the commands; kept here for the commands that still name them by
 /// this path.
 pub use report::plot::{line_svg, lines_svg};
+
+/// The committed settings the quickstart trains with (also what the README and the
+/// pretraining study scripts pass to `lsdppo pretrain --config`).
+const FAST_CONFIG: &str = include_str!("../../configs/fast.toml");
+
+/// The network and pretraining settings of a quickstart of `epochs` epochs: those of
+/// `configs/fast.toml` (the CPU default network unless the file has a `[net]`), with the
+/// warm-up and the EMA start scaled to keep their share of the run when `epochs` differs
+/// from the file's.
+fn settings(
+    obs_dim: usize,
+    action_dim: usize,
+    epochs: usize,
+    seed: u64,
+) -> Result<(SdpConfig, PretrainConfig)> {
+    let file = ConfigFile::parse(FAST_CONFIG, "configs/fast.toml")?;
+    let net = file
+        .net
+        .unwrap_or_else(|| SdpConfig::cpu_default(obs_dim, action_dim));
+    let base = file.train.unwrap_or_default();
+    let of = base.epochs.max(1);
+    let cfg = PretrainConfig {
+        epochs,
+        warmup_epochs: (epochs * base.warmup_epochs).div_ceil(of),
+        ema_start_epoch: epochs * base.ema_start_epoch / of,
+        seed,
+        ..base
+    };
+    Ok((net, cfg))
+}
 
 fn eval_line(r: &EvalResult) -> String {
     format!(
@@ -106,17 +138,12 @@ pub fn quickstart(args: &QuickstartArgs) -> Result<()> {
         "[2/5] pretraining the CPU-default SDP for {} epochs…",
         args.epochs
     );
-    let net = SdpConfig::cpu_default(data.spec.obs_dim, data.spec.action_dim);
-    let cfg = PretrainConfig {
-        epochs: args.epochs,
-        warmup_epochs: args.epochs.div_ceil(20),
-        ema_start_epoch: args.epochs / 5,
-        checkpoint_every: 50,
-        seed: args.seed,
-        lr: 1e-3,
-        lr_min: 1e-4,
-        ..Default::default()
-    };
+    let (net, cfg) = settings(
+        data.spec.obs_dim,
+        data.spec.action_dim,
+        args.epochs,
+        args.seed,
+    )?;
     let mut ck = Checkpoint::new(&args.task, net, cfg, &data)?;
     let windows = Windows::of(&data, ck.net.config.horizon)?;
     let t = Instant::now();
@@ -240,66 +267,48 @@ pub struct BenchTrainArgs {
     pub json: bool,
 }
 
-/// `lsdppo bench train`: samples/s of forward + backward + AdamW at batch 256.
+/// `lsdppo bench train`: samples/s of the pretraining step (the trainer's own
+/// [`train::pretrain::train`] on one batch of 256 per epoch: noise draw, forward, backward
+/// in its gradient chunks, AdamW) on seeded random windows.
 pub fn bench_train(args: &BenchTrainArgs) -> Result<()> {
     if !(args.seconds.is_finite() && args.seconds > 0.0) {
         bail!("--seconds must be a positive number");
     }
     let mut rows = Vec::new();
+    let batch = 256;
+    let base = PretrainConfig {
+        // Long enough that the cosine schedule never ends during a measurement.
+        epochs: usize::MAX / 2,
+        batch,
+        lr: 1e-4,
+        lr_min: 1e-4,
+        warmup_epochs: 0,
+        ..Default::default()
+    };
     println!(
-        "pretraining step = forward + backward + AdamW on a batch of 256, both cores (4 gradient chunks)"
+        "pretraining step = forward + backward + AdamW on a batch of {batch}, both cores ({} gradient chunks)",
+        base.chunks
     );
     for (name, net, pytorch) in [
         ("cpu", SdpConfig::cpu_default(args.obs_dim, 7), 6498.0),
         ("paper", SdpConfig::paper(args.obs_dim, 7), 406.0),
     ] {
-        let mut ps = ParamSet::new();
-        let sdp = Sdp::new(net.clone(), &mut ps, 0);
-        let mut opt = AdamW::new(&ps, 1e-6);
+        let mut ck = bench_checkpoint(&net, &base);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-        let b = 256;
-        let x = Mat::from_fn(net.chunk_len(), b, |_, _| rng.random_range(-1.0..1.0));
-        let s = Mat::from_fn(net.obs_dim, b, |_, _| rng.random_range(-1.0..1.0));
-        let target = Mat::from_fn(net.chunk_len(), b, |_, _| rng.random_range(-1.0..1.0));
-        let t: Vec<usize> = (0..b).map(|i| i % net.k_steps).collect();
-        let step = |ps: &mut ParamSet, opt: &mut AdamW| {
-            use rayon::prelude::*;
-            // The same split as pretraining (one gradient chunk per core by default).
-            let n_chunks = PretrainConfig::default().chunks.max(1);
-            let w = b / n_chunks;
-            let chunks: Vec<(usize, usize)> = (0..n_chunks).map(|c| (c * w, w)).collect();
-            let grads: Vec<Vec<Mat>> = chunks
-                .par_iter()
-                .map(|&(a, w)| {
-                    let (pred, cache) = sdp.forward(
-                        ps,
-                        &x.columns(a, w).into_owned(),
-                        &t[a..a + w],
-                        &s.columns(a, w).into_owned(),
-                        0.0,
-                    );
-                    let (_, d) = mse(&pred, &target.columns(a, w).into_owned());
-                    let mut g = ps.zeros_like();
-                    sdp.backward(ps, &mut g, &cache, &d);
-                    g
-                })
-                .collect();
-            let mut total = ps.zeros_like();
-            for g in grads {
-                for (acc, gi) in total.iter_mut().zip(g) {
-                    *acc += gi;
-                }
-            }
-            opt.step(ps, &total, 1e-4);
+        let windows = Windows {
+            obs: Mat::from_fn(net.obs_dim, batch, |_, _| rng.random_range(-1.0..1.0)),
+            actions: Mat::from_fn(net.chunk_len(), batch, |_, _| rng.random_range(-1.0..1.0)),
         };
-        step(&mut ps, &mut opt);
+        // One epoch is one batch: one step of the trainer.
+        let step = |ck: &mut Checkpoint| run_train(ck, &windows, ck.epoch + 1, None, &mut |_| {});
+        step(&mut ck)?;
         let started = Instant::now();
         let mut steps = 0usize;
         while steps < 3 || started.elapsed().as_secs_f64() < args.seconds {
-            step(&mut ps, &mut opt);
+            step(&mut ck)?;
             steps += 1;
         }
-        let sps = (steps * b) as f64 / started.elapsed().as_secs_f64();
+        let sps = (steps * batch) as f64 / started.elapsed().as_secs_f64();
         println!(
             "{name:<6} H {:>4} M {} T {}: {sps:>8.0} samples/s (PyTorch 2 threads: {pytorch}, {:.2}×)",
             net.hidden,
@@ -316,4 +325,80 @@ pub fn bench_train(args: &BenchTrainArgs) -> Result<()> {
         println!("{}", json!({ "configs": rows }));
     }
     Ok(())
+}
+
+/// A fresh pretraining state of `net` for the benchmark (identity normalisation: the
+/// windows are already in [-1, 1]).
+fn bench_checkpoint(net: &SdpConfig, cfg: &PretrainConfig) -> Checkpoint {
+    let mut params = ParamSet::new();
+    let sdp = train::sdp::Sdp::new(net.clone(), &mut params, cfg.seed);
+    let unit = |n: usize| (vec![-1.0f32; n], vec![1.0f32; n]);
+    let ((obs_min, obs_max), (action_min, action_max)) = (unit(net.obs_dim), unit(net.action_dim));
+    Checkpoint {
+        task: "bench".into(),
+        net: sdp,
+        config: cfg.clone(),
+        ema: params.clone(),
+        optim: AdamW::new(&params, cfg.weight_decay),
+        params,
+        epoch: 0,
+        global_step: 0,
+        normalization: sim::record::Normalization {
+            obs_min,
+            obs_max,
+            action_min,
+            action_max,
+        },
+        losses: Vec::new(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quickstart_trains_with_the_committed_fast_config() {
+        let text = std::fs::read_to_string(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/fast.toml"),
+        )
+        .expect("configs/fast.toml");
+        let file = ConfigFile::parse(&text, "configs/fast.toml").expect("parses");
+        let (net, cfg) = settings(31, 7, 300, 9).expect("settings");
+        // At the file's own epoch count the quickstart uses exactly the file's settings.
+        let want = PretrainConfig {
+            seed: 9,
+            ..file.train.expect("[train]")
+        };
+        assert_eq!(cfg, want);
+        assert_eq!(net, SdpConfig::cpu_default(31, 7));
+        // The values the quickstart was written with (and the README quotes).
+        assert_eq!((cfg.lr, cfg.lr_min, cfg.checkpoint_every), (1e-3, 1e-4, 50));
+        // Other epoch counts keep the warm-up at 1/20 and the EMA start at 1/5 of the run.
+        for e in 1..=400 {
+            let (_, c) = settings(31, 7, e, 0).expect("settings");
+            assert_eq!(
+                (c.epochs, c.warmup_epochs, c.ema_start_epoch),
+                (e, e.div_ceil(20), e / 5),
+                "{e} epochs"
+            );
+        }
+    }
+
+    #[test]
+    fn bench_train_times_the_trainer_and_keeps_its_keys() {
+        let args = BenchTrainArgs {
+            obs_dim: 9,
+            seconds: 0.01,
+            json: true,
+        };
+        bench_train(&args).expect("bench");
+        assert!(
+            bench_train(&BenchTrainArgs {
+                seconds: 0.0,
+                ..args
+            })
+            .is_err()
+        );
+    }
 }

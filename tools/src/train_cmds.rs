@@ -68,11 +68,22 @@ pub enum KindArg {
     Ann,
 }
 
-#[derive(Debug, serde::Deserialize)]
+/// A pretraining config file: `[net]` (SdpConfig) and/or `[train]` (PretrainConfig);
+/// unknown keys are errors, unlisted fields keep their defaults.
+#[derive(Debug, Default, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
-struct ConfigFile {
-    net: Option<SdpConfig>,
-    train: Option<PretrainConfig>,
+pub(crate) struct ConfigFile {
+    /// The network, if the file fixes it.
+    pub(crate) net: Option<SdpConfig>,
+    /// The training settings, if the file lists any.
+    pub(crate) train: Option<PretrainConfig>,
+}
+
+impl ConfigFile {
+    /// Parses the TOML `text` of the file named `origin` (for the error message).
+    pub(crate) fn parse(text: &str, origin: &str) -> Result<Self> {
+        toml::from_str(text).with_context(|| format!("parsing {origin}"))
+    }
 }
 
 /// The progress bar of the long subcommands (position, message, elapsed time, ETA).
@@ -113,15 +124,12 @@ pub fn pretrain(args: &PretrainArgs) -> Result<()> {
                 ckpt.display()
             );
         }
-        let file: ConfigFile = match &args.config {
-            Some(p) => toml::from_str(
+        let file = match &args.config {
+            Some(p) => ConfigFile::parse(
                 &std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
-            )
-            .with_context(|| format!("parsing {}", p.display()))?,
-            None => ConfigFile {
-                net: None,
-                train: None,
-            },
+                &p.display().to_string(),
+            )?,
+            None => ConfigFile::default(),
         };
         let (od, ad) = (data.spec.obs_dim, data.spec.action_dim);
         let mut net = file.net.unwrap_or_else(|| match args.preset {
