@@ -1,0 +1,75 @@
+//! One evaluation episode: reset from (seed, episode index), action chunks from a policy
+//! executed open-loop, returns, success and the policy's operation counts. Not for
+//! choosing the policy (see [`super::backends`]) or summarising (see [`super`]).
+
+use infer_core::OpCounts;
+use sim::{Env, Params};
+
+use super::EvalConfig;
+use crate::{Error, Result};
+
+fn mix(a: u64, b: u64) -> u64 {
+    let mut z = a ^ b.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// What one episode produced.
+pub(super) struct EpisodeOut {
+    pub(super) episode: sim::Episode,
+    pub(super) success: bool,
+    pub(super) ret: f64,
+    pub(super) len: usize,
+    pub(super) counts: OpCounts,
+}
+
+/// A policy as evaluation drives it: (raw observation, chunk seed, op counter) → chunk.
+pub(super) type ChunkPolicy<'a> = dyn FnMut(&[f32], u64, &mut OpCounts) -> Result<Vec<f32>> + 'a;
+
+/// One evaluation episode: reset from (seed, episode index), chunks from `act` executed
+/// open-loop until the time limit (or the first success with `end_on_success`).
+pub(super) fn run_policy_episode(
+    cfg: &EvalConfig,
+    e: usize,
+    act: &mut ChunkPolicy<'_>,
+) -> Result<EpisodeOut> {
+    let mut env = Env::new(&cfg.task, Params::default())?;
+    if let Some(n) = cfg.max_episode_steps {
+        env = env.with_max_episode_steps(n);
+    }
+    let ad = env.spec().action_dim;
+    let ep_seed = mix(cfg.seed, e as u64 + 1);
+    let mut obs = env.reset(ep_seed);
+    let mut episode = sim::Episode::start(&env, &obs);
+    let mut counts = OpCounts::default();
+    let (mut ret, mut len, mut success) = (0.0f64, 0usize, false);
+    'episode: for c in 0.. {
+        let seed = mix(ep_seed, c as u64 + 1);
+        let actions = act(&obs, seed, &mut counts)?;
+        if actions.is_empty() || actions.len() % ad != 0 {
+            return Err(Error::Spec(format!(
+                "policy returned {} action values, not a multiple of {ad}",
+                actions.len()
+            )));
+        }
+        for a in actions.chunks(ad) {
+            let step = env.step(a)?;
+            episode.push(a, &step);
+            ret += f64::from(step.reward);
+            len += 1;
+            success |= step.success;
+            obs = step.obs;
+            if step.truncated || (cfg.end_on_success && step.success) {
+                break 'episode;
+            }
+        }
+    }
+    Ok(EpisodeOut {
+        episode,
+        success,
+        ret,
+        len,
+        counts,
+    })
+}
