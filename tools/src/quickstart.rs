@@ -183,13 +183,7 @@ pub fn quickstart(args: &QuickstartArgs) -> Result<()> {
     );
     let trainer = evaluate(&ck, &ev(Backend::Trainer))?;
     println!("[4/5] exporting the EMA weights…");
-    let opts = ExportOptions {
-        task: sim::TASK_NAMES
-            .iter()
-            .position(|n| *n == args.task)
-            .map_or(255, |i| i as u8),
-        ..Default::default()
-    };
+    let opts = ExportOptions::for_task(&args.task);
     let bytes = blob(&ck.net, &ck.ema, &ck.normalization, opts)?;
     let blob_path = dir.join(format!("{}.sdp", args.task));
     write_atomic(&blob_path, &bytes)?;

@@ -229,15 +229,10 @@ fn parse_bits(s: &str) -> std::result::Result<u8, String> {
 /// `lsdppo export`.
 pub fn export(args: &ExportArgs) -> Result<()> {
     let ck = Checkpoint::load(&args.ckpt)?;
-    let task = sim::TASK_NAMES
-        .iter()
-        .position(|t| *t == ck.task)
-        .map_or(255, |i| i as u8);
     let opts = ExportOptions {
-        task,
         weight_bits: args.weight_bits,
         with_f32: !args.no_f32,
-        ..Default::default()
+        ..ExportOptions::for_task(&ck.task)
     };
     let bytes = blob(&ck.net, &ck.ema, &ck.normalization, opts)?;
     infer_core::Model::from_bytes(&bytes)

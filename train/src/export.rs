@@ -92,6 +92,25 @@ impl Default for ExportOptions {
     }
 }
 
+/// The blob task id of the task `name`: its index in [`sim::TASK_NAMES`], 255 when it is
+/// none of them.
+pub fn task_id(name: &str) -> u8 {
+    sim::TASK_NAMES
+        .iter()
+        .position(|t| *t == name)
+        .map_or(255, |i| i as u8)
+}
+
+impl ExportOptions {
+    /// The default options for a model of the task `name` ([`task_id`]).
+    pub fn for_task(name: &str) -> Self {
+        Self {
+            task: task_id(name),
+            ..Self::default()
+        }
+    }
+}
+
 /// The blob bytes of `net` with `params` and `norm`.
 pub fn blob(
     net: &Sdp,
@@ -179,6 +198,15 @@ mod tests {
     use crate::diffusion::{Noise, Schedule, sample_with};
     use crate::sdp::{SdliConfig, SdpConfig};
     use infer_core::{ActOptions, Model, NoiseMode, OpCounts, Workspace};
+
+    #[test]
+    fn task_ids_follow_the_simulators_task_order() {
+        assert_eq!(task_id("hatch"), 0);
+        assert_eq!(task_id("drawer"), 4);
+        assert_eq!(task_id("door"), 255);
+        assert_eq!(ExportOptions::for_task("cap").task, 2);
+        assert_eq!(ExportOptions::for_task("cap").weight_bits, 16);
+    }
 
     fn norm(obs: usize, act: usize) -> Normalization {
         Normalization {

@@ -16,14 +16,7 @@ use crate::{Error, Result};
 
 /// Runs the evaluation of checkpoint `ck` (EMA weights, exported to a blob in memory).
 pub fn evaluate(ck: &Checkpoint, cfg: &EvalConfig) -> Result<EvalResult> {
-    let task_id = sim::TASK_NAMES
-        .iter()
-        .position(|t| *t == ck.task)
-        .map_or(255, |i| i as u8);
-    let opts = crate::export::ExportOptions {
-        task: task_id,
-        ..Default::default()
-    };
+    let opts = crate::export::ExportOptions::for_task(&ck.task);
     let blob = crate::export::blob(&ck.net, &ck.ema, &ck.normalization, opts)?;
     evaluate_blob(&blob, Some(ck), cfg)
 }
