@@ -71,8 +71,9 @@ fn y_range(lo: f64, hi: f64, log: bool, legend: f64) -> (f64, f64) {
     }
 }
 
-/// Ticks of a logarithmic axis over [lo, hi]: 1-2-5 of every decade, or only the decades
-/// when that gives more than ten.
+/// Ticks of a logarithmic axis over [lo, hi]: 1-2-5 of every decade; only the decades
+/// when that gives more than ten; every digit, or evenly spaced round numbers, when the
+/// range is too narrow for three.
 fn log_ticks(lo: f64, hi: f64) -> Vec<f64> {
     let (e0, e1) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
     let pick = |mantissas: &[f64]| -> Vec<f64> {
@@ -82,7 +83,27 @@ fn log_ticks(lo: f64, hi: f64) -> Vec<f64> {
             .collect()
     };
     let fine = pick(&[1.0, 2.0, 5.0]);
-    if fine.len() > 10 { pick(&[1.0]) } else { fine }
+    if fine.len() > 10 {
+        return pick(&[1.0]);
+    }
+    if fine.len() >= 3 {
+        return fine;
+    }
+    let digits = pick(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0]);
+    if (3..=10).contains(&digits.len()) {
+        return digits;
+    }
+    // A narrow range: round steps of 1, 2 or 5 × 10^n, about five of them.
+    let raw = (hi - lo) / 5.0;
+    let mag = 10f64.powf(raw.log10().floor());
+    let step = [1.0, 2.0, 5.0, 10.0]
+        .iter()
+        .map(|m| m * mag)
+        .find(|s| *s >= raw)
+        .unwrap_or(10.0 * mag);
+    let first = (lo / step).ceil() as i64;
+    let last = (hi / step).floor() as i64;
+    (first..=last).map(|i| i as f64 * step).collect()
 }
 
 /// A tick label with at most three significant digits and no trailing zeros.
@@ -319,6 +340,24 @@ mod tests {
             curves_svg("nll", "epoch", "NLL", &[("", &nll)], YScale::Log),
             Err(Error::Plot(_))
         ));
+    }
+
+    #[test]
+    fn log_axes_get_at_least_three_ticks() {
+        for (lo, hi) in [
+            (0.65, 1.5),
+            (0.02, 1.0),
+            (1e-4, 10.0),
+            (0.97, 1.02),
+            (3.0, 40.0),
+        ] {
+            let t = log_ticks(lo, hi);
+            assert!(t.len() >= 3 && t.len() <= 11, "{lo}..{hi}: {t:?}");
+            assert!(t.iter().all(|v| (lo..=hi).contains(v)), "{t:?}");
+        }
+        assert_eq!(tick_label(0.05), "0.05");
+        assert_eq!(tick_label(1.0), "1");
+        assert_eq!(tick_label(0.7000000001), "0.7");
     }
 
     #[test]

@@ -55,6 +55,21 @@ fn bounds(paths: &[&[(f64, f64)]]) -> ((f64, f64), (f64, f64)) {
     (fold(|p| p.0), fold(|p| p.1))
 }
 
+/// A tick label in metres with enough decimals for about six ticks over `span` (at least
+/// two), and no negative zero.
+fn metres(v: f64, span: f64) -> String {
+    let decimals = (-(span / 6.0).log10()).ceil().clamp(2.0, 5.0) as usize;
+    let s = format!("{v:.decimals$}");
+    if s.trim_start_matches('-')
+        .chars()
+        .all(|c| c == '0' || c == '.')
+    {
+        s.trim_start_matches('-').to_string()
+    } else {
+        s
+    }
+}
+
 fn draw(ep: &Episode, title: &str) -> Result<String> {
     let mut s = String::new();
     {
@@ -94,8 +109,8 @@ fn draw(ep: &Episode, title: &str) -> Result<String> {
                 .y_desc(AXIS[*b])
                 .x_labels(6)
                 .y_labels(6)
-                .x_label_formatter(&|v| format!("{v:.2}"))
-                .y_label_formatter(&|v| format!("{v:.2}"))
+                .x_label_formatter(&|v| metres(*v, su))
+                .y_label_formatter(&|v| metres(*v, sv))
                 .label_style((FONT, 12))
                 .axis_desc_style((FONT, 13))
                 .light_line_style(RGBColor(238, 238, 238))
@@ -191,6 +206,13 @@ mod tests {
         }
         assert!(t.iter().any(|l| l.contains('.')), "numeric ticks: {t:?}");
         assert!(svg.contains("#4682B4") && svg.contains("#FF8C00"));
+    }
+
+    #[test]
+    fn tick_labels_have_enough_decimals_and_no_negative_zero() {
+        assert_eq!(metres(-0.0001, 0.4), "0.00");
+        assert_eq!(metres(0.125, 0.4), "0.12");
+        assert_eq!(metres(0.3016, 0.022), "0.302");
     }
 
     #[test]
