@@ -5,7 +5,7 @@
 use plotters::coord::ranged1d::ValueFormatter;
 use plotters::prelude::*;
 
-use super::{FONT, PALETTE, empty_svg, plot_err};
+use super::{FONT, PALETTE, empty_svg, legend, mesh, plot_err, swatch};
 use crate::{Error, Result};
 
 /// Pixel size of every curve plot.
@@ -202,17 +202,10 @@ fn draw<'a, Y>(
 where
     Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
 {
-    chart
-        .configure_mesh()
-        .x_desc(xlabel)
-        .y_desc(ylabel)
+    mesh(&mut chart, (xlabel, ylabel), 13)
         .x_labels(10)
         .y_labels(8)
         .y_label_formatter(&|v| tick_label(*v))
-        .label_style((FONT, 13))
-        .axis_desc_style((FONT, 14))
-        .light_line_style(RGBColor(235, 235, 235))
-        .bold_line_style(RGBColor(205, 205, 205))
         .draw()
         .map_err(plot_err)?;
     let named = series.iter().any(|(n, _)| !n.is_empty());
@@ -231,9 +224,7 @@ where
                     .map_err(plot_err)?
             };
             if j == 0 && !name.is_empty() {
-                drawn.label(*name).legend(move |(x, y)| {
-                    Rectangle::new([(x, y - 4), (x + 18, y + 4)], colour.filled())
-                });
+                drawn.label(*name).legend(swatch(colour));
             }
         }
         if parts.is_empty() && !name.is_empty() {
@@ -247,14 +238,7 @@ where
         }
     }
     if named {
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(RGBColor(160, 160, 160))
-            .label_font((FONT, 13))
-            .draw()
-            .map_err(plot_err)?;
+        legend(&mut chart, SeriesLabelPosition::UpperRight, 13)?;
     }
     Ok(())
 }

@@ -61,6 +61,58 @@ pub fn texts(svg: &str) -> Vec<&str> {
         .collect()
 }
 
+/// Colours of the minor and major grid lines.
+const GRID: (RGBColor, RGBColor) = (RGBColor(236, 236, 236), RGBColor(208, 208, 208));
+
+/// The mesh of every plot: axis titles, grid colours and label fonts (`size` px for tick
+/// labels, one more for the axis titles); callers add tick counts and formats, then draw.
+fn mesh<'a, 'b, DB, X, Y, XT, YT>(
+    chart: &'b mut ChartContext<'a, DB, plotters::coord::cartesian::Cartesian2d<X, Y>>,
+    (xdesc, ydesc): (&str, &str),
+    size: u32,
+) -> plotters::chart::MeshStyle<'a, 'b, X, Y, DB>
+where
+    DB: DrawingBackend,
+    X: plotters::coord::ranged1d::Ranged<ValueType = XT>
+        + plotters::coord::ranged1d::ValueFormatter<XT>,
+    Y: plotters::coord::ranged1d::Ranged<ValueType = YT>
+        + plotters::coord::ranged1d::ValueFormatter<YT>,
+{
+    let mut m = chart.configure_mesh();
+    m.x_desc(xdesc)
+        .y_desc(ydesc)
+        .label_style((FONT, size))
+        .axis_desc_style((FONT, size + 1))
+        .light_line_style(GRID.0)
+        .bold_line_style(GRID.1);
+    m
+}
+
+/// A legend swatch: a filled bar of the series colour.
+fn swatch(colour: RGBColor) -> impl Fn((i32, i32)) -> Rectangle<(i32, i32)> {
+    move |(x, y)| Rectangle::new([(x, y - 4), (x + 18, y + 4)], colour.filled())
+}
+
+/// Draws the legend of `chart`'s labelled series at `position`, text of `size` px.
+fn legend<'a, DB, CT>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+    size: u32,
+) -> Result<(), Error>
+where
+    DB: DrawingBackend + 'a,
+    CT: plotters::coord::CoordTranslate,
+{
+    chart
+        .configure_series_labels()
+        .position(position)
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(160, 160, 160))
+        .label_font((FONT, size))
+        .draw()
+        .map_err(plot_err)
+}
+
 /// Font family of every text.
 const FONT: &str = "sans-serif";
 

@@ -5,7 +5,7 @@
 use plotters::prelude::*;
 use sim::Episode;
 
-use super::{FONT, PALETTE, empty_svg, plot_err};
+use super::{FONT, PALETTE, empty_svg, legend, mesh, plot_err, swatch};
 use crate::Result;
 
 /// Pixel size of the three-view figure.
@@ -103,18 +103,11 @@ fn draw(ep: &Episode, title: &str) -> Result<String> {
                 .y_label_area_size(Y_LABELS)
                 .build_cartesian_2d(cu - su / 2.0..cu + su / 2.0, cv - sv / 2.0..cv + sv / 2.0)
                 .map_err(plot_err)?;
-            chart
-                .configure_mesh()
-                .x_desc(AXIS[*a])
-                .y_desc(AXIS[*b])
+            mesh(&mut chart, (AXIS[*a], AXIS[*b]), 12)
                 .x_labels(6)
                 .y_labels(6)
                 .x_label_formatter(&|v| metres(*v, su))
                 .y_label_formatter(&|v| metres(*v, sv))
-                .label_style((FONT, 12))
-                .axis_desc_style((FONT, 13))
-                .light_line_style(RGBColor(238, 238, 238))
-                .bold_line_style(RGBColor(210, 210, 210))
                 .draw()
                 .map_err(plot_err)?;
             for (path, colour, name) in [
@@ -128,9 +121,7 @@ fn draw(ep: &Episode, title: &str) -> Result<String> {
                     ))
                     .map_err(plot_err)?;
                 if k == 0 {
-                    line.label(name).legend(move |(x, y)| {
-                        Rectangle::new([(x, y - 4), (x + 18, y + 4)], colour.filled())
-                    });
+                    line.label(name).legend(swatch(colour));
                 }
                 let (Some(&first), Some(&last)) = (path.first(), path.last()) else {
                     continue;
@@ -160,14 +151,7 @@ fn draw(ep: &Episode, title: &str) -> Result<String> {
                 }
             }
             if k == 0 {
-                chart
-                    .configure_series_labels()
-                    .position(SeriesLabelPosition::UpperLeft)
-                    .background_style(WHITE.mix(0.85))
-                    .border_style(RGBColor(160, 160, 160))
-                    .label_font((FONT, 12))
-                    .draw()
-                    .map_err(plot_err)?;
+                legend(&mut chart, SeriesLabelPosition::UpperLeft, 12)?;
             }
         }
         root.present().map_err(plot_err)?;

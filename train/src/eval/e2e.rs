@@ -7,25 +7,26 @@ use crate::pretrain::{Checkpoint, PretrainConfig, Windows, train};
 use infer_core::Model;
 use sim::{Env, Params};
 
-/// Trains a tiny model for a few epochs, exports it and runs all three backends.
-#[test]
-fn tiny_model_trains_exports_and_runs_on_every_backend() {
+/// A hatch checkpoint of `net` pretrained for `epochs` epochs (batch 16, one warm-up
+/// epoch) on the toy dataset of three 16-step episodes.
+fn pretrained(net: crate::sdp::SdpConfig, epochs: usize) -> Checkpoint {
     let data = toy_dataset(3, 16);
     let cfg = PretrainConfig {
-        epochs: 3,
+        epochs,
         batch: 16,
         warmup_epochs: 1,
         ..Default::default()
     };
-    let mut ck = Checkpoint::new("hatch", tiny_net(23), cfg, &data).expect("ckpt");
-    train(
-        &mut ck,
-        &Windows::of(&data, 4).expect("windows"),
-        3,
-        None,
-        &mut |_| {},
-    )
-    .expect("train");
+    let mut ck = Checkpoint::new("hatch", net, cfg, &data).expect("ckpt");
+    let windows = Windows::of(&data, 4).expect("windows");
+    train(&mut ck, &windows, epochs, None, &mut |_| {}).expect("train");
+    ck
+}
+
+/// Trains a tiny model for a few epochs, exports it and runs all three backends.
+#[test]
+fn tiny_model_trains_exports_and_runs_on_every_backend() {
+    let ck = pretrained(tiny_net(23), 3);
     let mut results = Vec::new();
     for backend in [Backend::Trainer, Backend::F32, Backend::Fixed] {
         let cfg = EvalConfig {
@@ -74,16 +75,7 @@ fn tiny_model_trains_exports_and_runs_on_every_backend() {
 #[test]
 fn dp_and_dppo_train_export_and_run_end_to_end() {
     use crate::finetune::{EpisodeTracker, FinetuneConfig, Finetuner, TrainScope};
-    let data = toy_dataset(3, 16);
-    let cfg = PretrainConfig {
-        epochs: 2,
-        batch: 16,
-        warmup_epochs: 1,
-        ..Default::default()
-    };
-    let mut ck = Checkpoint::new("hatch", tiny_net(23).ann_of(), cfg, &data).expect("ann ckpt");
-    let windows = Windows::of(&data, 4).expect("windows");
-    train(&mut ck, &windows, 2, None, &mut |_| {}).expect("train");
+    let ck = pretrained(tiny_net(23).ann_of(), 2);
     let n = &ck.normalization;
     for scope in [TrainScope::All, TrainScope::Decoder] {
         let ft_cfg = FinetuneConfig {
