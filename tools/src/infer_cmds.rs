@@ -1,6 +1,7 @@
 //! `lsdppo energy` and `lsdppo bench infer`: run infer-core's counting kernel on a blob
-//! (or a seeded synthetic model of a named shape) and report counted operations, energy
-//! under every preset, and latency. Not for training or evaluation in the simulator.
+//! (or a seeded synthetic model of a named shape, built by `train::energy`) and report
+//! counted operations, energy under every preset, and latency. Not for training or
+//! evaluation in the simulator, nor for the synthetic models themselves (`train::energy`).
 
 use std::path::PathBuf;
 use std::time::Instant;

@@ -2,8 +2,9 @@
 //! binary does.
 //!
 //! What it is for: argument parsing, subcommands that drive the other crates, progress
-//! bars, `--json` summaries, reports and plots. What it is not for: any algorithm — those
-//! live in the crates it calls. It may depend on every crate of the workspace.
+//! bars, printed tables and `--json` summaries. What it is not for: any algorithm — those
+//! live in the crates it calls (results tables, run folders and plots in `report`, energy
+//! counting in `train::energy`). It may depend on every crate of the workspace.
 
 pub mod baseline_cmd;
 pub mod cli;

@@ -2,8 +2,9 @@
 //! train`. Quickstart: expert demonstrations of one task → SDP pretraining → evaluation on
 //! the trainer → export → the fixed-point policy in the simulator, with counted energy of
 //! the SNN and of the ANN of the same widths; everything lands in `runs/quickstart/`
-//! (report.md, summary.json, loss.svg, the dataset, checkpoint and blob). Not for
-//! paper-scale runs (use the individual commands).
+//! (report.md, summary.json, loss.svg, the dataset, checkpoint and blob), trained with the
+//! settings of the committed `configs/fast.toml`. `bench train` times the trainer's own
+//! pretraining step. Not for paper-scale runs (use the individual commands).
 
 use std::fmt::Write as _;
 use std::path::PathBuf;

@@ -1,5 +1,6 @@
 //! `lsdppo bench sim` and `lsdppo plot-episode`: simulator throughput and a picture of an
-//! episode's end-effector and object paths. Not for simulation logic — that is `sim`.
+//! episode's end-effector and object paths (drawn by `report::plot`). Not for simulation
+//! logic — that is `sim` — nor for drawing.
 
 use std::path::PathBuf;
 
