@@ -5,7 +5,7 @@
 //! f32 path counts the same observations alongside). Not for training.
 //!
 //! The parts: this file holds the configuration, the result and its summary over
-//! episodes; [`episode`] runs one episode of any chunk policy; [`backends`] builds the
+//! episodes; `episode` runs one episode of any chunk policy; `backends` builds the
 //! policies of an exported blob (infer-core fixed point or f32, or the trainer's own
 //! chain) and evaluates them. The ANN reference energy comes from [`crate::energy`].
 
