@@ -71,13 +71,7 @@ pub fn display(m: &str) -> String {
 }
 
 fn task_rank(t: &str) -> (usize, String) {
-    (
-        sim::TASK_NAMES
-            .iter()
-            .position(|k| *k == t)
-            .unwrap_or(usize::MAX),
-        t.to_string(),
-    )
+    (sim::task_index(t).unwrap_or(usize::MAX), t.to_string())
 }
 
 fn sorted_dirs(dir: &Path) -> Result<Vec<(String, PathBuf)>> {

@@ -95,10 +95,7 @@ impl Default for ExportOptions {
 /// The blob task id of the task `name`: its index in [`sim::TASK_NAMES`], 255 when it is
 /// none of them.
 pub fn task_id(name: &str) -> u8 {
-    sim::TASK_NAMES
-        .iter()
-        .position(|t| *t == name)
-        .map_or(255, |i| i as u8)
+    sim::task_index(name).map_or(255, |i| i as u8)
 }
 
 impl ExportOptions {

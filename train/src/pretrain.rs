@@ -271,9 +271,7 @@ pub fn train(
     while ck.epoch < until {
         let start = Instant::now();
         let epoch = ck.epoch;
-        let mut rng = ChaCha8Rng::seed_from_u64(
-            cfg.seed ^ (epoch as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
-        );
+        let mut rng = ChaCha8Rng::seed_from_u64(sim::seed::mix(cfg.seed, epoch as u64 + 1));
         let mut order: Vec<usize> = (0..n).collect();
         order.shuffle(&mut rng);
         let lr = cosine_lr(epoch, cfg.epochs, cfg.warmup_epochs, cfg.lr, cfg.lr_min);

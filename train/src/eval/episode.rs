@@ -8,13 +8,6 @@ use sim::{Env, Params};
 use super::EvalConfig;
 use crate::{Error, Result};
 
-fn mix(a: u64, b: u64) -> u64 {
-    let mut z = a ^ b.wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
 /// What one episode produced.
 pub(super) struct EpisodeOut {
     pub(super) episode: sim::Episode,
@@ -39,13 +32,13 @@ pub(super) fn run_policy_episode(
         env = env.with_max_episode_steps(n);
     }
     let ad = env.spec().action_dim;
-    let ep_seed = mix(cfg.seed, e as u64 + 1);
+    let ep_seed = sim::seed::derive(cfg.seed, e as u64 + 1);
     let mut obs = env.reset(ep_seed);
     let mut episode = sim::Episode::start(&env, &obs);
     let mut counts = OpCounts::default();
     let (mut ret, mut len, mut success) = (0.0f64, 0usize, false);
     'episode: for c in 0.. {
-        let seed = mix(ep_seed, c as u64 + 1);
+        let seed = sim::seed::derive(ep_seed, c as u64 + 1);
         let actions = act(&obs, seed, &mut counts)?;
         if actions.is_empty() || actions.len() % ad != 0 {
             return Err(Error::Spec(format!(

@@ -173,7 +173,7 @@ pub(crate) mod gradcheck {
 
     /// A deterministic "random" matrix.
     pub(crate) fn mat(r: usize, c: usize, seed: u64) -> Mat {
-        let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+        let mut s = seed.wrapping_mul(sim::seed::GOLDEN) | 1;
         Mat::from_fn(r, c, |_, _| {
             s ^= s << 13;
             s ^= s >> 7;
