@@ -182,6 +182,9 @@ pub fn reference_header(name: &str, spec: &ModelSpec) -> Result<String, String> 
     let _ = writeln!(h, "#define REF_SEED {}u", GOLDEN_ACT_SEED);
     let _ = writeln!(h, "#define REF_OBS_LEN {}u", obs.len());
     let _ = writeln!(h, "#define REF_CHUNK_LEN {}u", fixed.out.len());
+    let ws = model.workspace_size();
+    let _ = writeln!(h, "#define REF_WS_VALUES {}u", ws.values);
+    let _ = writeln!(h, "#define REF_WS_SPIKES {}u", ws.spikes);
     let _ = writeln!(
         h,
         "static const int32_t ref_obs_q16[REF_OBS_LEN] = {{{}\n}};",
