@@ -154,7 +154,7 @@ pub unsafe extern "C" fn lsdppo_model_open(
     model: *mut LsdppoModel,
 ) -> LsdppoStatus {
     // SAFETY: `model` is forwarded under this function's own contract.
-    let r = open(bytes, len, model).and_then(|m| unsafe { store_model(model, m) });
+    let r = unsafe { open(bytes, len, model) };
     if r.is_err() {
         // SAFETY: as above.
         unsafe { close_model(model) };
@@ -162,11 +162,11 @@ pub unsafe extern "C" fn lsdppo_model_open(
     status(r)
 }
 
-fn open(
-    bytes: *const u8,
-    len: usize,
-    model: *mut LsdppoModel,
-) -> Result<Model<'static>, LsdppoStatus> {
+/// Validates and stores in one place, so the `Model` is moved into the handle once.
+///
+/// # Safety
+/// As for `lsdppo_model_open`.
+unsafe fn open(bytes: *const u8, len: usize, model: *mut LsdppoModel) -> Result<(), LsdppoStatus> {
     if model.is_null() || bytes.is_null() {
         return Err(LsdppoStatus::NullPointer);
     }
@@ -177,7 +177,11 @@ fn open(
     // SAFETY: the caller promises `len` readable bytes that outlive every use of the
     // handle; the `'static` is confined to the handle (see `handles::load_model`).
     let blob: &'static [u8] = unsafe { slice_ref(bytes, len)? };
-    Ok(Model::from_bytes(blob)?)
+    match Model::from_bytes(blob) {
+        // SAFETY: `model` under the caller's contract (checked non-null above).
+        Ok(m) => unsafe { store_model(model, m) },
+        Err(e) => Err(e.into()),
+    }
 }
 
 /// Writes into `buf` (`cap` bytes, NUL-terminated, truncated if needed) why the blob at
