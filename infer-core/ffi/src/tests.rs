@@ -468,7 +468,7 @@ fn expected(bad: &Bad, fixed: bool, obs_bits: &[u32]) -> LsdppoStatus {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 1024, ..ProptestConfig::default() })]
 
     /// Random observations (any i32 / any f32 bit pattern, NaN and ∞ included) with one
     /// hostile argument give exactly the documented status, on both paths.
@@ -499,7 +499,9 @@ proptest! {
     #[test]
     fn open_and_act_survive_corrupt_blobs(
         cut in 0usize..36_000,
-        flips in proptest::collection::vec((0usize..36_000, any::<u8>()), 0..6),
+        // Half the changed bytes land in the header and tensor table (first 512 bytes),
+        // where the reader's range checks live; the rest anywhere, tensors included.
+        flips in proptest::collection::vec((prop_oneof![0usize..512, 0usize..36_000], any::<u8>()), 0..6),
         fix_crc in any::<bool>(),
         random in proptest::option::weighted(0.1, proptest::collection::vec(any::<u8>(), 0..512)),
     ) {
