@@ -1,8 +1,8 @@
 //! The `extern "C"` entry points: open a blob into a caller-owned handle, ask for the
 //! workspace a model needs, run the fixed-point or the f32 chain into caller buffers, and
 //! read the operation counts. Each entry point checks its pointers, then calls infer-core's
-//! safe API; every failure is a status code and nothing here can panic (the fuzz tests in
-//! `tests.rs` drive every entry point with hostile arguments to show it). Not for any
+//! safe API; every failure is a status code, and none of these functions has a panic path
+//! of its own (the fuzz tests in `tests.rs` drive them with hostile arguments). Not for any
 //! arithmetic: that is infer-core's alone, so C and Rust get the same bits.
 
 use core::ffi::c_char;

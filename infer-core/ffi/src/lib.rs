@@ -30,13 +30,17 @@
 //!
 //! # Panics
 //!
-//! None can reach C. infer-core does not panic on a validated model, and this crate
-//! indexes nothing unchecked. The bare-metal build still needs a panic handler: it
-//! executes `udf` (a permanently undefined instruction), so a panic would become a
-//! UsageFault/HardFault for the flight software's fault handler instead of running on.
-//! The fuzz tests drive every entry point with random blobs, lengths, pointers and
-//! observations on the host, where a panic inside an `extern "C"` function aborts the
-//! test process; they pass, so that handler is not reached by those inputs.
+//! None has reached C in any test. infer-core does not panic on a validated model, and in
+//! the optimized bare-metal image no `lsdppo_*` function calls a panic routine; the panic
+//! call sites left there are infer-core's own bounds checks that the compiler could not
+//! prove dead. The bare-metal build still needs a panic handler: it executes `udf` (a
+//! permanently undefined instruction), so a panic would become a UsageFault/HardFault for
+//! the flight software's fault handler instead of running on. The fuzz tests drive
+//! `lsdppo_model_open`, `lsdppo_model_info`, `lsdppo_workspace_size` and both `act` paths
+//! with random, truncated and re-checksummed blobs, wrong lengths, null and misaligned
+//! pointers, unknown noise modes and arbitrary observation bits (the other entry points
+//! with their edge cases), on the host, where a panic inside an `extern "C"` function
+//! aborts the test process; they pass, so those inputs do not reach that handler.
 #![no_std]
 #![deny(missing_docs)]
 #![cfg_attr(
