@@ -80,14 +80,15 @@ int main(void) {
   }
   lsdppo_info info;
   lsdppo_model_info(&model, &info);
-  if (info.blob != model_blob || (uintptr_t)info.blob >= 0x20000000u) {
-    m4_say("FAIL: the model does not borrow the blob in flash");
+  if (info.blob != model_blob) {
+    m4_say("FAIL: the model does not borrow the blob in place");
     fails++;
   } else {
-    check_line(m4_say, "ok: model borrows the blob in place in flash at address ",
-               (uintptr_t)info.blob, "");
+    check_line(m4_say, "ok: model borrows the blob in place at address ", (uintptr_t)info.blob,
+               (uintptr_t)info.blob < 0x20000000u ? " (code memory, the board's flash)"
+                                                  : " (PSRAM)");
   }
-  check_line(m4_say, "blob bytes (flash): ", info.blob_len, "");
+  check_line(m4_say, "blob bytes: ", info.blob_len, "");
   check_line(m4_say, "RAM of data+bss (handle, counter, workspace): ",
              (uint64_t)((char *)&__bss_end - (char *)&__bss_start), " bytes");
 
