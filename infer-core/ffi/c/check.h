@@ -87,6 +87,22 @@ static int check_golden(say_fn say, const lsdppo_model *model, int32_t *values, 
     say("FAIL: workspace size unavailable or larger than the buffers");
     return 1;
   }
+  /* The blob under test is the one the reference was computed from: its stored CRC-32
+   * (which lsdppo_model_open checked against its bytes) is the reference blob's. This
+   * catches changed bytes that happen not to change the chunk (e.g. a one-LSB weight
+   * change below the output resolution); the comparisons below catch the rest. */
+  lsdppo_info info;
+  memset(&info, 0, sizeof info);
+  lsdppo_model_info(model, &info);
+  const uint8_t *tail = info.blob + info.blob_len - 4;
+  uint32_t crc = (uint32_t)tail[0] | (uint32_t)tail[1] << 8 | (uint32_t)tail[2] << 16 |
+                 (uint32_t)tail[3] << 24;
+  if (info.blob_len != REF_BLOB_LEN || crc != REF_BLOB_CRC) {
+    say("FAIL: the blob is not the one the reference was computed from (length or CRC-32)");
+    fails++;
+  } else {
+    say("ok: the blob is the one the reference was computed from (length and CRC-32)");
+  }
   int32_t chunk[REF_CHUNK_LEN];
   uint64_t t[12];
   lsdppo_counter_reset(counter);

@@ -119,7 +119,7 @@ typedef struct lsdppo_info {
   uint32_t layer_count;
   // The blob the model borrows (the address given to `lsdppo_model_open`: no copy).
   const uint8_t *blob;
-  // Bytes of the blob, CRC included.
+  // Bytes of the blob (its stated length, CRC included; padding after it not counted).
   size_t blob_len;
 } lsdppo_info;
 

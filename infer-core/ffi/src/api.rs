@@ -61,7 +61,7 @@ pub struct LsdppoInfo {
     pub layer_count: u32,
     /// The blob the model borrows (the address given to `lsdppo_model_open`: no copy).
     pub blob: *const u8,
-    /// Bytes of the blob, CRC included.
+    /// Bytes of the blob (its stated length, CRC included; padding after it not counted).
     pub blob_len: usize,
 }
 

@@ -179,6 +179,8 @@ pub fn reference_header(name: &str, spec: &ModelSpec) -> Result<String, String> 
     let _ = writeln!(h, "#include <stdint.h>");
     let _ = writeln!(h, "#define REF_NAME \"{name}\"");
     let _ = writeln!(h, "#define REF_BLOB_LEN {}u", bytes.len());
+    let crc = infer_core::crc::crc32(&bytes[..bytes.len().saturating_sub(4)]);
+    let _ = writeln!(h, "#define REF_BLOB_CRC 0x{crc:08x}u");
     let _ = writeln!(h, "#define REF_SEED {}u", GOLDEN_ACT_SEED);
     let _ = writeln!(h, "#define REF_OBS_LEN {}u", obs.len());
     let _ = writeln!(h, "#define REF_CHUNK_LEN {}u", fixed.out.len());
