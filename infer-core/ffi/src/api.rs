@@ -265,6 +265,12 @@ pub unsafe extern "C" fn lsdppo_model_info(
     // SAFETY: forwarded under this function's contract.
     let run = || unsafe {
         let m = load_model(model)?;
+        let blob = m.bytes();
+        check_disjoint(&[
+            Span::of(blob.as_ptr(), blob.len(), false),
+            Span::of(model, 1, false),
+            Span::of(info.cast_const(), 1, true),
+        ])?;
         let s = m.spec();
         let n = |v: u16| u32::from(v);
         let i = LsdppoInfo {
@@ -305,6 +311,11 @@ pub unsafe extern "C" fn lsdppo_workspace_size(
     // SAFETY: forwarded under this function's contract.
     let run = || unsafe {
         let size = load_model(model)?.workspace_size();
+        check_disjoint(&[
+            Span::of(model, 1, false),
+            Span::of(values.cast_const(), 1, true),
+            Span::of(spikes.cast_const(), 1, true),
+        ])?;
         put(values, size.values)?;
         put(spikes, size.spikes)
     };
@@ -334,6 +345,10 @@ pub unsafe extern "C" fn lsdppo_counts(
     // SAFETY: forwarded under this function's contract.
     let run = || unsafe {
         let c = counts_ref(counter)?;
+        check_disjoint(&[
+            Span::of(counter, 1, false),
+            Span::of(totals.cast_const(), 1, true),
+        ])?;
         let sum = |f: fn(&infer_core::LayerCounts) -> u64| c.layers.iter().map(f).sum();
         let t = LsdppoCounts {
             macs: c.macs(),
@@ -368,6 +383,10 @@ pub unsafe extern "C" fn lsdppo_layer_counts(
     // SAFETY: forwarded under this function's contract.
     let run = || unsafe {
         let c = counts_ref(counter)?;
+        check_disjoint(&[
+            Span::of(counter, 1, false),
+            Span::of(out.cast_const(), 1, true),
+        ])?;
         let l = c.layers.get(layer).ok_or(LsdppoStatus::BadArgument)?;
         let v = LsdppoLayerCounts {
             macs: l.macs,

@@ -340,6 +340,25 @@ fn overlapping_workspace_or_output_is_refused() {
     assert_eq!(totals(&c), [0; 12], "nothing ran");
 }
 
+#[test]
+fn out_pointers_inside_the_handle_or_counter_are_refused() {
+    let blob = committed_blob();
+    let mut m = new_model();
+    assert_eq!(open(&blob, &mut m), LsdppoStatus::Ok);
+    let inside_model = (&mut *m as *mut LsdppoModel)
+        .cast::<usize>()
+        .wrapping_add(8);
+    // SAFETY: both out-pointers lie inside the live handle; the call refuses them before
+    // writing.
+    let st = unsafe { lsdppo_workspace_size(&*m, inside_model, inside_model.wrapping_add(1)) };
+    assert_eq!(st, LsdppoStatus::Overlap);
+    let mut c = new_counter();
+    let inside_counter = (&mut *c as *mut LsdppoCounter).cast::<LsdppoCounts>();
+    // SAFETY: as above, inside the live counter.
+    let st = unsafe { lsdppo_counts(&*c, inside_counter) };
+    assert_eq!(st, LsdppoStatus::Overlap);
+}
+
 /// One hostile `act` argument, or none.
 #[derive(Debug, Clone)]
 enum Bad {
