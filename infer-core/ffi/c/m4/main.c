@@ -110,6 +110,18 @@ int main(void) {
     m4_say(lsdppo_status_str(st));
     return 1;
   }
+#if REF_HAS_F32
+  {
+    float obs_f[REF_OBS_LEN], out_f[REF_CHUNK_LEN];
+    memcpy(obs_f, ref_obs_f32_bits, sizeof obs_f);
+    top = sp_now();
+    paint();
+    st = lsdppo_act_f32(&model, obs_f, REF_OBS_LEN, REF_SEED, LSDPPO_NOISE_DDPM, (float *)values,
+                        nv, spikes, ns, &counter, out_f, REF_CHUNK_LEN);
+    fails += report_stack(" bytes deep: lsdppo_act_f32 (one chunk)", top);
+    fails += st != LSDPPO_STATUS_OK;
+  }
+#endif
   uint64_t cal = ticks_of_2m_instructions();
   check_line(m4_say, "emulated: SysTick ticks per chunk: ", ticks, "");
   check_line(m4_say, "emulated: SysTick ticks per 2,000,000 instructions: ", cal, "");
