@@ -10,7 +10,9 @@ use core::fmt::Write as _;
 use core::mem::size_of;
 
 use infer_core::spec::MAX_LAYERS;
-use infer_core::{ActOptions, I16F16, Model, ModelKind, NoiseMode, Numeric, Workspace, act};
+use infer_core::{
+    ActOptions, I16F16, LayerCounts, Model, ModelKind, NoiseMode, Numeric, OpCounts, Workspace, act,
+};
 
 use crate::buffers::{Span, check_disjoint, slice_mut, slice_ref};
 use crate::handles::{
@@ -93,6 +95,45 @@ pub struct LsdppoCounts {
     pub denoise_steps: u64,
     /// Action chunks produced.
     pub chunks: u64,
+}
+
+impl LsdppoCounts {
+    /// The totals of `c` (sums over layers where infer-core counts per layer).
+    pub fn of(c: &OpCounts) -> Self {
+        let sum = |f: fn(&LayerCounts) -> u64| c.layers.iter().map(f).sum();
+        Self {
+            macs: c.macs(),
+            acs: c.acs(),
+            spikes: c.spikes(),
+            neuron_updates: c.neuron_updates(),
+            layernorm_elems: sum(|l| l.layernorm_elems),
+            activation_evals: sum(|l| l.activation_evals),
+            sampler_ops: c.sampler_ops,
+            noise_draws: c.noise_draws,
+            sdli_gates: c.sdli_gates,
+            normalize_ops: c.normalize_ops,
+            denoise_steps: c.denoise_steps,
+            chunks: c.chunks,
+        }
+    }
+
+    /// The twelve totals in field order (the order of the C struct).
+    pub fn to_array(&self) -> [u64; 12] {
+        [
+            self.macs,
+            self.acs,
+            self.spikes,
+            self.neuron_updates,
+            self.layernorm_elems,
+            self.activation_evals,
+            self.sampler_ops,
+            self.noise_draws,
+            self.sdli_gates,
+            self.normalize_ops,
+            self.denoise_steps,
+            self.chunks,
+        ]
+    }
 }
 
 /// Counts of one weighted layer, filled by `lsdppo_layer_counts`.
@@ -349,22 +390,7 @@ pub unsafe extern "C" fn lsdppo_counts(
             Span::of(counter, 1, false),
             Span::of(totals.cast_const(), 1, true),
         ])?;
-        let sum = |f: fn(&infer_core::LayerCounts) -> u64| c.layers.iter().map(f).sum();
-        let t = LsdppoCounts {
-            macs: c.macs(),
-            acs: c.acs(),
-            spikes: c.spikes(),
-            neuron_updates: c.neuron_updates(),
-            layernorm_elems: sum(|l| l.layernorm_elems),
-            activation_evals: sum(|l| l.activation_evals),
-            sampler_ops: c.sampler_ops,
-            noise_draws: c.noise_draws,
-            sdli_gates: c.sdli_gates,
-            normalize_ops: c.normalize_ops,
-            denoise_steps: c.denoise_steps,
-            chunks: c.chunks,
-        };
-        put(totals, t)
+        put(totals, LsdppoCounts::of(c))
     };
     status(run())
 }

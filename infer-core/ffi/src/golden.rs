@@ -137,21 +137,7 @@ pub fn run<V: Numeric>(model: &Model<'_>, obs: &[V]) -> Result<Chunk<V>, ActErro
 
 /// The twelve totals in the order of the C struct `lsdppo_counts_t`.
 pub fn totals(c: &OpCounts) -> [u64; 12] {
-    let sum = |f: fn(&infer_core::LayerCounts) -> u64| c.layers.iter().map(f).sum();
-    [
-        c.macs(),
-        c.acs(),
-        c.spikes(),
-        c.neuron_updates(),
-        sum(|l| l.layernorm_elems),
-        sum(|l| l.activation_evals),
-        c.sampler_ops,
-        c.noise_draws,
-        c.sdli_gates,
-        c.normalize_ops,
-        c.denoise_steps,
-        c.chunks,
-    ]
+    crate::LsdppoCounts::of(c).to_array()
 }
 
 fn list<T: core::fmt::Display>(items: impl IntoIterator<Item = T>) -> String {

@@ -48,21 +48,9 @@ fn open(blob: &[u8], m: &mut LsdppoModel) -> LsdppoStatus {
 fn totals(c: &LsdppoCounter) -> [u64; 12] {
     let mut t = LsdppoCounts::default();
     // SAFETY: valid counter and out-pointer.
-    assert_eq!(unsafe { lsdppo_counts(c, &mut t) }, LsdppoStatus::Ok);
-    [
-        t.macs,
-        t.acs,
-        t.spikes,
-        t.neuron_updates,
-        t.layernorm_elems,
-        t.activation_evals,
-        t.sampler_ops,
-        t.noise_draws,
-        t.sdli_gates,
-        t.normalize_ops,
-        t.denoise_steps,
-        t.chunks,
-    ]
+    let st = unsafe { lsdppo_counts(c, &mut t) };
+    assert_eq!(st, LsdppoStatus::Ok);
+    t.to_array()
 }
 
 /// Buffers of one act call, sized as the model asks.
@@ -90,15 +78,33 @@ fn bufs<T: Copy + Default>(m: &LsdppoModel) -> Bufs<T> {
     }
 }
 
-fn act_fixed(
+/// The signature both `act` entry points share, over their element type.
+type ActFn<T> = unsafe extern "C" fn(
+    *const LsdppoModel,
+    *const T,
+    usize,
+    u64,
+    u32,
+    *mut T,
+    usize,
+    *mut u8,
+    usize,
+    *mut LsdppoCounter,
+    *mut T,
+    usize,
+) -> LsdppoStatus;
+
+/// One `act` call with the golden seed and DDPM noise into `b`.
+fn act<T>(
+    f: ActFn<T>,
     m: &LsdppoModel,
-    obs: &[i32],
-    b: &mut Bufs<i32>,
+    obs: &[T],
+    b: &mut Bufs<T>,
     c: &mut LsdppoCounter,
 ) -> LsdppoStatus {
     // SAFETY: every pointer comes from a live, correctly sized, unshared allocation.
     unsafe {
-        lsdppo_act_fixed(
+        f(
             m,
             obs.as_ptr(),
             obs.len(),
@@ -115,24 +121,17 @@ fn act_fixed(
     }
 }
 
+fn act_fixed(
+    m: &LsdppoModel,
+    obs: &[i32],
+    b: &mut Bufs<i32>,
+    c: &mut LsdppoCounter,
+) -> LsdppoStatus {
+    act(lsdppo_act_fixed, m, obs, b, c)
+}
+
 fn act_f32(m: &LsdppoModel, obs: &[f32], b: &mut Bufs<f32>, c: &mut LsdppoCounter) -> LsdppoStatus {
-    // SAFETY: as in `act_fixed`.
-    unsafe {
-        lsdppo_act_f32(
-            m,
-            obs.as_ptr(),
-            obs.len(),
-            golden::GOLDEN_ACT_SEED,
-            LSDPPO_NOISE_DDPM,
-            b.values.as_mut_ptr(),
-            b.values.len(),
-            b.spikes.as_mut_ptr(),
-            b.spikes.len(),
-            c,
-            b.out.as_mut_ptr(),
-            b.out.len(),
-        )
-    }
+    act(lsdppo_act_f32, m, obs, b, c)
 }
 
 #[test]
