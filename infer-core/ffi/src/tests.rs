@@ -429,40 +429,46 @@ fn hostile_act(m: &LsdppoModel, fixed: bool, obs_bits: &[u32], bad: &Bad) -> Lsd
     if matches!(bad, Bad::MisalignedValues) {
         values_p = values_p.cast::<u8>().wrapping_add(1).cast();
     }
-    // SAFETY: every non-null pointer points into a live allocation of at least the stated
-    // length (the misaligned one has a spare element), none shared.
-    unsafe {
-        if fixed {
-            lsdppo_act_fixed(
+    /// The call on one path; the u32 buffers stand for i32 or f32 (same size and alignment).
+    fn call<T>(
+        f: ActFn<T>,
+        m: &LsdppoModel,
+        (obs, obs_len): (*const u32, usize),
+        noise: u32,
+        (values, nv): (*mut u32, usize),
+        (spikes, ns): (*mut u8, usize),
+        c: *mut LsdppoCounter,
+        (out, out_len): (*mut u32, usize),
+    ) -> LsdppoStatus {
+        // SAFETY: every non-null pointer points into a live allocation of at least the
+        // stated length (the misaligned one has a spare element), none shared.
+        unsafe {
+            f(
                 m,
-                obs_p.cast(),
-                obs.len(),
+                obs.cast(),
+                obs_len,
                 5,
                 noise,
-                values_p.cast(),
+                values.cast(),
                 nv,
-                spikes.as_mut_ptr(),
+                spikes,
                 ns,
-                c_p,
-                out_p.cast(),
-                out_len,
-            )
-        } else {
-            lsdppo_act_f32(
-                m,
-                obs_p.cast(),
-                obs.len(),
-                5,
-                noise,
-                values_p.cast(),
-                nv,
-                spikes.as_mut_ptr(),
-                ns,
-                c_p,
-                out_p.cast(),
+                c,
+                out.cast(),
                 out_len,
             )
         }
+    }
+    let (o, v, sp, out) = (
+        (obs_p, obs.len()),
+        (values_p, nv),
+        (spikes.as_mut_ptr(), ns),
+        (out_p, out_len),
+    );
+    if fixed {
+        call(lsdppo_act_fixed, m, o, noise, v, sp, c_p, out)
+    } else {
+        call(lsdppo_act_f32, m, o, noise, v, sp, c_p, out)
     }
 }
 
