@@ -23,7 +23,7 @@ pub const GOLDEN_WEIGHT_SEED: u64 = 20;
 pub const GOLDEN_ACT_SEED: u64 = 11;
 
 /// The shape of the committed golden blob: a small SNN with SDLI, a fine-tuned weight set
-/// and f32 weights, so both paths and every optional code path of the chain run.
+/// and f32 weights, so both numeric paths, the SDLI gate and the weight-set switch run.
 pub const fn golden_spec() -> ModelSpec {
     let mut s = ModelSpec::cpu_default(9, 7);
     s.horizon = 2;
@@ -50,8 +50,9 @@ pub struct BudgetConfig {
     pub spec: ModelSpec,
 }
 
-/// The committed network configurations, as flown: 30 observations and 7 actions (the
-/// cabin tasks' largest), fixed-point weights only, 16- and 8-bit weights.
+/// The committed network configurations, as flown: 34 observations (the largest cabin
+/// task, cap: 9 robot + 25 object) and 7 actions, fixed-point weights only, 16- and 8-bit
+/// weights.
 pub const fn budget_configs() -> [BudgetConfig; 4] {
     const fn flight(mut s: ModelSpec, bits: u8) -> ModelSpec {
         s.has_f32 = false;
@@ -61,19 +62,19 @@ pub const fn budget_configs() -> [BudgetConfig; 4] {
     [
         BudgetConfig {
             name: "cpu-i16",
-            spec: flight(ModelSpec::cpu_default(30, 7), 16),
+            spec: flight(ModelSpec::cpu_default(34, 7), 16),
         },
         BudgetConfig {
             name: "cpu-i8",
-            spec: flight(ModelSpec::cpu_default(30, 7), 8),
+            spec: flight(ModelSpec::cpu_default(34, 7), 8),
         },
         BudgetConfig {
             name: "paper-i16",
-            spec: flight(ModelSpec::paper(30, 7), 16),
+            spec: flight(ModelSpec::paper(34, 7), 16),
         },
         BudgetConfig {
             name: "paper-i8",
-            spec: flight(ModelSpec::paper(30, 7), 8),
+            spec: flight(ModelSpec::paper(34, 7), 8),
         },
     ]
 }
