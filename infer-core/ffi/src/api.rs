@@ -266,8 +266,8 @@ pub unsafe extern "C" fn lsdppo_explain_blob(
     run().unwrap_or_else(|e| e)
 }
 
-/// A `fmt::Write` into a fixed byte buffer that drops what does not fit and keeps one byte
-/// for the terminating NUL.
+/// A `fmt::Write` into a fixed byte buffer that drops what does not fit (at a character
+/// boundary, so the text stays UTF-8) and keeps one byte for the terminating NUL.
 struct Truncating<'a> {
     buf: &'a mut [u8],
     len: usize,
@@ -276,9 +276,13 @@ struct Truncating<'a> {
 impl core::fmt::Write for Truncating<'_> {
     fn write_str(&mut self, s: &str) -> core::fmt::Result {
         let room = self.buf.len().saturating_sub(1).saturating_sub(self.len);
-        let n = s.len().min(room);
+        let mut n = s.len().min(room);
+        while !s.is_char_boundary(n) {
+            n -= 1;
+        }
+        let src = s.as_bytes().get(..n).unwrap_or_default();
         if let Some(dst) = self.buf.get_mut(self.len..self.len + n) {
-            dst.copy_from_slice(&s.as_bytes()[..n]);
+            dst.copy_from_slice(src);
             self.len += n;
         }
         Ok(())

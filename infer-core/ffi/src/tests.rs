@@ -550,6 +550,15 @@ proptest! {
         let mut m = new_model();
         let st = open(&blob, &mut m);
         prop_assert_eq!(st == LsdppoStatus::Ok, Model::from_bytes(&blob).is_ok());
+        // The explanation agrees and is NUL-terminated UTF-8 at any buffer size.
+        let mut why = vec![0xAAu8; 1 + cut % 97];
+        // SAFETY: valid, disjoint buffers.
+        let st2 = unsafe {
+            lsdppo_explain_blob(blob.as_ptr(), blob.len(), why.as_mut_ptr().cast(), why.len())
+        };
+        prop_assert_eq!(st2, st);
+        let text = CStr::from_bytes_until_nul(&why).expect("NUL-terminated");
+        prop_assert!(text.to_str().is_ok());
         if st == LsdppoStatus::Ok {
             let (mut nv, mut ns) = (0usize, 0usize);
             // SAFETY: opened handle, valid out-pointers.
