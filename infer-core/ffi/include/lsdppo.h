@@ -8,6 +8,13 @@
 #include <stddef.h>
 #include <stdint.h>
 
+// 64-bit words of a model handle (8 KiB): room for the tag and an `infer_core::Model`
+// on 32- and 64-bit targets, with headroom for infer-core to grow.
+#define LSDPPO_MODEL_WORDS 1024
+
+// 64-bit words of an operation counter (4 KiB): room for an `infer_core::OpCounts`.
+#define LSDPPO_COUNTER_WORDS 512
+
 // `noise` argument of `lsdppo_act_*`: the deterministic mean path (flight use).
 #define LSDPPO_NOISE_MEAN_PATH 0
 
@@ -16,13 +23,6 @@
 
 // Number of per-layer counters (`lsdppo_layer_counts` takes `layer < LSDPPO_MAX_LAYERS`).
 #define LSDPPO_MAX_LAYERS 14
-
-// 64-bit words of a model handle (8 KiB): room for the tag and an `infer_core::Model`
-// on 32- and 64-bit targets, with headroom for infer-core to grow.
-#define LSDPPO_MODEL_WORDS 1024
-
-// 64-bit words of an operation counter (4 KiB): room for an `infer_core::OpCounts`.
-#define LSDPPO_COUNTER_WORDS 512
 
 // Result of every `lsdppo_*` call. `LSDPPO_STATUS_OK` is 0; every other value is an
 // error, grouped by tens: 1–9 arguments, 10–19 the blob, 20–29 an `act` call.

@@ -59,6 +59,7 @@ mod buffers;
 mod handles;
 #[allow(unsafe_code)]
 mod status;
+mod types;
 
 #[cfg(not(target_os = "none"))]
 pub mod golden;
@@ -66,13 +67,15 @@ pub mod golden;
 mod tests;
 
 pub use api::{
-    LSDPPO_MAX_LAYERS, LSDPPO_NOISE_DDPM, LSDPPO_NOISE_MEAN_PATH, LsdppoCounts, LsdppoInfo,
-    LsdppoLayerCounts, lsdppo_act_f32, lsdppo_act_fixed, lsdppo_counter_reset, lsdppo_counts,
-    lsdppo_explain_blob, lsdppo_layer_counts, lsdppo_model_info, lsdppo_model_open,
-    lsdppo_workspace_size,
+    lsdppo_act_f32, lsdppo_act_fixed, lsdppo_counter_reset, lsdppo_counts, lsdppo_explain_blob,
+    lsdppo_layer_counts, lsdppo_model_info, lsdppo_model_open, lsdppo_workspace_size,
 };
 pub use handles::{LSDPPO_COUNTER_WORDS, LSDPPO_MODEL_WORDS, LsdppoCounter, LsdppoModel};
 pub use status::{LsdppoStatus, lsdppo_status_str};
+pub use types::{
+    LSDPPO_MAX_LAYERS, LSDPPO_NOISE_DDPM, LSDPPO_NOISE_MEAN_PATH, LsdppoCounts, LsdppoInfo,
+    LsdppoLayerCounts,
+};
 
 /// Bare-metal panic handler: unreachable from the C API (see "Panics" in the crate docs);
 /// if it were reached, it traps with a permanently undefined instruction.
