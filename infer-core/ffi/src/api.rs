@@ -2,8 +2,8 @@
 //! workspace a model needs, run the fixed-point or the f32 chain into caller buffers, and
 //! read the operation counts. Each entry point checks its pointers, then calls infer-core's
 //! safe API; every failure is a status code, and none of these functions has a panic path
-//! of its own (the fuzz tests in `tests/fuzz.rs` drive them with hostile arguments). Not for any
-//! arithmetic: that is infer-core's alone, so C and Rust get the same bits.
+//! of its own (the fuzz tests in `tests/fuzz.rs` drive them with hostile arguments). Not
+//! for any arithmetic: that is infer-core's alone, so C and Rust get the same bits.
 
 use core::ffi::c_char;
 use core::fmt::Write as _;
