@@ -7,22 +7,26 @@
 //! truncation bootstrapped by V(final observation), clipped ratio 0.2, value loss 0.5,
 //! global gradient-norm clipping, early stop on approximate KL. Determinism: every
 //! iteration draws from a ChaCha8 stream seeded by (seed, iteration), so a saved state
-//! resumes exactly. Not for diffusion policies (see `finetune`).
+//! resumes exactly. Not for diffusion policies (see `dppo`). The rollouts, GAE, critic, reward
+//! scaler and observation normalisers are the shared ones of [`crate::rl`].
 
+use rand::SeedableRng;
 use rand::seq::SliceRandom;
-use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::diffusion::standard_normal;
-use crate::dppo::{Critic, RewardScaler, StepEnd, gae};
-use crate::export::{from_unit, to_unit};
-use crate::finetune::{ChunkOutcome, EpisodeTracker, RewardMode, RlEnv, run_chunk};
+use crate::export::from_unit;
 use crate::gbc::{Gbc, GbcCheckpoint};
 use crate::layers::{Mat, ParamSet};
 use crate::optim::AdamW;
+use crate::rl::{
+    Critic, EpisodeTracker, RewardMode, RewardScaler, RlEnv, RolloutPolicy, collect,
+    explained_variance, iteration_seed,
+};
 use crate::{Error, Result};
+
+pub use crate::rl::{ObsNorm, RunningNorm};
 
 /// PPO hyper-parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -82,71 +86,6 @@ impl Default for PpoConfig {
             target_kl: 0.05,
             critic_warmup_iters: 0,
             seed: 0,
-        }
-    }
-}
-
-/// Running mean and variance of observations (Welford, batched), clipped output ±5.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct RunningNorm {
-    mean: Vec<f64>,
-    m2: Vec<f64>,
-    count: f64,
-}
-
-impl RunningNorm {
-    /// Statistics of length `n`, empty.
-    pub fn new(n: usize) -> Self {
-        Self {
-            mean: vec![0.0; n],
-            m2: vec![0.0; n],
-            count: 0.0,
-        }
-    }
-
-    /// Adds one observation.
-    pub fn update(&mut self, x: &[f32]) {
-        self.count += 1.0;
-        for (i, &v) in x.iter().enumerate().take(self.mean.len()) {
-            let d = f64::from(v) - self.mean[i];
-            self.mean[i] += d / self.count;
-            self.m2[i] += d * (f64::from(v) - self.mean[i]);
-        }
-    }
-
-    /// (x − mean)/std, clipped to ±5 (identity before the first update).
-    pub fn apply(&self, x: &[f32]) -> Vec<f32> {
-        if self.count < 2.0 {
-            return x.to_vec();
-        }
-        x.iter()
-            .enumerate()
-            .map(|(i, &v)| {
-                let std = (self.m2[i] / self.count).sqrt().max(1e-8);
-                ((f64::from(v) - self.mean[i]) / std).clamp(-5.0, 5.0) as f32
-            })
-            .collect()
-    }
-}
-
-/// How observations enter the policy.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub enum ObsNorm {
-    /// Running mean/std, updated from the rollouts (PPO from scratch).
-    Running(RunningNorm),
-    /// The fixed min-max map of the BC data (GPPO).
-    MinMax(Vec<f32>, Vec<f32>),
-}
-
-impl ObsNorm {
-    fn apply(&self, x: &[f32]) -> Vec<f32> {
-        match self {
-            Self::Running(r) => r.apply(x),
-            Self::MinMax(lo, hi) => x
-                .iter()
-                .zip(lo.iter().zip(hi))
-                .map(|(&v, (&l, &h))| to_unit(v, l, h))
-                .collect(),
         }
     }
 }
@@ -221,10 +160,55 @@ fn orthogonal_init(net: &Gbc, ps: &mut ParamSet, last_gain: f32, rng: &mut ChaCh
     }
 }
 
+/// A sampled action chunk (normalised units, before clamping) and its log-probability.
 struct Step {
-    obs: Vec<f32>,
     action: Vec<f32>,
     logp: f32,
+}
+
+/// The Gaussian policy as the rollout loop sees it (updates a running normaliser).
+struct GaussPolicy<'a> {
+    ppo: &'a mut GaussPpo,
+}
+
+impl RolloutPolicy for GaussPolicy<'_> {
+    type Record = Step;
+
+    fn observe(&mut self, obs: &[Vec<f32>]) -> Vec<Vec<f32>> {
+        if let ObsNorm::Running(r) = &mut self.ppo.obs_norm {
+            obs.iter().for_each(|o| r.update(o));
+        }
+        obs.iter().map(|o| self.ppo.obs_norm.apply(o)).collect()
+    }
+
+    fn act(&mut self, norm: &[Vec<f32>], rng: &mut ChaCha8Rng) -> (Vec<Vec<f32>>, Vec<Step>) {
+        let (p, n, c) = (&*self.ppo, norm.len(), self.ppo.net.chunk_len);
+        let s = Mat::from_fn(p.net.obs_dim, n, |i, j| norm[j][i]);
+        let (mean, log_std, _) = p.net.forward(&p.params, &s);
+        let acts: Vec<Vec<f32>> = (0..n)
+            .map(|j| {
+                (0..c)
+                    .map(|i| mean[(i, j)] + log_std[(i, j)].exp() * standard_normal(rng))
+                    .collect()
+            })
+            .collect();
+        let raw = acts.iter().map(|a| p.to_raw(a)).collect();
+        let steps = acts
+            .into_iter()
+            .enumerate()
+            .map(|(j, action)| {
+                let ls: Vec<f32> = (0..c).map(|i| log_std[(i, j)]).collect();
+                let mu: Vec<f32> = (0..c).map(|i| mean[(i, j)]).collect();
+                let logp = logp_of(&action, &mu, &ls);
+                Step { action, logp }
+            })
+            .collect();
+        (raw, steps)
+    }
+
+    fn normalize(&self, obs: &[f32]) -> Vec<f32> {
+        self.ppo.obs_norm.apply(obs)
+    }
 }
 
 fn logp_of(a: &[f32], mean: &[f32], log_std: &[f32]) -> f32 {
@@ -388,104 +372,34 @@ impl GaussPpo {
         if n != self.n_envs() {
             return Err(Error::Config("environment count differs from the state's"));
         }
-        let mut rng = ChaCha8Rng::seed_from_u64(
-            cfg.seed ^ u64::from(self.iteration + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+        let mut rng = ChaCha8Rng::seed_from_u64(iteration_seed(cfg.seed, self.iteration));
+        let mark = ep.mark();
+        let (ad, od) = (self.action_dim, self.net.obs_dim);
+        let rollout = collect(
+            &mut GaussPolicy { ppo: self },
+            envs,
+            cfg.steps_per_iter,
+            ad,
+            od,
+            RewardMode::Env,
+            &mut rng,
+            ep,
+        )?;
+        let (adv, ret) = rollout.advantages(
+            &self.critic,
+            &self.critic_params,
+            &mut self.scaler,
+            cfg.gamma,
+            cfg.lambda,
         );
-        let mut obs: Vec<Vec<f32>> = envs.iter_mut().map(|e| e.reset(rng.random())).collect();
-        ep.restart();
-        let (e0, s0, r0) = (ep.ended, ep.successes, ep.return_sum);
-        let mut steps: Vec<Step> = Vec::new();
-        let mut rewards = vec![Vec::new(); n];
-        let mut ends = vec![Vec::new(); n];
-        let mut finals: Vec<Vec<Option<Vec<f32>>>> = vec![Vec::new(); n];
-        let c = self.net.chunk_len;
-        for _ in 0..cfg.steps_per_iter {
-            if let ObsNorm::Running(r) = &mut self.obs_norm {
-                obs.iter().for_each(|o| r.update(o));
-            }
-            let norm: Vec<Vec<f32>> = obs.iter().map(|o| self.obs_norm.apply(o)).collect();
-            let s = Mat::from_fn(self.net.obs_dim, n, |i, j| norm[j][i]);
-            let (mean, log_std, _) = self.net.forward(&self.params, &s);
-            let acts: Vec<Vec<f32>> = (0..n)
-                .map(|j| {
-                    (0..c)
-                        .map(|i| mean[(i, j)] + log_std[(i, j)].exp() * standard_normal(&mut rng))
-                        .collect()
-                })
-                .collect();
-            let raw: Vec<Vec<f32>> = acts.iter().map(|a| self.to_raw(a)).collect();
-            let ad = self.action_dim;
-            let outs: Vec<Result<ChunkOutcome>> = envs
-                .par_iter_mut()
-                .zip(raw.par_iter())
-                .map(|(env, a)| run_chunk(env, a, ad, RewardMode::Env))
-                .collect();
-            for (j, o) in outs.into_iter().enumerate() {
-                let (r, end, last, ok) = o?;
-                let ls: Vec<f32> = (0..c).map(|i| log_std[(i, j)]).collect();
-                let mu: Vec<f32> = (0..c).map(|i| mean[(i, j)]).collect();
-                steps.push(Step {
-                    obs: norm[j].clone(),
-                    logp: logp_of(&acts[j], &mu, &ls),
-                    action: acts[j].clone(),
-                });
-                rewards[j].push(r);
-                ends[j].push(end);
-                ep.add_step(j, r, ok);
-                if end == StepEnd::Running {
-                    finals[j].push(None);
-                    obs[j] = last;
-                } else {
-                    finals[j].push(Some(self.obs_norm.apply(&last)));
-                    ep.end_episode(j);
-                    obs[j] = envs[j].reset(rng.random());
-                }
-            }
-        }
-        let value = |states: &[Vec<f32>]| -> Vec<f32> {
-            if states.is_empty() {
-                return Vec::new();
-            }
-            let m = Mat::from_fn(self.net.obs_dim, states.len(), |i, j| states[j][i]);
-            self.critic
-                .forward(&self.critic_params, &m)
-                .0
-                .iter()
-                .copied()
-                .collect()
-        };
-        let total = steps.len();
-        let (mut adv, mut ret) = (vec![0.0f32; total], vec![0.0f32; total]);
-        for j in 0..n {
-            let idx: Vec<usize> = (0..cfg.steps_per_iter).map(|k| k * n + j).collect();
-            let states: Vec<Vec<f32>> = idx.iter().map(|&i| steps[i].obs.clone()).collect();
-            let v = value(&states);
-            let fin: Vec<Vec<f32>> = finals[j]
-                .iter()
-                .map(|f| f.clone().unwrap_or_else(|| vec![0.0; self.net.obs_dim]))
-                .collect();
-            let fv = value(&fin);
-            let nv = value(&[self.obs_norm.apply(&obs[j])])[0];
-            let scaled: Vec<f32> = rewards[j]
-                .iter()
-                .zip(&ends[j])
-                .map(|(&r, e)| self.scaler.scale_one(j, r, *e != StepEnd::Running))
-                .collect();
-            let (a, r) = gae(&scaled, &v, &ends[j], &fv, nv, cfg.gamma, cfg.lambda);
-            for (k, &i) in idx.iter().enumerate() {
-                adv[i] = a[k];
-                ret[i] = r[k];
-            }
-        }
-        let (kl, clip, ev, std) = self.update(&steps, &adv, &ret, &mut rng);
+        let (kl, clip, ev, std) = self.update(&rollout.obs, &rollout.records, &adv, &ret, &mut rng);
         self.iteration += 1;
-        let ended = ep.ended - e0;
-        let per = |x: f64| if ended > 0 { x / ended as f64 } else { 0.0 };
+        let (episodes, success_rate, avg_return) = ep.since(mark);
         Ok(PpoStats {
             iteration: self.iteration,
-            episodes: ended,
-            success_rate: per((ep.successes - s0) as f64),
-            avg_return: per(ep.return_sum - r0),
+            episodes,
+            success_rate,
+            avg_return,
             approx_kl: kl,
             clip_frac: clip,
             explained_variance: ev,
@@ -493,8 +407,11 @@ impl GaussPpo {
         })
     }
 
+    /// PPO epochs over the samples; returns (approx KL, clip fraction, explained variance,
+    /// mean policy std).
     fn update(
         &mut self,
+        obs: &[Vec<f32>],
         steps: &[Step],
         adv: &[f32],
         ret: &[f32],
@@ -512,13 +429,11 @@ impl GaussPpo {
             let (mut kl, mut clipped, mut count, mut stds) = (0.0f64, 0.0f64, 0usize, 0.0f64);
             for mb in order.chunks(cfg.minibatch.max(1)) {
                 let b = mb.len();
-                let s = Mat::from_fn(od, b, |i, k| steps[mb[k]].obs[i]);
-                let (v, vc) = self.critic.forward(&self.critic_params, &s);
-                let dv = Mat::from_fn(1, b, |_, k| {
-                    cfg.vf_coef * (v[(0, k)] - ret[mb[k]]) / b as f32
-                });
-                let mut cg = self.critic_params.zeros_like();
-                self.critic.backward(&self.critic_params, &mut cg, &vc, &dv);
+                let s = Mat::from_fn(od, b, |i, k| obs[mb[k]][i]);
+                let targets: Vec<f32> = mb.iter().map(|&i| ret[i]).collect();
+                let mut cg =
+                    self.critic
+                        .value_grads(&self.critic_params, &s, &targets, cfg.vf_coef);
                 clip_norm(&mut cg, cfg.max_grad_norm);
                 self.critic_opt
                     .step(&mut self.critic_params, &cg, cfg.critic_lr);
@@ -575,27 +490,8 @@ impl GaussPpo {
                 break;
             }
         }
-        let s = Mat::from_fn(od, steps.len(), |i, k| steps[k].obs[i]);
-        let v = self.critic.forward(&self.critic_params, &s).0;
-        let n = ret.len().max(1) as f64;
-        let mr = ret.iter().map(|&r| f64::from(r)).sum::<f64>() / n;
-        let vr = ret
-            .iter()
-            .map(|&r| (f64::from(r) - mr).powi(2))
-            .sum::<f64>()
-            / n;
-        let ve = ret
-            .iter()
-            .zip(v.iter())
-            .map(|(&r, &x)| f64::from(r - x).powi(2))
-            .sum::<f64>()
-            / n;
-        (
-            kl_last,
-            clip_last,
-            if vr > 0.0 { 1.0 - ve / vr } else { 0.0 },
-            std_last,
-        )
+        let v = self.critic.values(&self.critic_params, obs);
+        (kl_last, clip_last, explained_variance(ret, &v), std_last)
     }
 
     /// Writes the whole state atomically with a CRC.
@@ -648,114 +544,4 @@ pub fn evaluate(
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::finetune::RlStep;
-
-    /// Reach: actions 0 and 1 should hit (0.6, −0.4); 8 steps per episode.
-    struct Reach {
-        t: usize,
-    }
-
-    impl RlEnv for Reach {
-        fn reset(&mut self, _seed: u64) -> Vec<f32> {
-            self.t = 0;
-            vec![0.3, -0.2, 0.1]
-        }
-        fn step(&mut self, a: &[f32]) -> Result<RlStep> {
-            self.t += 1;
-            let d = ((a[0] - 0.6).powi(2) + (a[1] + 0.4).powi(2)).sqrt();
-            Ok(RlStep {
-                obs: vec![0.3, -0.2, 0.1],
-                reward: 1.0 - d,
-                success: d < 0.1,
-                terminated: false,
-                truncated: self.t >= 8,
-            })
-        }
-    }
-
-    #[test]
-    fn orthogonal_init_gives_orthonormal_rows_or_columns() {
-        let mut rng = ChaCha8Rng::seed_from_u64(1);
-        let mut ps = ParamSet::new();
-        let net = Gbc::new(&mut ps, 6, 2, &[8], (-5.0, 1.0), &mut rng);
-        orthogonal_init(&net, &mut ps, 0.01, &mut rng);
-        let w = &ps.tensors[net.layers[0].w]; // 8 × 6: orthonormal columns × √2
-        let g = w.transpose() * w;
-        for i in 0..6 {
-            for j in 0..6 {
-                let want = if i == j { 2.0 } else { 0.0 };
-                assert!(
-                    (g[(i, j)] - want).abs() < 1e-4,
-                    "({i}, {j}) = {}",
-                    g[(i, j)]
-                );
-            }
-        }
-    }
-
-    #[test]
-    fn the_kl_stop_ends_the_update_at_the_first_minibatch_past_the_limit() {
-        // 8 envs × 4 steps = 32 samples in minibatches of 8: up to 4 steps per epoch.
-        let run = |target_kl: f32| {
-            let cfg = PpoConfig {
-                steps_per_iter: 4,
-                minibatch: 8,
-                update_epochs: 3,
-                actor_lr: 3e-3,
-                target_kl,
-                ..Default::default()
-            };
-            let mut ppo = GaussPpo::from_scratch("reach", 3, 2, 2, &[16], 8, cfg);
-            let mut envs: Vec<Reach> = (0..8).map(|_| Reach { t: 0 }).collect();
-            ppo.iterate(&mut envs, &mut EpisodeTracker::new(8))
-                .expect("iterate");
-            ppo.actor_opt.step
-        };
-        // No limit: every minibatch of every epoch steps.
-        assert_eq!(run(f32::INFINITY), 12);
-        // A tiny limit: the first minibatch sees ratio 1 (KL 0) and steps; the second
-        // already exceeds it and ends the update.
-        assert_eq!(run(1e-12), 1);
-    }
-
-    #[test]
-    fn ppo_raises_the_return_of_a_reach_task_and_resumes_exactly() {
-        let cfg = PpoConfig {
-            steps_per_iter: 4,
-            minibatch: 16,
-            actor_lr: 3e-3,
-            gamma: 0.9,
-            ..Default::default()
-        };
-        let mut ppo = GaussPpo::from_scratch("reach", 3, 2, 2, &[32, 32], 8, cfg);
-        let mut envs: Vec<Reach> = (0..8).map(|_| Reach { t: 0 }).collect();
-        let mut tracker = EpisodeTracker::new(8);
-        let mut returns = Vec::new();
-        for _ in 0..40 {
-            returns.push(
-                ppo.iterate(&mut envs, &mut tracker)
-                    .expect("iterate")
-                    .avg_return,
-            );
-        }
-        let first = returns[..5].iter().sum::<f64>() / 5.0;
-        let last = returns[35..].iter().sum::<f64>() / 5.0;
-        assert!(last > first + 1.0, "{first:.2} -> {last:.2}: {returns:?}");
-        let path = std::env::temp_dir().join(format!("lsdppo-ppo-{}.state", std::process::id()));
-        ppo.save(&path).expect("save");
-        let mut back = GaussPpo::load(&path).expect("load");
-        let _ = std::fs::remove_file(&path);
-        let mut t2 = EpisodeTracker::new(8);
-        let a = ppo.iterate(&mut envs, &mut tracker).expect("iterate");
-        let b = back.iterate(&mut envs, &mut t2).expect("iterate");
-        assert_eq!(a.avg_return.to_bits(), b.avg_return.to_bits());
-        assert!(ppo.params == back.params);
-        let mut wrong: Vec<Reach> = (0..3).map(|_| Reach { t: 0 }).collect();
-        assert!(
-            ppo.iterate(&mut wrong, &mut EpisodeTracker::new(3))
-                .is_err()
-        );
-    }
-}
+mod tests;

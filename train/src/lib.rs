@@ -9,6 +9,13 @@
 //! crate writes blobs for) or the physics (that is `sim`). It may depend on `infer-core`,
 //! `sim`, nalgebra and rayon, and never on `expert` or `tools`.
 //!
+//! Where things are: `layers`, `optim` (building blocks); `sdp`, `diffusion`, `pretrain`
+//! (the network and its behaviour-cloning pretraining); `rl` (environment adapter,
+//! rollouts, GAE, critic, reward scaler, observation normalisers shared by the RL
+//! trainers); `dppo` (SDPPO / L-SDPPO fine-tuning; `finetune` keeps its old paths);
+//! `gbc`, `gauss_ppo` (the Gaussian baselines); `run` (a run folder: state, metrics,
+//! best validation, time budget); `eval`, `export`, `files`.
+//!
 //! Matrices are nalgebra `DMatrix<f32>` (products through matrixmultiply, ≈ 40 GFLOP/s on
 //! one core here, DEPENDENCIES.md); batches are columns, so a layer is one product.
 
@@ -27,3 +34,5 @@ pub mod gauss_ppo;
 pub mod gbc;
 pub mod optim;
 pub mod pretrain;
+pub mod rl;
+pub mod run;

@@ -1,0 +1,313 @@
+//! Tests of the DPPO trainer on a reach bandit (a fixed target for the first two action
+//! entries): the update recomputes the rollout log-probs, the decoder scope, SDLI
+//! adaptation, the BC term, and PPO raising the return with an exact resume.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use super::step::{gaussian_logprob, train_std};
+use super::{FinetuneConfig, Finetuner, TrainScope};
+use crate::Result;
+use crate::diffusion::{Schedule, standard_normal};
+use crate::layers::{Mat, ParamSet};
+use crate::rl::{EpisodeTracker, RlEnv, RlStep};
+use crate::sdp::{Sdp, SdpConfig};
+
+/// A reach bandit: the first two action entries should hit a fixed point; reward
+/// 1 − ‖a − c‖ per step, episodes of 8 steps cut by the time limit.
+struct Reach {
+    t: usize,
+}
+
+impl RlEnv for Reach {
+    fn reset(&mut self, _seed: u64) -> Vec<f32> {
+        self.t = 0;
+        vec![0.1, -0.1, 0.2, 0.0]
+    }
+    fn step(&mut self, a: &[f32]) -> Result<RlStep> {
+        self.t += 1;
+        let d = ((a[0] - 0.6).powi(2) + (a[1] + 0.4).powi(2)).sqrt();
+        Ok(RlStep {
+            obs: vec![0.1, -0.1, 0.2, 0.0],
+            reward: 1.0 - d,
+            success: d < 0.1,
+            terminated: false,
+            truncated: self.t >= 8,
+        })
+    }
+}
+
+/// A small SDP for the reach task (obs 4, action 2, K = K' = 4, chunk of 4 steps).
+fn reach_net(hidden: usize, cond_hidden: usize, seed: u64) -> (Sdp, ParamSet) {
+    let mut c = SdpConfig::cpu_default(4, 2);
+    (c.hidden, c.cond_hidden, c.k_steps, c.k_finetune, c.horizon) = (hidden, cond_hidden, 4, 4, 4);
+    let mut ps = ParamSet::new();
+    let net = Sdp::new(c, &mut ps, seed);
+    (net, ps)
+}
+
+#[test]
+fn the_update_recomputes_the_rollout_log_probs_exactly() {
+    // Before any step the PPO ratio must be 1: the update's forward (one batch mixing
+    // denoising steps and states) must give the log-probs the rollout recorded.
+    for sdli in [false, true] {
+        let (mut net, ps) = reach_net(16, 8, 7);
+        net.config.k_steps = 6;
+        if sdli {
+            net.config.sdli = Some(crate::sdp::SdliConfig::default());
+        }
+        let r = (vec![-1.0; 4], vec![1.0; 4]);
+        let ft = Finetuner::new(
+            net,
+            &ps,
+            r,
+            (vec![-1.0; 2], vec![1.0; 2]),
+            Default::default(),
+            5,
+            sdli,
+        )
+        .expect("finetuner");
+        let sched = Schedule::new(6, 1e-3);
+        let s = Mat::from_fn(4, 5, |i, j| ((i * 5 + j) as f32 * 0.37).sin());
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let p = if sdli { 0.2 } else { 0.0 };
+        let (chains, logps) = ft.sample_chain(&sched, &s, &mut rng, p);
+        let kf = ft.net.config.k_finetune;
+        let pairs: Vec<(usize, usize)> = (0..5)
+            .flat_map(|j| (0..kf).map(move |i| (j, i)))
+            .rev()
+            .collect();
+        let b = pairs.len();
+        let t: Vec<usize> = pairs.iter().map(|&(_, i)| kf - 1 - i).collect();
+        let x = Mat::from_fn(8, b, |r, c| chains[pairs[c].0][pairs[c].1][r]);
+        let sb = Mat::from_fn(4, b, |r, c| s[(r, pairs[c].0)]);
+        let (eps, _) = ft.net.forward(&ft.actor, &x, &t, &sb, p);
+        for (c, &(j, i)) in pairs.iter().enumerate() {
+            let [c0, c1, m0, m1, sd] = sched.rows[t[c]];
+            let mu: Vec<f32> = (0..8)
+                .map(|r| m0 * (c0 * x[(r, c)] - c1 * eps[(r, c)]).clamp(-1.0, 1.0) + m1 * x[(r, c)])
+                .collect();
+            let lp = gaussian_logprob(&chains[j][i + 1], &mu, train_std(sd));
+            assert!(
+                (lp - logps[j][i]).abs() < 1e-4,
+                "sdli {sdli}, env {j}, step {i}: {lp} vs {}",
+                logps[j][i]
+            );
+        }
+    }
+}
+
+#[test]
+fn decoder_scope_moves_only_the_decoder_and_still_learns() {
+    let (net, ps) = reach_net(32, 16, 3);
+    let cfg = FinetuneConfig {
+        steps_per_iter: 4,
+        update_epochs: 4,
+        minibatch: 32,
+        actor_lr: 1e-2,
+        critic_lr: 3e-3,
+        critic_warmup_iters: 1,
+        clip_scale: 20.0,
+        gamma: 0.9,
+        scope: TrainScope::Decoder,
+        ..Default::default()
+    };
+    let range = (vec![-1.0; 4], vec![1.0; 4]);
+    let mut ft = Finetuner::new(
+        net,
+        &ps,
+        range,
+        (vec![-1.0; 2], vec![1.0; 2]),
+        cfg,
+        8,
+        false,
+    )
+    .expect("finetuner");
+    let mut envs: Vec<Reach> = (0..8).map(|_| Reach { t: 0 }).collect();
+    let mut tracker = EpisodeTracker::new(8);
+    let mut returns = Vec::new();
+    let mut gains = Vec::new();
+    for _ in 0..40 {
+        let st = ft.iterate(&mut envs, &mut tracker).expect("iterate");
+        returns.push(st.avg_return);
+        gains.push(st.surrogate_gain);
+    }
+    let dec = [ft.net.decoder().w, ft.net.decoder().b];
+    for (k, (a, b)) in ft.actor.tensors.iter().zip(&ft.base.tensors).enumerate() {
+        if dec.contains(&k) {
+            assert!(a != b, "decoder tensor {k} did not move");
+        } else {
+            assert!(a == b, "tensor {k} moved outside the decoder");
+        }
+    }
+    let first: f64 = returns[..5].iter().sum::<f64>() / 5.0;
+    let last: f64 = returns[35..].iter().sum::<f64>() / 5.0;
+    assert!(
+        last > first + 0.5,
+        "return {first:.2} -> {last:.2}: {returns:?}"
+    );
+    // With exact gradients the update improves the objective it optimises.
+    let positive = gains[1..].iter().filter(|g| **g > 0.0).count();
+    assert!(
+        positive * 4 >= 3 * (gains.len() - 1),
+        "surrogate gains {gains:?}"
+    );
+}
+
+/// Demonstrations of the reach net: the chunk is a fixed function of the state.
+fn reach_windows(n: usize) -> crate::pretrain::Windows {
+    let obs = Mat::from_fn(4, n, |i, j| ((i * 7 + j * 3) as f32 * 0.3).sin());
+    let actions = Mat::from_fn(8, n, |i, j| 0.5 * obs[(i % 4, j)]);
+    crate::pretrain::Windows { obs, actions }
+}
+
+/// The ε-MSE of the trainable copy on `w` at SDLI strength `psi` (fixed noise draws).
+fn eps_mse(ft: &Finetuner, w: &crate::pretrain::Windows, psi: f32) -> f32 {
+    let n = w.len();
+    let sched = Schedule::new(ft.net.config.k_steps, 1e-3);
+    let mut rng = ChaCha8Rng::seed_from_u64(99);
+    let t: Vec<usize> = (0..n).map(|j| j % ft.net.config.k_steps).collect();
+    let eps = Mat::from_fn(w.actions.nrows(), n, |_, _| standard_normal(&mut rng));
+    let xt = sched.q_sample(&w.actions, &t, &eps);
+    let (pred, _) = ft.net.forward(&ft.actor, &xt, &t, &w.obs, psi);
+    crate::layers::mse(&pred, &eps).0
+}
+
+#[test]
+fn sdli_adaptation_fits_gated_input_and_moves_both_copies() {
+    let (mut net, ps) = reach_net(16, 8, 6);
+    net.config.sdli = Some(crate::sdp::SdliConfig::default());
+    let psi_max = crate::sdp::SdliConfig::default().psi_max;
+    let windows = reach_windows(64);
+    let r = (vec![-1.0; 4], vec![1.0; 4]);
+    let a = (vec![-1.0; 2], vec![1.0; 2]);
+    let cfg = FinetuneConfig::default();
+    // Refused without an L-SDPPO state or without demonstrations.
+    let mut plain = Finetuner::new(
+        net.clone(),
+        &ps,
+        r.clone(),
+        a.clone(),
+        cfg.clone(),
+        2,
+        false,
+    )
+    .expect("finetuner");
+    plain.set_bc_data(windows.clone());
+    assert!(plain.adapt_sdli(1, 1e-3, 16, &mut |_, _| {}).is_err());
+    let mut ft = Finetuner::new(net, &ps, r, a, cfg, 2, true).expect("finetuner");
+    assert!(
+        ft.adapt_sdli(1, 1e-3, 16, &mut |_, _| {}).is_err(),
+        "no data"
+    );
+    ft.set_bc_data(windows.clone());
+    let before = eps_mse(&ft, &windows, psi_max);
+    let mut seen = Vec::new();
+    let losses = ft
+        .adapt_sdli(40, 3e-3, 16, &mut |e, l| seen.push((e, l)))
+        .expect("adapt");
+    let after = eps_mse(&ft, &windows, psi_max);
+    assert_eq!(losses.len(), 40);
+    assert_eq!(seen.last().map(|x| x.0), Some(40));
+    assert!(after < 0.8 * before, "gated ε-MSE {before} -> {after}");
+    for (b, x) in ft.base.tensors.iter().zip(&ft.actor.tensors) {
+        assert_eq!(b, x, "the frozen copy takes the adapted weights");
+    }
+    assert!(
+        ft.actor
+            .tensors
+            .iter()
+            .zip(&ps.tensors)
+            .any(|(x, p)| x != p),
+        "the weights moved"
+    );
+}
+
+#[test]
+fn bc_term_pulls_the_trainable_copy_toward_the_demonstrations() {
+    let (net, ps) = reach_net(16, 8, 5);
+
+    let windows = reach_windows(64);
+    let bc_loss = |ft: &Finetuner| eps_mse(ft, &windows, 0.0);
+    let cfg = FinetuneConfig {
+        steps_per_iter: 2,
+        update_epochs: 2,
+        minibatch: 16,
+        actor_lr: 3e-3,
+        critic_warmup_iters: 0,
+        bc_coef: 5.0,
+        bc_batch: 64,
+        ..Default::default()
+    };
+    let r = (vec![-1.0; 4], vec![1.0; 4]);
+    let mut ft = Finetuner::new(net, &ps, r, (vec![-1.0; 2], vec![1.0; 2]), cfg, 4, false)
+        .expect("finetuner");
+    ft.set_bc_data(windows.clone());
+    let before = bc_loss(&ft);
+    let mut envs: Vec<Reach> = (0..4).map(|_| Reach { t: 0 }).collect();
+    let mut tracker = EpisodeTracker::new(4);
+    for _ in 0..15 {
+        ft.iterate(&mut envs, &mut tracker).expect("iterate");
+    }
+    let after = bc_loss(&ft);
+    assert!(after < 0.8 * before, "BC loss {before} -> {after}");
+}
+
+#[test]
+fn ppo_over_the_denoising_chain_raises_the_return_of_a_reach_task() {
+    let (net, ps) = reach_net(32, 16, 3);
+    let cfg = FinetuneConfig {
+        iterations: 0,
+        steps_per_iter: 4,
+        update_epochs: 4,
+        minibatch: 32,
+        actor_lr: 3e-3,
+        critic_lr: 3e-3,
+        critic_warmup_iters: 1,
+        clip_scale: 20.0,
+        gamma: 0.9,
+        ..Default::default()
+    };
+    let range = (vec![-1.0; 4], vec![1.0; 4]);
+    let mut ft = Finetuner::new(
+        net,
+        &ps,
+        range,
+        (vec![-1.0; 2], vec![1.0; 2]),
+        cfg,
+        8,
+        false,
+    )
+    .expect("finetuner");
+    let mut envs: Vec<Reach> = (0..8).map(|_| Reach { t: 0 }).collect();
+    let mut tracker = EpisodeTracker::new(8);
+    let mut returns = Vec::new();
+    for _ in 0..40 {
+        let st = ft.iterate(&mut envs, &mut tracker).expect("iterate");
+        returns.push(st.avg_return);
+    }
+    // Resume: a saved state continues exactly as the uninterrupted run.
+    let path = std::env::temp_dir().join(format!("lsdppo-ft-{}.state", std::process::id()));
+    ft.save(&path).expect("save");
+    let mut resumed = Finetuner::load(&path).expect("load");
+    let _ = std::fs::remove_file(&path);
+    let mut t2 = EpisodeTracker::new(8);
+    let a = ft.iterate(&mut envs, &mut tracker).expect("iterate");
+    let b = resumed.iterate(&mut envs, &mut t2).expect("iterate");
+    assert_eq!(a.avg_return.to_bits(), b.avg_return.to_bits());
+    let bits = |p: &ParamSet| {
+        p.tensors
+            .iter()
+            .flat_map(|t| t.iter().map(|v| v.to_bits()))
+            .collect::<Vec<u32>>()
+    };
+    assert_eq!(bits(&ft.actor), bits(&resumed.actor));
+    assert_eq!(bits(&ft.critic_params), bits(&resumed.critic_params));
+    let first: f64 = returns[..5].iter().sum::<f64>() / 5.0;
+    let last: f64 = returns[35..].iter().sum::<f64>() / 5.0;
+    eprintln!("return per episode {first:.2} -> {last:.2}");
+    assert!(
+        last > first + 0.5,
+        "return per episode {first:.2} -> {last:.2}: {returns:?}"
+    );
+}

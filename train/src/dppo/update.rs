@@ -1,0 +1,211 @@
+//! The PPO update of DPPO fine-tuning: epochs of critic steps over the distinct states and
+//! clipped-surrogate actor steps over (sample, denoising index) pairs, advantages
+//! normalised per minibatch and discounted along the chain, the clip range ε_i, the early
+//! stop on approximate KL, the entropy and BC terms, and the decoder-only scope; it
+//! returns the named [`UpdateStats`]. Not the rollouts (see `trainer`).
+
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+
+use super::chain::ChainRecord;
+use super::config::TrainScope;
+use super::step::{
+    clip_eps, denoising_discount, gaussian_logprob, gaussian_logprob_grad_mu, train_std,
+};
+use super::terms::entropy_term;
+use super::trainer::Finetuner;
+use crate::diffusion::Schedule;
+use crate::layers::Mat;
+use crate::rl::{Rollout, explained_variance};
+
+/// What one update measured (the last epoch that ran, or the last actor epoch).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct UpdateStats {
+    /// Mean approximate KL between the rollout policy and the updated one.
+    pub approx_kl: f64,
+    /// Fraction of ratios outside the clip range.
+    pub clip_frac: f64,
+    /// Explained variance of the critic on the returns after the update.
+    pub explained_variance: f64,
+    /// Mean empirical action variance ω (0 while only the critic trains).
+    pub action_variance: f64,
+    /// Mean clipped surrogate minus its value at the rollout policy.
+    pub surrogate_gain: f64,
+}
+
+impl Finetuner {
+    /// PPO epochs over (sample, denoising index) pairs of `rollout` with advantages `adv`
+    /// and returns `ret`.
+    pub(super) fn update(
+        &mut self,
+        rollout: &Rollout<ChainRecord>,
+        adv: &[f32],
+        ret: &[f32],
+        sched: &Schedule,
+        p: f32,
+        rng: &mut ChaCha8Rng,
+    ) -> UpdateStats {
+        let cfg = self.config.clone();
+        let kf = self.net.config.k_finetune;
+        let od = self.net.config.obs_dim;
+        let (obs, recs) = (&rollout.obs, &rollout.records);
+        let mut pairs: Vec<(usize, usize)> = (0..rollout.len())
+            .flat_map(|j| (0..kf).map(move |i| (j, i)))
+            .collect();
+        let train_actor = self.iteration >= cfg.critic_warmup_iters;
+        let a = self.net.config.chunk_len();
+        // Decoder scope: the spike-rate features of every (sample, step) pair, once.
+        let feats = (train_actor && cfg.scope == TrainScope::Decoder).then(|| {
+            let mut f = Mat::zeros(self.net.config.hidden, pairs.len());
+            for (k, mb) in pairs.chunks(cfg.minibatch.max(1)).enumerate() {
+                let b = mb.len();
+                let s = Mat::from_fn(od, b, |i, c| obs[mb[c].0][i]);
+                let t: Vec<usize> = mb.iter().map(|&(_, i)| kf - 1 - i).collect();
+                let x = Mat::from_fn(a, b, |r, c| recs[mb[c].0].chain[mb[c].1][r]);
+                let (_, cache) = self.net.forward(&self.actor, &x, &t, &s, p);
+                let start = k * cfg.minibatch.max(1);
+                f.columns_mut(start, b).copy_from(cache.features());
+            }
+            f
+        });
+        let feat_col = |(j, i): (usize, usize)| j * kf + i;
+        let n_mb = pairs.len().div_ceil(cfg.minibatch.max(1)).max(1);
+        let mut states: Vec<usize> = (0..rollout.len()).collect();
+        let critic_mb = rollout.len().div_ceil(n_mb).max(1);
+        let (mut kl_last, mut clip_last, mut omega_last) = (0.0f64, 0.0f64, 0.0f64);
+        let mut gain_last = 0.0f64;
+        for _ in 0..cfg.update_epochs {
+            // Critic: as many steps as actor minibatches, over the distinct states.
+            states.shuffle(rng);
+            for mb in states.chunks(critic_mb) {
+                let s = Mat::from_fn(od, mb.len(), |i, c| obs[mb[c]][i]);
+                let targets: Vec<f32> = mb.iter().map(|&k| ret[k]).collect();
+                let cg = self
+                    .critic
+                    .value_grads(&self.critic_params, &s, &targets, cfg.vf_coef);
+                self.critic_opt
+                    .step(&mut self.critic_params, &cg, cfg.critic_lr);
+            }
+            if !train_actor {
+                continue;
+            }
+            pairs.shuffle(rng);
+            let (mut kl_sum, mut clip_sum, mut count) = (0.0f64, 0.0f64, 0usize);
+            let mut gain_sum = 0.0f64;
+            let (mut omega_sum, mut omega_n) = (0.0f64, 0usize);
+            for mb in pairs.chunks(cfg.minibatch.max(1)) {
+                let b = mb.len();
+                // Actor: one forward over the minibatch with per-column steps (or the
+                // decoder alone over the cached features).
+                let t: Vec<usize> = mb.iter().map(|&(_, i)| kf - 1 - i).collect();
+                let x = Mat::from_fn(a, b, |r, c| recs[mb[c].0].chain[mb[c].1][r]);
+                let (eps, cache, fmb) = match &feats {
+                    Some(f) => {
+                        let fmb = Mat::from_fn(f.nrows(), b, |r, c| f[(r, feat_col(mb[c]))]);
+                        (
+                            self.net.decoder().forward(&self.actor, &fmb),
+                            None,
+                            Some(fmb),
+                        )
+                    }
+                    None => {
+                        let s = Mat::from_fn(od, b, |i, c| obs[mb[c].0][i]);
+                        let (eps, cache) = self.net.forward(&self.actor, &x, &t, &s, p);
+                        (eps, Some(cache), None)
+                    }
+                };
+                let advs: Vec<f32> = mb.iter().map(|&(j, _)| adv[j]).collect();
+                let mean = advs.iter().sum::<f32>() / b as f32;
+                let std = (advs.iter().map(|x| (x - mean) * (x - mean)).sum::<f32>() / b as f32)
+                    .sqrt()
+                    .max(1e-8);
+                // Step means μ_θ of every column (pre-clip values kept for the gradient).
+                let (mut pres, mut mus) = (Vec::with_capacity(b), Vec::with_capacity(b));
+                for c in 0..b {
+                    let [c0, c1, m0, m1, _] = sched.rows[t[c]];
+                    let pre: Vec<f32> = (0..a).map(|r| c0 * x[(r, c)] - c1 * eps[(r, c)]).collect();
+                    let mu: Vec<f32> = (0..a)
+                        .map(|r| m0 * pre[r].clamp(-1.0, 1.0) + m1 * x[(r, c)])
+                        .collect();
+                    pres.push(pre);
+                    mus.push(mu);
+                }
+                // dL/dμ per column: the clipped PPO term, then the entropy term.
+                let mut dmu = vec![vec![0.0f32; a]; b];
+                for (c, &(j, i)) in mb.iter().enumerate() {
+                    let stdv = train_std(sched.rows[t[c]][4]);
+                    let mu = &mus[c];
+                    let target = &recs[j].chain[i + 1];
+                    let new = gaussian_logprob(target, mu, stdv);
+                    let ratio = (new - recs[j].logp[i]).exp();
+                    kl_sum += f64::from((ratio - 1.0) - (new - recs[j].logp[i]));
+                    let eps_i = clip_eps(i, kf) * cfg.clip_scale;
+                    let adv_n = (advs[c] - mean) / std * denoising_discount(i, kf);
+                    let clipped =
+                        (ratio - 1.0).abs() > eps_i && (ratio - 1.0).signum() == adv_n.signum();
+                    // The clipped surrogate relative to the rollout policy (0 at ratio 1).
+                    gain_sum += f64::from(
+                        (ratio * adv_n).min(ratio.clamp(1.0 - eps_i, 1.0 + eps_i) * adv_n) - adv_n,
+                    );
+                    clip_sum += f64::from(u8::from((ratio - 1.0).abs() > eps_i));
+                    count += 1;
+                    if clipped {
+                        continue; // the clipped branch of the PPO min has zero gradient
+                    }
+                    // L = −adv·ratio/B; dL/dlogp = −adv·ratio/B.
+                    let dl = -adv_n * ratio / b as f32;
+                    let gmu = gaussian_logprob_grad_mu(target, mu, stdv);
+                    for r in 0..a {
+                        dmu[c][r] = dl * gmu[r];
+                    }
+                }
+                let (omega, n_omega) = entropy_term(&mus, &t, cfg.ent_coef, &mut dmu);
+                omega_sum += omega;
+                omega_n += n_omega;
+                // dμ/dε̂ = −m0·c1 where the x0 prediction was not clipped.
+                let mut deps = Mat::zeros(a, b);
+                for c in 0..b {
+                    let [_, c1, m0, _, _] = sched.rows[t[c]];
+                    for r in 0..a {
+                        if pres[c][r].abs() < 1.0 {
+                            deps[(r, c)] = dmu[c][r] * (-m0 * c1);
+                        }
+                    }
+                }
+                let mut ag = self.actor.zeros_like();
+                match (&cache, &fmb) {
+                    (Some(cache), _) => self.net.backward(&self.actor, &mut ag, cache, &deps),
+                    (None, Some(f)) => {
+                        let _ = self.net.decoder().backward(&self.actor, &mut ag, f, &deps);
+                    }
+                    (None, None) => {}
+                }
+                self.bc_grads(sched, p, rng, &mut ag);
+                if cfg.scope == TrainScope::Decoder {
+                    let keep = [self.net.decoder().w, self.net.decoder().b];
+                    for (k, g) in ag.iter_mut().enumerate() {
+                        if !keep.contains(&k) {
+                            g.fill(0.0);
+                        }
+                    }
+                }
+                self.actor_opt.step(&mut self.actor, &ag, cfg.actor_lr);
+            }
+            kl_last = kl_sum / count.max(1) as f64;
+            clip_last = clip_sum / count.max(1) as f64;
+            omega_last = omega_sum / omega_n.max(1) as f64;
+            gain_last = gain_sum / count.max(1) as f64;
+            if train_actor && kl_last > f64::from(cfg.target_kl) {
+                break;
+            }
+        }
+        let v = self.critic.values(&self.critic_params, obs);
+        UpdateStats {
+            approx_kl: kl_last,
+            clip_frac: clip_last,
+            explained_variance: explained_variance(ret, &v),
+            action_variance: omega_last,
+            surrogate_gain: gain_last,
+        }
+    }
+}
