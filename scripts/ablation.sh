@@ -5,26 +5,29 @@
 # the three blobs are evaluated for 100 episodes with seed 1 on the fixed-point path.
 # Resumable: an interrupted fine-tuning continues from its state, finished evaluations
 # are kept. The table: `lsdppo report --runs runs/ablation`.
-# The fine-tuning settings are the README's: decoder scope, actor lr 1e-4, the paper's clip
-# schedule and batch (10,000), 32 envs, the BC term of Eq. 23 with c_b = BC (default 0.5)
-# on data/<task>.demos, validation every 8 iterations on seeds apart from the test seeds.
-# L-SDPPO first adapts the pretrained network to the SDLI gate at ψ_max (ADAPT epochs,
-# default 20, of the pretraining loss on the demonstrations, every layer; ADAPT=0 skips it
-# and ramps ψ over a quarter of ITERS instead, as the paper's warm-up) and then runs at ψ_max.
-# Each run stops at ITERS iterations or MINUTES minutes, whichever comes first. Besides
-# the final blob (<method>/) the best-validation blob is evaluated too (<method>-best/).
+# The fine-tuning settings are the README's, committed as configs/ablation-sdppo.toml and
+# configs/ablation-l-sdppo.toml: decoder scope, actor lr 1e-4, the paper's clip schedule and
+# batch (10,000), 32 envs, the BC term of Eq. 23 with c_b = 0.5 on data/<task>.demos,
+# validation every 8 iterations on seeds apart from the test seeds, at most 150 iterations
+# or 20 minutes. L-SDPPO first adapts the pretrained network to the SDLI gate at ψ_max (20
+# epochs of the pretraining loss on the demonstrations, every layer) and then runs at ψ_max.
+# The variables override the configs only when set: ITERS, MINUTES, ENVS, BC (c_b), ADAPT
+# (adaptation epochs; ADAPT=0 skips it and ramps ψ over a quarter of the iterations
+# instead, as the paper's warm-up) and EXTRA (further finetune flags, given after the
+# config, so they override its keys). Besides the final blob (<method>/) the
+# best-validation blob is evaluated too (<method>-best/).
 # Usage: [ITERS=150] [MINUTES=20] [ENVS=32] [BC=0.5] [ADAPT=20] [EXTRA="..."] [OUT=runs/ablation]
 #        scripts/ablation.sh [task ...]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 tasks=("$@")
 [ ${#tasks[@]} -gt 0 ] || tasks=(hatch stow cap panel drawer)
-iters=${ITERS:-150}
-minutes=${MINUTES:-20}
-bc=${BC:-0.5}
-envs=${ENVS:-32}
-adapt=${ADAPT:-20}
-extra=${EXTRA:---train-scope decoder --actor-lr 1e-4 --clip-scale 1 --minibatch 10000 --eval-every 8}
+flags=()
+if [ -n "${ITERS:-}" ]; then flags+=(--iterations "$ITERS"); fi
+if [ -n "${MINUTES:-}" ]; then flags+=(--max-minutes "$MINUTES"); fi
+if [ -n "${ENVS:-}" ]; then flags+=(--envs "$ENVS"); fi
+if [ -n "${BC:-}" ]; then flags+=(--bc-coef "$BC"); fi
+read -r -a extra <<< "${EXTRA:-}"
 cargo build --release -p tools --quiet
 out=${OUT:-runs/ablation}
 mkdir -p "$out"
@@ -41,12 +44,15 @@ for t in "${tasks[@]}"; do
     [ -f "$d/eval.json" ] && continue
     mkdir -p "$d"
     if [ -f "$d/finetune.state" ]; then resume=--resume; else resume=; fi
-    sdli=
-    if [ "$m" = l-sdppo ] && [ "$adapt" -gt 0 ]; then sdli="--sdli-adapt-epochs $adapt --psi-warmup 0"; fi
-    # shellcheck disable=SC2086
-    $bin finetune --ckpt "$src/pretrain.ckpt" --method $m --out "$d" --iterations "$iters" \
-      --envs "$envs" --max-minutes "$minutes" $extra $sdli $resume \
-      --bc-coef "$bc" --demos "data/$t.demos" --json > "$d/finetune.log" 2>&1 &
+    cfg=configs/ablation-$m.toml
+    sdli=()
+    if [ "$m" = l-sdppo ] && [ -n "${ADAPT:-}" ]; then
+      if [ "$ADAPT" -gt 0 ]; then sdli=(--sdli-adapt-epochs "$ADAPT")
+      else cfg=configs/ablation-sdppo.toml; sdli=(--method l-sdppo); fi
+    fi
+    $bin finetune --config "$cfg" --ckpt "$src/pretrain.ckpt" --out "$d" \
+      --demos "data/$t.demos" ${flags[@]+"${flags[@]}"} ${sdli[@]+"${sdli[@]}"} \
+      ${extra[@]+"${extra[@]}"} $resume --json > "$d/finetune.log" 2>&1 &
     pids+=($!)
   done
   for p in "${pids[@]}"; do wait "$p"; done

@@ -5,10 +5,12 @@
 #   gbc-sample  the same checkpoint evaluated with seeded draws from its Gaussian
 #   dp    the ANN diffusion MLP pretrained like the SDP (configs/fast.toml, same epochs as
 #         the study: 300 for hatch/panel, 150 otherwise), exported, fixed-point eval
-#   ppo   Gaussian PPO from scratch            (MINUTES per task, default 20)
-#   gppo  PPO from the gbc checkpoint          (MINUTES per task, actor lr 3e-5)
+#   ppo   Gaussian PPO from scratch            (configs/ppo.toml: 20 minutes per task)
+#   gppo  PPO from the gbc checkpoint          (configs/gppo.toml: actor lr 3e-5)
 #   ppo-sample, gppo-sample  those states evaluated with seeded draws (as they act in training)
-#   dppo  DPPO on the dp checkpoint (the same code and settings as scripts/ablation.sh)
+#   dppo  DPPO on the dp checkpoint (configs/dppo.toml: the same code and settings as the
+#         SDPPO runs of scripts/ablation.sh)
+# MINUTES, when set, overrides the configs' time limit of the RL baselines (ppo, gppo, dppo).
 # Every evaluation: 100 episodes, seed 1. Resumable: finished evaluations are kept.
 # Usage: [TASKS="stow cap"] [MINUTES=20] scripts/baselines.sh [method ...]
 set -euo pipefail
@@ -16,7 +18,8 @@ cd "$(dirname "$0")/.."
 methods=("$@")
 [ ${#methods[@]} -gt 0 ] || methods=(gbc gbc-sample dp ppo ppo-sample gppo gppo-sample dppo)
 read -r -a tasks <<< "${TASKS:-hatch stow cap panel drawer}"
-minutes=${MINUTES:-20}
+minutes=()
+if [ -n "${MINUTES:-}" ]; then minutes=(--max-minutes "$MINUTES"); fi
 cargo build --release -p tools --quiet
 out=runs/ablation
 mkdir -p "$out"
@@ -49,11 +52,10 @@ for t in "${tasks[@]}"; do
         mv "$d/eval.json.tmp" "$d/eval.json" ;;
       ppo|gppo)
         if [ -f "$d/ppo.state" ]; then resume=--resume; else resume=; fi
-        # GPPO steps 10x smaller: from the GBC checkpoint (std floored at 0.1) updates at
-        # lr 3e-4 still moved the policy by an approximate KL of 13-190 (cap).
-        src=(--task "$t"); [ "$m" = gppo ] && src=(--gbc "$out/$t/gbc/gbc.ckpt" --critic-warmup 2 --actor-lr 3e-5)
-        $bin baseline "$m" "${src[@]}" --out "$d" --iterations 400 --envs 16 \
-          --max-minutes "$minutes" $resume --json | tail -1 > "$d/run.json" ;;
+        # GPPO steps 10x smaller (configs/gppo.toml says why).
+        src=(--task "$t"); [ "$m" = gppo ] && src=(--gbc "$out/$t/gbc/gbc.ckpt")
+        $bin baseline "$m" --config "configs/$m.toml" "${src[@]}" --out "$d" \
+          ${minutes[@]+"${minutes[@]}"} $resume --json | tail -1 > "$d/run.json" ;;
       ppo-sample|gppo-sample)
         src=$out/$t/${m%-sample}
         [ -f "$src/ppo.state" ] || { echo "$t: run the ${m%-sample} baseline first" >&2; exit 1; }
@@ -62,9 +64,8 @@ for t in "${tasks[@]}"; do
       dppo)
         [ -f "runs/study-dp/$t/pretrain.ckpt" ] || { echo "$t: run the dp baseline first" >&2; exit 1; }
         if [ -f "$d/finetune.state" ]; then resume=--resume; else resume=; fi
-        $bin finetune --ckpt "runs/study-dp/$t/pretrain.ckpt" --method dppo --out "$d" \
-          --iterations 150 --envs 32 --max-minutes "$minutes" --train-scope decoder --actor-lr 1e-4 \
-          --clip-scale 1 --minibatch 10000 --eval-every 8 --bc-coef 0.5 --demos "data/$t.demos" \
+        $bin finetune --config configs/dppo.toml --ckpt "runs/study-dp/$t/pretrain.ckpt" \
+          --out "$d" --demos "data/$t.demos" ${minutes[@]+"${minutes[@]}"} \
           $resume --json > "$d/finetune.log" 2>&1
         tail -1 "$d/finetune.log" > "$d/finetune.json"
         $bin eval --model "$d/finetuned.sdp" --task "$t" --episodes 100 --seed 1 --backend fixed \

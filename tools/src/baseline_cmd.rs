@@ -1,16 +1,23 @@
-//! `lsdppo baseline gbc`: trains the Gaussian behaviour-cloning baseline on a demonstration
-//! file and evaluates it like every other method (same episodes, seeds and `eval.json`
-//! shape, MACs priced by infer-core's energy presets), so `lsdppo report` can set it
-//! beside the diffusion policies. Not for the GBC mathematics (see `train::gbc`).
+//! `lsdppo baseline gbc|ppo|gppo`: trains the Gaussian baselines of Table II (behaviour
+//! cloning, PPO from scratch, PPO from a GBC checkpoint) and evaluates them like every
+//! other method (same episodes, seeds and `eval.json` shape, MACs priced by infer-core's
+//! energy presets), so `lsdppo report` can set them beside the diffusion policies. The
+//! run folder (state, metrics trimmed on resume, time budget) is `train::run::RunDir`, as
+//! for `lsdppo finetune`; `ppo`/`gppo` settings may come from `--config FILE.toml`. Not
+//! for the mathematics (see `train::gbc` and `train::gauss_ppo`).
 
-use std::io::Write as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
+use serde::Deserialize;
 use train::eval::{Backend, EvalConfig};
 use train::export::write_atomic;
 use train::gbc::{GbcCheckpoint, GbcConfig};
+use train::run::{Budget, RunDir};
+
+/// The state file of a PPO or GPPO run.
+const PPO_STATE: &str = "ppo.state";
 
 /// Which baseline to run.
 #[derive(Debug, Subcommand)]
@@ -23,48 +30,56 @@ pub enum BaselineCommand {
     Gppo(PpoArgs),
 }
 
-/// Arguments of `lsdppo baseline ppo|gppo`.
-#[derive(Debug, Args)]
+/// Arguments of `lsdppo baseline ppo|gppo`. Every flag but --config, --eval-only,
+/// --resume and --json may instead be a key of the --config file (the flag's name with
+/// `_` for `-`); a flag on the command line overrides the file.
+#[derive(Debug, Default, Args)]
 pub struct PpoArgs {
+    /// TOML file of settings: keys named like the flags (`actor_lr = 3e-5`); unknown keys
+    /// are refused; flags override it.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
     /// Task (ppo; gppo takes it from the GBC checkpoint).
     #[arg(long)]
     pub task: Option<String>,
     /// GBC checkpoint to start from (gppo).
     #[arg(long)]
     pub gbc: Option<PathBuf>,
-    /// Run directory (ppo.state, metrics.jsonl, curves, eval.json, episode.demos).
+    /// Run directory (ppo.state, metrics.jsonl, eval.json, episode.demos; required, here
+    /// or in --config).
     #[arg(long)]
-    pub out: PathBuf,
-    /// PPO iterations (one episode per environment each).
-    #[arg(long, default_value_t = 100)]
-    pub iterations: u32,
-    /// Parallel environments.
-    #[arg(long, default_value_t = 16)]
-    pub envs: usize,
-    /// Actor learning rate.
-    #[arg(long, default_value_t = 3e-4)]
-    pub actor_lr: f32,
-    /// Critic-only iterations first.
-    #[arg(long, default_value_t = 0)]
-    pub critic_warmup: u32,
+    pub out: Option<PathBuf>,
+    /// PPO iterations (one episode per environment each) [default: 100].
+    #[arg(long)]
+    pub iterations: Option<u32>,
+    /// Parallel environments [default: 16].
+    #[arg(long)]
+    pub envs: Option<usize>,
+    /// Actor learning rate [default: 3e-4].
+    #[arg(long)]
+    pub actor_lr: Option<f32>,
+    /// Critic-only iterations first [default: 0].
+    #[arg(long)]
+    pub critic_warmup: Option<u32>,
     /// Stop after the iteration that passes this many minutes (state saved; --resume).
     #[arg(long)]
     pub max_minutes: Option<f64>,
-    /// Seed.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Evaluation episodes at the end (0: none).
-    #[arg(long, default_value_t = 100)]
-    pub episodes: usize,
-    /// Evaluation: act with the mean chunk or a seeded draw from the Gaussian.
-    #[arg(long, value_enum, default_value_t = ActArg::Mean)]
-    pub act: ActArg,
+    /// Seed [default: 0].
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Evaluation episodes at the end (0: none) [default: 100].
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    /// Evaluation: act with the mean chunk or a seeded draw from the Gaussian
+    /// [default: mean].
+    #[arg(long, value_enum)]
+    pub act: Option<ActArg>,
     /// Only evaluate the ppo.state already in --out (rewrites its eval.json).
     #[arg(long, conflicts_with = "resume")]
     pub eval_only: bool,
-    /// Base seed of the evaluation episodes.
-    #[arg(long, default_value_t = 1)]
-    pub eval_seed: u64,
+    /// Base seed of the evaluation episodes [default: 1].
+    #[arg(long)]
+    pub eval_seed: Option<u64>,
     /// Continue the state in --out.
     #[arg(long)]
     pub resume: bool,
@@ -73,10 +88,87 @@ pub struct PpoArgs {
     pub json: bool,
 }
 
+/// The settings of a PPO or GPPO run: the keys of its --config file, with the defaults.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PpoSettings {
+    /// Task.
+    pub task: Option<String>,
+    /// GBC checkpoint (gppo).
+    pub gbc: Option<PathBuf>,
+    /// Run directory (required).
+    pub out: Option<PathBuf>,
+    /// PPO iterations.
+    pub iterations: u32,
+    /// Parallel environments.
+    pub envs: usize,
+    /// Actor learning rate.
+    pub actor_lr: f32,
+    /// Critic-only iterations first.
+    pub critic_warmup: u32,
+    /// Wall-clock limit of one invocation, minutes.
+    pub max_minutes: Option<f64>,
+    /// Seed.
+    pub seed: u64,
+    /// Evaluation episodes.
+    pub episodes: usize,
+    /// How the policy acts in evaluation.
+    pub act: ActArg,
+    /// Base seed of the evaluation episodes.
+    pub eval_seed: u64,
+}
+
+impl Default for PpoSettings {
+    fn default() -> Self {
+        Self {
+            task: None,
+            gbc: None,
+            out: None,
+            iterations: 100,
+            envs: 16,
+            actor_lr: 3e-4,
+            critic_warmup: 0,
+            max_minutes: None,
+            seed: 0,
+            episodes: 100,
+            act: ActArg::Mean,
+            eval_seed: 1,
+        }
+    }
+}
+
+impl PpoSettings {
+    /// Reads a config file (every key optional, unknown keys refused).
+    pub fn from_file(path: &Path) -> Result<Self> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))
+    }
+
+    /// The file of `--config` (or the defaults) with the flags given laid over it.
+    pub fn of_args(args: &PpoArgs) -> Result<Self> {
+        let mut s = match &args.config {
+            Some(p) => Self::from_file(p)?,
+            None => Self::default(),
+        };
+        macro_rules! set {
+            ($($f:ident),* ; $($o:ident),*) => {
+                $(if let Some(v) = &args.$f { s.$f = v.clone(); })*
+                $(if let Some(v) = &args.$o { s.$o = Some(v.clone()); })*
+            };
+        }
+        set!(iterations, envs, actor_lr, critic_warmup, seed, episodes, act, eval_seed;
+             task, gbc, out, max_minutes);
+        Ok(s)
+    }
+}
+
 /// How a Gaussian policy (GBC, PPO, GPPO) acts in evaluation (`--act`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum, Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum ActArg {
     /// The Gaussian's mean chunk.
+    #[default]
     Mean,
     /// A seeded draw from the Gaussian per chunk.
     Sample,
@@ -139,100 +231,56 @@ pub fn baseline(cmd: &BaselineCommand) -> Result<()> {
 }
 
 fn ppo(args: &PpoArgs, from_gbc: bool) -> Result<()> {
-    use train::gauss_ppo::{GaussPpo, PpoConfig};
-    if args.envs == 0 || args.iterations == 0 {
+    let s = PpoSettings::of_args(args)?;
+    let Some(out) = s.out.clone() else {
+        bail!("--out is needed (as a flag or a config key)");
+    };
+    if s.envs == 0 || s.iterations == 0 {
         bail!("--envs and --iterations must be at least 1");
     }
-    if !(args.actor_lr.is_finite() && args.actor_lr > 0.0) {
+    if !(s.actor_lr.is_finite() && s.actor_lr > 0.0) {
         bail!("--actor-lr must be a positive number");
     }
     let name = if from_gbc { "gppo" } else { "ppo" };
-    let state = args.out.join("ppo.state");
     if args.eval_only {
-        if args.episodes == 0 {
+        if s.episodes == 0 {
             bail!("--eval-only needs --episodes ≥ 1");
         }
-        let ppo = GaussPpo::load(&state)
+        let state = RunDir::at(&out).path(PPO_STATE);
+        let ppo = train::gauss_ppo::GaussPpo::load(&state)
             .with_context(|| format!("--eval-only reads {}", state.display()))?;
-        return evaluate_ppo(&ppo, args, name);
+        return evaluate_ppo(&ppo, &s, &out, name, args.json);
     }
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
+    Budget::new(s.max_minutes)?;
+    let dir = RunDir::create(&out)?;
+    let state = dir.path(PPO_STATE);
     let mut ppo = if args.resume {
-        let p = GaussPpo::load(&state)?;
-        if p.n_envs() != args.envs {
+        let p = train::gauss_ppo::GaussPpo::load(&state)?;
+        if p.n_envs() != s.envs {
             bail!("{} was run with --envs {}", state.display(), p.n_envs());
         }
         p
     } else {
-        if state.exists() {
-            bail!(
-                "{} exists; pass --resume or choose another --out",
-                state.display()
-            );
-        }
-        let mut cfg = PpoConfig {
-            actor_lr: args.actor_lr,
-            critic_warmup_iters: args.critic_warmup,
-            seed: args.seed,
-            ..Default::default()
-        };
-        if from_gbc {
-            let path = args.gbc.as_ref().context("gppo needs --gbc <gbc.ckpt>")?;
-            let ck = GbcCheckpoint::load(path)?;
-            if let Some(t) = &args.task
-                && *t != ck.task
-            {
-                bail!("--task {t} but {} is for `{}`", path.display(), ck.task);
-            }
-            let env = sim::Env::new(&ck.task, sim::Params::default())?;
-            cfg.steps_per_iter = env.spec().max_episode_steps.div_ceil(ck.config.horizon);
-            GaussPpo::from_gbc(&ck, args.envs, cfg)
-        } else {
-            let task = args.task.as_ref().context("ppo needs --task")?;
-            let env = sim::Env::new(task, sim::Params::default())?;
-            let spec = env.spec();
-            let horizon = GbcConfig::default().horizon;
-            cfg.steps_per_iter = spec.max_episode_steps.div_ceil(horizon);
-            GaussPpo::from_scratch(
-                task,
-                spec.obs_dim,
-                spec.action_dim,
-                horizon,
-                &GbcConfig::default().hidden,
-                args.envs,
-                cfg,
-            )
-        }
+        dir.check_fresh(PPO_STATE)?;
+        new_ppo(&s, from_gbc)?
     };
-    let mut envs: Vec<sim::Env> = (0..args.envs)
+    let mut envs: Vec<sim::Env> = (0..s.envs)
         .map(|_| sim::Env::new(&ppo.task, sim::Params::default()))
         .collect::<std::result::Result<_, _>>()?;
-    let metrics_path = args.out.join("metrics.jsonl");
-    let mut metrics = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&metrics_path)
-        .with_context(|| format!("opening {}", metrics_path.display()))?;
-    let pb = crate::train_cmds::bar(u64::from(args.iterations), &format!("{name} {}", ppo.task));
+    let mut metrics = dir.metrics(args.resume.then_some(ppo.iteration))?;
+    let pb = crate::train_cmds::bar(u64::from(s.iterations), &format!("{name} {}", ppo.task));
     pb.set_position(u64::from(ppo.iteration));
-    let mut tracker = train::finetune::EpisodeTracker::new(args.envs);
-    let started = std::time::Instant::now();
-    while ppo.iteration < args.iterations {
-        if args
-            .max_minutes
-            .is_some_and(|m| started.elapsed().as_secs_f64() > m * 60.0)
-        {
-            break;
-        }
+    let mut tracker = train::rl::EpisodeTracker::new(s.envs);
+    let budget = Budget::new(s.max_minutes)?;
+    while ppo.iteration < s.iterations && !budget.exhausted() {
         let st = ppo.iterate(&mut envs, &mut tracker)?;
-        writeln!(metrics, "{}", serde_json::to_string(&st)?)
-            .with_context(|| format!("writing {}", metrics_path.display()))?;
+        metrics.append(&st)?;
         ppo.save(&state)?;
-        pb.set_position(u64::from(st.iteration));
+        let r = &st.rl;
+        pb.set_position(u64::from(r.iteration));
         pb.set_message(format!(
             "SR {:.2}, return {:.1}, KL {:.4}, std {:.3}",
-            st.success_rate, st.avg_return, st.approx_kl, st.mean_std
+            r.success_rate, r.avg_return, r.approx_kl, st.mean_std
         ));
     }
     pb.finish_and_clear();
@@ -243,23 +291,68 @@ fn ppo(args: &PpoArgs, from_gbc: bool) -> Result<()> {
         ppo.macs(),
         state.display()
     );
-    if args.episodes == 0 {
+    if s.episodes == 0 {
         return Ok(());
     }
-    evaluate_ppo(&ppo, args, name)
+    evaluate_ppo(&ppo, &s, &out, name, args.json)
 }
 
-fn evaluate_ppo(ppo: &train::gauss_ppo::GaussPpo, args: &PpoArgs, name: &str) -> Result<()> {
+/// A fresh PPO state: from scratch on --task, or GPPO from the --gbc checkpoint; one
+/// episode per environment per iteration.
+fn new_ppo(s: &PpoSettings, from_gbc: bool) -> Result<train::gauss_ppo::GaussPpo> {
+    use train::gauss_ppo::{GaussPpo, PpoConfig};
+    let mut cfg = PpoConfig {
+        actor_lr: s.actor_lr,
+        critic_warmup_iters: s.critic_warmup,
+        seed: s.seed,
+        ..Default::default()
+    };
+    if from_gbc {
+        let path = s.gbc.as_ref().context("gppo needs --gbc <gbc.ckpt>")?;
+        let ck = GbcCheckpoint::load(path)?;
+        if let Some(t) = &s.task
+            && *t != ck.task
+        {
+            bail!("--task {t} but {} is for `{}`", path.display(), ck.task);
+        }
+        let env = sim::Env::new(&ck.task, sim::Params::default())?;
+        cfg.steps_per_iter = env.spec().max_episode_steps.div_ceil(ck.config.horizon);
+        Ok(GaussPpo::from_gbc(&ck, s.envs, cfg))
+    } else {
+        let task = s.task.as_ref().context("ppo needs --task")?;
+        let env = sim::Env::new(task, sim::Params::default())?;
+        let spec = env.spec();
+        let horizon = GbcConfig::default().horizon;
+        cfg.steps_per_iter = spec.max_episode_steps.div_ceil(horizon);
+        Ok(GaussPpo::from_scratch(
+            task,
+            spec.obs_dim,
+            spec.action_dim,
+            horizon,
+            &GbcConfig::default().hidden,
+            s.envs,
+            cfg,
+        ))
+    }
+}
+
+fn evaluate_ppo(
+    ppo: &train::gauss_ppo::GaussPpo,
+    s: &PpoSettings,
+    out: &Path,
+    name: &str,
+    json: bool,
+) -> Result<()> {
     let cfg = EvalConfig {
         task: ppo.task.clone(),
-        episodes: args.episodes,
-        seed: args.eval_seed,
+        episodes: s.episodes,
+        seed: s.eval_seed,
         backend: Backend::F32,
         max_episode_steps: None,
         end_on_success: false,
     };
-    let r = train::gauss_ppo::evaluate(ppo, &cfg, args.act.mode())?;
-    finish_eval(&r, &args.out, name, args.eval_seed, args.json)
+    let r = train::gauss_ppo::evaluate(ppo, &cfg, s.act.mode())?;
+    finish_eval(&r, out, name, s.eval_seed, json)
 }
 
 /// Writes eval.json and episode.demos of a baseline run and prints the summary.
@@ -303,8 +396,7 @@ fn gbc(args: &GbcArgs) -> Result<()> {
         bail!("--demos is needed to train");
     };
     let data = sim::Dataset::read(demos, None)?;
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
+    let dir = RunDir::create(&args.out)?;
     let cfg = GbcConfig {
         epochs: args.epochs,
         lr: args.lr,
@@ -318,14 +410,12 @@ fn gbc(args: &GbcArgs) -> Result<()> {
     })?;
     pb.finish_and_clear();
     ck.save(&ckpt)?;
-    let mut lines = String::new();
+    let mut metrics = dir.metrics(None)?;
     for (e, l) in ck.losses.iter().enumerate() {
-        lines.push_str(&serde_json::json!({"epoch": e + 1, "loss": l}).to_string());
-        lines.push('\n');
+        metrics.append(&serde_json::json!({"epoch": e + 1, "loss": l}))?;
     }
-    write_atomic(&args.out.join("metrics.jsonl"), lines.as_bytes())?;
     let svg = crate::quickstart::line_svg("GBC negative log-likelihood", "NLL", &ck.losses);
-    write_atomic(&args.out.join("loss.svg"), svg.as_bytes())?;
+    write_atomic(&dir.path("loss.svg"), svg.as_bytes())?;
     println!(
         "{}: GBC trained for {} epochs on {} demonstrations, final NLL {:.4}, {} MACs per chunk; {}",
         ck.task,
@@ -432,6 +522,47 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
     }
 
+    /// `baseline ppo|gppo` arguments for a tiny run on hatch: 2 iterations of 2 envs, 2
+    /// evaluation episodes.
+    fn ppo_args(out: PathBuf, gbc: Option<PathBuf>) -> PpoArgs {
+        PpoArgs {
+            task: Some("hatch".into()),
+            gbc,
+            out: Some(out),
+            iterations: Some(2),
+            envs: Some(2),
+            episodes: Some(2),
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn a_resumed_ppo_run_drops_metrics_lines_its_state_does_not_hold() {
+        let dir = std::env::temp_dir().join(format!("lsdppo-ppo-resume-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut a = ppo_args(dir.clone(), None);
+        (a.iterations, a.episodes) = (Some(1), Some(0));
+        ppo(&a, false).expect("first run");
+        // A line of an iteration the state does not hold, as after a crash between the
+        // metrics line and the state save.
+        let m = dir.join("metrics.jsonl");
+        let mut text = std::fs::read_to_string(&m).expect("metrics");
+        text.push_str("{\"iteration\":7,\"success_rate\":0.0,\"avg_return\":0.0}\n");
+        std::fs::write(&m, text).expect("write");
+        (a.iterations, a.resume) = (Some(2), true);
+        ppo(&a, false).expect("resume");
+        let its: Vec<u64> = std::fs::read_to_string(&m)
+            .expect("metrics")
+            .lines()
+            .map(|l| {
+                let v: serde_json::Value = serde_json::from_str(l).expect("json");
+                v["iteration"].as_u64().expect("iteration")
+            })
+            .collect();
+        assert_eq!(its, [1, 2], "no stale lines after a resume");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
     #[test]
     fn ppo_and_gppo_train_and_evaluate_end_to_end() {
         let dir = std::env::temp_dir().join(format!("lsdppo-ppo-cmd-{}", std::process::id()));
@@ -442,23 +573,7 @@ mod tests {
         data.write(&demos).expect("write");
         let g = gbc_args(demos, dir.join("gbc"), 2, 0);
         gbc(&g).expect("gbc");
-        let args = |out: &str, gbc: Option<PathBuf>| PpoArgs {
-            task: Some("hatch".into()),
-            gbc,
-            out: dir.join(out),
-            iterations: 2,
-            envs: 2,
-            actor_lr: 3e-4,
-            critic_warmup: 0,
-            max_minutes: None,
-            seed: 0,
-            episodes: 2,
-            act: ActArg::Mean,
-            eval_only: false,
-            eval_seed: 1,
-            resume: false,
-            json: false,
-        };
+        let args = |out: &str, gbc: Option<PathBuf>| ppo_args(dir.join(out), gbc);
         let read = |p: &std::path::Path| -> serde_json::Value {
             serde_json::from_str(&std::fs::read_to_string(p).expect("eval.json")).expect("json")
         };
@@ -475,9 +590,10 @@ mod tests {
         }
         sure.save(&dir.join("sure.ckpt")).expect("save");
         let gp = args("gppo", Some(dir.join("sure.ckpt")));
+        let gp_out = gp.out.clone().expect("out");
         ppo(&gp, true).expect("gppo");
         // GPPO samples and scores with its std floored at GPPO_MIN_STD.
-        let st = train::gauss_ppo::GaussPpo::load(&gp.out.join("ppo.state")).expect("state");
+        let st = train::gauss_ppo::GaussPpo::load(&gp_out.join("ppo.state")).expect("state");
         let s =
             train::layers::Mat::from_fn(data.spec.obs_dim, 8, |i, j| ((i + 3 * j) as f32).sin());
         let floor = train::gauss_ppo::GPPO_MIN_STD.ln();
@@ -486,22 +602,24 @@ mod tests {
         let (_, ls, _) = st.net.forward(&st.params, &s);
         assert!(ls.iter().all(|&l| l >= floor - 1e-6), "min {}", ls.min());
         for (a, name) in [(&p, "ppo"), (&gp, "gppo")] {
-            let metrics = std::fs::read_to_string(a.out.join("metrics.jsonl")).expect("metrics");
+            let a_out = a.out.clone().expect("out");
+            let metrics = std::fs::read_to_string(a_out.join("metrics.jsonl")).expect("metrics");
             assert_eq!(metrics.lines().count(), 2, "{name}: one line per iteration");
-            let v = read(&a.out.join("eval.json"));
+            let v = read(&a_out.join("eval.json"));
             assert_eq!(v["episodes"], 2);
-            let entry = crate::report_cmd::read_entry("hatch", name, &a.out.join("eval.json"))
+            let entry = crate::report_cmd::read_entry("hatch", name, &a_out.join("eval.json"))
                 .expect("report entry");
             assert!(entry.ec.is_some(), "{name}: MACs priced");
         }
         // A second fresh run into the same folder is refused.
         assert!(ppo(&p, false).is_err());
         // Sampled re-evaluation of the saved state: same energy, other chunks.
-        let mean = read(&p.out.join("eval.json"));
+        let p_out = p.out.clone().expect("out");
+        let mean = read(&p_out.join("eval.json"));
         let mut e = args("ppo", None);
-        (e.eval_only, e.act) = (true, ActArg::Sample);
+        (e.eval_only, e.act) = (true, Some(ActArg::Sample));
         ppo(&e, false).expect("eval only");
-        let sampled = read(&p.out.join("eval.json"));
+        let sampled = read(&p_out.join("eval.json"));
         assert_eq!(sampled["energy_uj_per_chunk"], mean["energy_uj_per_chunk"]);
         assert_ne!(sampled["avg_return"], mean["avg_return"]);
         let _ = std::fs::remove_dir_all(&dir);

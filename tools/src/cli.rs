@@ -29,7 +29,8 @@ pub enum Command {
     ExportNpz(demo_cmds::ExportNpzArgs),
     /// Pretrain a spiking diffusion policy on demonstrations (DDPM behaviour cloning).
     Pretrain(train_cmds::PretrainArgs),
-    /// Fine-tune a pretrained SDP with DPPO (sdppo) or DPPO + SDLI (l-sdppo) in the simulator.
+    /// Fine-tune a pretrained checkpoint with DPPO in the simulator: sdppo, l-sdppo (SDPPO +
+    /// SDLI) or dppo (an ANN checkpoint); flags or --config FILE.toml.
     Finetune(finetune_cmd::FinetuneArgs),
     /// Export a checkpoint's EMA weights as an infer-core blob (and a safetensors file).
     Export(train_cmds::ExportArgs),
@@ -37,7 +38,8 @@ pub enum Command {
     Eval(train_cmds::EvalArgs),
     /// Count the operations of one action chunk and price them under every energy preset.
     Energy(infer_cmds::EnergyArgs),
-    /// Train and evaluate a baseline of the paper's Table II (so far: gbc).
+    /// Train and evaluate a Gaussian baseline of the paper's Table II: gbc, ppo or gppo (DP and
+    /// DPPO are `pretrain --kind ann` and `finetune --method dppo`).
     #[command(subcommand)]
     Baseline(baseline_cmd::BaselineCommand),
     /// Results tables (paper Tables II and III), learning curves and trajectory plots from run folders.

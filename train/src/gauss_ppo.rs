@@ -21,7 +21,7 @@ use crate::gbc::{Gbc, GbcCheckpoint};
 use crate::layers::{Mat, ParamSet};
 use crate::optim::AdamW;
 use crate::rl::{
-    Critic, EpisodeTracker, RewardMode, RewardScaler, RlEnv, RolloutPolicy, collect,
+    Critic, EpisodeTracker, RewardMode, RewardScaler, RlEnv, RolloutPolicy, RolloutStats, collect,
     explained_variance, iteration_seed,
 };
 use crate::{Error, Result};
@@ -90,23 +90,12 @@ impl Default for PpoConfig {
     }
 }
 
-/// Statistics of one PPO iteration.
+/// Statistics of one PPO iteration: the shared ones, then the mean policy std.
 #[derive(Debug, Clone, Copy, Serialize)]
 pub struct PpoStats {
-    /// Iteration (1-based).
-    pub iteration: u32,
-    /// Episodes ended.
-    pub episodes: usize,
-    /// Their success rate.
-    pub success_rate: f64,
-    /// Their mean return.
-    pub avg_return: f64,
-    /// Approximate KL of the last epoch.
-    pub approx_kl: f64,
-    /// Clipped fraction of the last epoch.
-    pub clip_frac: f64,
-    /// Explained variance of the critic.
-    pub explained_variance: f64,
+    /// The statistics every on-policy iteration has.
+    #[serde(flatten)]
+    pub rl: RolloutStats,
     /// Mean policy std.
     pub mean_std: f64,
 }
@@ -394,15 +383,8 @@ impl GaussPpo {
         );
         let (kl, clip, ev, std) = self.update(&rollout.obs, &rollout.records, &adv, &ret, &mut rng);
         self.iteration += 1;
-        let (episodes, success_rate, avg_return) = ep.since(mark);
         Ok(PpoStats {
-            iteration: self.iteration,
-            episodes,
-            success_rate,
-            avg_return,
-            approx_kl: kl,
-            clip_frac: clip,
-            explained_variance: ev,
+            rl: RolloutStats::new(self.iteration, ep, mark, kl, clip, ev),
             mean_std: std,
         })
     }

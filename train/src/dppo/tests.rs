@@ -97,23 +97,27 @@ fn the_update_recomputes_the_rollout_log_probs_exactly() {
     }
 }
 
-#[test]
-fn decoder_scope_moves_only_the_decoder_and_still_learns() {
-    let (net, ps) = reach_net(32, 16, 3);
-    let cfg = FinetuneConfig {
+/// The reach settings of the learning tests: short iterations, large steps and clip range.
+fn reach_config(actor_lr: f32, scope: TrainScope) -> FinetuneConfig {
+    FinetuneConfig {
         steps_per_iter: 4,
         update_epochs: 4,
         minibatch: 32,
-        actor_lr: 1e-2,
+        actor_lr,
         critic_lr: 3e-3,
         critic_warmup_iters: 1,
         clip_scale: 20.0,
         gamma: 0.9,
-        scope: TrainScope::Decoder,
+        scope,
         ..Default::default()
-    };
+    }
+}
+
+/// A fine-tuner of the 32-wide reach net over 8 environments.
+fn reach_finetuner(cfg: FinetuneConfig) -> Finetuner {
+    let (net, ps) = reach_net(32, 16, 3);
     let range = (vec![-1.0; 4], vec![1.0; 4]);
-    let mut ft = Finetuner::new(
+    Finetuner::new(
         net,
         &ps,
         range,
@@ -122,16 +126,35 @@ fn decoder_scope_moves_only_the_decoder_and_still_learns() {
         8,
         false,
     )
-    .expect("finetuner");
+    .expect("finetuner")
+}
+
+/// `n` iterations on `envs`; the statistics of each.
+fn run_iterations(
+    ft: &mut Finetuner,
+    envs: &mut [Reach],
+    tracker: &mut EpisodeTracker,
+    n: usize,
+) -> Vec<super::IterStats> {
+    (0..n)
+        .map(|_| ft.iterate(envs, tracker).expect("iterate"))
+        .collect()
+}
+
+/// Mean return of the first and of the last five iterations.
+fn first_and_last(returns: &[f64]) -> (f64, f64) {
+    let first: f64 = returns[..5].iter().sum::<f64>() / 5.0;
+    let last: f64 = returns[returns.len() - 5..].iter().sum::<f64>() / 5.0;
+    (first, last)
+}
+
+#[test]
+fn decoder_scope_moves_only_the_decoder_and_still_learns() {
+    let mut ft = reach_finetuner(reach_config(1e-2, TrainScope::Decoder));
     let mut envs: Vec<Reach> = (0..8).map(|_| Reach { t: 0 }).collect();
-    let mut tracker = EpisodeTracker::new(8);
-    let mut returns = Vec::new();
-    let mut gains = Vec::new();
-    for _ in 0..40 {
-        let st = ft.iterate(&mut envs, &mut tracker).expect("iterate");
-        returns.push(st.avg_return);
-        gains.push(st.surrogate_gain);
-    }
+    let stats = run_iterations(&mut ft, &mut envs, &mut EpisodeTracker::new(8), 40);
+    let returns: Vec<f64> = stats.iter().map(|s| s.avg_return).collect();
+    let gains: Vec<f64> = stats.iter().map(|s| s.surrogate_gain).collect();
     let dec = [ft.net.decoder().w, ft.net.decoder().b];
     for (k, (a, b)) in ft.actor.tensors.iter().zip(&ft.base.tensors).enumerate() {
         if dec.contains(&k) {
@@ -140,8 +163,7 @@ fn decoder_scope_moves_only_the_decoder_and_still_learns() {
             assert!(a == b, "tensor {k} moved outside the decoder");
         }
     }
-    let first: f64 = returns[..5].iter().sum::<f64>() / 5.0;
-    let last: f64 = returns[35..].iter().sum::<f64>() / 5.0;
+    let (first, last) = first_and_last(&returns);
     assert!(
         last > first + 0.5,
         "return {first:.2} -> {last:.2}: {returns:?}"
@@ -255,37 +277,14 @@ fn bc_term_pulls_the_trainable_copy_toward_the_demonstrations() {
 
 #[test]
 fn ppo_over_the_denoising_chain_raises_the_return_of_a_reach_task() {
-    let (net, ps) = reach_net(32, 16, 3);
-    let cfg = FinetuneConfig {
+    let mut ft = reach_finetuner(FinetuneConfig {
         iterations: 0,
-        steps_per_iter: 4,
-        update_epochs: 4,
-        minibatch: 32,
-        actor_lr: 3e-3,
-        critic_lr: 3e-3,
-        critic_warmup_iters: 1,
-        clip_scale: 20.0,
-        gamma: 0.9,
-        ..Default::default()
-    };
-    let range = (vec![-1.0; 4], vec![1.0; 4]);
-    let mut ft = Finetuner::new(
-        net,
-        &ps,
-        range,
-        (vec![-1.0; 2], vec![1.0; 2]),
-        cfg,
-        8,
-        false,
-    )
-    .expect("finetuner");
+        ..reach_config(3e-3, TrainScope::All)
+    });
     let mut envs: Vec<Reach> = (0..8).map(|_| Reach { t: 0 }).collect();
     let mut tracker = EpisodeTracker::new(8);
-    let mut returns = Vec::new();
-    for _ in 0..40 {
-        let st = ft.iterate(&mut envs, &mut tracker).expect("iterate");
-        returns.push(st.avg_return);
-    }
+    let stats = run_iterations(&mut ft, &mut envs, &mut tracker, 40);
+    let returns: Vec<f64> = stats.iter().map(|s| s.avg_return).collect();
     // Resume: a saved state continues exactly as the uninterrupted run.
     let path = std::env::temp_dir().join(format!("lsdppo-ft-{}.state", std::process::id()));
     ft.save(&path).expect("save");
@@ -303,11 +302,31 @@ fn ppo_over_the_denoising_chain_raises_the_return_of_a_reach_task() {
     };
     assert_eq!(bits(&ft.actor), bits(&resumed.actor));
     assert_eq!(bits(&ft.critic_params), bits(&resumed.critic_params));
-    let first: f64 = returns[..5].iter().sum::<f64>() / 5.0;
-    let last: f64 = returns[35..].iter().sum::<f64>() / 5.0;
+    let (first, last) = first_and_last(&returns);
     eprintln!("return per episode {first:.2} -> {last:.2}");
     assert!(
         last > first + 0.5,
         "return per episode {first:.2} -> {last:.2}: {returns:?}"
     );
+    // The metrics line keeps its key order: the shared rollout statistics first.
+    let line = serde_json::to_string(&a).expect("json");
+    let keys = [
+        "iteration",
+        "episodes",
+        "success_rate",
+        "avg_return",
+        "approx_kl",
+        "clip_frac",
+        "explained_variance",
+        "psi",
+        "action_variance",
+        "surrogate_gain",
+        "rollout_s",
+        "update_s",
+    ];
+    let at: Vec<usize> = keys
+        .iter()
+        .map(|k| line.find(&format!("\"{k}\":")).expect(k))
+        .collect();
+    assert!(at.windows(2).all(|w| w[0] < w[1]), "{line}");
 }

@@ -14,27 +14,20 @@ use crate::diffusion::Schedule;
 use crate::layers::ParamSet;
 use crate::optim::AdamW;
 use crate::pretrain::Windows;
-use crate::rl::{Critic, EpisodeTracker, RewardScaler, RlEnv, collect, iteration_seed};
+use crate::rl::{
+    Critic, EpisodeTracker, RewardScaler, RlEnv, RolloutStats, collect, iteration_seed,
+};
 use crate::sdp::Sdp;
 use crate::{Error, Result};
 
-/// Per-iteration statistics.
+/// Per-iteration statistics: the shared ones (iteration, episodes, success rate, return,
+/// approximate KL, clip fraction, explained variance; reachable as fields through
+/// `Deref`), then DPPO's own.
 #[derive(Debug, Clone, Copy, Serialize)]
 pub struct IterStats {
-    /// Iteration index (1-based).
-    pub iteration: u32,
-    /// Episodes that ended in the rollouts.
-    pub episodes: usize,
-    /// Fraction of ended episodes that succeeded.
-    pub success_rate: f64,
-    /// Mean return of ended episodes (raw rewards).
-    pub avg_return: f64,
-    /// Mean approximate KL of the last update epoch.
-    pub approx_kl: f64,
-    /// Fraction of clipped ratios.
-    pub clip_frac: f64,
-    /// Explained variance of the critic on the returns.
-    pub explained_variance: f64,
+    /// The statistics every on-policy iteration has.
+    #[serde(flatten)]
+    pub rl: RolloutStats,
     /// SDLI ψ used.
     pub psi: f32,
     /// Mean empirical action variance ω of the last update epoch (see
@@ -48,6 +41,15 @@ pub struct IterStats {
     pub rollout_s: f64,
     /// Wall-clock seconds spent in the update.
     pub update_s: f64,
+}
+
+// Callers read the shared statistics as fields of `IterStats` (`st.success_rate`), as
+// they did before those moved into `RolloutStats`.
+impl std::ops::Deref for IterStats {
+    type Target = RolloutStats;
+    fn deref(&self) -> &RolloutStats {
+        &self.rl
+    }
 }
 
 /// The fine-tuning state: frozen base, trainable actor, critic, optimizers.
@@ -176,15 +178,15 @@ impl Finetuner {
         let stats = self.update(&rollout, &adv, &ret, &sched, p, &mut rng);
         let update_s = t_update.elapsed().as_secs_f64();
         self.iteration += 1;
-        let (episodes, success_rate, avg_return) = ep_stats.since(mark);
         Ok(IterStats {
-            iteration: self.iteration,
-            episodes,
-            success_rate,
-            avg_return,
-            approx_kl: stats.approx_kl,
-            clip_frac: stats.clip_frac,
-            explained_variance: stats.explained_variance,
+            rl: RolloutStats::new(
+                self.iteration,
+                ep_stats,
+                mark,
+                stats.approx_kl,
+                stats.clip_frac,
+                stats.explained_variance,
+            ),
             psi: p,
             action_variance: stats.action_variance,
             surrogate_gain: stats.surrogate_gain,

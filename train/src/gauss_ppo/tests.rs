@@ -92,6 +92,7 @@ fn ppo_raises_the_return_of_a_reach_task_and_resumes_exactly() {
         returns.push(
             ppo.iterate(&mut envs, &mut tracker)
                 .expect("iterate")
+                .rl
                 .avg_return,
         );
     }
@@ -105,7 +106,7 @@ fn ppo_raises_the_return_of_a_reach_task_and_resumes_exactly() {
     let mut t2 = EpisodeTracker::new(8);
     let a = ppo.iterate(&mut envs, &mut tracker).expect("iterate");
     let b = back.iterate(&mut envs, &mut t2).expect("iterate");
-    assert_eq!(a.avg_return.to_bits(), b.avg_return.to_bits());
+    assert_eq!(a.rl.avg_return.to_bits(), b.rl.avg_return.to_bits());
     assert!(ppo.params == back.params);
     let mut wrong: Vec<Reach> = (0..3).map(|_| Reach { t: 0 }).collect();
     assert!(

@@ -2,8 +2,9 @@
 //! over the denoising chain in [`crate::dppo`], Gaussian PPO in [`crate::gauss_ppo`]): the
 //! environment adapter ([`RlEnv`], [`run_chunk`], [`EpisodeTracker`]), the rollout buffer
 //! with GAE and explained variance ([`collect`], [`Rollout`]), the critic ([`Critic`]),
-//! the running reward scaler ([`RewardScaler`]) and the observation normalisers
-//! ([`RunningNorm`], [`ObsNorm`]).
+//! the running reward scaler ([`RewardScaler`]), the observation normalisers
+//! ([`RunningNorm`], [`ObsNorm`]) and the statistics every iteration reports
+//! ([`RolloutStats`]).
 //!
 //! What it is not for: anything about a particular policy — how actions are sampled,
 //! scored and updated lives with each trainer, which plugs into the rollout through
@@ -14,6 +15,7 @@ pub mod env;
 pub mod norm;
 pub mod rollout;
 pub mod scaler;
+pub mod stats;
 
 pub use critic::{Critic, CriticCache};
 pub use env::{
@@ -22,6 +24,7 @@ pub use env::{
 pub use norm::{ObsNorm, RunningNorm};
 pub use rollout::{Rollout, RolloutPolicy, collect, explained_variance, gae};
 pub use scaler::RewardScaler;
+pub use stats::RolloutStats;
 
 /// The seed of iteration `iteration` (0-based count of iterations done) of a run seeded
 /// `seed`: every trainer draws one ChaCha8 stream per iteration from it, so a saved state

@@ -1,0 +1,190 @@
+//! Tests of pretraining, and the tiny dataset and network other modules' tests train on
+//! (`toy_dataset`, `tiny_net`).
+
+use super::*;
+use crate::optim::AdamW;
+use crate::sdp::SdpConfig;
+use sim::Dataset;
+use sim::record::Episode;
+use sim::record::Normalization;
+
+/// A tiny dataset without physics: actions are a smooth function of the observation.
+pub(crate) fn toy_dataset(episodes: usize, len: usize) -> Dataset {
+    let spec = sim::Env::new("hatch", sim::Params::default())
+        .expect("hatch")
+        .spec()
+        .clone();
+    let eps = (0..episodes)
+        .map(|e| {
+            let obs: Vec<Vec<f32>> = (0..=len)
+                .map(|t| {
+                    (0..spec.obs_dim)
+                        .map(|i| ((e * 7 + t * 3 + i) as f32 * 0.13).sin())
+                        .collect()
+                })
+                .collect();
+            let actions: Vec<Vec<f32>> = (0..len)
+                .map(|t| {
+                    (0..7)
+                        .map(|d| 0.8 * (obs[t][d] * 1.5 + 0.3 * d as f32).tanh())
+                        .collect()
+                })
+                .collect();
+            Episode {
+                seed: e as u64,
+                task: "hatch".into(),
+                rewards: vec![0.0; len],
+                successes: vec![false; len],
+                ee_poses: vec![[0.0; 7]; len + 1],
+                object_poses: vec![[0.0; 7]; len + 1],
+                observations: obs,
+                actions,
+            }
+        })
+        .collect();
+    Dataset::new(spec, eps).expect("dataset")
+}
+
+pub(crate) fn tiny_net(obs: usize) -> SdpConfig {
+    let mut c = SdpConfig::cpu_default(obs, 7);
+    (c.hidden, c.cond_hidden, c.k_steps, c.k_finetune) = (32, 32, 8, 4);
+    c
+}
+
+fn tiny_cfg(epochs: usize) -> PretrainConfig {
+    PretrainConfig {
+        epochs,
+        batch: 32,
+        lr: 3e-3,
+        warmup_epochs: 1,
+        ema_start_epoch: 1,
+        checkpoint_every: 1,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn format_1_checkpoints_still_load_as_spiking_networks() {
+    // A format-1 file is the format-2 layout without the config's trailing `kind`:
+    // write one by hand (postcard encodes structs as their fields in order).
+    #[derive(Serialize)]
+    struct V1<'a> {
+        task: &'a str,
+        config: (
+            usize,
+            usize,
+            usize,
+            usize,
+            usize,
+            usize,
+            usize,
+            usize,
+            usize,
+        ),
+        config2: (usize, usize, usize, usize, f32, f32, f32, f32),
+        sdli: Option<crate::sdp::SdliConfig>,
+        linears: &'a [crate::layers::Linear],
+        norms: &'a [crate::layers::norm::LayerNorm],
+        spike: crate::layers::lif::SpikeFn,
+        train: &'a PretrainConfig,
+        params: &'a ParamSet,
+        ema: &'a ParamSet,
+        optim: &'a AdamW,
+        epoch: usize,
+        global_step: u64,
+        normalization: &'a Normalization,
+        losses: &'a [f32],
+    }
+    let data = toy_dataset(2, 8);
+    let ck =
+        Checkpoint::new("hatch", tiny_net(23), PretrainConfig::default(), &data).expect("ckpt");
+    let c = &ck.net.config;
+    let v1 = V1 {
+        task: &ck.task,
+        config: (
+            c.obs_dim,
+            c.action_dim,
+            c.horizon,
+            c.k_steps,
+            c.k_finetune,
+            c.hidden,
+            c.blocks,
+            c.snn_t,
+            c.time_dim,
+        ),
+        config2: (
+            c.time_hidden,
+            c.time_out,
+            c.cond_hidden,
+            c.cond_out,
+            c.lif_beta,
+            c.lif_threshold,
+            c.surrogate,
+            c.ln_eps,
+        ),
+        sdli: c.sdli,
+        linears: &ck.net.linears,
+        norms: &ck.net.norms,
+        spike: ck.net.spike,
+        train: &ck.config,
+        params: &ck.params,
+        ema: &ck.ema,
+        optim: &ck.optim,
+        epoch: ck.epoch,
+        global_step: ck.global_step,
+        normalization: &ck.normalization,
+        losses: &ck.losses,
+    };
+    let path = std::env::temp_dir().join(format!("lsdppo-v1-{}.ckpt", std::process::id()));
+    crate::files::save(&path, CKPT_MAGIC_V1, &v1).expect("write v1");
+    let back = Checkpoint::load(&path).expect("format 1 loads");
+    let _ = std::fs::remove_file(&path);
+    assert_eq!(back.net, ck.net);
+    assert_eq!(back.net.config.kind, crate::sdp::NetKind::Snn);
+    assert!(back.ema == ck.ema && back.params == ck.params);
+}
+
+#[test]
+fn loss_decreases_on_a_learnable_toy_dataset() {
+    let data = toy_dataset(6, 30);
+    let w = Windows::of(&data, 4).expect("windows");
+    assert_eq!(w.len(), 6 * 27);
+    let mut ck = Checkpoint::new("hatch", tiny_net(23), tiny_cfg(80), &data).expect("ckpt");
+    train(&mut ck, &w, 80, None, &mut |_| {}).expect("train");
+    let (first, last) = (ck.losses[0], *ck.losses.last().expect("losses"));
+    assert!(last < 0.6 * first, "loss {first} -> {last}");
+}
+
+#[test]
+fn resume_continues_bit_for_bit() {
+    let data = toy_dataset(3, 20);
+    let w = Windows::of(&data, 4).expect("windows");
+    let dir = std::env::temp_dir().join(format!("lsdppo-resume-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let path = dir.join("a.ckpt");
+    let mut straight = Checkpoint::new("hatch", tiny_net(23), tiny_cfg(4), &data).expect("ckpt");
+    train(&mut straight, &w, 4, None, &mut |_| {}).expect("train");
+    let mut first = Checkpoint::new("hatch", tiny_net(23), tiny_cfg(4), &data).expect("ckpt");
+    train(&mut first, &w, 2, Some(&path), &mut |_| {}).expect("train");
+    drop(first);
+    let mut resumed = Checkpoint::load(&path).expect("load");
+    assert_eq!(resumed.epoch, 2);
+    train(&mut resumed, &w, 4, Some(&path), &mut |_| {}).expect("train");
+    let bits = |p: &ParamSet| {
+        p.tensors
+            .iter()
+            .flat_map(|t| t.iter().map(|v| v.to_bits()))
+            .collect::<Vec<u32>>()
+    };
+    assert_eq!(bits(&resumed.params), bits(&straight.params));
+    assert_eq!(bits(&resumed.ema), bits(&straight.ema));
+    assert_eq!(resumed.losses, straight.losses);
+    // A corrupted checkpoint is refused with a clear message.
+    let mut bytes = std::fs::read(&path).expect("read");
+    let n = bytes.len();
+    bytes[n / 2] ^= 1;
+    std::fs::write(&path, &bytes).expect("write");
+    let err = Checkpoint::load(&path).expect_err("corrupt");
+    assert!(err.to_string().contains("checksum"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

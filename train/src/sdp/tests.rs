@@ -1,0 +1,117 @@
+//! Tests of the SDP: whole-network backward passes against finite differences (SNN and
+//! ANN, with and without SDLI) and the configuration's TOML round trip.
+
+use super::*;
+use crate::layers::gradcheck::{FD_TOL, check, dot, mat};
+
+fn tiny(sdli: bool) -> SdpConfig {
+    SdpConfig {
+        obs_dim: 5,
+        action_dim: 2,
+        horizon: 2,
+        k_steps: 4,
+        k_finetune: 2,
+        hidden: 6,
+        blocks: 2,
+        snn_t: 3,
+        time_dim: 4,
+        time_hidden: 5,
+        time_out: 3,
+        cond_hidden: 5,
+        cond_out: 3,
+        sdli: sdli.then(SdliConfig::default),
+        ..SdpConfig::cpu_default(5, 2)
+    }
+}
+
+/// The whole network's backward pass against finite differences, with the smooth
+/// stand-in spike so the forward pass is differentiable.
+#[test]
+fn whole_sdp_backward_matches_finite_differences() {
+    for sdli in [false, true] {
+        let mut ps = ParamSet::new();
+        let mut net = Sdp::new(tiny(sdli), &mut ps, 3);
+        net.spike = SpikeFn::Smooth;
+        // Larger LayerNorm gains drive the neurons through their threshold region.
+        for n in &net.norms {
+            ps.tensors[n.gain] *= 2.0;
+        }
+        let b = 3;
+        let x = mat(4, b, 1);
+        let s = mat(5, b, 2);
+        let t = [0, 2, 3];
+        let w = mat(4, b, 3);
+        let (_, cache) = net.forward(&ps, &x, &t, &s, 0.2);
+        let mut grads = ps.zeros_like();
+        net.backward(&ps, &mut grads, &cache, &w);
+        for idx in 0..ps.tensors.len() {
+            let p0 = ps.tensors[idx].clone();
+            let e = check(&p0, &grads[idx], &mut |p| {
+                let mut q = ps.clone();
+                q.tensors[idx] = p.clone();
+                dot(&net.forward(&q, &x, &t, &s, 0.2).0, &w)
+            });
+            assert!(
+                e < FD_TOL,
+                "sdli {sdli}: {} relative error {e}",
+                ps.names[idx]
+            );
+        }
+    }
+}
+
+#[test]
+fn ann_backward_matches_finite_differences_and_has_the_infer_core_layout() {
+    let cfg = tiny(false).ann_of();
+    let mut ps = ParamSet::new();
+    let net = Sdp::new(cfg.clone(), &mut ps, 4);
+    // time 2 + cond 2 + body 2 + decoder, no LayerNorm.
+    assert_eq!((net.linears.len(), net.norms.len()), (7, 0));
+    let spec = cfg.to_spec(255, 1e-3).expect("spec");
+    assert_eq!(spec.layer_count(), net.linears.len());
+    for (l, lin) in net.linears.iter().enumerate() {
+        let g = spec.layer(l);
+        assert_eq!(
+            ps.tensors[lin.w].shape(),
+            (g.fan_out, g.fan_in),
+            "layer {l} ({})",
+            spec.layer_name(l)
+        );
+    }
+    let b = 3;
+    let (x, s, w) = (mat(4, b, 1), mat(5, b, 2), mat(4, b, 3));
+    let t = [0, 2, 3];
+    let (_, cache) = net.forward(&ps, &x, &t, &s, 0.0);
+    assert!(cache.spikes.is_empty());
+    let mut grads = ps.zeros_like();
+    net.backward(&ps, &mut grads, &cache, &w);
+    for idx in 0..ps.tensors.len() {
+        let p0 = ps.tensors[idx].clone();
+        let e = check(&p0, &grads[idx], &mut |p| {
+            let mut q = ps.clone();
+            q.tensors[idx] = p.clone();
+            dot(&net.forward(&q, &x, &t, &s, 0.0).0, &w)
+        });
+        assert!(e < FD_TOL, "{} relative error {e}", ps.names[idx]);
+    }
+    let with_sdli = SdpConfig {
+        sdli: Some(SdliConfig::default()),
+        ..cfg
+    };
+    assert!(with_sdli.to_spec(255, 1e-3).is_err(), "SDLI needs the SNN");
+}
+
+#[test]
+fn config_round_trips_through_toml() {
+    let c = SdpConfig {
+        sdli: Some(SdliConfig::default()),
+        ..SdpConfig::paper(31, 7)
+    };
+    let text = toml::to_string(&c).expect("toml");
+    let back: SdpConfig = toml::from_str(&text).expect("parse");
+    assert_eq!(back, c);
+    assert!(
+        toml::from_str::<SdpConfig>("hidden = 3").is_err(),
+        "missing fields are an error"
+    );
+}
