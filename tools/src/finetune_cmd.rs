@@ -16,7 +16,7 @@ use train::finetune::{EpisodeTracker, Finetuner};
 use train::pretrain::Checkpoint;
 use train::run::{BestValidation, Budget, RunDir, VALIDATION};
 
-mod settings;
+pub(crate) mod settings;
 
 pub use settings::{FinetuneRun, FinetuneSettings, Method, RewardArg, Scope};
 
@@ -451,100 +451,4 @@ fn finish(
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn args(
-        ckpt: &std::path::Path,
-        out: &std::path::Path,
-        method: Method,
-        iterations: u32,
-    ) -> FinetuneArgs {
-        FinetuneArgs {
-            ckpt: Some(ckpt.to_owned()),
-            method: Some(method),
-            out: Some(out.to_owned()),
-            iterations: Some(iterations),
-            envs: Some(2),
-            max_episode_steps: Some(8),
-            update_epochs: Some(1),
-            minibatch: Some(16),
-            critic_warmup: Some(0),
-            train_scope: Some(Scope::Decoder),
-            eval_every: Some(1),
-            eval_episodes: Some(1),
-            ..Default::default()
-        }
-    }
-
-    #[test]
-    fn finetune_resumes_keeps_metrics_consistent_and_refuses_mismatches() {
-        let dir = std::env::temp_dir().join(format!("lsdppo-ftcmd-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).expect("mkdir");
-        // A tiny untrained checkpoint of the hatch task.
-        let data = crate::test_support::random_hatch_dataset(12);
-        let spec = data.spec.clone();
-        let mut net = train::sdp::SdpConfig::cpu_default(spec.obs_dim, spec.action_dim);
-        (net.hidden, net.cond_hidden, net.k_steps, net.k_finetune) = (16, 16, 4, 2);
-        let ck = Checkpoint::new("hatch", net, Default::default(), &data).expect("ckpt");
-        let ckpt = dir.join("pretrain.ckpt");
-        ck.save(&ckpt).expect("save");
-        let out = dir.join("ft");
-        finetune(&args(&ckpt, &out, Method::Sdppo, 1)).expect("first run");
-        assert!(
-            finetune(&args(&ckpt, &out, Method::Sdppo, 2)).is_err(),
-            "no --resume"
-        );
-        // A line the state does not hold (as after a crash) is dropped on resume.
-        let m = out.join("metrics.jsonl");
-        let mut text = std::fs::read_to_string(&m).expect("metrics");
-        text.push_str("{\"iteration\":7,\"success_rate\":0.0,\"avg_return\":0.0}\n");
-        std::fs::write(&m, text).expect("write");
-        let mut a = args(&ckpt, &out, Method::Sdppo, 2);
-        a.resume = true;
-        finetune(&a).expect("resume");
-        let lines: Vec<serde_json::Value> = std::fs::read_to_string(&m)
-            .expect("metrics")
-            .lines()
-            .map(|l| serde_json::from_str(l).expect("json"))
-            .collect();
-        let its: Vec<u64> = lines
-            .iter()
-            .map(|v| v["iteration"].as_u64().expect("it"))
-            .collect();
-        assert_eq!(its, [1, 2]);
-        // Validation at iterations 0, 1, 2; the best blob and the final blob exist.
-        let val = std::fs::read_to_string(out.join("validation.jsonl")).expect("validation");
-        assert_eq!(val.lines().count(), 3);
-        assert!(out.join("best.sdp").exists() && out.join("finetuned.sdp").exists());
-        // Resuming with another env count or method is refused with the reason.
-        let mut b = args(&ckpt, &out, Method::Sdppo, 3);
-        (b.resume, b.envs) = (true, Some(3));
-        assert!(format!("{:#}", finetune(&b).expect_err("envs")).contains("--envs 2"));
-        let mut c = args(&ckpt, &out, Method::LSdppo, 3);
-        c.resume = true;
-        assert!(format!("{:#}", finetune(&c).expect_err("method")).contains("sdppo"));
-        // SDLI adaptation: L-SDPPO only, with demonstrations; it logs every epoch and saves
-        // the adapted state before the first iteration.
-        let demos = dir.join("hatch.demos");
-        data.write(&demos).expect("demos");
-        let mut e = args(&ckpt, &dir.join("a"), Method::Sdppo, 0);
-        (e.sdli_adapt_epochs, e.demos) = (Some(2), Some(demos.clone()));
-        let err = finetune(&e).expect_err("sdppo");
-        assert!(format!("{err:#}").contains("l-sdppo only"), "{err:#}");
-        e.method = Some(Method::LSdppo);
-        e.demos = None;
-        let err = finetune(&e).expect_err("no demos");
-        assert!(format!("{err:#}").contains("--demos"), "{err:#}");
-        e.demos = Some(demos);
-        finetune(&e).expect("adapt");
-        let log = std::fs::read_to_string(dir.join("a/sdli_adapt.jsonl")).expect("log");
-        assert_eq!(log.lines().count(), 2);
-        assert!(dir.join("a/finetune.state").exists());
-        // DPPO needs an ANN checkpoint.
-        let err = finetune(&args(&ckpt, &dir.join("d"), Method::Dppo, 1)).expect_err("kind");
-        assert!(format!("{err:#}").contains("ANN"), "{err:#}");
-        let _ = std::fs::remove_dir_all(&dir);
-    }
-}
+mod tests;

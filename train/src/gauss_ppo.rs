@@ -21,10 +21,11 @@ use crate::gbc::{Gbc, GbcCheckpoint};
 use crate::layers::{Mat, ParamSet};
 use crate::optim::AdamW;
 use crate::rl::{
-    Critic, EpisodeTracker, RewardMode, RewardScaler, RlEnv, RolloutPolicy, RolloutStats, collect,
+    Critic, EpisodeTracker, RewardMode, RewardScaler, RlEnv, RolloutStats, collect,
     explained_variance, iteration_seed,
 };
 use crate::{Error, Result};
+use policy::{GaussPolicy, Step, logp_of};
 
 pub use crate::rl::{ObsNorm, RunningNorm};
 
@@ -147,69 +148,6 @@ fn orthogonal_init(net: &Gbc, ps: &mut ParamSet, last_gain: f32, rng: &mut ChaCh
         ps.tensors[l.w] = Mat::from_fn(r, c, |i, j| gain * q[(i, j)]);
         ps.tensors[l.b].fill(0.0);
     }
-}
-
-/// A sampled action chunk (normalised units, before clamping) and its log-probability.
-struct Step {
-    action: Vec<f32>,
-    logp: f32,
-}
-
-/// The Gaussian policy as the rollout loop sees it (updates a running normaliser).
-struct GaussPolicy<'a> {
-    ppo: &'a mut GaussPpo,
-}
-
-impl RolloutPolicy for GaussPolicy<'_> {
-    type Record = Step;
-
-    fn observe(&mut self, obs: &[Vec<f32>]) -> Vec<Vec<f32>> {
-        if let ObsNorm::Running(r) = &mut self.ppo.obs_norm {
-            obs.iter().for_each(|o| r.update(o));
-        }
-        obs.iter().map(|o| self.ppo.obs_norm.apply(o)).collect()
-    }
-
-    fn act(&mut self, norm: &[Vec<f32>], rng: &mut ChaCha8Rng) -> (Vec<Vec<f32>>, Vec<Step>) {
-        let (p, n, c) = (&*self.ppo, norm.len(), self.ppo.net.chunk_len);
-        let s = Mat::from_fn(p.net.obs_dim, n, |i, j| norm[j][i]);
-        let (mean, log_std, _) = p.net.forward(&p.params, &s);
-        let acts: Vec<Vec<f32>> = (0..n)
-            .map(|j| {
-                (0..c)
-                    .map(|i| mean[(i, j)] + log_std[(i, j)].exp() * standard_normal(rng))
-                    .collect()
-            })
-            .collect();
-        let raw = acts.iter().map(|a| p.to_raw(a)).collect();
-        let steps = acts
-            .into_iter()
-            .enumerate()
-            .map(|(j, action)| {
-                let ls: Vec<f32> = (0..c).map(|i| log_std[(i, j)]).collect();
-                let mu: Vec<f32> = (0..c).map(|i| mean[(i, j)]).collect();
-                let logp = logp_of(&action, &mu, &ls);
-                Step { action, logp }
-            })
-            .collect();
-        (raw, steps)
-    }
-
-    fn normalize(&self, obs: &[f32]) -> Vec<f32> {
-        self.ppo.obs_norm.apply(obs)
-    }
-}
-
-fn logp_of(a: &[f32], mean: &[f32], log_std: &[f32]) -> f32 {
-    let c = 0.5 * (2.0 * std::f32::consts::PI).ln();
-    a.iter()
-        .zip(mean)
-        .zip(log_std)
-        .map(|((x, m), ls)| {
-            let z = (x - m) * (-ls).exp();
-            -0.5 * z * z - ls - c
-        })
-        .sum()
 }
 
 impl GaussPpo {
@@ -525,5 +463,6 @@ pub fn evaluate(
     })
 }
 
+mod policy;
 #[cfg(test)]
 mod tests;

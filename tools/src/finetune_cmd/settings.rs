@@ -9,10 +9,34 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use clap::ValueEnum;
 use serde::Deserialize;
+use serde::de::DeserializeOwned;
 use train::finetune::{FinetuneConfig, RewardMode, TrainScope};
 use train::sdp::SdliConfig;
 
 use super::FinetuneArgs;
+
+/// A TOML settings file (unknown keys refused by the settings type).
+pub(crate) fn read_toml<T: DeserializeOwned>(path: &Path) -> Result<T> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))
+}
+
+/// The settings of the `--config` file, or the defaults without one.
+pub(crate) fn config_or_default<T: DeserializeOwned + Default>(path: Option<&Path>) -> Result<T> {
+    path.map_or_else(|| Ok(T::default()), read_toml)
+}
+
+/// Lays the flags given on the command line over settings `s` from `args` (fields of the
+/// same names): `lay_flags!(s, args; plain, fields; optional, fields)` — a plain setting
+/// takes the flag's value, an optional one `Some` of it; a flag not given leaves it.
+macro_rules! lay_flags {
+    ($s:ident, $args:ident; $($f:ident),* ; $($o:ident),*) => {
+        $(if let Some(v) = &$args.$f { $s.$f = v.clone(); })*
+        $(if let Some(v) = &$args.$o { $s.$o = Some(v.clone()); })*
+    };
+}
+pub(crate) use lay_flags;
 
 /// The fine-tuning method.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Deserialize)]
@@ -172,28 +196,18 @@ pub struct FinetuneRun {
 impl FinetuneSettings {
     /// Reads a config file (every key optional, unknown keys refused).
     pub fn from_file(path: &Path) -> Result<Self> {
-        let text =
-            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))
+        read_toml(path)
     }
 
     /// The file of `--config` (or the defaults) with every flag given on the command line
     /// laid over it.
     pub fn of_args(args: &FinetuneArgs) -> Result<Self> {
-        let mut s = match &args.config {
-            Some(p) => Self::from_file(p)?,
-            None => Self::default(),
-        };
-        macro_rules! set {
-            ($($f:ident),* ; $($o:ident),*) => {
-                $(if let Some(v) = &args.$f { s.$f = v.clone(); })*
-                $(if let Some(v) = &args.$o { s.$o = Some(v.clone()); })*
-            };
-        }
-        set!(iterations, envs, seed, bc_coef, clip_scale, actor_lr, critic_lr, update_epochs,
-             minibatch, critic_warmup, ent_coef, psi_max, sdli_adapt_epochs, sdli_adapt_lr,
-             train_scope, reward, eval_every, eval_episodes, eval_seed;
-             ckpt, method, out, max_episode_steps, demos, psi_warmup, max_minutes);
+        let mut s: Self = config_or_default(args.config.as_deref())?;
+        lay_flags!(s, args;
+            iterations, envs, seed, bc_coef, clip_scale, actor_lr, critic_lr, update_epochs,
+            minibatch, critic_warmup, ent_coef, psi_max, sdli_adapt_epochs, sdli_adapt_lr,
+            train_scope, reward, eval_every, eval_episodes, eval_seed;
+            ckpt, method, out, max_episode_steps, demos, psi_warmup, max_minutes);
         s.sdli_inverted |= args.sdli_inverted;
         Ok(s)
     }
@@ -265,217 +279,4 @@ impl FinetuneSettings {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use clap::Parser;
-
-    use crate::cli::{Cli, Command};
-
-    /// `lsdppo finetune <flags>` as the command line parses it.
-    fn parse(flags: &[&str]) -> FinetuneArgs {
-        let argv = ["lsdppo", "finetune"].iter().chain(flags);
-        match Cli::try_parse_from(argv).expect("parses").command {
-            Some(Command::Finetune(a)) => a,
-            other => panic!("not finetune: {other:?}"),
-        }
-    }
-
-    fn temp_file(name: &str, text: &str) -> PathBuf {
-        let p = std::env::temp_dir().join(format!("lsdppo-cfg-{}-{name}", std::process::id()));
-        std::fs::write(&p, text).expect("write config");
-        p
-    }
-
-    #[test]
-    fn without_flags_or_file_the_defaults_are_the_documented_ones() {
-        let s = FinetuneSettings::of_args(&parse(&[])).expect("settings");
-        assert_eq!(s, FinetuneSettings::default());
-        let (i, e, u, m, w) = (
-            s.iterations,
-            s.envs,
-            s.update_epochs,
-            s.minibatch,
-            s.critic_warmup,
-        );
-        assert_eq!((i, e, u, m, w), (20, 8, 10, 500, 2));
-        assert_eq!((s.actor_lr, s.critic_lr, s.clip_scale), (1e-4, 1e-3, 1.0));
-        assert_eq!((s.psi_max, s.sdli_adapt_lr), (0.2, 1e-4));
-        assert_eq!((s.eval_every, s.eval_episodes, s.eval_seed), (0, 50, 1000));
-        assert_eq!((s.train_scope, s.reward), (Scope::All, RewardArg::Env));
-        assert!(s.max_minutes.is_none() && s.psi_warmup.is_none() && s.demos.is_none());
-        // The trainer's own defaults fill what the command does not set.
-        let c = s.finetune_config(25);
-        let d = FinetuneConfig::default();
-        assert_eq!(
-            (c.gamma, c.lambda, c.vf_coef, c.target_kl),
-            (d.gamma, d.lambda, d.vf_coef, d.target_kl)
-        );
-    }
-
-    #[test]
-    fn a_config_file_gives_the_run_its_flags_give_and_a_flag_overrides_it() {
-        let flags = [
-            "--ckpt",
-            "a/pretrain.ckpt",
-            "--method",
-            "l-sdppo",
-            "--out",
-            "runs/x",
-            "--iterations",
-            "150",
-            "--envs",
-            "32",
-            "--max-minutes",
-            "20",
-            "--train-scope",
-            "decoder",
-            "--actor-lr",
-            "1e-4",
-            "--clip-scale",
-            "1",
-            "--minibatch",
-            "10000",
-            "--eval-every",
-            "8",
-            "--bc-coef",
-            "0.5",
-            "--demos",
-            "data/cap.demos",
-            "--sdli-adapt-epochs",
-            "20",
-            "--psi-warmup",
-            "0",
-            "--sdli-inverted",
-            "--reward",
-            "success",
-            "--max-episode-steps",
-            "40",
-            "--seed",
-            "3",
-        ];
-        let file = temp_file(
-            "same.toml",
-            r#"
-ckpt = "a/pretrain.ckpt"
-method = "l-sdppo"
-out = "runs/x"
-iterations = 150
-envs = 32
-max_minutes = 20
-train_scope = "decoder"
-actor_lr = 1e-4
-clip_scale = 1
-minibatch = 10000
-eval_every = 8
-bc_coef = 0.5
-demos = "data/cap.demos"
-sdli_adapt_epochs = 20
-psi_warmup = 0
-sdli_inverted = true
-reward = "success"
-max_episode_steps = 40
-seed = 3
-"#,
-        );
-        let by_flags = FinetuneSettings::of_args(&parse(&flags)).expect("flags");
-        let cfg = file.display().to_string();
-        let by_file = FinetuneSettings::of_args(&parse(&["--config", &cfg])).expect("file");
-        assert_eq!(by_file, by_flags);
-        let (a, b) = (
-            by_file.into_run().expect("run"),
-            by_flags.into_run().expect("run"),
-        );
-        assert_eq!(a, b);
-        assert_eq!(a.s.finetune_config(13), b.s.finetune_config(13));
-        assert_eq!(a.s.sdli_config(), b.s.sdli_config());
-        // A flag given on the command line wins over the file; the rest stays the file's.
-        let over = FinetuneSettings::of_args(&parse(&[
-            "--config",
-            &cfg,
-            "--actor-lr",
-            "3e-4",
-            "--method",
-            "sdppo",
-        ]))
-        .expect("override");
-        assert_eq!((over.actor_lr, over.method), (3e-4, Some(Method::Sdppo)));
-        assert_eq!((over.iterations, over.minibatch), (150, 10000));
-        let _ = std::fs::remove_file(&file);
-    }
-
-    #[test]
-    fn an_unknown_key_is_refused_by_name_and_required_settings_are_asked_for() {
-        let file = temp_file("bad.toml", "actor_lr = 1e-4\nactor_rate = 3\n");
-        let err = FinetuneSettings::from_file(&file).expect_err("unknown key");
-        assert!(format!("{err:#}").contains("actor_rate"), "{err:#}");
-        let _ = std::fs::remove_file(&file);
-        let err = FinetuneSettings::default().into_run().expect_err("no ckpt");
-        assert!(format!("{err:#}").contains("--ckpt"), "{err:#}");
-        // Values are checked by the trainer's own validation.
-        let mut s = FinetuneSettings {
-            ckpt: Some("c".into()),
-            method: Some(Method::Sdppo),
-            out: Some("o".into()),
-            ..Default::default()
-        };
-        s.clip_scale = 0.0;
-        let err = s.clone().into_run().expect_err("clip");
-        assert!(format!("{err:#}").contains("clip_scale"), "{err:#}");
-        (s.clip_scale, s.psi_max) = (1.0, 1.5);
-        let err = s.clone().into_run().expect_err("psi");
-        assert!(format!("{err:#}").contains("psi_max"), "{err:#}");
-        (s.psi_max, s.bc_coef) = (0.2, 0.5);
-        let err = s.into_run().expect_err("bc without demos");
-        assert!(format!("{err:#}").contains("--demos"), "{err:#}");
-    }
-
-    /// Every file in configs/ parses with the parser of the command it is for, so a stale
-    /// key fails here: pretraining files (`[net]`/`[train]` tables), the PPO baselines'
-    /// (`ppo*.toml`, `gppo*.toml`) and fine-tuning (all others).
-    #[test]
-    fn every_committed_config_parses() {
-        #[derive(Debug, Deserialize)]
-        #[serde(deny_unknown_fields)]
-        #[allow(dead_code)]
-        struct Pretrain {
-            net: Option<train::sdp::SdpConfig>,
-            train: Option<train::pretrain::PretrainConfig>,
-        }
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
-        let mut seen = 0;
-        for entry in std::fs::read_dir(&dir).expect("configs/") {
-            let path = entry.expect("entry").path();
-            if path.extension().is_none_or(|e| e != "toml") {
-                continue;
-            }
-            let name = path
-                .file_name()
-                .and_then(|n| n.to_str())
-                .unwrap_or("")
-                .to_owned();
-            let text = std::fs::read_to_string(&path).expect("read");
-            let tables = text.lines().any(|l| l.starts_with('['));
-            let parsed = if tables {
-                toml::from_str::<Pretrain>(&text)
-                    .map(|_| ())
-                    .map_err(anyhow::Error::from)
-            } else if name.starts_with("ppo") || name.starts_with("gppo") {
-                crate::baseline_cmd::PpoSettings::from_file(&path).map(|_| ())
-            } else {
-                // Values checked as a run would (the per-task paths come from flags).
-                FinetuneSettings::from_file(&path).and_then(|s| {
-                    FinetuneSettings {
-                        demos: Some("data/task.demos".into()),
-                        ..s
-                    }
-                    .check()
-                })
-            };
-            if let Err(e) = parsed {
-                panic!("{name}: {e:#}");
-            }
-            seen += 1;
-        }
-        assert!(seen >= 6, "only {seen} configs found in {}", dir.display());
-    }
-}
+mod tests;
