@@ -37,8 +37,9 @@ pub enum BaselineCommand {
 /// `_` for `-`); a flag on the command line overrides the file.
 #[derive(Debug, Default, Args)]
 pub struct PpoArgs {
-    /// TOML file of settings: keys named like the flags (`actor_lr = 3e-5`); unknown keys
-    /// are refused; flags override it.
+    /// TOML file of settings: every flag but --config, --eval-only, --resume and --json is a
+    /// key named like it (`actor_lr = 3e-5`, `max_minutes = 20`); unknown keys are refused;
+    /// flags given here override the file (configs/ppo.toml, configs/gppo.toml).
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Task (ppo; gppo takes it from the GBC checkpoint).

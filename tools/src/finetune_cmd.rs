@@ -28,8 +28,9 @@ const STATE: &str = "finetune.state";
 /// a flag on the command line overrides the file.
 #[derive(Debug, Default, Args)]
 pub struct FinetuneArgs {
-    /// TOML file of settings: keys named like the flags (`actor_lr = 1e-4`,
-    /// `train_scope = "decoder"`); unknown keys are refused; flags override it.
+    /// TOML file of settings: every flag but --config, --resume and --json is a key named
+    /// like it (`actor_lr = 1e-4`, `train_scope = "decoder"`, `max_minutes = 20`); unknown
+    /// keys are refused; flags given here override the file (configs/ holds examples).
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Pretraining checkpoint (required, here or in --config).

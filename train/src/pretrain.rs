@@ -7,7 +7,9 @@
 //! Determinism: all randomness of epoch e comes from a ChaCha8 stream seeded by (seed,
 //! e), and a batch is split into a fixed number of chunks whose gradients are computed in
 //! parallel (rayon) and summed in chunk order, so results do not depend on thread count
-//! and a run resumed at an epoch boundary is bit-identical. Not for fine-tuning.
+//! and a run resumed at an epoch boundary is bit-identical. The windows of a dataset are in
+//! `windows`, the checkpoint and its file format in `checkpoint` (both re-exported here).
+//! Not for fine-tuning.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;

@@ -1,5 +1,6 @@
 //! The spiking diffusion policy network of ARCHITECTURE.md ("The SDP network") with its
-//! forward and backward passes over a batch, and its serde configuration.
+//! forward and backward passes over a batch; its serde configuration is in `config`
+//! (re-exported here).
 //!
 //! One denoising call: e_k = TimeMLP(sin_emb(k)), e_s = CondMLP(s), c = LN(W_in [x, e_k,
 //! e_s] + b); the encoding LIF turns c (the same current at every SNN timestep, direct

@@ -213,3 +213,99 @@ fn every_committed_config_parses() {
     }
     assert!(seen >= 6, "only {seen} configs found in {}", dir.display());
 }
+
+/// The committed run configs give the settings of the flag lists the scripts passed before
+/// (scripts/ablation.sh and scripts/baselines.sh with their defaults).
+#[test]
+fn the_committed_run_configs_match_the_scripts_former_flag_lists() {
+    let configs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
+    let common = [
+        "--ckpt",
+        "c.ckpt",
+        "--out",
+        "o",
+        "--demos",
+        "data/t.demos",
+        "--iterations",
+        "150",
+        "--envs",
+        "32",
+        "--max-minutes",
+        "20",
+        "--train-scope",
+        "decoder",
+        "--actor-lr",
+        "1e-4",
+        "--clip-scale",
+        "1",
+        "--minibatch",
+        "10000",
+        "--eval-every",
+        "8",
+        "--bc-coef",
+        "0.5",
+    ];
+    let paths = ["--ckpt", "c.ckpt", "--out", "o", "--demos", "data/t.demos"];
+    for (file, method, extra) in [
+        ("ablation-sdppo.toml", "sdppo", &[][..]),
+        (
+            "ablation-l-sdppo.toml",
+            "l-sdppo",
+            &["--sdli-adapt-epochs", "20", "--psi-warmup", "0"][..],
+        ),
+        ("dppo.toml", "dppo", &[][..]),
+    ] {
+        let mut old: Vec<&str> = common.to_vec();
+        old.extend(["--method", method]);
+        old.extend(extra);
+        let cfg = configs.join(file).display().to_string();
+        let mut new = vec!["--config", cfg.as_str()];
+        new.extend(paths);
+        let a = FinetuneSettings::of_args(&parse(&old)).expect("old flags");
+        let b = FinetuneSettings::of_args(&parse(&new)).expect("config");
+        assert_eq!(a, b, "{file}");
+    }
+    let ppo = |flags: &[&str]| -> crate::baseline_cmd::PpoSettings {
+        let argv = ["lsdppo", "baseline"].iter().chain(flags);
+        match Cli::try_parse_from(argv).expect("parses").command {
+            Some(Command::Baseline(
+                crate::baseline_cmd::BaselineCommand::Ppo(a)
+                | crate::baseline_cmd::BaselineCommand::Gppo(a),
+            )) => crate::baseline_cmd::PpoSettings::of_args(&a).expect("settings"),
+            other => panic!("not ppo: {other:?}"),
+        }
+    };
+    let run = [
+        "--out",
+        "o",
+        "--iterations",
+        "400",
+        "--envs",
+        "16",
+        "--max-minutes",
+        "20",
+    ];
+    for (sub, file, own) in [
+        ("ppo", "ppo.toml", &["--task", "cap"][..]),
+        (
+            "gppo",
+            "gppo.toml",
+            &[
+                "--gbc",
+                "g.ckpt",
+                "--critic-warmup",
+                "2",
+                "--actor-lr",
+                "3e-5",
+            ][..],
+        ),
+    ] {
+        let mut old = vec![sub];
+        old.extend(own);
+        old.extend(run);
+        let cfg = configs.join(file).display().to_string();
+        let mut new = vec![sub, "--config", cfg.as_str(), "--out", "o"];
+        new.extend(own.iter().take(2));
+        assert_eq!(ppo(&old), ppo(&new), "{file}");
+    }
+}
