@@ -7,7 +7,9 @@
 //! Determinism: all randomness of epoch e comes from a ChaCha8 stream seeded by (seed,
 //! e), and a batch is split into a fixed number of chunks whose gradients are computed in
 //! parallel (rayon) and summed in chunk order, so results do not depend on thread count
-//! and a run resumed at an epoch boundary is bit-identical. Not for fine-tuning.
+//! and a run resumed at an epoch boundary is bit-identical. The windows of a dataset are in
+//! `windows`, the checkpoint and its file format in `checkpoint` (both re-exported here).
+//! Not for fine-tuning.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -17,15 +19,18 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use sim::Dataset;
-use sim::record::Normalization;
 
 use crate::diffusion::{Schedule, standard_normal};
-use crate::export::to_unit;
 use crate::layers::{Mat, ParamSet, mse};
-use crate::optim::{AdamW, cosine_lr, ema_update};
-use crate::sdp::{Sdp, SdpConfig};
+use crate::optim::{cosine_lr, ema_update};
+use crate::sdp::Sdp;
 use crate::{Error, Result};
+
+mod checkpoint;
+mod windows;
+
+pub use checkpoint::{CKPT_MAGIC, CKPT_MAGIC_V1, Checkpoint};
+pub use windows::Windows;
 
 /// Pretraining hyper-parameters (defaults from NOTES.md, scaled epochs for a CPU).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -72,169 +77,6 @@ impl Default for PretrainConfig {
             checkpoint_every: 10,
             chunks: 2,
             seed: 0,
-        }
-    }
-}
-
-/// Normalised training windows of a dataset.
-#[derive(Debug, Clone)]
-pub struct Windows {
-    /// Observations (obs × N).
-    pub obs: Mat,
-    /// Action chunks (chunk × N).
-    pub actions: Mat,
-}
-
-impl Windows {
-    /// Every (`obs[s]`, `actions[s..s+horizon]`) inside an episode of `data`.
-    pub fn of(data: &Dataset, horizon: usize) -> Result<Self> {
-        let n = &data.normalization;
-        let (od, ad) = (data.spec.obs_dim, data.spec.action_dim);
-        let mut cols: Vec<(usize, usize)> = Vec::new();
-        for (e, ep) in data.episodes.iter().enumerate() {
-            for s in 0..(ep.actions.len() + 1).saturating_sub(horizon) {
-                cols.push((e, s));
-            }
-        }
-        if cols.is_empty() {
-            return Err(Error::Config(
-                "dataset has no episode as long as the action horizon",
-            ));
-        }
-        let obs = Mat::from_fn(od, cols.len(), |i, c| {
-            let (e, s) = cols[c];
-            to_unit(
-                data.episodes[e].observations[s][i],
-                n.obs_min[i],
-                n.obs_max[i],
-            )
-        });
-        let actions = Mat::from_fn(horizon * ad, cols.len(), |i, c| {
-            let (e, s) = cols[c];
-            let (k, d) = (i / ad, i % ad);
-            to_unit(
-                data.episodes[e].actions[s + k][d],
-                n.action_min[d],
-                n.action_max[d],
-            )
-        });
-        Ok(Self { obs, actions })
-    }
-
-    /// Number of windows.
-    pub fn len(&self) -> usize {
-        self.obs.ncols()
-    }
-
-    /// Whether there are none.
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-}
-
-/// Everything needed to continue or use a pretraining run.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Checkpoint {
-    /// Task name.
-    pub task: String,
-    /// Network wiring and config.
-    pub net: Sdp,
-    /// Training config.
-    pub config: PretrainConfig,
-    /// Current weights.
-    pub params: ParamSet,
-    /// EMA weights (what evaluation and export use).
-    pub ema: ParamSet,
-    /// Optimizer state.
-    pub optim: AdamW,
-    /// Epochs completed.
-    pub epoch: usize,
-    /// Batches completed.
-    pub global_step: u64,
-    /// Dataset normalisation.
-    pub normalization: Normalization,
-    /// Mean loss of every completed epoch.
-    pub losses: Vec<f32>,
-}
-
-/// Magic of checkpoint files (format 2: the network config carries its kind).
-pub const CKPT_MAGIC: &[u8; 8] = b"LSDPCKP2";
-/// Magic of format-1 checkpoints (spiking networks only), still read.
-pub const CKPT_MAGIC_V1: &[u8; 8] = b"LSDPCKPT";
-
-/// A format-1 checkpoint, as stored.
-#[derive(Deserialize)]
-struct CheckpointV1 {
-    task: String,
-    net: crate::sdp::SdpV1,
-    config: PretrainConfig,
-    params: ParamSet,
-    ema: ParamSet,
-    optim: AdamW,
-    epoch: usize,
-    global_step: u64,
-    normalization: Normalization,
-    losses: Vec<f32>,
-}
-
-impl Checkpoint {
-    /// A fresh run for `data`.
-    pub fn new(
-        task: &str,
-        net_config: SdpConfig,
-        config: PretrainConfig,
-        data: &Dataset,
-    ) -> Result<Self> {
-        if net_config.obs_dim != data.spec.obs_dim || net_config.action_dim != data.spec.action_dim
-        {
-            return Err(Error::Config(
-                "network dims do not match the dataset's task",
-            ));
-        }
-        if config.batch == 0 || config.chunks == 0 || config.epochs == 0 {
-            return Err(Error::Config("epochs, batch and chunks must be at least 1"));
-        }
-        let mut params = ParamSet::new();
-        let net = Sdp::new(net_config, &mut params, config.seed);
-        let optim = AdamW::new(&params, config.weight_decay);
-        Ok(Self {
-            task: task.to_owned(),
-            net,
-            config,
-            ema: params.clone(),
-            params,
-            optim,
-            epoch: 0,
-            global_step: 0,
-            normalization: data.normalization.clone(),
-            losses: Vec::new(),
-        })
-    }
-
-    /// Writes the checkpoint atomically: magic, CRC-32 of the body, postcard body.
-    pub fn save(&self, path: &Path) -> Result<()> {
-        crate::files::save(path, CKPT_MAGIC, self)
-    }
-
-    /// Reads a checkpoint, checking magic and CRC.
-    pub fn load(path: &Path) -> Result<Self> {
-        match crate::files::load(path, CKPT_MAGIC, "checkpoint") {
-            Err(Error::BadFile { reason, .. }) if reason.contains("(magic)") => {
-                let v: CheckpointV1 = crate::files::load(path, CKPT_MAGIC_V1, "checkpoint")?;
-                Ok(Self {
-                    task: v.task,
-                    net: v.net.into(),
-                    config: v.config,
-                    params: v.params,
-                    ema: v.ema,
-                    optim: v.optim,
-                    epoch: v.epoch,
-                    global_step: v.global_step,
-                    normalization: v.normalization,
-                    losses: v.losses,
-                })
-            }
-            other => other,
         }
     }
 }
@@ -381,189 +223,4 @@ pub fn checkpoint_path(run_dir: &Path) -> PathBuf {
 }
 
 #[cfg(test)]
-pub(crate) mod tests {
-    use super::*;
-    use sim::record::Episode;
-
-    /// A tiny dataset without physics: actions are a smooth function of the observation.
-    pub(crate) fn toy_dataset(episodes: usize, len: usize) -> Dataset {
-        let spec = sim::Env::new("hatch", sim::Params::default())
-            .expect("hatch")
-            .spec()
-            .clone();
-        let eps = (0..episodes)
-            .map(|e| {
-                let obs: Vec<Vec<f32>> = (0..=len)
-                    .map(|t| {
-                        (0..spec.obs_dim)
-                            .map(|i| ((e * 7 + t * 3 + i) as f32 * 0.13).sin())
-                            .collect()
-                    })
-                    .collect();
-                let actions: Vec<Vec<f32>> = (0..len)
-                    .map(|t| {
-                        (0..7)
-                            .map(|d| 0.8 * (obs[t][d] * 1.5 + 0.3 * d as f32).tanh())
-                            .collect()
-                    })
-                    .collect();
-                Episode {
-                    seed: e as u64,
-                    task: "hatch".into(),
-                    rewards: vec![0.0; len],
-                    successes: vec![false; len],
-                    ee_poses: vec![[0.0; 7]; len + 1],
-                    object_poses: vec![[0.0; 7]; len + 1],
-                    observations: obs,
-                    actions,
-                }
-            })
-            .collect();
-        Dataset::new(spec, eps).expect("dataset")
-    }
-
-    pub(crate) fn tiny_net(obs: usize) -> SdpConfig {
-        let mut c = SdpConfig::cpu_default(obs, 7);
-        (c.hidden, c.cond_hidden, c.k_steps, c.k_finetune) = (32, 32, 8, 4);
-        c
-    }
-
-    fn tiny_cfg(epochs: usize) -> PretrainConfig {
-        PretrainConfig {
-            epochs,
-            batch: 32,
-            lr: 3e-3,
-            warmup_epochs: 1,
-            ema_start_epoch: 1,
-            checkpoint_every: 1,
-            ..Default::default()
-        }
-    }
-
-    #[test]
-    fn format_1_checkpoints_still_load_as_spiking_networks() {
-        // A format-1 file is the format-2 layout without the config's trailing `kind`:
-        // write one by hand (postcard encodes structs as their fields in order).
-        #[derive(Serialize)]
-        struct V1<'a> {
-            task: &'a str,
-            config: (
-                usize,
-                usize,
-                usize,
-                usize,
-                usize,
-                usize,
-                usize,
-                usize,
-                usize,
-            ),
-            config2: (usize, usize, usize, usize, f32, f32, f32, f32),
-            sdli: Option<crate::sdp::SdliConfig>,
-            linears: &'a [crate::layers::Linear],
-            norms: &'a [crate::layers::norm::LayerNorm],
-            spike: crate::layers::lif::SpikeFn,
-            train: &'a PretrainConfig,
-            params: &'a ParamSet,
-            ema: &'a ParamSet,
-            optim: &'a AdamW,
-            epoch: usize,
-            global_step: u64,
-            normalization: &'a Normalization,
-            losses: &'a [f32],
-        }
-        let data = toy_dataset(2, 8);
-        let ck =
-            Checkpoint::new("hatch", tiny_net(23), PretrainConfig::default(), &data).expect("ckpt");
-        let c = &ck.net.config;
-        let v1 = V1 {
-            task: &ck.task,
-            config: (
-                c.obs_dim,
-                c.action_dim,
-                c.horizon,
-                c.k_steps,
-                c.k_finetune,
-                c.hidden,
-                c.blocks,
-                c.snn_t,
-                c.time_dim,
-            ),
-            config2: (
-                c.time_hidden,
-                c.time_out,
-                c.cond_hidden,
-                c.cond_out,
-                c.lif_beta,
-                c.lif_threshold,
-                c.surrogate,
-                c.ln_eps,
-            ),
-            sdli: c.sdli,
-            linears: &ck.net.linears,
-            norms: &ck.net.norms,
-            spike: ck.net.spike,
-            train: &ck.config,
-            params: &ck.params,
-            ema: &ck.ema,
-            optim: &ck.optim,
-            epoch: ck.epoch,
-            global_step: ck.global_step,
-            normalization: &ck.normalization,
-            losses: &ck.losses,
-        };
-        let path = std::env::temp_dir().join(format!("lsdppo-v1-{}.ckpt", std::process::id()));
-        crate::files::save(&path, CKPT_MAGIC_V1, &v1).expect("write v1");
-        let back = Checkpoint::load(&path).expect("format 1 loads");
-        let _ = std::fs::remove_file(&path);
-        assert_eq!(back.net, ck.net);
-        assert_eq!(back.net.config.kind, crate::sdp::NetKind::Snn);
-        assert!(back.ema == ck.ema && back.params == ck.params);
-    }
-
-    #[test]
-    fn loss_decreases_on_a_learnable_toy_dataset() {
-        let data = toy_dataset(6, 30);
-        let w = Windows::of(&data, 4).expect("windows");
-        assert_eq!(w.len(), 6 * 27);
-        let mut ck = Checkpoint::new("hatch", tiny_net(23), tiny_cfg(80), &data).expect("ckpt");
-        train(&mut ck, &w, 80, None, &mut |_| {}).expect("train");
-        let (first, last) = (ck.losses[0], *ck.losses.last().expect("losses"));
-        assert!(last < 0.6 * first, "loss {first} -> {last}");
-    }
-
-    #[test]
-    fn resume_continues_bit_for_bit() {
-        let data = toy_dataset(3, 20);
-        let w = Windows::of(&data, 4).expect("windows");
-        let dir = std::env::temp_dir().join(format!("lsdppo-resume-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).expect("dir");
-        let path = dir.join("a.ckpt");
-        let mut straight =
-            Checkpoint::new("hatch", tiny_net(23), tiny_cfg(4), &data).expect("ckpt");
-        train(&mut straight, &w, 4, None, &mut |_| {}).expect("train");
-        let mut first = Checkpoint::new("hatch", tiny_net(23), tiny_cfg(4), &data).expect("ckpt");
-        train(&mut first, &w, 2, Some(&path), &mut |_| {}).expect("train");
-        drop(first);
-        let mut resumed = Checkpoint::load(&path).expect("load");
-        assert_eq!(resumed.epoch, 2);
-        train(&mut resumed, &w, 4, Some(&path), &mut |_| {}).expect("train");
-        let bits = |p: &ParamSet| {
-            p.tensors
-                .iter()
-                .flat_map(|t| t.iter().map(|v| v.to_bits()))
-                .collect::<Vec<u32>>()
-        };
-        assert_eq!(bits(&resumed.params), bits(&straight.params));
-        assert_eq!(bits(&resumed.ema), bits(&straight.ema));
-        assert_eq!(resumed.losses, straight.losses);
-        // A corrupted checkpoint is refused with a clear message.
-        let mut bytes = std::fs::read(&path).expect("read");
-        let n = bytes.len();
-        bytes[n / 2] ^= 1;
-        std::fs::write(&path, &bytes).expect("write");
-        let err = Checkpoint::load(&path).expect_err("corrupt");
-        assert!(err.to_string().contains("checksum"), "{err}");
-        let _ = std::fs::remove_dir_all(&dir);
-    }
-}
+pub(crate) mod tests;
