@@ -407,7 +407,7 @@ fn gbc(args: &GbcArgs) -> Result<()> {
     for (e, l) in ck.losses.iter().enumerate() {
         metrics.append(&serde_json::json!({"epoch": e + 1, "loss": l}))?;
     }
-    let svg = crate::quickstart::line_svg("GBC negative log-likelihood", "NLL", &ck.losses);
+    let svg = report::plot::line_svg("GBC negative log-likelihood", "NLL", &ck.losses);
     write_atomic(&dir.path("loss.svg"), svg.as_bytes())?;
     println!(
         "{}: GBC trained for {} epochs on {} demonstrations, final NLL {:.4}, {} MACs per chunk; {}",

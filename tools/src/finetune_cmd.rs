@@ -281,10 +281,7 @@ fn adapt_sdli(run: &FinetuneRun, ck: &Checkpoint, dir: &RunDir, ft: &mut Finetun
 
 /// The blob of the current policy: frozen base and fine-tuned weights.
 fn blob_of(ft: &Finetuner, ck: &Checkpoint) -> Result<Vec<u8>> {
-    let task = sim::TASK_NAMES
-        .iter()
-        .position(|t| *t == ck.task)
-        .map_or(255, |i| i as u8);
+    let task = train::export::task_id(&ck.task);
     Ok(blob_with(
         &ft.net,
         &ft.base,
@@ -417,7 +414,7 @@ fn finish(
         ("success_rate.svg", "success rate", "SR", &done.srs),
         ("return.svg", "return", "return", &done.rets),
     ] {
-        let svg = crate::quickstart::lines_svg(
+        let svg = report::plot::lines_svg(
             &format!("{} {what} per iteration", ck.task),
             "iteration",
             label,

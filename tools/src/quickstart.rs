@@ -53,7 +53,7 @@ pub struct QuickstartArgs {
 
 /// The curve plots of the commands; kept here for the commands that still name them by
 /// this path.
-pub use report::plot::{line_svg, lines_svg};
+use report::plot::line_svg;
 
 /// The committed settings the quickstart trains with (also what the README and the
 /// pretraining study scripts pass to `lsdppo pretrain --config`).

@@ -10,7 +10,7 @@ use serde_json::json;
 use sim::{Dataset, Params, TASK_NAMES};
 
 /// The trajectory figure of `lsdppo plot-episode` and `lsdppo report`.
-pub use report::plot::episode_svg;
+use report::plot::episode_svg;
 
 /// Arguments of `lsdppo bench sim`.
 #[derive(Debug, Clone, Args)]

@@ -43,9 +43,8 @@ impl Finetuner {
         let mut opt = AdamW::new(&self.actor, 0.0);
         let mut losses = Vec::with_capacity(epochs);
         for e in 0..epochs {
-            let mut rng = ChaCha8Rng::seed_from_u64(
-                self.config.seed ^ 0x5D11 ^ (e as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
-            );
+            let mut rng =
+                ChaCha8Rng::seed_from_u64(sim::seed::mix(self.config.seed ^ 0x5D11, e as u64 + 1));
             let mut order: Vec<usize> = (0..w.len()).collect();
             order.shuffle(&mut rng);
             let (mut sum, mut n) = (0.0f64, 0usize);

@@ -30,5 +30,5 @@ pub use stats::RolloutStats;
 /// `seed`: every trainer draws one ChaCha8 stream per iteration from it, so a saved state
 /// resumes exactly.
 pub fn iteration_seed(seed: u64, iteration: u32) -> u64 {
-    seed ^ u64::from(iteration + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+    sim::seed::mix(seed, u64::from(iteration + 1))
 }
