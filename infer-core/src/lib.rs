@@ -39,7 +39,7 @@
 //! The same call with `I16F16` observations, workspace and output runs the fixed path
 //! (`act::<I16F16>`); it executes no floating-point instruction.
 //!
-//! # The network (ARCHITECTURE.md, "The SDP network")
+//! # The network (docs/METHOD.md, "The spiking diffusion policy")
 //!
 //! Per denoising step t: `e_k = TimeMLP(sin_emb(t))` (Linear→Mish→Linear), `e_s =
 //! CondMLP(s)` (Linear→Mish→Linear), `c = LN(W_in [x, e_k, e_s] + b)`; for τ = 1..T the

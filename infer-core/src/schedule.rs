@@ -68,7 +68,7 @@ mod tests {
 
     #[test]
     fn betas_match_the_reference_table_for_k20() {
-        // NOTES.md, "Diffusion": β_0..19 for K = 20, printed to 4-5 decimals.
+        // docs/METHOD.md §2 and DPPO's cosine schedule: β_0..19 for K = 20, printed to 4-5 decimals.
         let reference = [
             0.00799, 0.02007, 0.03225, 0.04468, 0.05752, 0.07096, 0.08521, 0.10055, 0.1173,
             0.13592, 0.157, 0.18136, 0.21021, 0.24537, 0.28973, 0.34814, 0.42943, 0.55102, 0.74848,

@@ -1,5 +1,5 @@
 //! Guards the workspace contracts that span crates: the crate set and the dependency
-//! direction of ARCHITECTURE.md.
+//! direction of the README crate map (docs/ARCHITECTURE.md).
 
 use std::fs;
 
@@ -16,7 +16,7 @@ fn own_deps(krate: &str) -> Vec<&'static str> {
         .nth(1)
         .map(|rest| rest.split("\n[").next().unwrap_or(""))
         .unwrap_or("");
-    ["infer-core", "sim", "expert", "train", "tools"]
+    ["infer-core", "sim", "expert", "train", "report", "tools"]
         .into_iter()
         .filter(|name| {
             deps.lines().any(|l| {
@@ -42,9 +42,19 @@ fn dependency_arrows_point_down_the_table() {
     assert_eq!(own_deps("expert"), vec!["sim"]);
     let train = own_deps("train");
     assert!(
-        !train.contains(&"expert") && !train.contains(&"tools"),
+        !train.contains(&"expert") && !train.contains(&"tools") && !train.contains(&"report"),
         "train depends on {train:?}"
     );
+    let report = own_deps("report");
+    assert!(
+        !report.contains(&"expert") && !report.contains(&"tools"),
+        "report depends on {report:?}"
+    );
+}
+
+#[test]
+fn the_c_abi_depends_on_infer_core_alone() {
+    assert_eq!(own_deps("infer-core/ffi"), vec!["infer-core"]);
 }
 
 #[test]

@@ -11,9 +11,10 @@ use anyhow::{Result, bail};
 use clap::Args;
 use indicatif::ProgressBar;
 use serde_json::json;
+use train::dppo::Finetuner;
 use train::export::{ExportOptions, blob_with, write_atomic};
-use train::finetune::{EpisodeTracker, Finetuner};
 use train::pretrain::Checkpoint;
+use train::rl::EpisodeTracker;
 use train::run::{BestValidation, Budget, RunDir, VALIDATION};
 
 pub(crate) mod settings;

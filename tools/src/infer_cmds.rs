@@ -329,7 +329,10 @@ pub fn bench_infer(args: &BenchInferArgs) -> Result<()> {
             }));
         }
     }
-    println!("PyTorch 2.15 figures (CPU, 2 threads, batch 1): ../shared/reference/ANCHORS.md");
+    println!(
+        "\"vs PyTorch\": PyTorch 2.15 (CPU, 2 threads, batch 1) times measured once on another machine \
+         (2026-12-13, AMD EPYC, AVX2), not on this one, so it is not a side-by-side ratio (docs/RESULTS.md)"
+    );
     if args.json {
         println!("{}", json!({ "configs": rows }));
     }

@@ -305,7 +305,7 @@ pub fn bench_train(args: &BenchTrainArgs) -> Result<()> {
         }
         let sps = (steps * batch) as f64 / started.elapsed().as_secs_f64();
         println!(
-            "{name:<6} H {:>4} M {} T {}: {sps:>8.0} samples/s (PyTorch 2 threads: {pytorch}, {:.2}×)",
+            "{name:<6} H {:>4} M {} T {}: {sps:>8.0} samples/s (PyTorch 2 threads on another machine: {pytorch}, {:.2}×; not side by side)",
             net.hidden,
             net.blocks,
             net.snn_t,

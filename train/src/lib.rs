@@ -12,12 +12,12 @@
 //! Where things are: `layers`, `optim` (building blocks); `sdp`, `diffusion`, `pretrain`
 //! (the network and its behaviour-cloning pretraining); `rl` (environment adapter,
 //! rollouts, GAE, critic, reward scaler, observation normalisers shared by the RL
-//! trainers); `dppo` (SDPPO / L-SDPPO fine-tuning; `finetune` keeps its old paths);
+//! trainers); `dppo` (SDPPO / L-SDPPO fine-tuning);
 //! `gbc`, `gauss_ppo` (the Gaussian baselines); `run` (a run folder: state, metrics,
 //! best validation, time budget); `eval`, `export`, `files`.
 //!
 //! Matrices are nalgebra `DMatrix<f32>` (products through matrixmultiply, ≈ 40 GFLOP/s on
-//! one core here, DEPENDENCIES.md); batches are columns, so a layer is one product.
+//! one core here, docs/ARCHITECTURE.md); batches are columns, so a layer is one product.
 
 pub mod error;
 pub mod layers;
@@ -30,7 +30,6 @@ pub mod energy;
 pub mod eval;
 pub mod export;
 pub mod files;
-pub mod finetune;
 pub mod gauss_ppo;
 pub mod gbc;
 pub mod optim;

@@ -1,4 +1,4 @@
-//! Behaviour-cloning pretraining of the SDP as a DDPM (NOTES.md, "Diffusion"): samples
+//! Behaviour-cloning pretraining of the SDP as a DDPM (docs/METHOD.md §2): samples
 //! (`obs[s]`, `actions[s..s+H]`) inside each demonstration, normalised to [−1, 1] with the
 //! dataset's statistics; t ~ U{0..K−1}, ε ~ N(0, I), x_t = √ᾱ_t x0 + √(1−ᾱ_t) ε, MSE on
 //! ε; AdamW with a cosine schedule and warm-up, EMA of the weights; checkpoints written
@@ -32,7 +32,7 @@ mod windows;
 pub use checkpoint::{CKPT_MAGIC, CKPT_MAGIC_V1, Checkpoint};
 pub use windows::Windows;
 
-/// Pretraining hyper-parameters (defaults from NOTES.md, scaled epochs for a CPU).
+/// Pretraining hyper-parameters (defaults from docs/METHOD.md §2, scaled epochs for a CPU).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PretrainConfig {

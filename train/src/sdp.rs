@@ -1,4 +1,4 @@
-//! The spiking diffusion policy network of ARCHITECTURE.md ("The SDP network") with its
+//! The spiking diffusion policy network of docs/METHOD.md §1 with its
 //! forward and backward passes over a batch; its serde configuration is in `config`
 //! (re-exported here).
 //!

@@ -10,7 +10,8 @@ use anyhow::{Context, Result, bail};
 use clap::ValueEnum;
 use serde::Deserialize;
 use serde::de::DeserializeOwned;
-use train::finetune::{FinetuneConfig, RewardMode, TrainScope};
+use train::dppo::{FinetuneConfig, TrainScope};
+use train::rl::RewardMode;
 use train::sdp::SdliConfig;
 
 use super::FinetuneArgs;

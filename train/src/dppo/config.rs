@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 pub use crate::rl::RewardMode;
 use crate::{Error, Result};
 
-/// Fine-tuning hyper-parameters (NOTES.md; iteration sizes scaled to a CPU).
+/// Fine-tuning hyper-parameters (docs/METHOD.md §3; iteration sizes scaled to a CPU).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FinetuneConfig {

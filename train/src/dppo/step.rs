@@ -1,5 +1,5 @@
-//! The numbers of one fine-tuned denoising step as a Gaussian policy step (NOTES.md, "DPPO
-//! fine-tuning"; paper Eq. 17–24): its std floor, its clamped log-probability and the
+//! The numbers of one fine-tuned denoising step as a Gaussian policy step (docs/METHOD.md §3;
+//! paper Eq. 17–24): its std floor, its clamped log-probability and the
 //! gradient of that, the clip schedule ε_i and the advantage discount along the denoising
 //! chain, and the SDLI warm-up ψ(n). Not the rollout loop or the update (see the sibling
 //! modules).

@@ -74,7 +74,8 @@ fn tiny_model_trains_exports_and_runs_on_every_backend() {
 /// weight sets and runs on infer-core's fixed-point path with counted MACs and no ACs.
 #[test]
 fn dp_and_dppo_train_export_and_run_end_to_end() {
-    use crate::finetune::{EpisodeTracker, FinetuneConfig, Finetuner, TrainScope};
+    use crate::dppo::{FinetuneConfig, Finetuner, TrainScope};
+    use crate::rl::EpisodeTracker;
     let ck = pretrained(tiny_net(23).ann_of(), 2);
     let n = &ck.normalization;
     for scope in [TrainScope::All, TrainScope::Decoder] {

@@ -9,7 +9,7 @@ use crate::layers::Linear;
 use crate::layers::lif::SpikeFn;
 use crate::layers::norm::LayerNorm;
 
-/// SDLI configuration (paper Sec. III-B; NOTES.md).
+/// SDLI configuration (paper Sec. III-B; docs/METHOD.md §4).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SdliConfig {
