@@ -21,6 +21,29 @@ fn temp_file(name: &str, text: &str) -> PathBuf {
     p
 }
 
+/// The fine-tuning flags the ablation script passed before the committed configs (with
+/// its defaults ITERS=150, MINUTES=20, ENVS=32, BC=0.5).
+const ABLATION_FLAGS: [&str; 18] = [
+    "--iterations",
+    "150",
+    "--envs",
+    "32",
+    "--max-minutes",
+    "20",
+    "--train-scope",
+    "decoder",
+    "--actor-lr",
+    "1e-4",
+    "--clip-scale",
+    "1",
+    "--minibatch",
+    "10000",
+    "--eval-every",
+    "8",
+    "--bc-coef",
+    "0.5",
+];
+
 #[test]
 fn without_flags_or_file_the_defaults_are_the_documented_ones() {
     let s = FinetuneSettings::of_args(&parse(&[])).expect("settings");
@@ -49,31 +72,16 @@ fn without_flags_or_file_the_defaults_are_the_documented_ones() {
 
 #[test]
 fn a_config_file_gives_the_run_its_flags_give_and_a_flag_overrides_it() {
-    let flags = [
+    let mut flags = vec![
         "--ckpt",
         "a/pretrain.ckpt",
         "--method",
         "l-sdppo",
         "--out",
         "runs/x",
-        "--iterations",
-        "150",
-        "--envs",
-        "32",
-        "--max-minutes",
-        "20",
-        "--train-scope",
-        "decoder",
-        "--actor-lr",
-        "1e-4",
-        "--clip-scale",
-        "1",
-        "--minibatch",
-        "10000",
-        "--eval-every",
-        "8",
-        "--bc-coef",
-        "0.5",
+    ];
+    flags.extend(ABLATION_FLAGS);
+    flags.extend([
         "--demos",
         "data/cap.demos",
         "--sdli-adapt-epochs",
@@ -87,7 +95,7 @@ fn a_config_file_gives_the_run_its_flags_give_and_a_flag_overrides_it() {
         "40",
         "--seed",
         "3",
-    ];
+    ]);
     let file = temp_file(
         "same.toml",
         r#"
@@ -219,33 +227,8 @@ fn every_committed_config_parses() {
 #[test]
 fn the_committed_run_configs_match_the_scripts_former_flag_lists() {
     let configs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
-    let common = [
-        "--ckpt",
-        "c.ckpt",
-        "--out",
-        "o",
-        "--demos",
-        "data/t.demos",
-        "--iterations",
-        "150",
-        "--envs",
-        "32",
-        "--max-minutes",
-        "20",
-        "--train-scope",
-        "decoder",
-        "--actor-lr",
-        "1e-4",
-        "--clip-scale",
-        "1",
-        "--minibatch",
-        "10000",
-        "--eval-every",
-        "8",
-        "--bc-coef",
-        "0.5",
-    ];
     let paths = ["--ckpt", "c.ckpt", "--out", "o", "--demos", "data/t.demos"];
+    let common: Vec<&str> = paths.iter().chain(&ABLATION_FLAGS).copied().collect();
     for (file, method, extra) in [
         ("ablation-sdppo.toml", "sdppo", &[][..]),
         (
@@ -255,7 +238,7 @@ fn the_committed_run_configs_match_the_scripts_former_flag_lists() {
         ),
         ("dppo.toml", "dppo", &[][..]),
     ] {
-        let mut old: Vec<&str> = common.to_vec();
+        let mut old = common.clone();
         old.extend(["--method", method]);
         old.extend(extra);
         let cfg = configs.join(file).display().to_string();
