@@ -275,6 +275,8 @@ pub fn bench_infer(args: &BenchInferArgs) -> Result<()> {
     if !(args.seconds.is_finite() && args.seconds > 0.0) {
         bail!("--seconds must be a positive number");
     }
+    let cpu = crate::cpu::CpuInfo::detect();
+    println!("{}", cpu.line());
     let configs = [
         ("cpu-snn", Preset::Cpu, Kind::Snn, 45_000.0),
         ("paper-snn", Preset::Paper, Kind::Snn, 171_000.0),
@@ -334,7 +336,7 @@ pub fn bench_infer(args: &BenchInferArgs) -> Result<()> {
          (2026-12-13, AMD EPYC, AVX2), not on this one, so it is not a side-by-side ratio (docs/RESULTS.md)"
     );
     if args.json {
-        println!("{}", json!({ "configs": rows }));
+        println!("{}", json!({ "configs": rows, "cpu": cpu.json() }));
     }
     Ok(())
 }

@@ -8,6 +8,7 @@
 
 pub mod baseline_cmd;
 pub mod cli;
+pub mod cpu;
 pub mod demo_cmds;
 pub mod finetune_cmd;
 pub mod infer_cmds;

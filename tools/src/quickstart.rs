@@ -270,6 +270,8 @@ pub fn bench_train(args: &BenchTrainArgs) -> Result<()> {
         bail!("--seconds must be a positive number");
     }
     let mut rows = Vec::new();
+    let cpu = crate::cpu::CpuInfo::detect();
+    println!("{}", cpu.line());
     let batch = 256;
     let base = PretrainConfig {
         // Long enough that the cosine schedule never ends during a measurement.
@@ -317,7 +319,7 @@ pub fn bench_train(args: &BenchTrainArgs) -> Result<()> {
         );
     }
     if args.json {
-        println!("{}", json!({ "configs": rows }));
+        println!("{}", json!({ "configs": rows, "cpu": cpu.json() }));
     }
     Ok(())
 }

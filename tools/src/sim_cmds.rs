@@ -36,6 +36,8 @@ pub struct BenchSimArgs {
 /// environment on one thread and a `VecEnv` on `threads` threads.
 pub fn bench_sim(args: &BenchSimArgs) -> Result<()> {
     let params = Params::default();
+    let cpu = crate::cpu::CpuInfo::detect();
+    println!("{}", cpu.line());
     let tasks: Vec<String> = if args.tasks.is_empty() {
         TASK_NAMES.iter().map(|t| (*t).to_owned()).collect()
     } else {
@@ -72,7 +74,8 @@ pub fn bench_sim(args: &BenchSimArgs) -> Result<()> {
     }
     if args.json {
         let dt = (f64::from(params.dt) * 1e9).round() / 1e9;
-        let out = json!({ "dt": dt, "substeps": params.substeps, "tasks": rows });
+        let out =
+            json!({ "dt": dt, "substeps": params.substeps, "tasks": rows, "cpu": cpu.json() });
         println!("{out}");
     }
     Ok(())
