@@ -19,6 +19,10 @@ pub(crate) trait Backend {
     type V: Copy + Default;
     fn available(m: &Model<'_>) -> bool;
     fn check_obs(obs: &[Self::V]) -> Result<(), ActError>;
+    /// The finished action chunk is usable: on the f32 path every entry is finite (an
+    /// observation far outside the normalisation range can still overflow f32 inside the
+    /// network); the fixed path saturates and is always finite.
+    fn check_out(out: &[Self::V]) -> Result<(), ActError>;
     fn dense(m: &Model<'_>, l: usize, x: &[Self::V], out: &mut [Self::V], c: &mut LayerCounts);
     fn synaptic(m: &Model<'_>, l: usize, s: &[u8], out: &mut [Self::V], c: &mut LayerCounts);
     /// The static columns of a split product into `stat` (2·fan_out values of room).
@@ -70,6 +74,12 @@ impl Backend for F32 {
     fn check_obs(obs: &[f32]) -> Result<(), ActError> {
         match obs.iter().position(|v| !v.is_finite()) {
             Some(i) => Err(ActError::NonFiniteObs(i)),
+            None => Ok(()),
+        }
+    }
+    fn check_out(out: &[f32]) -> Result<(), ActError> {
+        match out.iter().position(|v| !v.is_finite()) {
+            Some(i) => Err(ActError::NonFiniteAction(i)),
             None => Ok(()),
         }
     }
@@ -184,6 +194,9 @@ impl Backend for Fixed {
         true
     }
     fn check_obs(_: &[I16F16]) -> Result<(), ActError> {
+        Ok(())
+    }
+    fn check_out(_: &[I16F16]) -> Result<(), ActError> {
         Ok(())
     }
     fn dense(m: &Model<'_>, l: usize, x: &[I16F16], out: &mut [I16F16], c: &mut LayerCounts) {

@@ -63,6 +63,10 @@ pub enum ActError {
     WorkspaceTooSmall,
     /// The f32 path was asked for but the blob carries only fixed-point weights.
     NoF32Weights,
+    /// The f32 path produced a non-finite action entry (its index) from a finite
+    /// observation, e.g. one far outside the normalisation range; the contents of the
+    /// output buffer are then unspecified and must not be used.
+    NonFiniteAction(usize),
 }
 
 impl fmt::Display for ModelError {
@@ -118,6 +122,10 @@ impl fmt::Display for ActError {
             Self::NonFiniteObs(i) => write!(f, "observation entry {i} is NaN or infinite"),
             Self::WorkspaceTooSmall => write!(f, "workspace smaller than Model::workspace_size()"),
             Self::NoF32Weights => write!(f, "blob has no f32 weights; use the fixed path"),
+            Self::NonFiniteAction(i) => write!(
+                f,
+                "the f32 path produced a non-finite action entry {i} (observation far outside the normalization range?)"
+            ),
         }
     }
 }

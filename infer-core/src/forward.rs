@@ -310,5 +310,5 @@ pub(crate) fn run<B: Backend>(
     B::finish(m, p.x, out);
     counts.normalize_ops += out.len() as u64;
     counts.chunks += 1;
-    Ok(())
+    B::check_out(out)
 }

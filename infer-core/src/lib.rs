@@ -109,6 +109,12 @@
 //!
 //! SDLI fields are zero when flag bit 1 is clear. The fixed-point header constants must
 //! equal what [`format::FixedParams::of`] computes from the f32 fields.
+//! The reader also requires the blob's two numeric copies to describe one network: every
+//! Q16.16 table, bias and LayerNorm parameter and every quantized weight (and its
+//! fractional bits) must be exactly what the writer derives from the f32 copy, the
+//! schedule and time-embedding tables what K, the std floor and the widths imply, and
+//! every normalisation bound and f32 weight must lie within ±32767 (the fixed path's
+//! range).
 //!
 //! Descriptor (16 bytes): u16 tensor id, u8 dtype (0 f32, 1 i8, 2 i16, 3 i32), u8
 //! fractional bits (weights only, ≤ 24; else 0), u32 element count, u32 byte offset from

@@ -69,6 +69,9 @@ enum lsdppo_status
   LSDPPO_STATUS_WORKSPACE_TOO_SMALL = 23,
   // `lsdppo_act_f32` on a blob that carries only fixed-point weights.
   LSDPPO_STATUS_NO_F32_WEIGHTS = 24,
+  // `lsdppo_act_f32` produced a non-finite action from a finite observation (one far
+  // outside the normalisation range); the output buffer must not be used.
+  LSDPPO_STATUS_NON_FINITE_ACTION = 25,
 };
 #ifndef __cplusplus
 #if __STDC_VERSION__ >= 202311L

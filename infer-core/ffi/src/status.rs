@@ -51,6 +51,9 @@ pub enum LsdppoStatus {
     WorkspaceTooSmall = 23,
     /// `lsdppo_act_f32` on a blob that carries only fixed-point weights.
     NoF32Weights = 24,
+    /// `lsdppo_act_f32` produced a non-finite action from a finite observation (one far
+    /// outside the normalisation range); the output buffer must not be used.
+    NonFiniteAction = 25,
 }
 
 impl From<ModelError> for LsdppoStatus {
@@ -75,12 +78,13 @@ impl From<ActError> for LsdppoStatus {
             ActError::NonFiniteObs(_) => Self::NonFiniteObs,
             ActError::WorkspaceTooSmall => Self::WorkspaceTooSmall,
             ActError::NoF32Weights => Self::NoF32Weights,
+            ActError::NonFiniteAction(_) => Self::NonFiniteAction,
         }
     }
 }
 
 /// Every status, for tests and for mapping a raw code back.
-pub(crate) const ALL_STATUS: [LsdppoStatus; 18] = [
+pub(crate) const ALL_STATUS: [LsdppoStatus; 19] = [
     LsdppoStatus::Ok,
     LsdppoStatus::NullPointer,
     LsdppoStatus::Misaligned,
@@ -99,6 +103,7 @@ pub(crate) const ALL_STATUS: [LsdppoStatus; 18] = [
     LsdppoStatus::NonFiniteObs,
     LsdppoStatus::WorkspaceTooSmall,
     LsdppoStatus::NoF32Weights,
+    LsdppoStatus::NonFiniteAction,
 ];
 
 impl LsdppoStatus {
@@ -123,6 +128,7 @@ impl LsdppoStatus {
             Self::NonFiniteObs => c"observation entry is NaN or infinite",
             Self::WorkspaceTooSmall => c"workspace smaller than lsdppo_workspace_size",
             Self::NoF32Weights => c"blob has no f32 weights",
+            Self::NonFiniteAction => c"f32 path produced a non-finite action",
         }
     }
 }

@@ -26,7 +26,7 @@ pub(super) fn parse_header(b: &[u8]) -> Result<ModelSpec, ModelError> {
     if flags & !0b1111 != 0 {
         return Err(ModelError::BadHeader("unknown flag bits"));
     }
-    if b.get(120..128).is_none_or(|r| r.iter().any(|&x| x != 0)) {
+    if b.get(116..128).is_none_or(|r| r.iter().any(|&x| x != 0)) {
         return Err(ModelError::BadHeader("reserved header bytes are not zero"));
     }
     let sdli = if flags & 0b10 != 0 {

@@ -6,6 +6,7 @@
 //! `infer_core::format::X` names it whichever file holds it. Not for running the network
 //! (see `forward`) or producing blobs (see `writer`, which uses the same tables).
 
+mod agree;
 mod header;
 mod layout;
 mod model;

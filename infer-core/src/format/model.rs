@@ -8,6 +8,7 @@ use crate::crc::crc32;
 use crate::error::{ModelError, WriteError};
 use crate::spec::{LayerGeom, MAX_LAYERS, ModelSpec};
 
+use super::agree;
 use super::header::{FORMAT_VERSION, FixedParams, HEADER_LEN, MAGIC, parse_header};
 use super::layout::{DESCRIPTOR_LEN, MAX_WEIGHT_FRAC, TensorKind, TensorList, TensorSlot, layout};
 use super::{Q, rd_f32, rd_u16, rd_u32};
@@ -285,6 +286,16 @@ impl<'a> Model<'a> {
         }
         if !q_all(t.temb_q, |v| v.unsigned_abs() <= 1 << Q) {
             return Err(ModelError::BadValue("time embedding beyond ±1"));
+        }
+        agree::check_normalisation(t)?;
+        agree::check_schedule(&self.spec, t)?;
+        let sets = if self.spec.has_finetuned { 2 } else { 1 };
+        for layer in [&self.layers[..n], &self.layers_ft[..n]][..sets]
+            .iter()
+            .copied()
+            .flatten()
+        {
+            agree::check_layer(layer, self.spec.weight_bits)?;
         }
         Ok(())
     }

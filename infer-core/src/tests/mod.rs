@@ -8,6 +8,7 @@
 //! the workspace (those are in the `tests` crate).
 
 mod blob;
+mod consistency;
 mod determinism;
 mod finetuned;
 mod fixed_vs_f32;

@@ -1,0 +1,186 @@
+//! Blobs that pass the checksum but describe two different networks, or hold values the
+//! fixed path cannot represent: every such edit is rejected when the blob is loaded,
+//! naming the check. Each case is a blob an earlier validator accepted (reserved header
+//! bytes 116–119 set, normalisation bounds of ±3·10³⁸ whose span overflows f32, tables
+//! and weights edited in one copy only). And the f32 path returns an error rather than
+//! non-finite actions. Not for single-byte corruption in general (see `blob`).
+
+use std::vec;
+use std::vec::Vec;
+
+use super::fixtures::{obs_of, small_spec, synthetic_blob};
+use crate::*;
+
+/// Sets the CRC so a deliberately edited blob reaches the deeper checks.
+fn reseal(b: &mut [u8]) {
+    let n = b.len();
+    let crc = crc::crc32(&b[..n - 4]);
+    b[n - 4..].copy_from_slice(&crc.to_le_bytes());
+}
+
+/// Byte offset of a tensor view inside its blob.
+fn offset(blob: &[u8], view: &[u8]) -> usize {
+    view.as_ptr() as usize - blob.as_ptr() as usize
+}
+
+/// `blob` with `bytes` written at `at`, resealed, and the error loading it gives.
+fn edited(blob: &[u8], at: usize, bytes: &[u8]) -> Option<ModelError> {
+    let mut b = blob.to_vec();
+    b[at..at + bytes.len()].copy_from_slice(bytes);
+    reseal(&mut b);
+    Model::from_bytes(&b).err()
+}
+
+fn f32_at(blob: &[u8], at: usize) -> f32 {
+    f32::from_le_bytes([blob[at], blob[at + 1], blob[at + 2], blob[at + 3]])
+}
+
+#[test]
+fn reserved_header_bytes_116_to_119_must_be_zero() {
+    let blob = synthetic_blob(&small_spec(false), 4);
+    for at in 116..120 {
+        assert_eq!(
+            edited(&blob, at, &[1]),
+            Some(ModelError::BadHeader("reserved header bytes are not zero")),
+            "byte {at}"
+        );
+    }
+}
+
+#[test]
+fn normalisation_bounds_beyond_the_fixed_range_are_rejected() {
+    let blob = synthetic_blob(&small_spec(false), 4);
+    let model = Model::from_bytes(&blob).expect("valid");
+    let t = model.tables;
+    let want = Some(ModelError::BadValue(
+        "normalization bound beyond ±32767 (the fixed path's range)",
+    ));
+    for (lo, hi) in [(t.obs_min, t.obs_max), (t.act_min, t.act_max)] {
+        // Ordered and finite, yet max − min overflows f32: the earlier validator's hole.
+        let mut b = blob.clone();
+        b[offset(&blob, lo)..][..4].copy_from_slice(&(-3e38f32).to_le_bytes());
+        b[offset(&blob, hi)..][..4].copy_from_slice(&3e38f32.to_le_bytes());
+        reseal(&mut b);
+        assert_eq!(Model::from_bytes(&b).err(), want);
+    }
+}
+
+#[test]
+fn a_table_edited_in_one_copy_only_is_rejected() {
+    let blob = synthetic_blob(&small_spec(true), 5);
+    let model = Model::from_bytes(&blob).expect("valid");
+    let t = model.tables;
+    let norm = Some(ModelError::BadValue(
+        "Q16.16 normalization table disagrees with its f32 copy",
+    ));
+    let sched = Some(ModelError::BadValue(
+        "sampler or time-embedding table disagrees with the header's schedule",
+    ));
+    for (view, want) in [
+        (t.obs_min, norm),
+        (t.obs_max, norm),
+        (t.act_min, norm),
+        (t.act_max, norm),
+        (t.sched, sched),
+        (t.temb, sched),
+    ] {
+        let at = offset(&blob, view);
+        let nudged = f32_at(&blob, at) + 0.01;
+        assert_eq!(edited(&blob, at, &nudged.to_le_bytes()), want);
+    }
+    for view in [t.obs_min_q, t.act_scale_q, t.sched_q, t.temb_q] {
+        let at = offset(&blob, view);
+        let q = i32::from_le_bytes([blob[at], blob[at + 1], blob[at + 2], blob[at + 3]]);
+        assert!(edited(&blob, at, &(q - 1).to_le_bytes()).is_some());
+    }
+}
+
+#[test]
+fn a_layer_edited_in_one_copy_only_is_rejected() {
+    for bits in [8u8, 16] {
+        let mut spec = small_spec(false);
+        spec.weight_bits = bits;
+        let blob = synthetic_blob(&spec, 6);
+        let model = Model::from_bytes(&blob).expect("valid");
+        let layer = *model.layer(5).expect("layer");
+        let w = offset(&blob, layer.w_f32);
+        let q = offset(&blob, layer.w_q);
+        // One quantized weight off by one step.
+        let q_edit: Vec<u8> = if bits == 8 {
+            vec![blob[q].wrapping_add(1)]
+        } else {
+            (i16::from_le_bytes([blob[q], blob[q + 1]]) + 1)
+                .to_le_bytes()
+                .to_vec()
+        };
+        assert_eq!(
+            edited(&blob, q, &q_edit),
+            Some(ModelError::BadValue(
+                "quantized weight disagrees with its f32 copy"
+            )),
+            "{bits}-bit"
+        );
+        // The f32 weight moved by a few quantization steps, the quantized copy not.
+        let step = 4.0 / (1u32 << layer.w_frac) as f32;
+        let moved = f32_at(&blob, w) + step;
+        assert!(
+            edited(&blob, w, &moved.to_le_bytes()).is_some(),
+            "{bits}-bit"
+        );
+        // An f32 weight the fixed path cannot hold.
+        assert_eq!(
+            edited(&blob, w, &1e6f32.to_le_bytes()),
+            Some(ModelError::BadValue(
+                "f32 weight beyond ±32767 (the fixed path's range)"
+            ))
+        );
+        // The bias in Q16.16 one step off its f32 copy.
+        let b = offset(&blob, layer.b_q);
+        let bq = i32::from_le_bytes([blob[b], blob[b + 1], blob[b + 2], blob[b + 3]]);
+        assert_eq!(
+            edited(&blob, b, &(bq + 1).to_le_bytes()),
+            Some(ModelError::BadValue(
+                "Q16.16 bias or LayerNorm parameter disagrees with its f32 copy"
+            ))
+        );
+    }
+}
+
+#[test]
+fn an_f32_run_that_overflows_is_an_error_not_non_finite_actions() {
+    let spec = small_spec(false);
+    let blob = synthetic_blob(&spec, 7);
+    let mut model = Model::from_bytes(&blob).expect("valid");
+    let obs = obs_of(&spec, 3);
+    let opts = ActOptions {
+        seed: 1,
+        noise: NoiseMode::MeanPath,
+    };
+    let size = model.workspace_size();
+    let (mut values, mut spikes) = (vec![0.0f32; size.values], vec![0u8; size.spikes]);
+    let mut out = vec![0.0f32; spec.chunk_len()];
+    let mut go = |model: &Model<'_>| {
+        let mut ws = Workspace::new(&mut values, &mut spikes);
+        act(
+            model,
+            &obs,
+            opts,
+            &mut ws,
+            &mut OpCounts::default(),
+            &mut out,
+        )
+    };
+    go(&model).expect("a valid model gives a finite chunk");
+    // Validation now refuses action bounds of ±3·10³⁸ (their span overflows f32); the run
+    // guards the output as well, shown here on a model whose bounds are swapped in
+    // behind validation's back.
+    let n = spec.action_dim as usize;
+    let lo: Vec<u8> = (0..n).flat_map(|_| (-3e38f32).to_le_bytes()).collect();
+    let hi: Vec<u8> = (0..n).flat_map(|_| 3e38f32.to_le_bytes()).collect();
+    model.tables.act_min = &lo;
+    model.tables.act_max = &hi;
+    assert!(
+        matches!(go(&model), Err(ActError::NonFiniteAction(_))),
+        "an overflowing f32 run must not return Ok"
+    );
+}
