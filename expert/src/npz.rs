@@ -6,8 +6,7 @@
 //! observations before each action (the final observation of an episode is dropped) and
 //! `terminals` marks the last step of every trajectory. Not for reading npz files back.
 
-use std::fs::File;
-use std::io::BufWriter;
+use std::io::Cursor;
 use std::path::{Path, PathBuf};
 
 use ndarray::{Array1, Array2};
@@ -24,26 +23,22 @@ fn io_err(path: &Path, e: impl std::fmt::Display) -> ExpertError {
     ExpertError::Io(format!("{}: {e}", path.display()))
 }
 
-/// Writes `name.npz` into `dir` atomically (temporary file, then rename).
+/// Writes `name.npz` into `dir` atomically: the archive is built in memory (datasets are
+/// megabytes), then written by [`sim::fsio::write_atomic`].
 fn write_npz(dir: &Path, name: &str, arrays: &[(&str, NpzArray)]) -> Result<PathBuf> {
     let path = dir.join(name);
-    let tmp = dir.join(format!(".{name}.tmp"));
-    {
-        let file = File::create(&tmp).map_err(|e| io_err(&tmp, e))?;
-        let mut npz = NpzWriter::new(BufWriter::new(file));
-        for (key, arr) in arrays {
-            let r = match arr {
-                NpzArray::F2(a) => npz.add_array(*key, a),
-                NpzArray::F1(a) => npz.add_array(*key, a),
-                NpzArray::B1(a) => npz.add_array(*key, a),
-                NpzArray::I1(a) => npz.add_array(*key, a),
-            };
-            r.map_err(|e| io_err(&tmp, e))?;
-        }
-        let mut inner = npz.finish().map_err(|e| io_err(&tmp, e))?;
-        std::io::Write::flush(&mut inner).map_err(|e| io_err(&tmp, e))?;
+    let mut npz = NpzWriter::new(Cursor::new(Vec::new()));
+    for (key, arr) in arrays {
+        let r = match arr {
+            NpzArray::F2(a) => npz.add_array(*key, a),
+            NpzArray::F1(a) => npz.add_array(*key, a),
+            NpzArray::B1(a) => npz.add_array(*key, a),
+            NpzArray::I1(a) => npz.add_array(*key, a),
+        };
+        r.map_err(|e| io_err(&path, e))?;
     }
-    std::fs::rename(&tmp, &path).map_err(|e| io_err(&path, e))?;
+    let bytes = npz.finish().map_err(|e| io_err(&path, e))?.into_inner();
+    sim::fsio::write_atomic(&path, &bytes).map_err(|e| io_err(&path, e))?;
     Ok(path)
 }
 

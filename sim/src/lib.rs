@@ -58,6 +58,7 @@ pub mod bench;
 pub mod controller;
 pub mod env;
 pub mod error;
+pub mod fsio;
 pub mod grasp;
 pub mod params;
 pub mod record;

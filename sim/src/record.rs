@@ -11,7 +11,6 @@
 //! text of the dataset written with `checksum = 0`; f32 values round-trip exactly through
 //! `serde_json`, so re-encoding on load reproduces the same text.
 
-use std::io::Write;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
@@ -124,6 +123,26 @@ impl Episode {
                 a.len(),
                 spec.action_dim
             ));
+        }
+        let values = [
+            (
+                "observation",
+                self.observations
+                    .iter()
+                    .flatten()
+                    .copied()
+                    .collect::<Vec<_>>(),
+            ),
+            ("action", self.actions.iter().flatten().copied().collect()),
+            ("reward", self.rewards.clone()),
+        ];
+        for (what, v) in values {
+            if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+                return Err(format!(
+                    "episode (seed {}) has a non-finite {what} value (entry {i})",
+                    self.seed
+                ));
+            }
         }
         Ok(())
     }
@@ -239,6 +258,50 @@ impl Dataset {
         Ok(d)
     }
 
+    /// What a file with a valid checksum can still get wrong: an unknown task, zero
+    /// dimensions, no episodes, normalisation vectors of the wrong length or with a
+    /// minimum above its maximum. (JSON cannot spell a non-finite number and the parser
+    /// refuses numbers beyond f32; the finiteness checks here and in the episode check
+    /// hold whatever the parser does.)
+    fn check_contents(&self) -> std::result::Result<(), String> {
+        let spec = &self.spec;
+        crate::task_index(&spec.name).map_err(|e| e.to_string())?;
+        if spec.obs_dim == 0 || spec.action_dim == 0 {
+            return Err(format!(
+                "obs_dim {} / action_dim {}: dimensions must be positive",
+                spec.obs_dim, spec.action_dim
+            ));
+        }
+        if self.episodes.is_empty() {
+            return Err("the dataset holds no episodes".to_owned());
+        }
+        let n = &self.normalization;
+        let vectors = [
+            ("obs", &n.obs_min, &n.obs_max, spec.obs_dim),
+            ("action", &n.action_min, &n.action_max, spec.action_dim),
+        ];
+        for (what, lo, hi, dim) in vectors {
+            if lo.len() != dim || hi.len() != dim {
+                return Err(format!(
+                    "{what} normalization has {} / {} entries, the dimension is {dim}",
+                    lo.len(),
+                    hi.len()
+                ));
+            }
+            let bad = lo
+                .iter()
+                .zip(hi)
+                .position(|(a, b)| !(a.is_finite() && b.is_finite() && a <= b));
+            if let Some(i) = bad {
+                return Err(format!(
+                    "{what} normalization entry {i}: min {} / max {} (must be finite with min ≤ max)",
+                    lo[i], hi[i]
+                ));
+            }
+        }
+        Ok(())
+    }
+
     /// Recomputes the checksum after a field (e.g. [`Dataset::generator`]) was set.
     pub fn seal(&mut self) -> Result<()> {
         self.checksum = self.compute_checksum()?;
@@ -256,22 +319,14 @@ impl Dataset {
         Ok(fnv1a(&copy.encode()?))
     }
 
-    /// Writes the dataset to `path` atomically: a temporary file beside it, then rename.
+    /// Writes the dataset to `path` atomically ([`crate::fsio::write_atomic`]).
     pub fn write(&self, path: &Path) -> Result<()> {
         let io = |source| SimError::Io {
             path: path.to_owned(),
             source,
         };
         let bytes = self.encode()?;
-        let mut tmp = path.as_os_str().to_owned();
-        tmp.push(".tmp");
-        let tmp = std::path::PathBuf::from(tmp);
-        {
-            let mut f = std::fs::File::create(&tmp).map_err(io)?;
-            f.write_all(&bytes).map_err(io)?;
-            f.sync_all().map_err(io)?;
-        }
-        std::fs::rename(&tmp, path).map_err(io)
+        crate::fsio::write_atomic(path, &bytes).map_err(io)
     }
 
     /// Reads a dataset and checks it: magic, version, checksum, the dimensions of every
@@ -317,6 +372,7 @@ impl Dataset {
                 )));
             }
         }
+        d.check_contents().map_err(bad)?;
         for e in &d.episodes {
             e.check(&d.spec).map_err(bad)?;
         }

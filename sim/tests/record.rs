@@ -38,7 +38,7 @@ fn dataset_round_trips_through_a_file() {
     let path = tmp("roundtrip.json");
     d.write(&path).unwrap();
     assert!(
-        !path.with_extension("json.tmp").exists(),
+        !sim::fsio::temp_path(&path).exists(),
         "temporary file left behind"
     );
     let back = Dataset::read(&path, Some(env.spec())).unwrap();
@@ -88,4 +88,62 @@ fn dataset_rejects_an_episode_of_another_task() {
     let panel = Env::new("panel", Params::default()).unwrap();
     let e = Dataset::new(panel.spec().clone(), vec![a]).unwrap_err();
     assert!(e.to_string().contains("task `hatch`"), "{e}");
+}
+
+/// A dataset with a valid checksum but contents no consumer can use is refused when read,
+/// with the problem named (each of these files was accepted before and made `pretrain` or
+/// `export-npz` panic or train on garbage).
+#[test]
+fn reader_rejects_sealed_but_inconsistent_datasets() {
+    let (env, a) = episode("stow", 4, 6);
+    let good = Dataset::new(env.spec().clone(), vec![a]).unwrap();
+    let path = tmp("inconsistent.json");
+    type Edit = fn(&mut Dataset);
+    let cases: [(&str, Edit); 6] = [
+        ("entries, the dimension is", |d| {
+            d.normalization.obs_min.pop();
+        }),
+        ("entries, the dimension is", |d| {
+            d.normalization.action_max.clear()
+        }),
+        ("min ≤ max", |d| {
+            d.normalization.obs_min[2] = d.normalization.obs_max[2] + 1.0;
+        }),
+        ("no episodes", |d| d.episodes.clear()),
+        ("dimensions must be positive", |d| d.spec.action_dim = 0),
+        ("unknown task", |d| d.spec.name = "door".to_owned()),
+    ];
+    for (want, edit) in cases {
+        let mut d = good.clone();
+        edit(&mut d);
+        d.seal().unwrap();
+        d.write(&path).unwrap();
+        let e = Dataset::read(&path, None).unwrap_err();
+        assert!(e.to_string().contains(want), "{want}: {e}");
+    }
+}
+
+/// A number beyond f32's range in the file (3.5e38) is refused by the reader, with the
+/// position named, whatever other crates of a build enable in serde_json (sim asks for
+/// `float_roundtrip` itself); it never reaches training as an infinite observation.
+#[test]
+fn reader_rejects_an_out_of_range_number() {
+    let (env, a) = episode("hatch", 5, 4);
+    let mut d = Dataset::new(env.spec().clone(), vec![a]).unwrap();
+    d.generator = Some(sim::record::Generator {
+        source: "test".into(),
+        seed: 0,
+        noise: 0.0,
+        attempts: 1,
+        successes: 1,
+    });
+    // Were it parsed as infinity, the reader would checksum it re-encoded as `null`.
+    d.episodes[0].observations[1][0] = f32::INFINITY;
+    d.seal().unwrap();
+    let text = serde_json::to_string(&d).unwrap();
+    assert_eq!(text.matches("null").count(), 1);
+    let path = tmp("out-of-range.json");
+    std::fs::write(&path, text.replace("null", "3.5e38")).unwrap();
+    let e = Dataset::read(&path, None).unwrap_err();
+    assert!(e.to_string().contains("number out of range"), "{e}");
 }

@@ -127,11 +127,7 @@ pub fn plot_episode(args: &PlotEpisodeArgs) -> Result<()> {
     if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    let mut tmp = args.out.as_os_str().to_owned();
-    tmp.push(".tmp");
-    std::fs::write(&tmp, svg.as_bytes())
-        .with_context(|| format!("writing {}", args.out.display()))?;
-    std::fs::rename(&tmp, &args.out).with_context(|| format!("writing {}", args.out.display()))?;
+    train::export::write_atomic(&args.out, svg.as_bytes())?;
     println!(
         "{}: task {}, seed {}, {} steps, success {} → {}",
         if args.dataset.is_some() {

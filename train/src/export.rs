@@ -143,22 +143,14 @@ pub fn blob_with(
     Ok(out)
 }
 
-/// Writes `bytes` to `path` atomically (temporary file beside it, then rename).
+/// Writes `bytes` to `path` atomically ([`sim::fsio::write_atomic`]: nothing half-written
+/// in its place, no temporary left behind on failure).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let io = |source| Error::Io {
         path: path.to_owned(),
         source,
     };
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = std::path::PathBuf::from(tmp);
-    {
-        use std::io::Write;
-        let mut f = std::fs::File::create(&tmp).map_err(io)?;
-        f.write_all(bytes).map_err(io)?;
-        f.sync_all().map_err(io)?;
-    }
-    std::fs::rename(&tmp, path).map_err(io)
+    sim::fsio::write_atomic(path, bytes).map_err(io)
 }
 
 /// DPPO's normalisation of one value to [−1, 1] with its dimension's min and max, in the
