@@ -46,7 +46,7 @@ for t in "${tasks[@]}"; do
         if [ -f "$p/pretrain.ckpt" ]; then resume=--resume; else resume=; fi
         $bin pretrain --demos "data/$t.demos" --out "$p" --kind ann --config configs/fast.toml \
           --epochs $epochs $resume --json | tail -1 > "$p/pretrain.json"
-        $bin export --ckpt "$p/pretrain.ckpt" --out "$d/model.sdp" --json | tail -1 > "$d/export.json"
+        $bin export --ckpt "$p/pretrain.ckpt" --out "$d/model.sdp" --force --json | tail -1 > "$d/export.json"
         $bin eval --model "$d/model.sdp" --task "$t" --episodes 100 --seed 1 --backend fixed \
           --save-success "$d/episode.demos" --json | tail -1 > "$d/eval.json.tmp"
         mv "$d/eval.json.tmp" "$d/eval.json" ;;

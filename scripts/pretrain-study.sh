@@ -21,7 +21,7 @@ for t in "${tasks[@]}"; do
   epochs=${EPOCHS:+--epochs $EPOCHS}
   $bin pretrain --demos "data/$t.demos" --out "$d" --config configs/fast.toml $epochs $resume --json | tail -1 > "$d/pretrain.json"
   echo "{\"train_seconds\": $(( $(date +%s) - start ))}" > "$d/train_time.json"
-  $bin export --ckpt "$d/pretrain.ckpt" --out "$d/$t.sdp" --json | tail -1 > "$d/export.json"
+  $bin export --ckpt "$d/pretrain.ckpt" --out "$d/$t.sdp" --force --json | tail -1 > "$d/export.json"
   $bin eval --model "$d/$t.sdp" --task "$t" --episodes 100 --seed 1 --backend fixed --json | tail -1 > "$d/eval.json.tmp"
   mv "$d/eval.json.tmp" "$d/eval.json"
   echo "$t: $(cat "$d/eval.json")"

@@ -96,3 +96,43 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
     }
 }
+
+/// The one-line message of a failed command: the error and its causes joined by ": ",
+/// leaving out a cause whose text the message already holds (library errors such as
+/// `path: No such file or directory` carry their source in their own text, so printing
+/// the chain as it is would say the cause twice).
+pub fn error_message(err: &anyhow::Error) -> String {
+    let mut msg = String::new();
+    for cause in err.chain() {
+        let text = cause.to_string();
+        if msg.contains(&text) {
+            continue;
+        }
+        if !msg.is_empty() {
+            msg.push_str(": ");
+        }
+        msg.push_str(&text);
+    }
+    msg
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_cause_already_in_the_message_is_said_once() {
+        let missing = std::path::Path::new("/nonexistent/lsdppo/data.demos");
+        let err = anyhow::Error::new(sim::Dataset::read(missing, None).expect_err("missing"))
+            .context("loading the demonstrations");
+        let msg = error_message(&err);
+        assert_eq!(msg.matches("os error 2").count(), 1, "{msg}");
+        assert!(
+            msg.starts_with("loading the demonstrations: /nonexistent/lsdppo/data.demos"),
+            "{msg}"
+        );
+        // Distinct causes are all kept.
+        let err = anyhow::anyhow!("inner").context("middle").context("outer");
+        assert_eq!(error_message(&err), "outer: middle: inner");
+    }
+}

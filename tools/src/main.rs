@@ -18,7 +18,7 @@ fn main() -> ExitCode {
             if broken_pipe {
                 return ExitCode::SUCCESS;
             }
-            eprintln!("error: {err:#}");
+            eprintln!("error: {}", tools::cli::error_message(&err));
             ExitCode::FAILURE
         }
     }

@@ -213,6 +213,9 @@ pub struct ExportArgs {
     /// Leave the f32 weights out (a flight blob; infer-core's f32 path then refuses it).
     #[arg(long)]
     pub no_f32: bool,
+    /// Replace an existing blob and safetensors file (refused otherwise).
+    #[arg(long)]
+    pub force: bool,
     /// Print one JSON object as the last line of stdout.
     #[arg(long)]
     pub json: bool,
@@ -228,6 +231,19 @@ fn parse_bits(s: &str) -> std::result::Result<u8, String> {
 
 /// `lsdppo export`.
 pub fn export(args: &ExportArgs) -> Result<()> {
+    let st_path = args.out.with_extension("safetensors");
+    if st_path == args.out {
+        bail!(
+            "--out {} names the blob; the safetensors file is written beside it (give e.g. {})",
+            args.out.display(),
+            args.out.with_extension("sdp").display()
+        );
+    }
+    if !args.force {
+        if let Some(p) = [&args.out, &st_path].into_iter().find(|p| p.exists()) {
+            bail!("{} exists; pass --force to replace it", p.display());
+        }
+    }
     let ck = Checkpoint::load(&args.ckpt)?;
     let opts = ExportOptions {
         weight_bits: args.weight_bits,
@@ -241,7 +257,6 @@ pub fn export(args: &ExportArgs) -> Result<()> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
     write_atomic(&args.out, &bytes)?;
-    let st_path = args.out.with_extension("safetensors");
     write_atomic(&st_path, &safetensors_bytes(&ck.net, &ck.ema)?)?;
     println!(
         "{}: {} bytes (i{} weights{}), EMA weights of epoch {}; safetensors {}",
@@ -331,6 +346,13 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
     };
 
     let checkpoint = is_checkpoint(&args.model)?;
+    // Where the successful episode goes must be writable before the evaluation runs.
+    if let Some(dir) = (args.save_success.as_deref())
+        .and_then(Path::parent)
+        .filter(|d| !d.as_os_str().is_empty())
+    {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
     eprintln!(
         "evaluating {} episodes of {} on the {} backend…",
         args.episodes,
@@ -344,6 +366,11 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
             .with_context(|| format!("reading {}", args.model.display()))?;
         evaluate_blob(&bytes, None, &cfg).with_context(|| args.model.display().to_string())?
     };
+    // The results first: a failure to save the episode must not lose them.
+    println!("{}", eval_line(&r));
+    if args.json {
+        println!("{}", eval_json(&r));
+    }
     if let Some(path) = &args.save_success {
         save_success(
             &r,
@@ -351,10 +378,6 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
             &format!("lsdppo eval --model {}", args.model.display()),
             args.seed,
         )?;
-    }
-    println!("{}", eval_line(&r));
-    if args.json {
-        println!("{}", eval_json(&r));
     }
     Ok(())
 }
@@ -430,5 +453,76 @@ mod tests {
             toml::from_str::<ConfigFile>("[train]\nepocs = 3").is_err(),
             "typos are errors"
         );
+    }
+}
+
+#[cfg(test)]
+mod command_tests {
+    use super::*;
+
+    /// `export` never writes the safetensors sidecar over its own blob and never replaces
+    /// an existing artifact without `--force`.
+    #[test]
+    fn export_refuses_a_safetensors_out_and_existing_files_without_force() {
+        let dir = std::env::temp_dir().join(format!("lsdppo-export-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("mkdir");
+        let data = crate::test_support::random_hatch_dataset(8);
+        let mut net = SdpConfig::cpu_default(data.spec.obs_dim, data.spec.action_dim);
+        (net.hidden, net.cond_hidden, net.k_steps, net.k_finetune) = (16, 16, 4, 2);
+        let ckpt = dir.join("pretrain.ckpt");
+        Checkpoint::new("hatch", net, Default::default(), &data)
+            .expect("ckpt")
+            .save(&ckpt)
+            .expect("save");
+        let args = |out: &str, force: bool| ExportArgs {
+            ckpt: ckpt.clone(),
+            out: dir.join(out),
+            weight_bits: 16,
+            no_f32: false,
+            force,
+            json: false,
+        };
+        let e = export(&args("m.safetensors", false)).expect_err("sidecar over the blob");
+        assert!(e.to_string().contains("names the blob"), "{e}");
+        assert!(!dir.join("m.safetensors").exists(), "nothing written");
+        export(&args("m.sdp", false)).expect("fresh export");
+        let blob = std::fs::read(dir.join("m.sdp")).expect("blob");
+        infer_core::Model::from_bytes(&blob).expect("a blob, not safetensors");
+        let e = export(&args("m.sdp", false)).expect_err("exists");
+        assert!(e.to_string().contains("--force"), "{e}");
+        export(&args("m.sdp", true)).expect("replaced with --force");
+        assert_eq!(std::fs::read(dir.join("m.sdp")).expect("blob"), blob);
+    }
+
+    /// `eval --save-success` into a folder that does not exist yet creates it before the
+    /// evaluation runs (it used to evaluate, then fail without printing the results).
+    #[test]
+    fn eval_prepares_the_save_success_folder_before_evaluating() {
+        let dir = std::env::temp_dir().join(format!("lsdppo-evalsave-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("mkdir");
+        let data = crate::test_support::random_hatch_dataset(8);
+        let mut net = SdpConfig::cpu_default(data.spec.obs_dim, data.spec.action_dim);
+        (net.hidden, net.cond_hidden, net.k_steps, net.k_finetune) = (16, 16, 4, 2);
+        let ckpt = dir.join("pretrain.ckpt");
+        Checkpoint::new("hatch", net, Default::default(), &data)
+            .expect("ckpt")
+            .save(&ckpt)
+            .expect("save");
+        let target = dir.join("not/yet/here/episode.demos");
+        eval(&EvalArgs {
+            model: ckpt,
+            task: "hatch".into(),
+            episodes: 1,
+            seed: 0,
+            backend: BackendArg::Trainer,
+            max_episode_steps: Some(4),
+            end_on_success: false,
+            save_success: Some(target.clone()),
+            json: false,
+        })
+        .expect("eval");
+        assert!(target.parent().expect("parent").is_dir());
     }
 }
