@@ -239,10 +239,9 @@ pub fn export(args: &ExportArgs) -> Result<()> {
             args.out.with_extension("sdp").display()
         );
     }
-    if !args.force {
-        if let Some(p) = [&args.out, &st_path].into_iter().find(|p| p.exists()) {
-            bail!("{} exists; pass --force to replace it", p.display());
-        }
+    let existing = [&args.out, &st_path].into_iter().find(|p| p.exists());
+    if let Some(p) = existing.filter(|_| !args.force) {
+        bail!("{} exists; pass --force to replace it", p.display());
     }
     let ck = Checkpoint::load(&args.ckpt)?;
     let opts = ExportOptions {

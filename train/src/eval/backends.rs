@@ -24,9 +24,7 @@ pub fn evaluate(ck: &Checkpoint, cfg: &EvalConfig) -> Result<EvalResult> {
 /// Runs the evaluation of an exported blob; the trainer backend also needs the
 /// checkpoint the blob came from.
 pub fn evaluate_blob(blob: &[u8], ck: Option<&Checkpoint>, cfg: &EvalConfig) -> Result<EvalResult> {
-    if cfg.episodes == 0 {
-        return Err(Error::Config("episodes must be at least 1"));
-    }
+    cfg.check()?;
     let env_spec = Env::new(&cfg.task, Params::default())?.spec().clone();
     let model = Model::from_bytes(blob).map_err(|e| Error::Infer(e.to_string()))?;
     let spec = model.spec();

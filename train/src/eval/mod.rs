@@ -61,6 +61,29 @@ pub struct EvalConfig {
     pub end_on_success: bool,
 }
 
+/// Most episodes one evaluation runs: it keeps every episode's record until the summary
+/// (≈ 40 KB each), so this bounds its memory to a few GB.
+pub const MAX_EVAL_EPISODES: usize = 100_000;
+
+impl EvalConfig {
+    /// Refuses counts that cannot run, before anything is allocated: no episodes, more
+    /// than [`MAX_EVAL_EPISODES`], or an episode length override of 0.
+    pub fn check(&self) -> Result<()> {
+        if self.episodes == 0 {
+            return Err(Error::Config("episodes must be at least 1"));
+        }
+        if self.episodes > MAX_EVAL_EPISODES {
+            return Err(Error::Config(
+                "episodes must be at most 100,000 (an evaluation keeps every episode in memory)",
+            ));
+        }
+        if self.max_episode_steps == Some(0) {
+            return Err(Error::Config("max episode steps must be at least 1"));
+        }
+        Ok(())
+    }
+}
+
 /// The result, shaped as `lsdppo eval --json` prints it.
 #[derive(Debug, Clone, Serialize)]
 pub struct EvalResult {
@@ -113,9 +136,7 @@ where
     F: Fn() -> P + Sync,
     P: FnMut(&[f32], u64, &mut OpCounts) -> Result<Vec<f32>>,
 {
-    if cfg.episodes == 0 {
-        return Err(Error::Config("episodes must be at least 1"));
-    }
+    cfg.check()?;
     let outs: Vec<Result<EpisodeOut>> = (0..cfg.episodes)
         .into_par_iter()
         .map(|e| run_policy_episode(cfg, e, &mut make()))
@@ -172,6 +193,36 @@ mod tests {
         );
         let [lo, hi] = wilson95(0, 20);
         assert!(lo.abs() < 1e-12 && (hi - 0.1611).abs() < 1e-3, "{hi}");
+    }
+
+    /// Counts that cannot run are refused before anything is allocated (`--episodes
+    /// 18446744073709551615` used to abort with "capacity overflow", 10⁸ tried to allocate
+    /// 332 GB, and an episode length of 0 was accepted).
+    #[test]
+    fn impossible_counts_are_refused_up_front() {
+        let cfg = |episodes, max_episode_steps| EvalConfig {
+            task: "hatch".into(),
+            episodes,
+            seed: 0,
+            backend: Backend::Fixed,
+            max_episode_steps,
+            end_on_success: false,
+        };
+        let never = |_: &[f32], _: u64, _: &mut OpCounts| -> Result<Vec<f32>> {
+            unreachable!("no episode may start")
+        };
+        for (episodes, steps, want) in [
+            (0, None, "at least 1"),
+            (usize::MAX, None, "at most 100,000"),
+            (100_000_000, None, "at most 100,000"),
+            (1, Some(0), "max episode steps"),
+        ] {
+            let e = evaluate_policy(&cfg(episodes, steps), || never, None).unwrap_err();
+            assert!(e.to_string().contains(want), "{episodes} {steps:?}: {e}");
+        }
+        cfg(MAX_EVAL_EPISODES, Some(1))
+            .check()
+            .expect("the bound itself is allowed");
     }
 }
 
