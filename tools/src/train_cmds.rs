@@ -2,7 +2,6 @@
 //! crate with progress bars, metrics files and `--json` summaries. Not for the training
 //! mathematics (see `train`).
 
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
@@ -51,7 +50,8 @@ pub struct PretrainArgs {
     /// Seed (overrides the config).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Continue the run in --out from its checkpoint.
+    /// Continue the run in --out from its checkpoint (with its own epochs, seed and
+    /// settings: --epochs, --seed or --config that differ are refused).
     #[arg(long)]
     pub resume: bool,
     /// Print one JSON object as the last line of stdout.
@@ -116,6 +116,26 @@ pub fn pretrain(args: &PretrainArgs) -> Result<()> {
                 ck.task
             );
         }
+        // A resumed run keeps its own schedule: settings that would change it are refused,
+        // not ignored.
+        if let Some(e) = args.epochs.filter(|e| *e != ck.config.epochs) {
+            bail!(
+                "--resume continues the run's schedule of {} epochs; --epochs {e} would change it (start a new run instead)",
+                ck.config.epochs
+            );
+        }
+        if let Some(s) = args.seed.filter(|s| *s != ck.config.seed) {
+            bail!(
+                "--resume continues the run's seed {}; --seed {s} differs",
+                ck.config.seed
+            );
+        }
+        if let Some(p) = &args.config {
+            bail!(
+                "--config {} is for new runs; a resumed run keeps the settings in its checkpoint",
+                p.display()
+            );
+        }
         ck
     } else {
         if ckpt.exists() {
@@ -151,12 +171,9 @@ pub fn pretrain(args: &PretrainArgs) -> Result<()> {
         Checkpoint::new(&task, net, cfg, &data)?
     };
     let windows = Windows::of(&data, ck.net.config.horizon)?;
-    let metrics_path = args.out.join("metrics.jsonl");
-    let mut metrics = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&metrics_path)
-        .with_context(|| format!("opening {}", metrics_path.display()))?;
+    // Lines past the checkpoint's epoch (written before a crash) are dropped on resume.
+    let mut metrics = train::run::RunDir::at(&args.out)
+        .metrics_by("epoch", args.resume.then_some(ck.epoch as u64))?;
     let total = ck.config.epochs;
     let pb = bar(total as u64, &format!("pretrain {task}"));
     pb.set_position(ck.epoch as u64);
@@ -170,7 +187,7 @@ pub fn pretrain(args: &PretrainArgs) -> Result<()> {
         ));
         let line =
             json!({"epoch": r.epoch, "loss": r.loss, "lr": r.lr, "samples_per_s": r.samples_per_s});
-        if let Err(e) = writeln!(metrics, "{line}") {
+        if let Err(e) = metrics.append(&line) {
             write_err.get_or_insert(e);
         }
         last = Some(*r);
@@ -178,7 +195,7 @@ pub fn pretrain(args: &PretrainArgs) -> Result<()> {
     run_train(&mut ck, &windows, total, Some(&ckpt), &mut on_epoch)?;
     pb.finish_and_clear();
     if let Some(e) = write_err {
-        return Err(e).with_context(|| format!("writing {}", metrics_path.display()));
+        return Err(e.into());
     }
     let loss = ck.losses.last().copied().unwrap_or(f32::NAN);
     let sps = last.map_or(0.0, |r| r.samples_per_s);
@@ -523,5 +540,49 @@ mod command_tests {
         })
         .expect("eval");
         assert!(target.parent().expect("parent").is_dir());
+    }
+
+    /// A resumed pretraining drops metrics lines past its checkpoint (written before a
+    /// crash; they used to be kept, so epochs appeared twice) and refuses settings that
+    /// would change its schedule instead of ignoring them.
+    #[test]
+    fn pretrain_resume_trims_metrics_and_refuses_a_new_epoch_count() {
+        let dir = std::env::temp_dir().join(format!("lsdppo-ptresume-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("mkdir");
+        let demos = dir.join("hatch.demos");
+        crate::test_support::random_hatch_dataset(8)
+            .write(&demos)
+            .expect("demos");
+        let out = dir.join("run");
+        let args = |epochs: Option<usize>, resume: bool| PretrainArgs {
+            demos: demos.clone(),
+            out: out.clone(),
+            preset: NetPreset::Cpu,
+            config: None,
+            kind: KindArg::Snn,
+            epochs,
+            seed: None,
+            resume,
+            json: false,
+        };
+        pretrain(&args(Some(2), false)).expect("fresh run");
+        let m = out.join("metrics.jsonl");
+        let mut text = std::fs::read_to_string(&m).expect("metrics");
+        text.push_str("{\"epoch\":7,\"loss\":0.5,\"lr\":0.001,\"samples_per_s\":1.0}\n");
+        std::fs::write(&m, text).expect("write");
+        let e = pretrain(&args(Some(5), true)).expect_err("--epochs on resume");
+        assert!(e.to_string().contains("schedule of 2 epochs"), "{e}");
+        pretrain(&args(None, true)).expect("resume");
+        let epochs: Vec<u64> = std::fs::read_to_string(&m)
+            .expect("metrics")
+            .lines()
+            .map(|l| {
+                serde_json::from_str::<serde_json::Value>(l).expect("json")["epoch"]
+                    .as_u64()
+                    .expect("epoch")
+            })
+            .collect();
+        assert_eq!(epochs, [1, 2]);
     }
 }

@@ -80,6 +80,12 @@ impl RunDir {
     /// `iteration` ≤ `saved`, so lines written after the last state save (a crash between
     /// the two) do not outlive it and the file always matches the state.
     pub fn metrics(&self, saved: Option<u32>) -> Result<MetricsLog> {
+        self.metrics_by("iteration", saved.map(u64::from))
+    }
+
+    /// [`RunDir::metrics`] for a log whose rows count in `key` (pretraining counts
+    /// `epoch`s): a resumed run keeps the rows with `key` ≤ `saved`.
+    pub fn metrics_by(&self, key: &str, saved: Option<u64>) -> Result<MetricsLog> {
         let path = self.path(METRICS);
         let mut rows = Vec::new();
         let mut kept = String::new();
@@ -92,10 +98,7 @@ impl RunDir {
                     path: path.clone(),
                     reason: format!("malformed line {}: {e}", k + 1),
                 })?;
-                if v["iteration"]
-                    .as_u64()
-                    .is_some_and(|i| i <= u64::from(saved))
-                {
+                if v[key].as_u64().is_some_and(|i| i <= saved) {
                     kept.push_str(line);
                     kept.push('\n');
                     rows.push(v);
