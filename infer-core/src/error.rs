@@ -38,6 +38,9 @@ pub enum WriteError {
     },
     /// A source tensor value is NaN or infinite; the context names the tensor group.
     NonFinite(&'static str),
+    /// A weight or normalisation bound beyond ±32767, which the fixed path cannot
+    /// represent (the reader would refuse the blob); the context names the tensor group.
+    OutOfRange(&'static str),
 }
 
 /// Why [`crate::act`] refused to run (the model itself is never the reason).
@@ -100,6 +103,10 @@ impl fmt::Display for WriteError {
                 )
             }
             Self::NonFinite(what) => write!(f, "non-finite value in tensor {what}"),
+            Self::OutOfRange(what) => write!(
+                f,
+                "value beyond ±32767 (the fixed path's range) in tensor {what}"
+            ),
         }
     }
 }

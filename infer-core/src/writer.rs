@@ -162,6 +162,18 @@ fn write_tensor(
         if !v.is_finite() {
             return Err(WriteError::NonFinite(group_name(slot.kind)));
         }
+        let bounded = matches!(
+            slot.kind,
+            TensorKind::Weight(_)
+                | TensorKind::WeightQ(_)
+                | TensorKind::ObsMin
+                | TensorKind::ObsMax
+                | TensorKind::ActMin
+                | TensorKind::ActMax
+        );
+        if bounded && v.abs() > f64::from(crate::format::FIXED_RANGE) {
+            return Err(WriteError::OutOfRange(group_name(slot.kind)));
+        }
         max_abs = max_abs.max(v.abs());
     }
     let frac = match slot.kind {

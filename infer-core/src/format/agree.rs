@@ -21,7 +21,7 @@ use super::model::{LayerView, Tables};
 /// Largest |value| of a normalisation bound or an f32 weight: the fixed path holds the
 /// bounds in Q16.16 and the weights as integers with 0 or more fractional bits, so a
 /// value beyond ±32767 cannot be represented there.
-pub(crate) const FIXED_RANGE: f32 = 32767.0;
+pub const FIXED_RANGE: f32 = 32767.0;
 
 fn f32s(b: &[u8]) -> impl Iterator<Item = f32> + '_ {
     b.chunks_exact(4)

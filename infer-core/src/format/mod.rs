@@ -7,6 +7,7 @@
 //! (see `forward`) or producing blobs (see `writer`, which uses the same tables).
 
 mod agree;
+pub use agree::FIXED_RANGE;
 mod header;
 mod layout;
 mod model;

@@ -9,6 +9,7 @@ use std::vec;
 use std::vec::Vec;
 
 use super::fixtures::{obs_of, small_spec, synthetic_blob};
+use crate::synthetic::SyntheticSource;
 use crate::*;
 
 /// Sets the CRC so a deliberately edited blob reaches the deeper checks.
@@ -183,4 +184,31 @@ fn an_f32_run_that_overflows_is_an_error_not_non_finite_actions() {
         matches!(go(&model), Err(ActError::NonFiniteAction(_))),
         "an overflowing f32 run must not return Ok"
     );
+}
+
+/// The writer refuses what the reader would refuse: a weight or normalisation bound the
+/// fixed path cannot hold (an exported checkpoint with such a weight used to give a blob
+/// infer-core then rejected).
+#[test]
+fn the_writer_refuses_values_beyond_the_fixed_range() {
+    struct Big(SyntheticSource, SourceTensor);
+    impl TensorSource for Big {
+        fn get(&self, t: SourceTensor, i: usize) -> f32 {
+            if t == self.1 && i == 0 {
+                1e6
+            } else {
+                self.0.get(t, i)
+            }
+        }
+    }
+    let spec = small_spec(false);
+    for t in [
+        SourceTensor::Weight(5),
+        SourceTensor::ObsMax,
+        SourceTensor::ActMin,
+    ] {
+        let mut b = vec![0u8; blob_len(&spec).expect("len")];
+        let e = write_blob(&spec, &Big(SyntheticSource::new(spec, 1), t), &mut b).unwrap_err();
+        assert!(matches!(e, WriteError::OutOfRange(_)), "{t:?}: {e:?}");
+    }
 }

@@ -59,6 +59,10 @@ struct CheckpointV1 {
     losses: Vec<f32>,
 }
 
+/// Largest network (in blob bytes, f32 and i16 weights) a checkpoint may describe: loading
+/// rebuilds the configured network to check the stored tensors against it.
+const MAX_NET_BYTES: usize = 1 << 30;
+
 impl Checkpoint {
     /// A fresh run for `data`.
     pub fn new(
@@ -98,8 +102,79 @@ impl Checkpoint {
         crate::files::save(path, CKPT_MAGIC, self)
     }
 
-    /// Reads a checkpoint, checking magic and CRC.
+    /// Reads a checkpoint, checking magic and CRC, then its contents ([`Checkpoint::check`]).
     pub fn load(path: &Path) -> Result<Self> {
+        let ck = Self::decode(path)?;
+        ck.check().map_err(|reason| Error::BadFile {
+            path: path.to_owned(),
+            reason,
+        })?;
+        Ok(ck)
+    }
+
+    /// What a checkpoint with a valid checksum can still get wrong, found before anything
+    /// uses it: a network configuration outside what a blob can hold or larger than
+    /// 1 GiB of blob, wiring or parameter and EMA tensors (names, shapes) that are not
+    /// the ones its configuration builds, normalisation vectors of the wrong length, not
+    /// finite or with a minimum above its maximum.
+    pub fn check(&self) -> std::result::Result<(), String> {
+        let c = &self.net.config;
+        let spec = c
+            .to_spec(255, 1e-3)
+            .map_err(|e| format!("network configuration: {e}"))?;
+        let need =
+            infer_core::blob_len(&spec).map_err(|e| format!("network configuration: {e}"))?;
+        if need > MAX_NET_BYTES {
+            return Err(format!(
+                "network of {need} bytes is beyond the {MAX_NET_BYTES}-byte limit"
+            ));
+        }
+        let mut fresh_params = ParamSet::new();
+        let fresh = Sdp::new(c.clone(), &mut fresh_params, 0);
+        if fresh.linears != self.net.linears || fresh.norms != self.net.norms {
+            return Err("network wiring does not match its configuration".to_owned());
+        }
+        for (what, set) in [("parameter", &self.params), ("EMA", &self.ema)] {
+            let same = set.names == fresh_params.names
+                && set.tensors.len() == fresh_params.tensors.len()
+                && set
+                    .tensors
+                    .iter()
+                    .zip(&fresh_params.tensors)
+                    .all(|(a, b)| a.shape() == b.shape());
+            if !same {
+                return Err(format!(
+                    "{what} tensors do not have the names and shapes of the configured network"
+                ));
+            }
+        }
+        let n = &self.normalization;
+        for (what, lo, hi, dim) in [
+            ("obs", &n.obs_min, &n.obs_max, c.obs_dim),
+            ("action", &n.action_min, &n.action_max, c.action_dim),
+        ] {
+            if lo.len() != dim || hi.len() != dim {
+                return Err(format!(
+                    "{what} normalization has {} / {} entries, the network's dimension is {dim}",
+                    lo.len(),
+                    hi.len()
+                ));
+            }
+            if !lo
+                .iter()
+                .zip(hi)
+                .all(|(a, b)| a.is_finite() && b.is_finite() && a <= b)
+            {
+                return Err(format!(
+                    "{what} normalization must be finite with min ≤ max"
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Decodes either checkpoint format (magic and CRC checked).
+    fn decode(path: &Path) -> Result<Self> {
         match crate::files::load(path, CKPT_MAGIC, "checkpoint") {
             Err(Error::BadFile { reason, .. }) if reason.contains("(magic)") => {
                 let v: CheckpointV1 = crate::files::load(path, CKPT_MAGIC_V1, "checkpoint")?;
