@@ -60,6 +60,9 @@ pub enum BenchCommand {
     Sim(sim_cmds::BenchSimArgs),
     /// Pretraining samples/s (forward + backward + AdamW, batch 256) at CPU and paper widths.
     Train(quickstart::BenchTrainArgs),
+    /// Reference values for `python -m lsdppo_ref.parity` (diagnostic).
+    #[command(hide = true)]
+    ParityRef(crate::pytorch::ParityRefArgs),
 }
 
 /// Runs a parsed command line.
@@ -74,7 +77,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             quickstart::quickstart(&args).map(|()| ExitCode::SUCCESS)
         }
         Some(Command::Bench(BenchCommand::Train(args))) => {
-            quickstart::bench_train(&args).map(|()| ExitCode::SUCCESS)
+            quickstart::bench_train(&args).map(|_| ExitCode::SUCCESS)
         }
         Some(Command::Demos(args)) => demo_cmds::demos(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::ExportNpz(args)) => demo_cmds::export_npz(&args).map(|()| ExitCode::SUCCESS),
@@ -91,8 +94,11 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Some(Command::Baseline(cmd)) => baseline_cmd::baseline(&cmd).map(|()| ExitCode::SUCCESS),
         Some(Command::Report(args)) => report_cmd::report(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Energy(args)) => infer_cmds::energy(&args).map(|()| ExitCode::SUCCESS),
+        Some(Command::Bench(BenchCommand::ParityRef(args))) => {
+            crate::pytorch::parity_ref(&args).map(|()| ExitCode::SUCCESS)
+        }
         Some(Command::Bench(BenchCommand::Infer(args))) => {
-            infer_cmds::bench_infer(&args).map(|()| ExitCode::SUCCESS)
+            infer_cmds::bench_infer(&args).map(|_| ExitCode::SUCCESS)
         }
     }
 }

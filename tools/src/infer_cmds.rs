@@ -248,6 +248,14 @@ pub struct BenchInferArgs {
     /// Minimum measuring time per configuration, seconds.
     #[arg(long, default_value_t = 2.0)]
     pub seconds: f64,
+    /// Also time the PyTorch reference (python/lsdppo_ref) on the same batch-1 chunk in this
+    /// run and report the ratios; PYTHON defaults to python/.venv/bin/python if it exists,
+    /// else python3.
+    #[arg(long, value_name = "PYTHON")]
+    pub against_pytorch: Option<Option<std::path::PathBuf>>,
+    /// Threads of the PyTorch reference.
+    #[arg(long, default_value_t = 2)]
+    pub pytorch_threads: usize,
     /// Print one JSON object as the last line of stdout.
     #[arg(long)]
     pub json: bool,
@@ -270,35 +278,57 @@ fn median_us(seconds: f64, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
     Ok(times[times.len() / 2])
 }
 
-/// `lsdppo bench infer`.
-pub fn bench_infer(args: &BenchInferArgs) -> Result<()> {
+/// `lsdppo bench infer`: median µs of one `act` on the fixed and f32 paths; with
+/// `--against-pytorch`, the PyTorch reference's batch-1 chunk of the same network (its
+/// default initialisation, the same widths) timed right after, and the ratios.
+pub fn bench_infer(args: &BenchInferArgs) -> Result<Value> {
     if !(args.seconds.is_finite() && args.seconds > 0.0) {
         bail!("--seconds must be a positive number");
     }
     let cpu = crate::cpu::CpuInfo::detect();
     println!("{}", cpu.line());
+    let torch = match &args.against_pytorch {
+        Some(python) => Some(crate::pytorch::PyTorch::find(python.as_deref())?),
+        None => None,
+    };
     let configs = [
-        ("cpu-snn", Preset::Cpu, Kind::Snn, 45_000.0),
-        ("paper-snn", Preset::Paper, Kind::Snn, 171_000.0),
-        ("cpu-ann", Preset::Cpu, Kind::Ann, 7_950.0),
-        ("paper-ann", Preset::Paper, Kind::Ann, 37_000.0),
+        ("cpu-snn", Preset::Cpu, Kind::Snn),
+        ("paper-snn", Preset::Paper, Kind::Snn),
+        ("cpu-ann", Preset::Cpu, Kind::Ann),
+        ("paper-ann", Preset::Paper, Kind::Ann),
     ];
     let mut rows = Vec::new();
     println!(
         "one act = one action chunk, all K = 20 denoising steps, batch 1, one thread; median of ≥ {} s",
         args.seconds
     );
+    if let Some(py) = &torch {
+        println!(
+            "PyTorch {} reference: the same chunk, {} threads, timed right after each configuration",
+            py.version, args.pytorch_threads
+        );
+    }
     println!(
         "{:<10} {:<6} {:>12} {:>16} {:>12} {:>14}",
-        "config", "path", "act µs", "workspace bytes", "blob bytes", "vs PyTorch"
+        "config",
+        "path",
+        "act µs",
+        "workspace bytes",
+        "blob bytes",
+        if torch.is_some() {
+            "PyTorch / ours"
+        } else {
+            ""
+        }
     );
-    for (name, preset, kind, pytorch_us) in configs {
+    for (name, preset, kind) in configs {
         let spec = preset_spec(preset, kind, args.obs_dim);
         let blob = synthetic_blob(&spec, 1)?;
         let model = Model::from_bytes(&blob)?;
         let obs = observation(&model, 1);
         let obs_q = energy::quantize(&obs);
         let opts = act_options(1);
+        let mut ours = Vec::new();
         for path in [Path::Fixed, Path::F32] {
             let mut counts = OpCounts::default();
             let us = match path {
@@ -319,24 +349,74 @@ pub fn bench_infer(args: &BenchInferArgs) -> Result<()> {
                 Path::Fixed => "fixed",
                 Path::F32 => "f32",
             };
-            let ws = model.workspace_size().bytes();
-            println!(
-                "{name:<10} {path_name:<6} {us:>12.1} {ws:>16} {:>12} {:>13.1}×",
-                blob.len(),
-                pytorch_us / us
-            );
-            rows.push(json!({
+            ours.push((path_name, us, model.workspace_size().bytes()));
+        }
+        let pytorch_us = match &torch {
+            Some(py) => {
+                let net = train_config_of(&spec);
+                let r = py.bench("infer", &net, args.seconds, args.pytorch_threads, 1)?;
+                Some(r["chunk_us"].as_f64().filter(|v| *v > 0.0).ok_or_else(|| {
+                    anyhow::anyhow!("the PyTorch reference printed no chunk_us: {r}")
+                })?)
+            }
+            None => None,
+        };
+        for (path_name, us, ws) in ours {
+            let mut row = json!({
                 "name": name, "path": path_name, "act_us": us, "workspace_bytes": ws, "blob_bytes": blob.len(),
-                "pytorch_us": pytorch_us, "speedup_vs_pytorch": pytorch_us / us,
-            }));
+            });
+            let ratio = match pytorch_us {
+                Some(p) => {
+                    row["pytorch_us"] = json!(p);
+                    row["ratio_vs_pytorch"] = json!(p / us);
+                    row["pytorch_threads"] = json!(args.pytorch_threads);
+                    format!("{:>13.2}×", p / us)
+                }
+                None => String::new(),
+            };
+            println!(
+                "{name:<10} {path_name:<6} {us:>12.1} {ws:>16} {:>12} {ratio}",
+                blob.len()
+            );
+            rows.push(row);
+        }
+        if let Some(p) = pytorch_us {
+            println!("{name:<10} {:<6} {p:>12.1}", "torch");
         }
     }
-    println!(
-        "\"vs PyTorch\": PyTorch 2.15 (CPU, 2 threads, batch 1) times measured once on another machine \
-         (2026-12-13, AMD EPYC, AVX2), not on this one, so it is not a side-by-side ratio (docs/RESULTS.md)"
-    );
-    if args.json {
-        println!("{}", json!({ "configs": rows, "cpu": cpu.json() }));
+    if torch.is_some() {
+        println!(
+            "\"PyTorch / ours\": the PyTorch chunk's median µs over ours (> 1: ours is faster), same machine, same run"
+        );
     }
-    Ok(())
+    let out = json!({ "configs": rows, "cpu": cpu.json() });
+    if args.json {
+        println!("{out}");
+    }
+    Ok(out)
+}
+
+/// The trainer's configuration of the network a synthetic preset spec describes (what the
+/// PyTorch reference builds for the side-by-side chunk).
+fn train_config_of(spec: &ModelSpec) -> train::sdp::SdpConfig {
+    let mut c = train::sdp::SdpConfig::cpu_default(spec.obs_dim.into(), spec.action_dim.into());
+    c.horizon = spec.horizon.into();
+    c.k_steps = spec.k_steps.into();
+    c.k_finetune = spec.k_finetune.into();
+    c.hidden = spec.hidden.into();
+    c.blocks = spec.blocks.into();
+    c.snn_t = spec.snn_t.into();
+    c.time_dim = spec.time_dim.into();
+    c.time_hidden = spec.time_hidden.into();
+    c.time_out = spec.time_out.into();
+    c.cond_hidden = spec.cond_hidden.into();
+    c.cond_out = spec.cond_out.into();
+    c.lif_beta = spec.lif_beta;
+    c.lif_threshold = spec.lif_threshold;
+    c.ln_eps = spec.ln_eps;
+    c.kind = match spec.kind {
+        ModelKind::Snn => train::sdp::NetKind::Snn,
+        ModelKind::Ann => train::sdp::NetKind::Ann,
+    };
+    c
 }

@@ -12,6 +12,7 @@ pub mod cpu;
 pub mod demo_cmds;
 pub mod finetune_cmd;
 pub mod infer_cmds;
+pub mod pytorch;
 pub mod quickstart;
 pub mod report_cmd;
 pub mod sim_cmds;

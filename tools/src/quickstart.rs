@@ -257,6 +257,14 @@ pub struct BenchTrainArgs {
     /// Minimum measuring time per configuration, seconds.
     #[arg(long, default_value_t = 5.0)]
     pub seconds: f64,
+    /// Also time the PyTorch reference (python/lsdppo_ref) on the same step in this run and
+    /// report the ratio; PYTHON defaults to python/.venv/bin/python if it exists, else
+    /// python3.
+    #[arg(long, value_name = "PYTHON")]
+    pub against_pytorch: Option<Option<PathBuf>>,
+    /// Threads of the PyTorch reference.
+    #[arg(long, default_value_t = 2)]
+    pub pytorch_threads: usize,
     /// Print one JSON object as the last line of stdout.
     #[arg(long)]
     pub json: bool,
@@ -264,14 +272,27 @@ pub struct BenchTrainArgs {
 
 /// `lsdppo bench train`: samples/s of the pretraining step (the trainer's own
 /// [`train::pretrain::train`] on one batch of 256 per epoch: noise draw, forward, backward
-/// in its gradient chunks, AdamW) on seeded random windows.
-pub fn bench_train(args: &BenchTrainArgs) -> Result<()> {
+/// in its gradient chunks, AdamW) on seeded random windows; with `--against-pytorch`, the
+/// PyTorch reference's samples/s on the same step right after each configuration, and the
+/// ratio.
+pub fn bench_train(args: &BenchTrainArgs) -> Result<serde_json::Value> {
     if !(args.seconds.is_finite() && args.seconds > 0.0) {
         bail!("--seconds must be a positive number");
     }
     let mut rows = Vec::new();
     let cpu = crate::cpu::CpuInfo::detect();
     println!("{}", cpu.line());
+    let torch = match &args.against_pytorch {
+        Some(python) => {
+            let py = crate::pytorch::PyTorch::find(python.as_deref())?;
+            println!(
+                "PyTorch {} reference, {} threads, timed right after each configuration",
+                py.version, args.pytorch_threads
+            );
+            Some(py)
+        }
+        None => None,
+    };
     let batch = 256;
     let base = PretrainConfig {
         // Long enough that the cosine schedule never ends during a measurement.
@@ -286,9 +307,9 @@ pub fn bench_train(args: &BenchTrainArgs) -> Result<()> {
         "pretraining step = forward + backward + AdamW on a batch of {batch}, both cores ({} gradient chunks)",
         base.chunks
     );
-    for (name, net, pytorch) in [
-        ("cpu", SdpConfig::cpu_default(args.obs_dim, 7), 6498.0),
-        ("paper", SdpConfig::paper(args.obs_dim, 7), 406.0),
+    for (name, net) in [
+        ("cpu", SdpConfig::cpu_default(args.obs_dim, 7)),
+        ("paper", SdpConfig::paper(args.obs_dim, 7)),
     ] {
         let mut ck = bench_checkpoint(&net, &base);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
@@ -306,22 +327,38 @@ pub fn bench_train(args: &BenchTrainArgs) -> Result<()> {
             steps += 1;
         }
         let sps = (steps * batch) as f64 / started.elapsed().as_secs_f64();
-        println!(
-            "{name:<6} H {:>4} M {} T {}: {sps:>8.0} samples/s (PyTorch 2 threads on another machine: {pytorch}, {:.2}×; not side by side)",
-            net.hidden,
-            net.blocks,
-            net.snn_t,
-            sps / pytorch
+        let mut row =
+            json!({"name": name, "hidden": net.hidden, "blocks": net.blocks, "samples_per_s": sps});
+        let mut line = format!(
+            "{name:<6} H {:>4} M {} T {}: {sps:>8.0} samples/s",
+            net.hidden, net.blocks, net.snn_t
         );
-        rows.push(
-            json!({"name": name, "hidden": net.hidden, "blocks": net.blocks, "samples_per_s": sps,
-                         "pytorch_samples_per_s": pytorch}),
-        );
+        if let Some(py) = &torch {
+            let r = py.bench("train", &net, args.seconds, args.pytorch_threads, batch)?;
+            let theirs = r["samples_per_s"]
+                .as_f64()
+                .filter(|v| *v > 0.0)
+                .ok_or_else(|| {
+                    anyhow::anyhow!("the PyTorch reference printed no samples_per_s: {r}")
+                })?;
+            let _ = write!(
+                line,
+                "; PyTorch {theirs:.0} samples/s ({} threads): {:.2}×",
+                args.pytorch_threads,
+                sps / theirs
+            );
+            row["pytorch_samples_per_s"] = json!(theirs);
+            row["ratio_vs_pytorch"] = json!(sps / theirs);
+            row["pytorch_threads"] = json!(args.pytorch_threads);
+        }
+        println!("{line}");
+        rows.push(row);
     }
+    let out = json!({ "configs": rows, "cpu": cpu.json() });
     if args.json {
-        println!("{}", json!({ "configs": rows, "cpu": cpu.json() }));
+        println!("{out}");
     }
-    Ok(())
+    Ok(out)
 }
 
 /// A fresh pretraining state of `net` for the benchmark (identity normalisation: the
@@ -387,9 +424,20 @@ mod tests {
         let args = BenchTrainArgs {
             obs_dim: 9,
             seconds: 0.01,
+            against_pytorch: None,
+            pytorch_threads: 2,
             json: true,
         };
-        bench_train(&args).expect("bench");
+        let out = bench_train(&args).expect("bench");
+        for row in out["configs"].as_array().expect("configs") {
+            assert!(row["samples_per_s"].as_f64().expect("samples_per_s") > 0.0);
+            let keys: Vec<&String> = row.as_object().expect("row").keys().collect();
+            assert!(
+                keys.iter().all(|k| !k.contains("pytorch")),
+                "no PyTorch figure without --against-pytorch: {keys:?}"
+            );
+        }
+        assert!(out["cpu"]["simd"].is_string());
         assert!(
             bench_train(&BenchTrainArgs {
                 seconds: 0.0,

@@ -1,0 +1,381 @@
+//! The PyTorch reference (`python/lsdppo_ref`) seen from Rust: finding the interpreter
+//! and the package, running its benchmark in the same invocation as `lsdppo bench
+//! train|infer --against-pytorch` and parsing the one JSON line it prints, and the hidden
+//! `lsdppo bench parity-ref` that prints what the Python parity check compares with (ε̂
+//! of the trainer's float forward on an exported `.safetensors` for seeded random inputs,
+//! and infer-core's f32 `act` on the matching blob). Not for the networks themselves (they
+//! live in `train` and in `python/lsdppo_ref/model.py`) nor for timing the Rust side.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::{Context, Result, anyhow, bail};
+use clap::Args;
+use infer_core::{ActOptions, Model, NoiseMode, OpCounts, Workspace};
+use rand::{Rng, SeedableRng};
+use serde_json::{Value, json};
+use train::diffusion::standard_normal;
+use train::layers::{Mat, ParamSet};
+use train::sdp::{Sdp, SdpConfig};
+
+/// The interpreter `--against-pytorch` runs when none is named: `python/.venv/bin/python`
+/// (what `scripts/setup-pytorch-ref.sh` makes) if it exists, else `python3`.
+pub fn default_python() -> PathBuf {
+    package_root()
+        .map(|root| root.join(".venv/bin/python"))
+        .filter(|p| p.exists())
+        .unwrap_or_else(|| PathBuf::from("python3"))
+}
+
+/// The `python/` folder holding `lsdppo_ref`: under the current directory if it is
+/// there, else in the source tree this binary was built from.
+pub fn package_root() -> Option<PathBuf> {
+    let here = PathBuf::from("python");
+    let built = Path::new(env!("CARGO_MANIFEST_DIR")).join("../python");
+    [here, built]
+        .into_iter()
+        .find(|p| p.join("lsdppo_ref/__init__.py").exists())
+}
+
+/// A Python interpreter able to run the reference (checked by [`PyTorch::find`]).
+#[derive(Debug, Clone)]
+pub struct PyTorch {
+    python: PathBuf,
+    root: PathBuf,
+    /// `torch.__version__`.
+    pub version: String,
+}
+
+impl PyTorch {
+    /// Checks that `python` (or [`default_python`]) runs and imports `torch` and
+    /// `safetensors`, with an error naming what is missing.
+    pub fn find(python: Option<&Path>) -> Result<Self> {
+        let python = python.map_or_else(default_python, Path::to_owned);
+        let root = package_root().ok_or_else(|| {
+            anyhow!(
+                "--against-pytorch: the PyTorch reference package (python/lsdppo_ref) was not found \
+                 under the current directory nor in the source tree"
+            )
+        })?;
+        let out = Command::new(&python)
+            .args(["-c", "import torch, safetensors; print(torch.__version__)"])
+            .output()
+            .with_context(|| {
+                format!(
+                    "--against-pytorch: cannot run the Python interpreter `{}` (set one up with \
+                     scripts/setup-pytorch-ref.sh or name one: --against-pytorch PYTHON)",
+                    python.display()
+                )
+            })?;
+        if !out.status.success() {
+            let err = String::from_utf8_lossy(&out.stderr);
+            let last = err.lines().last().unwrap_or("").trim();
+            bail!(
+                "--against-pytorch: `{}` cannot import torch and safetensors ({last}); run \
+                 scripts/setup-pytorch-ref.sh (it makes python/.venv) or name an interpreter \
+                 that has them: --against-pytorch PYTHON",
+                python.display()
+            );
+        }
+        Ok(Self {
+            python,
+            root,
+            version: String::from_utf8_lossy(&out.stdout).trim().to_owned(),
+        })
+    }
+
+    /// Runs `python -m lsdppo_ref.<module> <args>` and parses the last stdout line as JSON.
+    pub fn run(&self, module: &str, args: &[String]) -> Result<Value> {
+        let out = Command::new(&self.python)
+            .arg("-m")
+            .arg(format!("lsdppo_ref.{module}"))
+            .args(args)
+            .env("PYTHONPATH", &self.root)
+            .output()
+            .with_context(|| format!("running {}", self.python.display()))?;
+        if !out.status.success() {
+            bail!(
+                "the PyTorch reference failed ({}): {} {}",
+                out.status,
+                String::from_utf8_lossy(&out.stdout).trim(),
+                String::from_utf8_lossy(&out.stderr).trim()
+            );
+        }
+        let text = String::from_utf8_lossy(&out.stdout);
+        let line = text.lines().last().unwrap_or("");
+        serde_json::from_str(line)
+            .with_context(|| format!("parsing the reference's output {line:?}"))
+    }
+
+    /// Times the reference on `net`: `what` is "train" (samples/s of a training step on a
+    /// batch of `batch`) or "infer" (median µs of a batch-1 action chunk).
+    pub fn bench(
+        &self,
+        what: &str,
+        net: &SdpConfig,
+        seconds: f64,
+        threads: usize,
+        batch: usize,
+    ) -> Result<Value> {
+        let args = [
+            what.to_owned(),
+            "--config".into(),
+            serde_json::to_string(net)?,
+            "--seconds".into(),
+            seconds.to_string(),
+            "--threads".into(),
+            threads.to_string(),
+            "--batch".into(),
+            batch.to_string(),
+        ];
+        self.run("bench", &args)
+    }
+}
+
+/// The trainer's network and weights from the bytes of a `.safetensors` export (config
+/// from its `sdp_config` metadata, every tensor by name, shapes checked).
+pub fn load_safetensors(bytes: &[u8]) -> Result<(Sdp, ParamSet)> {
+    let st = safetensors::SafeTensors::deserialize(bytes)?;
+    let (_, meta) = safetensors::SafeTensors::read_metadata(bytes)?;
+    let cfg_text = meta
+        .metadata()
+        .as_ref()
+        .and_then(|m| m.get("sdp_config"))
+        .ok_or_else(|| anyhow!("no sdp_config metadata: not a safetensors of `lsdppo export`"))?;
+    let config: SdpConfig = serde_json::from_str(cfg_text)?;
+    let mut ps = ParamSet::new();
+    let net = Sdp::new(config, &mut ps, 0);
+    if st.len() != ps.tensors.len() {
+        bail!("{} tensors, the network has {}", st.len(), ps.tensors.len());
+    }
+    for (name, t) in ps.names.iter().zip(ps.tensors.iter_mut()) {
+        let v = st.tensor(name).with_context(|| format!("tensor {name}"))?;
+        let (r, c) = t.shape();
+        let want: &[usize] = if c == 1 { &[r] } else { &[r, c] };
+        if v.dtype() != safetensors::Dtype::F32 || v.shape() != want {
+            bail!(
+                "{name}: {:?} {:?}, expected F32 {want:?}",
+                v.dtype(),
+                v.shape()
+            );
+        }
+        let vals: Vec<f32> = v
+            .data()
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        *t = Mat::from_row_slice(r, c, &vals);
+    }
+    Ok((net, ps))
+}
+
+/// Arguments of the hidden `lsdppo bench parity-ref`.
+#[derive(Debug, Args)]
+pub struct ParityRefArgs {
+    /// The `.safetensors` written by `lsdppo export`.
+    #[arg(long)]
+    pub safetensors: PathBuf,
+    /// The `.sdp` blob exported with it (must keep its f32 weights).
+    #[arg(long)]
+    pub blob: PathBuf,
+    /// Random ε̂ inputs.
+    #[arg(long, default_value_t = 64)]
+    pub samples: usize,
+    /// Seed of the inputs.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+/// `lsdppo bench parity-ref`: prints the reference JSON of `python -m lsdppo_ref.parity`.
+pub fn parity_ref(args: &ParityRefArgs) -> Result<()> {
+    let st = std::fs::read(&args.safetensors)
+        .with_context(|| format!("reading {}", args.safetensors.display()))?;
+    let blob =
+        std::fs::read(&args.blob).with_context(|| format!("reading {}", args.blob.display()))?;
+    println!("{}", parity_reference(&st, &blob, args.samples, args.seed)?);
+    Ok(())
+}
+
+/// The reference values: `eps` (inputs `x` B × chunk, `k`, `s` B × obs drawn from `seed`,
+/// and the trainer's ε̂ on the safetensors weights at the blob's SDLI strength) and `chain`
+/// (for 4 observations: the normalised observation, infer-core's initial x^K, and the
+/// actions of its f32 path on the blob in mean-path mode; skipped for a fine-tuned blob,
+/// whose second weight set the safetensors does not hold).
+pub fn parity_reference(st: &[u8], blob: &[u8], samples: usize, seed: u64) -> Result<Value> {
+    let (net, ps) = load_safetensors(st)?;
+    let model = Model::from_bytes(blob).map_err(|e| anyhow!("blob: {e}"))?;
+    let c = &net.config;
+    let spec = model.spec();
+    let same = (
+        usize::from(spec.obs_dim),
+        usize::from(spec.hidden),
+        usize::from(spec.blocks),
+        usize::from(spec.k_steps),
+        spec.chunk_len(),
+    ) == (c.obs_dim, c.hidden, c.blocks, c.k_steps, c.chunk_len());
+    if !same {
+        bail!("the blob and the safetensors describe different networks");
+    }
+    let psi = c.sdli.map_or(0.0, |s| s.psi_max);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let b = samples.max(1);
+    let x = Mat::from_fn(c.chunk_len(), b, |_, _| standard_normal(&mut rng));
+    let k: Vec<usize> = (0..b).map(|_| rng.random_range(0..c.k_steps)).collect();
+    let s = Mat::from_fn(c.obs_dim, b, |_, _| rng.random_range(-1.0f32..1.0));
+    let (eps, _) = net.forward(&ps, &x, &k, &s, psi);
+    let cols = |m: &Mat| -> Vec<Vec<f32>> {
+        m.column_iter()
+            .map(|col| col.iter().copied().collect())
+            .collect()
+    };
+    let chain = if spec.has_finetuned {
+        json!({"skipped": "a fine-tuned blob (two weight sets); the safetensors holds one"})
+    } else if !spec.has_f32 {
+        json!({"skipped": "the blob has no f32 weights"})
+    } else {
+        let size = model.workspace_size();
+        let (mut vals, mut spk) = (vec![0.0f32; size.values], vec![0u8; size.spikes]);
+        let mut cases = Vec::new();
+        for case in 0..4u64 {
+            let obs: Vec<f32> = (0..c.obs_dim)
+                .map(|i| {
+                    let (lo, hi) = model.obs_bounds(i).unwrap_or((-1.0, 1.0));
+                    lo + (hi - lo) * rng.random_range(0.0f32..1.0)
+                })
+                .collect();
+            let obs_norm: Vec<f32> = obs
+                .iter()
+                .enumerate()
+                .map(|(i, &v)| {
+                    let (lo, hi) = model.obs_bounds(i).unwrap_or((-1.0, 1.0));
+                    train::export::to_unit(v, lo, hi)
+                })
+                .collect();
+            let act_seed = seed.wrapping_add(case);
+            let mut sm = infer_core::rng::SplitMix64::new(act_seed);
+            let x_init: Vec<f32> = (0..c.chunk_len())
+                .map(|_| sm.gaussian_q16() as f32 / 65536.0)
+                .collect();
+            let mut actions = vec![0.0f32; c.chunk_len()];
+            let mut ws = Workspace::new(&mut vals, &mut spk);
+            infer_core::act(
+                &model,
+                &obs,
+                ActOptions {
+                    seed: act_seed,
+                    noise: NoiseMode::MeanPath,
+                },
+                &mut ws,
+                &mut OpCounts::default(),
+                &mut actions,
+            )
+            .map_err(|e| anyhow!("act: {e}"))?;
+            cases.push(json!({"obs_norm": obs_norm, "x_init": x_init, "actions": actions}));
+        }
+        let bounds: Vec<(f32, f32)> = (0..c.action_dim)
+            .map(|i| model.action_bounds(i).unwrap_or((-1.0, 1.0)))
+            .collect();
+        json!({
+            "psi": spec.sdli.map_or(0.0, |p| p.psi), "std_floor": spec.std_floor,
+            "action_min": bounds.iter().map(|b| b.0).collect::<Vec<_>>(),
+            "action_max": bounds.iter().map(|b| b.1).collect::<Vec<_>>(),
+            "cases": cases,
+        })
+    };
+    Ok(json!({
+        "eps": {"psi": psi, "x": cols(&x), "k": k, "s": cols(&s), "eps": cols(&eps)},
+        "chain": chain,
+    }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use train::export::{ExportOptions, blob, safetensors_bytes};
+    use train::sdp::SdliConfig;
+
+    /// The Python reference against the trainer's ε̂ and infer-core's f32 chain on small
+    /// exported networks (SNN, SNN + SDLI, ANN); SKIPPED where torch is not importable.
+    #[test]
+    fn pytorch_reference_reproduces_the_f32_eps_within_1e_5() {
+        let py = match PyTorch::find(None) {
+            Ok(py) => py,
+            Err(e) => {
+                println!("SKIPPED: {e:#}");
+                return;
+            }
+        };
+        let dir = std::env::temp_dir().join(format!("lsdppo-parity-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        for (name, ann, sdli) in [
+            ("snn", false, false),
+            ("sdli", false, true),
+            ("ann", true, false),
+        ] {
+            let mut cfg = SdpConfig::cpu_default(9, 3);
+            (cfg.hidden, cfg.cond_hidden, cfg.k_steps, cfg.k_finetune) = (48, 32, 8, 4);
+            // A strong gate (ψ 0.8) so that SDLI changes the spikes of the test network.
+            cfg.sdli = sdli.then_some(SdliConfig {
+                psi_max: 0.8,
+                ..SdliConfig::default()
+            });
+            if ann {
+                cfg = cfg.ann_of();
+            }
+            let mut ps = ParamSet::new();
+            let net = Sdp::new(cfg, &mut ps, 11);
+            // Larger LayerNorm gains make the test network spike more.
+            for n in &net.norms {
+                ps.tensors[n.gain] *= 1.5;
+            }
+            let norm = sim::record::Normalization {
+                obs_min: vec![-2.0; 9],
+                obs_max: vec![3.0; 9],
+                action_min: vec![-0.5, -1.0, 0.0],
+                action_max: vec![0.5, 2.0, 1.0],
+            };
+            let st = safetensors_bytes(&net, &ps).expect("safetensors");
+            let bytes = blob(&net, &ps, &norm, ExportOptions::default()).expect("blob");
+            let reference = parity_reference(&st, &bytes, 32, 5).expect("reference");
+            // ε̂ must depend on the inputs (spikes fire), or the comparison proves little.
+            let eps = reference["eps"]["eps"].as_array().expect("eps");
+            assert!(
+                eps.iter().any(|e| e != &eps[0]),
+                "{name}: ε̂ is the same for every input"
+            );
+            let (st_path, ref_path) = (
+                dir.join(format!("{name}.safetensors")),
+                dir.join(format!("{name}.json")),
+            );
+            std::fs::write(&st_path, &st).expect("write");
+            std::fs::write(&ref_path, reference.to_string()).expect("write");
+            let out = py
+                .run(
+                    "parity",
+                    &[
+                        "--safetensors".into(),
+                        st_path.display().to_string(),
+                        "--blob".into(),
+                        "unused-with-reference".into(),
+                        "--reference".into(),
+                        ref_path.display().to_string(),
+                    ],
+                )
+                .expect("the parity check runs and passes");
+            println!("{name}: {out}");
+            assert_eq!(out["ok"], true, "{name}: {out}");
+            assert_eq!(out["chain_cases"], 4, "{name}: {out}");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_missing_interpreter_is_a_clear_error() {
+        let err = PyTorch::find(Some(Path::new("/nonexistent/python"))).expect_err("no python");
+        let text = format!("{err:#}");
+        assert!(
+            text.contains("/nonexistent/python") && text.contains("--against-pytorch"),
+            "{text}"
+        );
+    }
+}
