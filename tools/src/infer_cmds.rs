@@ -307,6 +307,9 @@ pub fn bench_infer(args: &BenchInferArgs) -> Result<Value> {
             "PyTorch {} reference: the same chunk, {} threads, timed right after each configuration",
             py.version, args.pytorch_threads
         );
+        if let Some(w) = crate::pytorch::load_warning(cpu.threads) {
+            println!("{w}");
+        }
     }
     println!(
         "{:<10} {:<6} {:>12} {:>16} {:>12} {:>14}",

@@ -37,6 +37,30 @@ pub fn package_root() -> Option<PathBuf> {
         .find(|p| p.join("lsdppo_ref/__init__.py").exists())
 }
 
+/// The 1-minute load average (`/proc/loadavg`), if the OS reports one.
+pub fn load_average() -> Option<f64> {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()
+}
+
+/// A line warning that side-by-side figures are unreliable when the machine is busier
+/// than it has cores (other processes take the cores PyTorch's OpenMP threads spin on; at
+/// a load of 7 on 2 cores its 2-thread step ran 6× slower than its 1-thread one here).
+pub fn load_warning(threads: usize) -> Option<String> {
+    let load = load_average()?;
+    (load > threads as f64 * 0.75).then(|| {
+        format!(
+            "warning: load average {load:.1} on {threads} logical CPUs: other work shares the cores, \
+             so both sides (PyTorch's OpenMP threads most) run slower than on a quiet machine; \
+             repeat when it is quiet or compare with --pytorch-threads 1"
+        )
+    })
+}
+
 /// A Python interpreter able to run the reference (checked by [`PyTorch::find`]).
 #[derive(Debug, Clone)]
 pub struct PyTorch {
@@ -367,6 +391,39 @@ mod tests {
             assert_eq!(out["chain_cases"], 4, "{name}: {out}");
         }
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn against_pytorch_takes_an_optional_interpreter() {
+        use crate::cli::{BenchCommand, Cli, Command};
+        use clap::Parser;
+        let parse = |extra: &[&str]| {
+            let mut argv = vec!["lsdppo", "bench", "train"];
+            argv.extend_from_slice(extra);
+            match Cli::try_parse_from(argv).expect("parses").command {
+                Some(Command::Bench(BenchCommand::Train(a))) => a.against_pytorch,
+                other => panic!("{other:?}"),
+            }
+        };
+        assert_eq!(parse(&[]), None);
+        assert_eq!(parse(&["--against-pytorch"]), Some(None));
+        assert_eq!(
+            parse(&["--against-pytorch", "/opt/py/bin/python"]),
+            Some(Some(PathBuf::from("/opt/py/bin/python")))
+        );
+        // Without torch the benchmark stops before timing anything, naming what is missing.
+        let args = crate::quickstart::BenchTrainArgs {
+            obs_dim: 9,
+            seconds: 0.01,
+            against_pytorch: Some(Some(PathBuf::from("/nonexistent/python"))),
+            pytorch_threads: 2,
+            json: true,
+        };
+        let err = crate::quickstart::bench_train(&args).expect_err("no interpreter");
+        assert!(
+            format!("{err:#}").contains("/nonexistent/python"),
+            "{err:#}"
+        );
     }
 
     #[test]

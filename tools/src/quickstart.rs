@@ -289,6 +289,9 @@ pub fn bench_train(args: &BenchTrainArgs) -> Result<serde_json::Value> {
                 "PyTorch {} reference, {} threads, timed right after each configuration",
                 py.version, args.pytorch_threads
             );
+            if let Some(w) = crate::pytorch::load_warning(cpu.threads) {
+                println!("{w}");
+            }
             Some(py)
         }
         None => None,
