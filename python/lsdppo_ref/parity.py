@@ -36,7 +36,7 @@ def reference_json(args) -> dict:
     return json.loads(out.strip().splitlines()[-1])
 
 
-def check(net, ref: dict, tol: float) -> dict:
+def check(net, ref: dict, tol: float, grad_tol: float) -> dict:
     import torch
 
     from .model import Schedule
@@ -83,8 +83,30 @@ def check(net, ref: dict, tol: float) -> dict:
     else:
         out["chain_cases"] = 0
         out["chain_skipped"] = chain.get("skipped", "no chain cases in the reference")
+    g = ref.get("grad")
+    if g:
+        n = g["samples"]
+        target = torch.tensor(g["target"], dtype=torch.float32)
+        net.zero_grad(set_to_none=True)
+        loss = torch.nn.functional.mse_loss(net(x[:n], k[:n], s[:n], e["psi"]), target)
+        loss.backward()
+        worst, worst_name = 0.0, ""
+        for name, p in net.tensors().items():
+            want_g = torch.tensor(g["grads"][name], dtype=torch.float32).reshape(p.shape)
+            # Relative to the tensor's largest gradient: sums over the batch in another order.
+            rel = float((p.grad - want_g).abs().max() / want_g.abs().max().clamp_min(1e-12))
+            if rel > worst:
+                worst, worst_name = rel, name
+        out["grad_loss_diff"] = abs(float(loss.detach()) - g["loss"])
+        out["grad_max_rel_diff"] = worst
+        out["grad_worst_tensor"] = worst_name
     out["tol"] = tol
-    out["ok"] = out["eps_max_abs_diff"] <= tol and out.get("chain_max_rel_diff", 0.0) <= tol
+    out["grad_tol"] = grad_tol
+    out["ok"] = (
+        out["eps_max_abs_diff"] <= tol
+        and out.get("chain_max_rel_diff", 0.0) <= tol
+        and out.get("grad_max_rel_diff", 0.0) <= grad_tol
+    )
     return out
 
 
@@ -96,7 +118,11 @@ def main(argv=None) -> int:
     p.add_argument("--lsdppo", default="lsdppo", help="the lsdppo binary (default: on PATH)")
     p.add_argument("--samples", type=int, default=64, help="random eps_hat inputs")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--tol", type=float, default=1e-5)
+    p.add_argument("--tol", type=float, default=1e-5, help="eps_hat and chain tolerance")
+    p.add_argument(
+        "--grad-tol", type=float, default=1e-4,
+        help="training-step gradients: max difference over the tensor's largest gradient",
+    )
     args = p.parse_args(argv)
     import torch
 
@@ -104,7 +130,7 @@ def main(argv=None) -> int:
     from .model import load_safetensors
 
     net = load_safetensors(args.safetensors)
-    out = check(net, reference_json(args), args.tol)
+    out = check(net, reference_json(args), args.tol, args.grad_tol)
     print(json.dumps(out))
     return 0 if out["ok"] else 1
 

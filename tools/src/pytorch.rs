@@ -224,7 +224,9 @@ pub fn parity_ref(args: &ParityRefArgs) -> Result<()> {
 /// and the trainer's ε̂ on the safetensors weights at the blob's SDLI strength) and `chain`
 /// (for 4 observations: the normalised observation, infer-core's initial x^K, and the
 /// actions of its f32 path on the blob in mean-path mode; skipped for a fine-tuned blob,
-/// whose second weight set the safetensors does not hold).
+/// whose second weight set the safetensors does not hold) and `grad` (the MSE loss of ε̂
+/// against seeded targets on the first 16 inputs and its gradient for every tensor, the
+/// training step's backward pass).
 pub fn parity_reference(st: &[u8], blob: &[u8], samples: usize, seed: u64) -> Result<Value> {
     let (net, ps) = load_safetensors(st)?;
     let model = Model::from_bytes(blob).map_err(|e| anyhow!("blob: {e}"))?;
@@ -306,9 +308,30 @@ pub fn parity_reference(st: &[u8], blob: &[u8], samples: usize, seed: u64) -> Re
             "cases": cases,
         })
     };
+    // The training step's gradient: MSE of ε̂ against seeded targets on the first (at
+    // most) 16 inputs, backward through the surrogate, every tensor row-major.
+    let gb = b.min(16);
+    let target = Mat::from_fn(c.chunk_len(), gb, |_, _| standard_normal(&mut rng));
+    let (xg, sg) = (x.columns(0, gb).into_owned(), s.columns(0, gb).into_owned());
+    let (pred, cache) = net.forward(&ps, &xg, &k[..gb], &sg, psi);
+    let (loss, dpred) = train::layers::mse(&pred, &target);
+    let mut grads = ps.zeros_like();
+    net.backward(&ps, &mut grads, &cache, &dpred);
+    let grad_map: serde_json::Map<String, Value> = ps
+        .names
+        .iter()
+        .zip(&grads)
+        .map(|(name, g)| {
+            let flat: Vec<f32> = (0..g.nrows())
+                .flat_map(|i| (0..g.ncols()).map(move |j| g[(i, j)]))
+                .collect();
+            (name.clone(), json!(flat))
+        })
+        .collect();
     Ok(json!({
         "eps": {"psi": psi, "x": cols(&x), "k": k, "s": cols(&s), "eps": cols(&eps)},
         "chain": chain,
+        "grad": {"samples": gb, "target": cols(&target), "loss": loss, "grads": grad_map},
     }))
 }
 
@@ -318,8 +341,9 @@ mod tests {
     use train::export::{ExportOptions, blob, safetensors_bytes};
     use train::sdp::SdliConfig;
 
-    /// The Python reference against the trainer's ε̂ and infer-core's f32 chain on small
-    /// exported networks (SNN, SNN + SDLI, ANN); SKIPPED where torch is not importable.
+    /// The Python reference against the trainer's ε̂ (1e-5), infer-core's f32 chain (1e-5
+    /// of the action range) and the training step's gradients on small exported networks
+    /// (SNN, SNN + SDLI, ANN); SKIPPED where torch is not importable.
     #[test]
     fn pytorch_reference_reproduces_the_f32_eps_within_1e_5() {
         let py = match PyTorch::find(None) {
@@ -389,6 +413,7 @@ mod tests {
             println!("{name}: {out}");
             assert_eq!(out["ok"], true, "{name}: {out}");
             assert_eq!(out["chain_cases"], 4, "{name}: {out}");
+            assert!(out["grad_max_rel_diff"].is_f64(), "{name}: {out}");
         }
         let _ = std::fs::remove_dir_all(&dir);
     }
