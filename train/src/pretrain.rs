@@ -98,7 +98,7 @@ pub struct EpochReport {
 
 /// Trains from the checkpoint's epoch up to `until` epochs (at most the configured
 /// total), writing checkpoints to `ckpt_path` (if any) every `checkpoint_every` epochs
-/// and at the end. Calls `on_epoch` after every epoch.
+/// and at the end. Calls `on_epoch` after every epoch, before that epoch's checkpoint.
 pub fn train(
     ck: &mut Checkpoint,
     windows: &Windows,
@@ -142,11 +142,8 @@ pub fn train(
         let mean = (loss_sum / batches.max(1) as f64) as f32;
         ck.losses.push(mean);
         let done = ck.epoch == until;
-        if let Some(p) = ckpt_path
-            && (done || ck.epoch.is_multiple_of(cfg.checkpoint_every.max(1)))
-        {
-            ck.save(p)?;
-        }
+        // The report (a metrics line) before the checkpoint: a crash between the two then
+        // leaves a line past the checkpoint, which a resume drops, never a missing line.
         on_epoch(&EpochReport {
             epoch: ck.epoch,
             epochs: cfg.epochs,
@@ -154,6 +151,11 @@ pub fn train(
             samples_per_s: n as f64 / start.elapsed().as_secs_f64().max(1e-9),
             lr,
         });
+        if let Some(p) = ckpt_path
+            && (done || ck.epoch.is_multiple_of(cfg.checkpoint_every.max(1)))
+        {
+            ck.save(p)?;
+        }
     }
     Ok(())
 }
