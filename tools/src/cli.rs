@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 use crate::{
-    baseline_cmd, demo_cmds, finetune_cmd, infer_cmds, quickstart, report_cmd, sim_cmds, train_cmds,
+    baseline_cmd, bench_finetune, demo_cmds, finetune_cmd, infer_cmds, quickstart, report_cmd, sim_cmds, train_cmds,
 };
 
 /// Low-energy spiking diffusion policies for zero-g manipulation (L-SDPPO).
@@ -60,6 +60,8 @@ pub enum BenchCommand {
     Sim(sim_cmds::BenchSimArgs),
     /// Pretraining samples/s (forward + backward + AdamW, batch 256) at CPU and paper widths.
     Train(quickstart::BenchTrainArgs),
+    /// DPPO fine-tuning env steps/s on hatch (rollout + update, 32 envs, both scopes).
+    Finetune(bench_finetune::BenchFinetuneArgs),
 }
 
 /// Runs a parsed command line.
@@ -81,6 +83,9 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Some(Command::Pretrain(args)) => train_cmds::pretrain(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Export(args)) => train_cmds::export(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Eval(args)) => train_cmds::eval(&args).map(|()| ExitCode::SUCCESS),
+        Some(Command::Bench(BenchCommand::Finetune(args))) => {
+            bench_finetune::bench_finetune(&args).map(|()| ExitCode::SUCCESS)
+        }
         Some(Command::Bench(BenchCommand::Sim(args))) => {
             sim_cmds::bench_sim(&args).map(|()| ExitCode::SUCCESS)
         }

@@ -7,6 +7,7 @@
 //! counting in `train::energy`). It may depend on every crate of the workspace.
 
 pub mod baseline_cmd;
+pub mod bench_finetune;
 pub mod cli;
 pub mod cpu;
 pub mod demo_cmds;
