@@ -6,7 +6,8 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 use crate::{
-    baseline_cmd, bench_finetune, demo_cmds, finetune_cmd, infer_cmds, quickstart, report_cmd, sim_cmds, train_cmds,
+    baseline_cmd, bench_finetune, demo_cmds, finetune_cmd, infer_cmds, quickstart, report_cmd,
+    sim_cmds, train_cmds,
 };
 
 /// Low-energy spiking diffusion policies for zero-g manipulation (L-SDPPO).

@@ -15,6 +15,7 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::chunked::{self, GRAD_CHUNKS};
 use crate::diffusion::standard_normal;
 use crate::export::from_unit;
 use crate::gbc::{Gbc, GbcCheckpoint};
@@ -361,7 +362,17 @@ impl GaussPpo {
                     continue;
                 }
                 let kl_before = kl;
-                let (mean, log_std, cache) = self.net.forward(&self.params, &s);
+                // Forward and backward in fixed gradient chunks on both cores.
+                let rs = chunked::ranges(b, GRAD_CHUNKS);
+                let fwd = chunked::par_ranges(&rs, |_, r| {
+                    self.net
+                        .forward(&self.params, &s.columns(r.start, r.len()).into_owned())
+                });
+                let (mut mean, mut log_std) = (Mat::zeros(c, b), Mat::zeros(c, b));
+                for (r, (m, l, _)) in rs.iter().zip(&fwd) {
+                    mean.columns_mut(r.start, r.len()).copy_from(m);
+                    log_std.columns_mut(r.start, r.len()).copy_from(l);
+                }
                 let a: Vec<f32> = mb.iter().map(|&i| adv[i]).collect();
                 let am = a.iter().sum::<f32>() / b as f32;
                 let asd = (a.iter().map(|x| (x - am).powi(2)).sum::<f32>() / b as f32)
@@ -398,8 +409,17 @@ impl GaussPpo {
                     stop = true;
                     continue;
                 }
-                let mut g = self.params.zeros_like();
-                self.net.backward(&self.params, &mut g, &cache, &dm, &dl);
+                let parts = chunked::par_ranges(&rs, |k, r| {
+                    let mut g = self.params.zeros_like();
+                    let (dmr, dlr) = (
+                        dm.columns(r.start, r.len()).into_owned(),
+                        dl.columns(r.start, r.len()).into_owned(),
+                    );
+                    self.net
+                        .backward(&self.params, &mut g, &fwd[k].2, &dmr, &dlr);
+                    g
+                });
+                let mut g = chunked::sum_grads(self.params.zeros_like(), parts);
                 clip_norm(&mut g, cfg.max_grad_norm);
                 self.actor_opt.step(&mut self.params, &g, cfg.actor_lr);
             }

@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 use sim::Dataset;
 use sim::record::Normalization;
 
+use crate::chunked::{GRAD_CHUNKS, chunked_grads};
 use crate::eval::{EvalConfig, EvalResult, evaluate_policy};
 use crate::export::{normalize_obs, unnormalize_actions};
 use crate::layers::{Linear, Mat, ParamSet, mish, mish_backward};
@@ -294,15 +295,27 @@ pub fn train(
         let lr = cosine_lr(epoch, cfg.epochs, 0, cfg.lr, cfg.lr * 0.1);
         let (mut sum, mut batches) = (0.0f32, 0usize);
         for idx in order.chunks(cfg.batch) {
-            let s = Mat::from_fn(od, idx.len(), |i, j| w.obs[(i, idx[j])]);
-            let a = Mat::from_fn(chunk, idx.len(), |i, j| w.actions[(i, idx[j])]);
-            let (mean, log_std, cache) = net.forward(&params, &s);
-            let (loss, dm, dl) = gaussian_nll(&a, &mean, &log_std);
+            // Fixed gradient chunks in parallel, each weighted by its share of the batch.
+            let b = idx.len();
+            let (parts, g) = chunked_grads(
+                b,
+                GRAD_CHUNKS,
+                || params.zeros_like(),
+                |r, g| {
+                    let idx = &idx[r];
+                    let share = idx.len() as f32 / b as f32;
+                    let s = Mat::from_fn(od, idx.len(), |i, j| w.obs[(i, idx[j])]);
+                    let a = Mat::from_fn(chunk, idx.len(), |i, j| w.actions[(i, idx[j])]);
+                    let (mean, log_std, cache) = net.forward(&params, &s);
+                    let (loss, dm, dl) = gaussian_nll(&a, &mean, &log_std);
+                    net.backward(&params, g, &cache, &(dm * share), &(dl * share));
+                    loss * share
+                },
+            );
+            let loss: f32 = parts.iter().sum();
             if !loss.is_finite() {
                 return Err(Error::Config("GBC loss diverged (not finite)"));
             }
-            let mut g = params.zeros_like();
-            net.backward(&params, &mut g, &cache, &dm, &dl);
             opt.step(&mut params, &g, lr);
             sum += loss;
             batches += 1;
@@ -413,6 +426,29 @@ mod tests {
         }
         let mae = err / n as f32;
         assert!(mae < 0.05, "mean absolute action error {mae}");
+    }
+
+    #[test]
+    fn training_gives_the_same_bits_for_one_and_two_threads() {
+        let data = crate::pretrain::tests::toy_dataset(3, 20);
+        let cfg = GbcConfig {
+            hidden: vec![32, 32],
+            epochs: 3,
+            batch: 16,
+            ..Default::default()
+        };
+        let run = || {
+            let ck = train(&data, &cfg, |_, _| {}).expect("train");
+            let w: Vec<u32> = ck
+                .params
+                .tensors
+                .iter()
+                .flat_map(|t| t.iter().map(|v| v.to_bits()))
+                .collect();
+            (w, ck.losses.iter().map(|l| l.to_bits()).collect::<Vec<_>>())
+        };
+        let one = crate::chunked::with_threads(1, run);
+        assert!(one == crate::chunked::with_threads(2, run));
     }
 
     #[test]

@@ -24,6 +24,7 @@ pub mod layers;
 pub mod sdp;
 
 pub use error::{Error, Result};
+pub mod chunked;
 pub mod diffusion;
 pub mod dppo;
 pub mod energy;

@@ -17,7 +17,6 @@ use std::time::Instant;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::diffusion::{Schedule, standard_normal};
@@ -182,37 +181,29 @@ pub(crate) fn denoise_batch_grads(
     let t: Vec<usize> = (0..b).map(|_| rng.random_range(0..k)).collect();
     let eps = Mat::from_fn(x0.nrows(), b, |_, _| standard_normal(rng));
     let xt = sched.q_sample(&x0, &t, &eps);
-    let per = b.div_ceil(chunks.max(1));
-    let ranges: Vec<(usize, usize)> = (0..chunks.max(1))
-        .map(|c| (c * per, ((c + 1) * per).min(b)))
-        .filter(|(a, e)| a < e)
-        .collect();
-    let results: Vec<(f32, Vec<Mat>)> = ranges
-        .par_iter()
-        .map(|&(a, e)| {
-            let w = e - a;
+    let (losses, grads) = crate::chunked::chunked_grads(
+        b,
+        chunks,
+        || params.zeros_like(),
+        |r, grads| {
+            let (a, w) = (r.start, r.len());
             let (pred, cache) = net.forward(
                 params,
                 &xt.columns(a, w).into_owned(),
-                &t[a..e],
+                &t[r.clone()],
                 &s.columns(a, w).into_owned(),
                 psi,
             );
             let (loss, mut d) = mse(&pred, &eps.columns(a, w).into_owned());
             // The batch loss is the mean over all columns: weight each chunk by its share.
             d *= w as f32 / b as f32;
-            let mut grads = params.zeros_like();
-            net.backward(params, &mut grads, &cache, &d);
-            (loss * w as f32 / b as f32, grads)
-        })
-        .collect();
-    let mut grads = params.zeros_like();
+            net.backward(params, grads, &cache, &d);
+            loss * w as f32 / b as f32
+        },
+    );
     let mut loss = 0.0;
-    for (l, g) in results {
+    for l in losses {
         loss += l;
-        for (acc, gi) in grads.iter_mut().zip(g) {
-            *acc += gi;
-        }
     }
     (loss, grads)
 }

@@ -6,6 +6,7 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use super::trainer::Finetuner;
+use crate::chunked::{GRAD_CHUNKS, chunked_grads};
 use crate::diffusion::{Schedule, standard_normal};
 use crate::layers::Mat;
 
@@ -33,9 +34,28 @@ impl Finetuner {
             .collect();
         let eps = Mat::from_fn(x0.nrows(), b, |_, _| standard_normal(rng));
         let xt = sched.q_sample(&x0, &t, &eps);
-        let (pred, cache) = self.net.forward(&self.actor, &xt, &t, &s, p);
-        let (_, d) = crate::layers::mse(&pred, &eps);
-        self.net.backward(&self.actor, grads, &cache, &(d * c));
+        // Fixed gradient chunks on both cores, each weighted by its share of the batch.
+        let (_, g) = chunked_grads(
+            b,
+            GRAD_CHUNKS,
+            || self.actor.zeros_like(),
+            |r, g| {
+                let (a, w) = (r.start, r.len());
+                let (pred, cache) = self.net.forward(
+                    &self.actor,
+                    &xt.columns(a, w).into_owned(),
+                    &t[r],
+                    &s.columns(a, w).into_owned(),
+                    p,
+                );
+                let (_, d) = crate::layers::mse(&pred, &eps.columns(a, w).into_owned());
+                self.net
+                    .backward(&self.actor, g, &cache, &(d * (c * w as f32 / b as f32)));
+            },
+        );
+        for (acc, gi) in grads.iter_mut().zip(g) {
+            *acc += gi;
+        }
     }
 }
 

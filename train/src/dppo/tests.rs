@@ -330,3 +330,60 @@ fn ppo_over_the_denoising_chain_raises_the_return_of_a_reach_task() {
         .collect();
     assert!(at.windows(2).all(|w| w[0] < w[1]), "{line}");
 }
+
+/// The actor, critic and frozen-copy bits of `ft`.
+fn state_bits(ft: &Finetuner) -> Vec<u32> {
+    [&ft.actor, &ft.critic_params, &ft.base]
+        .iter()
+        .flat_map(|p| p.tensors.iter().flat_map(|t| t.iter().map(|v| v.to_bits())))
+        .collect()
+}
+
+#[test]
+fn the_update_and_the_sdli_adaptation_give_the_same_bits_for_one_and_two_threads() {
+    // Every gradient of the update (actor with BC and entropy terms, critic, decoder-scope
+    // features) and of the SDLI adaptation is split into a fixed number of chunks summed
+    // in a fixed order: the thread count must not change a bit.
+    use crate::chunked::with_threads;
+    for scope in [TrainScope::All, TrainScope::Decoder] {
+        let run = || {
+            let mut ft = reach_finetuner(FinetuneConfig {
+                critic_warmup_iters: 0,
+                bc_coef: 1.0,
+                bc_batch: 24,
+                ent_coef: 0.05,
+                ..reach_config(3e-3, scope)
+            });
+            ft.set_bc_data(reach_windows(40));
+            let mut envs: Vec<Reach> = (0..8).map(|_| Reach { t: 0 }).collect();
+            let mut tracker = EpisodeTracker::new(8);
+            let stats = run_iterations(&mut ft, &mut envs, &mut tracker, 2);
+            let kl: Vec<u64> = stats.iter().map(|s| s.approx_kl.to_bits()).collect();
+            (state_bits(&ft), kl)
+        };
+        let (one, two) = (with_threads(1, run), with_threads(2, run));
+        assert!(
+            one.1.iter().any(|&k| k != 0),
+            "{scope:?}: the actor was trained"
+        );
+        assert!(one == two, "{scope:?}: 1 and 2 threads differ");
+    }
+    let adapt = || {
+        let (mut net, ps) = reach_net(16, 8, 6);
+        net.config.sdli = Some(crate::sdp::SdliConfig::default());
+        let r = (vec![-1.0; 4], vec![1.0; 4]);
+        let a = (vec![-1.0; 2], vec![1.0; 2]);
+        let mut ft =
+            Finetuner::new(net, &ps, r, a, FinetuneConfig::default(), 2, true).expect("ft");
+        ft.set_bc_data(reach_windows(50));
+        let losses = ft.adapt_sdli(3, 3e-3, 16, &mut |_, _| {}).expect("adapt");
+        (
+            state_bits(&ft),
+            losses.iter().map(|l| l.to_bits()).collect::<Vec<_>>(),
+        )
+    };
+    assert!(
+        with_threads(1, adapt) == with_threads(2, adapt),
+        "SDLI adaptation"
+    );
+}

@@ -14,6 +14,7 @@ use super::step::{
 };
 use super::terms::entropy_term;
 use super::trainer::Finetuner;
+use crate::chunked::{self, GRAD_CHUNKS};
 use crate::diffusion::Schedule;
 use crate::layers::Mat;
 use crate::rl::{Rollout, explained_variance};
@@ -58,13 +59,20 @@ impl Finetuner {
         let feats = (train_actor && cfg.scope == TrainScope::Decoder).then(|| {
             let mut f = Mat::zeros(self.net.config.hidden, pairs.len());
             for (k, mb) in pairs.chunks(cfg.minibatch.max(1)).enumerate() {
-                let b = mb.len();
-                let s = Mat::from_fn(od, b, |i, c| obs[mb[c].0][i]);
-                let t: Vec<usize> = mb.iter().map(|&(_, i)| kf - 1 - i).collect();
-                let x = Mat::from_fn(a, b, |r, c| recs[mb[c].0].chain[mb[c].1][r]);
-                let (_, cache) = self.net.forward(&self.actor, &x, &t, &s, p);
+                let rs = chunked::ranges(mb.len(), GRAD_CHUNKS);
+                let parts = chunked::par_ranges(&rs, |_, r| {
+                    let mb = &mb[r];
+                    let b = mb.len();
+                    let s = Mat::from_fn(od, b, |i, c| obs[mb[c].0][i]);
+                    let t: Vec<usize> = mb.iter().map(|&(_, i)| kf - 1 - i).collect();
+                    let x = Mat::from_fn(a, b, |r, c| recs[mb[c].0].chain[mb[c].1][r]);
+                    let (_, cache) = self.net.forward(&self.actor, &x, &t, &s, p);
+                    cache.features().clone()
+                });
                 let start = k * cfg.minibatch.max(1);
-                f.columns_mut(start, b).copy_from(cache.features());
+                for (r, part) in rs.iter().zip(parts) {
+                    f.columns_mut(start + r.start, r.len()).copy_from(&part);
+                }
             }
             f
         });
@@ -99,21 +107,30 @@ impl Finetuner {
                 // decoder alone over the cached features).
                 let t: Vec<usize> = mb.iter().map(|&(_, i)| kf - 1 - i).collect();
                 let x = Mat::from_fn(a, b, |r, c| recs[mb[c].0].chain[mb[c].1][r]);
-                let (eps, cache, fmb) = match &feats {
-                    Some(f) => {
-                        let fmb = Mat::from_fn(f.nrows(), b, |r, c| f[(r, feat_col(mb[c]))]);
-                        (
-                            self.net.decoder().forward(&self.actor, &fmb),
-                            None,
-                            Some(fmb),
-                        )
+                // The forward of each fixed gradient chunk in parallel, its ε̂ gathered.
+                let rs = chunked::ranges(b, GRAD_CHUNKS);
+                let fwd = chunked::par_ranges(&rs, |_, r| {
+                    let w = r.len();
+                    match &feats {
+                        Some(f) => {
+                            let fmb = Mat::from_fn(f.nrows(), w, |row, c| {
+                                f[(row, feat_col(mb[r.start + c]))]
+                            });
+                            let eps = self.net.decoder().forward(&self.actor, &fmb);
+                            (eps, None, Some(fmb))
+                        }
+                        None => {
+                            let s = Mat::from_fn(od, w, |i, c| obs[mb[r.start + c].0][i]);
+                            let xr = x.columns(r.start, w).into_owned();
+                            let (eps, cache) = self.net.forward(&self.actor, &xr, &t[r], &s, p);
+                            (eps, Some(cache), None)
+                        }
                     }
-                    None => {
-                        let s = Mat::from_fn(od, b, |i, c| obs[mb[c].0][i]);
-                        let (eps, cache) = self.net.forward(&self.actor, &x, &t, &s, p);
-                        (eps, Some(cache), None)
-                    }
-                };
+                });
+                let mut eps = Mat::zeros(a, b);
+                for (r, (e, _, _)) in rs.iter().zip(&fwd) {
+                    eps.columns_mut(r.start, r.len()).copy_from(e);
+                }
                 let advs: Vec<f32> = mb.iter().map(|&(j, _)| adv[j]).collect();
                 let mean = advs.iter().sum::<f32>() / b as f32;
                 let std = (advs.iter().map(|x| (x - mean) * (x - mean)).sum::<f32>() / b as f32)
@@ -172,14 +189,20 @@ impl Finetuner {
                         }
                     }
                 }
-                let mut ag = self.actor.zeros_like();
-                match (&cache, &fmb) {
-                    (Some(cache), _) => self.net.backward(&self.actor, &mut ag, cache, &deps),
-                    (None, Some(f)) => {
-                        let _ = self.net.decoder().backward(&self.actor, &mut ag, f, &deps);
+                // The backward of each chunk in parallel, summed in chunk order.
+                let parts = chunked::par_ranges(&rs, |k, r| {
+                    let d = deps.columns(r.start, r.len()).into_owned();
+                    let mut g = self.actor.zeros_like();
+                    match &fwd[k] {
+                        (_, Some(cache), _) => self.net.backward(&self.actor, &mut g, cache, &d),
+                        (_, None, Some(f)) => {
+                            let _ = self.net.decoder().backward(&self.actor, &mut g, f, &d);
+                        }
+                        _ => {}
                     }
-                    (None, None) => {}
-                }
+                    g
+                });
+                let mut ag = chunked::sum_grads(self.actor.zeros_like(), parts);
                 self.bc_grads(sched, p, rng, &mut ag);
                 if cfg.scope == TrainScope::Decoder {
                     let keep = [self.net.decoder().w, self.net.decoder().b];

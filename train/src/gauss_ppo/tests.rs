@@ -114,3 +114,32 @@ fn ppo_raises_the_return_of_a_reach_task_and_resumes_exactly() {
             .is_err()
     );
 }
+
+#[test]
+fn ppo_gives_the_same_bits_for_one_and_two_threads() {
+    // Actor and critic gradients come in fixed chunks summed in a fixed order.
+    let run = || {
+        let cfg = PpoConfig {
+            steps_per_iter: 4,
+            minibatch: 16,
+            actor_lr: 3e-3,
+            critic_warmup_iters: 0,
+            ..Default::default()
+        };
+        let mut ppo = GaussPpo::from_scratch("reach", 3, 2, 2, &[32, 32], 8, cfg);
+        let mut envs: Vec<Reach> = (0..8).map(|_| Reach { t: 0 }).collect();
+        let mut tracker = EpisodeTracker::new(8);
+        for _ in 0..3 {
+            ppo.iterate(&mut envs, &mut tracker).expect("iterate");
+        }
+        let bits = |p: &ParamSet| -> Vec<u32> {
+            p.tensors
+                .iter()
+                .flat_map(|t| t.iter().map(|v| v.to_bits()))
+                .collect()
+        };
+        (bits(&ppo.params), bits(&ppo.critic_params))
+    };
+    let one = crate::chunked::with_threads(1, run);
+    assert!(one == crate::chunked::with_threads(2, run));
+}

@@ -3,6 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::chunked::{GRAD_CHUNKS, chunked_grads};
 use crate::layers::{Linear, Mat, ParamSet, mish, mish_backward};
 
 /// The critic: obs → 256 → 256 → 256 → 1 with Mish, residual connections between the
@@ -86,12 +87,23 @@ impl Critic {
 
     /// Gradients of the value loss (vf_coef/2)·mean_c (V(s_c) − target_c)² of one
     /// minibatch `s` (obs × B).
+    ///
+    /// The columns are split into [`GRAD_CHUNKS`] fixed ranges computed in parallel and
+    /// summed in range order (`crate::chunked`): the same bits for any thread count.
     pub fn value_grads(&self, ps: &ParamSet, s: &Mat, targets: &[f32], vf_coef: f32) -> Vec<Mat> {
         let b = s.ncols();
-        let (v, cache) = self.forward(ps, s);
-        let dv = Mat::from_fn(1, b, |_, c| vf_coef * (v[(0, c)] - targets[c]) / b as f32);
-        let mut grads = ps.zeros_like();
-        self.backward(ps, &mut grads, &cache, &dv);
+        let (_, grads) = chunked_grads(
+            b,
+            GRAD_CHUNKS,
+            || ps.zeros_like(),
+            |r, grads| {
+                let (v, cache) = self.forward(ps, &s.columns(r.start, r.len()).into_owned());
+                let dv = Mat::from_fn(1, r.len(), |_, c| {
+                    vf_coef * (v[(0, c)] - targets[r.start + c]) / b as f32
+                });
+                self.backward(ps, grads, &cache, &dv);
+            },
+        );
         grads
     }
 }
