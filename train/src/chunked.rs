@@ -20,6 +20,18 @@ use crate::layers::Mat;
 /// cores of the machines this runs on without splitting products below a useful width.
 pub const GRAD_CHUNKS: usize = 2;
 
+/// Widest gradient chunk of the RL loops, columns: a minibatch of B columns is split into
+/// [`chunks_for`]`(B)` chunks. Wide minibatches (DPPO's 10,000) in narrow chunks keep each
+/// chunk's activations in cache and its buffers reused by the allocator; the count depends
+/// on B only, never on the thread count.
+pub const MAX_CHUNK_COLS: usize = 512;
+
+/// The fixed number of gradient chunks of a minibatch of `b` columns: at least
+/// [`GRAD_CHUNKS`], more when the chunks would be wider than [`MAX_CHUNK_COLS`].
+pub fn chunks_for(b: usize) -> usize {
+    GRAD_CHUNKS.max(b.div_ceil(MAX_CHUNK_COLS))
+}
+
 /// `chunks` contiguous ranges covering `0..n` (the first ones one wider when `n` does not
 /// divide; empty ranges dropped). Depends only on `n` and `chunks`.
 pub fn ranges(n: usize, chunks: usize) -> Vec<Range<usize>> {

@@ -15,7 +15,7 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::chunked::{self, GRAD_CHUNKS};
+use crate::chunked;
 use crate::diffusion::standard_normal;
 use crate::export::from_unit;
 use crate::gbc::{Gbc, GbcCheckpoint};
@@ -363,7 +363,7 @@ impl GaussPpo {
                 }
                 let kl_before = kl;
                 // Forward and backward in fixed gradient chunks on both cores.
-                let rs = chunked::ranges(b, GRAD_CHUNKS);
+                let rs = chunked::ranges(b, chunked::chunks_for(b));
                 let fwd = chunked::par_ranges(&rs, |_, r| {
                     self.net
                         .forward(&self.params, &s.columns(r.start, r.len()).into_owned())

@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 use sim::Dataset;
 use sim::record::Normalization;
 
-use crate::chunked::{GRAD_CHUNKS, chunked_grads};
+use crate::chunked::{chunked_grads, chunks_for};
 use crate::eval::{EvalConfig, EvalResult, evaluate_policy};
 use crate::export::{normalize_obs, unnormalize_actions};
 use crate::layers::{Linear, Mat, ParamSet, mish, mish_backward};
@@ -299,7 +299,7 @@ pub fn train(
             let b = idx.len();
             let (parts, g) = chunked_grads(
                 b,
-                GRAD_CHUNKS,
+                chunks_for(b),
                 || params.zeros_like(),
                 |r, g| {
                     let idx = &idx[r];

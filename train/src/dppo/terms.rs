@@ -6,7 +6,7 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use super::trainer::Finetuner;
-use crate::chunked::{GRAD_CHUNKS, chunked_grads};
+use crate::chunked::{chunked_grads, chunks_for};
 use crate::diffusion::{Schedule, standard_normal};
 use crate::layers::Mat;
 
@@ -37,7 +37,7 @@ impl Finetuner {
         // Fixed gradient chunks on both cores, each weighted by its share of the batch.
         let (_, g) = chunked_grads(
             b,
-            GRAD_CHUNKS,
+            chunks_for(b),
             || self.actor.zeros_like(),
             |r, g| {
                 let (a, w) = (r.start, r.len());

@@ -14,7 +14,7 @@ use super::step::{
 };
 use super::terms::entropy_term;
 use super::trainer::Finetuner;
-use crate::chunked::{self, GRAD_CHUNKS};
+use crate::chunked;
 use crate::diffusion::Schedule;
 use crate::layers::Mat;
 use crate::rl::{Rollout, explained_variance};
@@ -59,7 +59,7 @@ impl Finetuner {
         let feats = (train_actor && cfg.scope == TrainScope::Decoder).then(|| {
             let mut f = Mat::zeros(self.net.config.hidden, pairs.len());
             for (k, mb) in pairs.chunks(cfg.minibatch.max(1)).enumerate() {
-                let rs = chunked::ranges(mb.len(), GRAD_CHUNKS);
+                let rs = chunked::ranges(mb.len(), chunked::chunks_for(mb.len()));
                 let parts = chunked::par_ranges(&rs, |_, r| {
                     let mb = &mb[r];
                     let b = mb.len();
@@ -108,7 +108,7 @@ impl Finetuner {
                 let t: Vec<usize> = mb.iter().map(|&(_, i)| kf - 1 - i).collect();
                 let x = Mat::from_fn(a, b, |r, c| recs[mb[c].0].chain[mb[c].1][r]);
                 // The forward of each fixed gradient chunk in parallel, its ε̂ gathered.
-                let rs = chunked::ranges(b, GRAD_CHUNKS);
+                let rs = chunked::ranges(b, chunked::chunks_for(b));
                 let fwd = chunked::par_ranges(&rs, |_, r| {
                     let w = r.len();
                     match &feats {

@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::chunked::{GRAD_CHUNKS, chunked_grads};
+use crate::chunked::{chunked_grads, chunks_for};
 use crate::layers::{Linear, Mat, ParamSet, mish, mish_backward};
 
 /// The critic: obs → 256 → 256 → 256 → 1 with Mish, residual connections between the
@@ -88,13 +88,13 @@ impl Critic {
     /// Gradients of the value loss (vf_coef/2)·mean_c (V(s_c) − target_c)² of one
     /// minibatch `s` (obs × B).
     ///
-    /// The columns are split into [`GRAD_CHUNKS`] fixed ranges computed in parallel and
+    /// The columns are split into [`chunks_for`](crate::chunked::chunks_for) fixed ranges computed in parallel and
     /// summed in range order (`crate::chunked`): the same bits for any thread count.
     pub fn value_grads(&self, ps: &ParamSet, s: &Mat, targets: &[f32], vf_coef: f32) -> Vec<Mat> {
         let b = s.ncols();
         let (_, grads) = chunked_grads(
             b,
-            GRAD_CHUNKS,
+            chunks_for(b),
             || ps.zeros_like(),
             |r, grads| {
                 let (v, cache) = self.forward(ps, &s.columns(r.start, r.len()).into_owned());
