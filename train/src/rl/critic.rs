@@ -88,7 +88,7 @@ impl Critic {
     /// Gradients of the value loss (vf_coef/2)·mean_c (V(s_c) − target_c)² of one
     /// minibatch `s` (obs × B).
     ///
-    /// The columns are split into [`chunks_for`](crate::chunked::chunks_for) fixed ranges computed in parallel and
+    /// The columns are split into [`chunks_for`] fixed ranges computed in parallel and
     /// summed in range order (`crate::chunked`): the same bits for any thread count.
     pub fn value_grads(&self, ps: &ParamSet, s: &Mat, targets: &[f32], vf_coef: f32) -> Vec<Mat> {
         let b = s.ncols();
