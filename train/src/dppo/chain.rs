@@ -8,6 +8,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::step::{gaussian_logprob, psi, train_std};
 use super::trainer::Finetuner;
+use crate::chunked::{self, GRAD_CHUNKS};
 use crate::diffusion::{Schedule, standard_normal};
 use crate::export::from_unit;
 use crate::layers::Mat;
@@ -105,7 +106,20 @@ impl Finetuner {
                 }
             }
             let params = if fine { &self.actor } else { &self.base };
-            let (eps, _) = self.net.forward(params, &x, &vec![t; b], s, p);
+            // Both cores: the columns in fixed chunks (a column's ε̂ does not depend on the
+            // others, which `the_update_recomputes_the_rollout_log_probs_exactly` checks).
+            let rs = chunked::ranges(b, GRAD_CHUNKS);
+            let parts = chunked::par_ranges(&rs, |_, r| {
+                let (xr, sr) = (
+                    x.columns(r.start, r.len()).into_owned(),
+                    s.columns(r.start, r.len()).into_owned(),
+                );
+                self.net.forward(params, &xr, &vec![t; r.len()], &sr, p).0
+            });
+            let mut eps = Mat::zeros(a, b);
+            for (r, e) in rs.iter().zip(&parts) {
+                eps.columns_mut(r.start, r.len()).copy_from(e);
+            }
             let [c0, c1, m0, m1, sd] = sched.rows[t];
             let std = train_std(sd);
             for j in 0..b {
