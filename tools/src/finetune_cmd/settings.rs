@@ -40,6 +40,10 @@ macro_rules! lay_flags {
 pub(crate) use lay_flags;
 
 /// The fine-tuning method.
+
+/// Most parallel environments a fine-tuning run may ask for.
+pub(crate) const MAX_ENVS: usize = 1024;
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Method {
@@ -230,8 +234,24 @@ impl FinetuneSettings {
     }
 
     fn check(&self) -> Result<()> {
-        if self.envs == 0 {
-            bail!("--envs must be at least 1");
+        // Bounds checked before anything is allocated (each env is a physics world of
+        // a few MB; 100,000 of them aborted the process).
+        if !(1..=MAX_ENVS).contains(&self.envs) {
+            bail!("--envs must be between 1 and {MAX_ENVS}");
+        }
+        if self.iterations == 0 {
+            bail!("--iterations must be at least 1");
+        }
+        if self.max_episode_steps == Some(0) {
+            bail!("--max-episode-steps must be at least 1");
+        }
+        if self.eval_every > 0
+            && !(1..=train::eval::MAX_EVAL_EPISODES).contains(&self.eval_episodes)
+        {
+            bail!(
+                "--eval-episodes must be between 1 and {} when validating",
+                train::eval::MAX_EVAL_EPISODES
+            );
         }
         if self.bc_coef != 0.0 && self.demos.is_none() {
             bail!("--bc-coef needs --demos (the BC term trains on them)");

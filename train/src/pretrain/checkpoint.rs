@@ -80,6 +80,19 @@ impl Checkpoint {
         if config.batch == 0 || config.chunks == 0 || config.epochs == 0 {
             return Err(Error::Config("epochs, batch and chunks must be at least 1"));
         }
+        // Refused up front rather than found as a non-finite loss after an epoch.
+        let positive = |v: f32| v.is_finite() && v > 0.0;
+        let unit = |v: f32| v.is_finite() && (0.0..=1.0).contains(&v);
+        if !positive(config.lr) || !(config.lr_min.is_finite() && config.lr_min >= 0.0) {
+            return Err(Error::Config(
+                "lr must be a positive number and lr_min a non-negative one",
+            ));
+        }
+        if !unit(config.weight_decay) || !unit(config.ema_decay) {
+            return Err(Error::Config(
+                "weight_decay and ema_decay must be numbers in [0, 1]",
+            ));
+        }
         let mut params = ParamSet::new();
         let net = Sdp::new(net_config, &mut params, config.seed);
         let optim = AdamW::new(&params, config.weight_decay);

@@ -188,3 +188,43 @@ fn resume_continues_bit_for_bit() {
     assert!(err.to_string().contains("checksum"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Settings that cannot train are refused when the run is created (`lr = nan` used to be
+/// found only as "training loss became non-finite" after an epoch), and a checkpoint
+/// whose tensors do not fit its configuration is refused when it is read.
+#[test]
+fn bad_settings_and_inconsistent_checkpoints_are_refused_up_front() {
+    let data = toy_dataset(2, 10);
+    for (edit, want) in [
+        (
+            (|c: &mut PretrainConfig| c.lr = f32::NAN) as fn(&mut PretrainConfig),
+            "lr",
+        ),
+        (|c| c.lr = -1e-3, "lr"),
+        (|c| c.lr_min = f32::INFINITY, "lr_min"),
+        (|c| c.weight_decay = 2.0, "weight_decay"),
+        (|c| c.ema_decay = f32::NAN, "ema_decay"),
+    ] {
+        let mut cfg = tiny_cfg(2);
+        edit(&mut cfg);
+        let e = Checkpoint::new("hatch", tiny_net(23), cfg, &data).unwrap_err();
+        assert!(e.to_string().contains(want), "{want}: {e}");
+    }
+    let ck = Checkpoint::new("hatch", tiny_net(23), tiny_cfg(2), &data).expect("ckpt");
+    ck.check().expect("a fresh checkpoint is consistent");
+    let mut bad = ck.clone();
+    bad.ema.tensors.pop();
+    assert!(bad.check().unwrap_err().contains("EMA tensors"));
+    let mut bad = ck.clone();
+    bad.params.tensors[0] = crate::layers::Mat::zeros(3, 3);
+    assert!(bad.check().unwrap_err().contains("parameter tensors"));
+    let mut bad = ck.clone();
+    bad.normalization.obs_min.pop();
+    assert!(bad.check().unwrap_err().contains("obs normalization"));
+    let mut bad = ck;
+    bad.net.config.hidden = 60_000;
+    assert!(
+        bad.check().is_err(),
+        "a configuration beyond the size limit"
+    );
+}

@@ -168,8 +168,26 @@ fn an_unknown_key_is_refused_by_name_and_required_settings_are_asked_for() {
     let err = s.clone().into_run().expect_err("psi");
     assert!(format!("{err:#}").contains("psi_max"), "{err:#}");
     (s.psi_max, s.bc_coef) = (0.2, 0.5);
-    let err = s.into_run().expect_err("bc without demos");
+    let err = s.clone().into_run().expect_err("bc without demos");
     assert!(format!("{err:#}").contains("--demos"), "{err:#}");
+    s.bc_coef = 0.0;
+    s.clone().into_run().expect("valid again");
+    // Counts that used to be accepted silently (iterations 0, episode length 0,
+    // validation with 0 episodes ran 1) or to abort the process (100,000 envs).
+    let refused = |edit: fn(&mut FinetuneSettings), want: &str| {
+        let mut t = s.clone();
+        edit(&mut t);
+        let err = t.into_run().expect_err(want);
+        assert!(format!("{err:#}").contains(want), "{err:#}");
+    };
+    refused(|t| t.envs = 100_000, "--envs must be between");
+    refused(|t| t.envs = 0, "--envs must be between");
+    refused(|t| t.iterations = 0, "--iterations");
+    refused(|t| t.max_episode_steps = Some(0), "--max-episode-steps");
+    refused(
+        |t| (t.eval_every, t.eval_episodes) = (4, 0),
+        "--eval-episodes",
+    );
 }
 
 /// Every file in configs/ parses with the parser of the command it is for, so a stale
