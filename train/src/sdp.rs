@@ -268,10 +268,10 @@ impl Sdp {
         let (mut ln1, mut ln2, mut lif1, mut lif2) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for m in 0..self.config.blocks {
-            let p1 = self.linears[5 + 2 * m].forward(ps, &h);
+            let p1 = self.linears[5 + 2 * m].forward_with(ps, &h, true);
             let (a1, n1) = self.norms[1 + 2 * m].forward(ps, &p1);
             let (s1, l1) = lif.forward(&a1, tt);
-            let p2 = self.linears[6 + 2 * m].forward(ps, &s1);
+            let p2 = self.linears[6 + 2 * m].forward_with(ps, &s1, true);
             let (a2, n2) = self.norms[2 + 2 * m].forward(ps, &p2);
             let (s2, l2) = lif.forward(&a2, tt);
             spikes.push(s1.sum());
@@ -327,10 +327,22 @@ impl Sdp {
                 for m in (0..c.blocks).rev() {
                     let da2 = lif.backward(&sc.lif2[m], &dh, tt);
                     let dp2 = self.norms[2 + 2 * m].backward(ps, grads, &sc.ln2[m], &da2);
-                    let ds1 = self.linears[6 + 2 * m].backward(ps, grads, &sc.block_s1[m], &dp2);
+                    let ds1 = self.linears[6 + 2 * m].backward_with(
+                        ps,
+                        grads,
+                        &sc.block_s1[m],
+                        &dp2,
+                        true,
+                    );
                     let da1 = lif.backward(&sc.lif1[m], &ds1, tt);
                     let dp1 = self.norms[1 + 2 * m].backward(ps, grads, &sc.ln1[m], &da1);
-                    let dh_in = self.linears[5 + 2 * m].backward(ps, grads, &sc.block_h[m], &dp1);
+                    let dh_in = self.linears[5 + 2 * m].backward_with(
+                        ps,
+                        grads,
+                        &sc.block_h[m],
+                        &dp1,
+                        true,
+                    );
                     dh += dh_in; // identity residual: h_next = h + S2
                 }
                 let dcur = lif.backward(&sc.lif_in, &dh, tt);

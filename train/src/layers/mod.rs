@@ -8,6 +8,7 @@ use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
 pub mod lif;
+pub mod matmul;
 pub mod norm;
 
 /// A dense f32 matrix, column-major; vectors are `n × 1`.
@@ -92,7 +93,13 @@ impl Linear {
 
     /// `W x + b` for every column of `x`.
     pub fn forward(&self, ps: &ParamSet, x: &Mat) -> Mat {
-        let mut y = &ps.tensors[self.w] * x;
+        self.forward_with(ps, x, false)
+    }
+
+    /// [`Linear::forward`]; `spiking` says that `x` holds small non-negative integers
+    /// (spike counts), so the product may take the spike-aware kernel (see [`matmul`]).
+    pub fn forward_with(&self, ps: &ParamSet, x: &Mat, spiking: bool) -> Mat {
+        let mut y = matmul::linear_forward_product(&ps.tensors[self.w], x, spiking);
         let b = &ps.tensors[self.b];
         for mut col in y.column_iter_mut() {
             col += b.column(0);
@@ -102,11 +109,22 @@ impl Linear {
 
     /// Accumulates dW, db into `grads` and returns dx.
     pub fn backward(&self, ps: &ParamSet, grads: &mut [Mat], x: &Mat, dy: &Mat) -> Mat {
-        grads[self.w] += dy * x.transpose();
+        self.backward_with(ps, grads, x, dy, false)
+    }
+
+    /// [`Linear::backward`] with the `spiking` hint of [`Linear::forward_with`].
+    pub fn backward_with(
+        &self,
+        ps: &ParamSet,
+        grads: &mut [Mat],
+        x: &Mat,
+        dy: &Mat,
+        spiking: bool,
+    ) -> Mat {
+        grads[self.w] += matmul::weight_grad_product(dy, x, spiking);
         let db = dy.column_sum();
         grads[self.b] += db;
-        // An explicit transpose keeps the product on matrixmultiply (`tr_mul` is a slow path).
-        ps.tensors[self.w].transpose() * dy
+        matmul::tn_auto(&ps.tensors[self.w], dy)
     }
 }
 

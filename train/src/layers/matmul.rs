@@ -1,0 +1,430 @@
+//! The trainer's matrix products: dense ones through faer (runtime SIMD dispatch up to
+//! AVX-512, a safe API over nalgebra's column-major storage), and spike-aware ones for
+//! operands whose entries are small non-negative integers (the spike and residual spike
+//! streams of the SNN body) through a gather kernel that only touches the non-zero
+//! entries. Not for anything but `f32` products of [`Mat`]s.
+//!
+//! Reduction orders, which fix the bits:
+//! - dense ([`Backend::Dense`]): faer's blocked order. faer splits a threaded product
+//!   over output tiles only (each element's reduction over the inner dimension is the same
+//!   for any thread count — tested bitwise with 1 and 2 threads below);
+//! - spikes ([`Backend::Spikes`]): every output element is `0 + v₁·a₁ + v₂·a₂ + …` over
+//!   the operand's non-zero entries in ascending inner index, each term a rounded product
+//!   and each sum rounded (no fused multiply-add). That is bit for bit the sequential dense
+//!   sum over the whole inner dimension [`reference`] computes, because a zero term adds
+//!   exactly nothing (x + ±0 = x for x ≠ −0, and the sum starts at +0, so it is never −0):
+//!   tested. The two backends differ from each other in the last bits, as any two dense
+//!   orders do; which one a product uses depends only on the operand's data (its density),
+//!   never on the thread count.
+
+use faer::linalg::matmul::matmul;
+use faer::{Accum, MatMut, MatRef, Par};
+
+use super::Mat;
+
+/// Which kernel computes a product.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backend {
+    /// faer's dense product.
+    Dense,
+    /// The gather kernel over the non-zero entries of the spike operand.
+    Spikes,
+}
+
+/// Density (fraction of non-zero entries) below which a spike operand goes through the
+/// gather kernel; measured break-even on the trainer's shapes (docs/MATMUL.md).
+pub const SPIKE_DENSITY_MAX: f64 = 0.5;
+
+/// Products with fewer multiply-adds than this run on one thread; larger ones split
+/// their output tiles over the current rayon pool (docs/MATMUL.md).
+pub const PAR_MIN_MACS: usize = 1 << 22;
+
+fn view(m: &Mat) -> MatRef<'_, f32> {
+    MatRef::from_column_major_slice(m.as_slice(), m.nrows(), m.ncols())
+}
+
+fn view_mut(m: &mut Mat) -> MatMut<'_, f32> {
+    let (r, c) = m.shape();
+    MatMut::from_column_major_slice_mut(m.as_mut_slice(), r, c)
+}
+
+/// The parallelism a dense product of `macs` multiply-adds gets: both cores only for a
+/// large product called outside a rayon task (inside one, the caller's per-chunk
+/// parallelism already has the cores, and faer's nested workers would compete with it).
+fn auto_par(macs: usize) -> Par {
+    if macs >= PAR_MIN_MACS
+        && rayon::current_num_threads() > 1
+        && rayon::current_thread_index().is_none()
+    {
+        Par::rayon(0)
+    } else {
+        Par::Seq
+    }
+}
+
+/// `a · b`; with [`Backend::Spikes`], `b` is the sparse operand.
+pub fn nn(a: &Mat, b: &Mat, backend: Backend, par: Par) -> Mat {
+    assert_eq!(a.ncols(), b.nrows(), "nn: inner dimensions");
+    match backend {
+        Backend::Dense => {
+            let mut out = Mat::zeros(a.nrows(), b.ncols());
+            matmul(
+                view_mut(&mut out),
+                Accum::Replace,
+                view(a),
+                view(b),
+                1.0,
+                par,
+            );
+            out
+        }
+        Backend::Spikes => gather(a, &Lists::of_columns(b), b.ncols()),
+    }
+}
+
+/// `aᵀ · b` (dense only).
+pub fn tn(a: &Mat, b: &Mat, _backend: Backend, par: Par) -> Mat {
+    assert_eq!(a.nrows(), b.nrows(), "tn: inner dimensions");
+    let mut out = Mat::zeros(a.ncols(), b.ncols());
+    matmul(
+        view_mut(&mut out),
+        Accum::Replace,
+        view(a).transpose(),
+        view(b),
+        1.0,
+        par,
+    );
+    out
+}
+
+/// `a · bᵀ`; with [`Backend::Spikes`], `b` is the sparse operand.
+pub fn nt(a: &Mat, b: &Mat, backend: Backend, par: Par) -> Mat {
+    assert_eq!(a.ncols(), b.ncols(), "nt: inner dimensions");
+    match backend {
+        Backend::Dense => {
+            let mut out = Mat::zeros(a.nrows(), b.nrows());
+            matmul(
+                view_mut(&mut out),
+                Accum::Replace,
+                view(a),
+                view(b).transpose(),
+                1.0,
+                par,
+            );
+            out
+        }
+        Backend::Spikes => gather(a, &Lists::of_rows(b), b.nrows()),
+    }
+}
+
+/// Fraction of non-zero entries of `m`.
+pub fn density(m: &Mat) -> f64 {
+    let nz = m.iter().filter(|v| **v != 0.0).count();
+    nz as f64 / m.len().max(1) as f64
+}
+
+fn spike_backend(x: &Mat, spiking: bool) -> Backend {
+    if spiking && density(x) < SPIKE_DENSITY_MAX {
+        Backend::Spikes
+    } else {
+        Backend::Dense
+    }
+}
+
+/// The forward product `W · X` of a linear layer; `spiking` says that X holds small
+/// non-negative integers (spikes), which may then go through the gather kernel.
+pub fn linear_forward_product(w: &Mat, x: &Mat, spiking: bool) -> Mat {
+    let be = spike_backend(x, spiking);
+    nn(w, x, be, auto_par(w.nrows() * w.ncols() * x.ncols()))
+}
+
+/// The weight gradient `dY · Xᵀ` of a linear layer (see [`linear_forward_product`]).
+pub fn weight_grad_product(dy: &Mat, x: &Mat, spiking: bool) -> Mat {
+    let be = spike_backend(x, spiking);
+    nt(dy, x, be, auto_par(dy.nrows() * dy.ncols() * x.nrows()))
+}
+
+/// The input gradient `Wᵀ · dY` of a linear layer.
+pub fn tn_auto(w: &Mat, dy: &Mat) -> Mat {
+    tn(
+        w,
+        dy,
+        Backend::Dense,
+        auto_par(w.nrows() * w.ncols() * dy.ncols()),
+    )
+}
+
+/// The sequential dense product `a · b` with every element summed `0 + a₀b₀ + a₁b₁ + …`
+/// in inner-index order, no fused multiply-add: the order the gather kernel reproduces.
+pub fn reference(a: &Mat, b: &Mat) -> Mat {
+    Mat::from_fn(a.nrows(), b.ncols(), |i, j| {
+        let mut acc = 0.0f32;
+        for k in 0..a.ncols() {
+            acc += a[(i, k)] * b[(k, j)];
+        }
+        acc
+    })
+}
+
+/// For each output column, the inner indices of the non-zero operand entries (ascending)
+/// and their values, in one flat array with offsets.
+#[derive(Debug)]
+struct Lists {
+    start: Vec<usize>,
+    idx: Vec<u32>,
+    val: Vec<f32>,
+    ones: bool,
+}
+
+impl Lists {
+    /// Output column j ← the non-zero rows of column j of `b` (for `a · b`).
+    fn of_columns(b: &Mat) -> Self {
+        let mut l = Lists {
+            start: Vec::with_capacity(b.ncols() + 1),
+            idx: Vec::new(),
+            val: Vec::new(),
+            ones: true,
+        };
+        for col in b.column_iter() {
+            l.start.push(l.idx.len());
+            for (k, &v) in col.iter().enumerate() {
+                if v != 0.0 {
+                    l.idx.push(k as u32);
+                    l.val.push(v);
+                    l.ones &= v == 1.0;
+                }
+            }
+        }
+        l.start.push(l.idx.len());
+        l
+    }
+
+    /// Output column r ← the non-zero columns of row r of `b` (for `a · bᵀ`).
+    fn of_rows(b: &Mat) -> Self {
+        let (r, c) = b.shape();
+        let mut count = vec![0usize; r + 1];
+        for v in b.column_iter() {
+            for (i, x) in v.iter().enumerate() {
+                count[i + 1] += usize::from(*x != 0.0);
+            }
+        }
+        for i in 0..r {
+            count[i + 1] += count[i];
+        }
+        let nz = count[r];
+        let (mut idx, mut val) = (vec![0u32; nz], vec![0.0f32; nz]);
+        let mut fill = count.clone();
+        let mut ones = true;
+        for j in 0..c {
+            for (i, &x) in b.column(j).iter().enumerate() {
+                if x != 0.0 {
+                    idx[fill[i]] = j as u32;
+                    val[fill[i]] = x;
+                    fill[i] += 1;
+                    ones &= x == 1.0;
+                }
+            }
+        }
+        Lists {
+            start: count,
+            idx,
+            val,
+            ones,
+        }
+    }
+}
+
+/// out[:, j] = Σ over list j of val · a[:, idx], element sums in list order.
+///
+/// The output is computed in row blocks of 32 (two AVX-512 registers per column) for four
+/// output columns at a time (eight independent accumulator chains), so a block of `a`'s
+/// rows stays in cache while every output column walks its list; rows past the last full
+/// block go through a plain loop with the same order.
+fn gather(a: &Mat, lists: &Lists, ncols: usize) -> Mat {
+    let m = a.nrows();
+    let mut out = Mat::zeros(m, ncols);
+    pulp::Arch::new().dispatch(Gather {
+        a: a.as_slice(),
+        m,
+        lists,
+        out: out.as_mut_slice(),
+    });
+    out
+}
+
+/// Rows per block of the gather kernel.
+const RB: usize = 32;
+/// Output columns walked together.
+const NC: usize = 4;
+
+struct Gather<'a> {
+    a: &'a [f32],
+    m: usize,
+    lists: &'a Lists,
+    out: &'a mut [f32],
+}
+
+#[inline(always)]
+fn add_block<const ONES: bool>(acc: &mut [f32; RB], a: &[f32], off: usize, v: f32) {
+    let src: &[f32; RB] = a[off..off + RB].try_into().expect("block");
+    for r in 0..RB {
+        if ONES {
+            acc[r] += src[r];
+        } else {
+            acc[r] += v * src[r];
+        }
+    }
+}
+
+impl Gather<'_> {
+    #[inline(always)]
+    fn run<const ONES: bool>(self) {
+        let Gather { a, m, lists, out } = self;
+        let ncols = lists.start.len() - 1;
+        let full = m / RB * RB;
+        let (idx, val) = (&lists.idx, &lists.val);
+        for i0 in (0..full).step_by(RB) {
+            let mut j0 = 0;
+            while j0 < ncols {
+                let nc = NC.min(ncols - j0);
+                let mut acc = [[0.0f32; RB]; NC];
+                let s: [usize; NC] = std::array::from_fn(|c| lists.start[j0 + c.min(nc - 1)]);
+                let e: [usize; NC] = std::array::from_fn(|c| {
+                    if c < nc {
+                        lists.start[j0 + c + 1]
+                    } else {
+                        s[c]
+                    }
+                });
+                let common = (0..NC).map(|c| e[c] - s[c]).min().unwrap_or(0);
+                for t in 0..common {
+                    for c in 0..NC {
+                        let p = s[c] + t;
+                        add_block::<ONES>(&mut acc[c], a, idx[p] as usize * m + i0, val[p]);
+                    }
+                }
+                for c in 0..nc {
+                    for p in s[c] + common..e[c] {
+                        add_block::<ONES>(&mut acc[c], a, idx[p] as usize * m + i0, val[p]);
+                    }
+                    let o = (j0 + c) * m + i0;
+                    out[o..o + RB].copy_from_slice(&acc[c]);
+                }
+                j0 += nc;
+            }
+        }
+        if full < m {
+            for j in 0..ncols {
+                let (s, e) = (lists.start[j], lists.start[j + 1]);
+                let dst = &mut out[j * m + full..(j + 1) * m];
+                for (&k, &v) in idx[s..e].iter().zip(&val[s..e]) {
+                    let src = &a[k as usize * m + full..(k as usize + 1) * m];
+                    for (d, x) in dst.iter_mut().zip(src) {
+                        *d += v * x;
+                    }
+                }
+            }
+        }
+    }
+}
+
+impl pulp::WithSimd for Gather<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        if self.lists.ones {
+            self.run::<true>();
+        } else {
+            self.run::<false>();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::gradcheck::mat;
+    use super::*;
+
+    /// Spikes at about `rate`, plus a few 2s and 3s where `residual` (the residual stream).
+    fn spikes(r: usize, c: usize, rate: f32, residual: bool, seed: u64) -> Mat {
+        let u = mat(r, c, seed);
+        Mat::from_fn(r, c, |i, j| {
+            let x = (u[(i, j)] + 1.0) / 2.0;
+            if residual && x < rate / 4.0 {
+                2.0 + f32::from(u8::from(x < rate / 16.0))
+            } else {
+                f32::from(u8::from(x < rate))
+            }
+        })
+    }
+
+    fn bits(m: &Mat) -> Vec<u32> {
+        m.iter().map(|v| v.to_bits()).collect()
+    }
+
+    #[test]
+    fn gather_kernel_equals_the_sequential_dense_product_bitwise() {
+        // 300 rows: two full row blocks and a tail.
+        for (residual, seed) in [(false, 1u64), (true, 2)] {
+            let w = mat(300, 70, seed);
+            let s = spikes(70, 45, 0.25, residual, seed + 10);
+            let got = nn(&w, &s, Backend::Spikes, Par::Seq);
+            assert_eq!(bits(&got), bits(&reference(&w, &s)), "forward");
+            let dy = mat(300, 45, seed + 20);
+            let got = nt(&dy, &s, Backend::Spikes, Par::Seq);
+            let want = reference(&dy, &s.transpose());
+            assert_eq!(bits(&got), bits(&want), "weight gradient");
+            // And close to faer's dense order (a different but fixed rounding).
+            let dense = nn(&w, &s, Backend::Dense, Par::Seq);
+            assert!((dense - reference(&w, &s)).abs().max() < 1e-4);
+        }
+    }
+
+    #[test]
+    fn gather_kernel_handles_empty_and_full_operands() {
+        let w = mat(130, 9, 3);
+        let zero = Mat::zeros(9, 4);
+        assert_eq!(
+            bits(&nn(&w, &zero, Backend::Spikes, Par::Seq)),
+            vec![0; 130 * 4]
+        );
+        let ones = Mat::from_element(9, 4, 1.0);
+        let got = nn(&w, &ones, Backend::Spikes, Par::Seq);
+        assert_eq!(bits(&got), bits(&reference(&w, &ones)));
+    }
+
+    #[test]
+    fn dense_products_match_nalgebra_and_do_not_depend_on_the_thread_count() {
+        // Shapes of the paper net's block layers (H 2048 scaled to 512 to keep it short).
+        let (h, tb) = (512, 384);
+        let w = mat(h, h, 5);
+        let x = mat(h, tb, 6);
+        let dy = mat(h, tb, 7);
+        let pool = |n| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build()
+                .expect("pool")
+        };
+        let run = |n: usize| {
+            pool(n).install(|| {
+                (
+                    nn(&w, &x, Backend::Dense, Par::rayon(0)),
+                    tn(&w, &dy, Backend::Dense, Par::rayon(0)),
+                    nt(&dy, &x, Backend::Dense, Par::rayon(0)),
+                )
+            })
+        };
+        let (a1, b1, c1) = run(1);
+        let (a2, b2, c2) = run(2);
+        assert_eq!(bits(&a1), bits(&a2), "W·X");
+        assert_eq!(bits(&b1), bits(&b2), "Wᵀ·dY");
+        assert_eq!(bits(&c1), bits(&c2), "dY·Xᵀ");
+        let seq = nn(&w, &x, Backend::Dense, Par::Seq);
+        assert_eq!(bits(&seq), bits(&a1), "sequential = threaded");
+        assert!((a1 - &w * &x).abs().max() < 1e-3);
+        assert!((b1 - w.transpose() * &dy).abs().max() < 1e-3);
+        assert!((c1 - &dy * x.transpose()).abs().max() < 1e-3);
+    }
+}
