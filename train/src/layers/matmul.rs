@@ -32,8 +32,10 @@ pub enum Backend {
 }
 
 /// Density (fraction of non-zero entries) below which a spike operand goes through the
-/// gather kernel; measured break-even on the trainer's shapes (docs/MATMUL.md).
-pub const SPIKE_DENSITY_MAX: f64 = 0.5;
+/// gather kernel. Measured on the trainer's shapes (docs/MATMUL.md): at the SNN's ≈ 25 %
+/// the gather kernel is 2–3× slower than faer's AVX-512 dense product and at 10 % still
+/// slower for the forward product, so only very sparse operands take it.
+pub const SPIKE_DENSITY_MAX: f64 = 0.05;
 
 /// Products with fewer multiply-adds than this run on one thread; larger ones split
 /// their output tiles over the current rayon pool (docs/MATMUL.md).
