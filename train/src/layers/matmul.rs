@@ -1,5 +1,6 @@
-//! The trainer's matrix products: dense ones through faer (runtime SIMD dispatch up to
-//! AVX-512, a safe API over nalgebra's column-major storage), and spike-aware ones for
+//! The trainer's matrix products: dense ones through nalgebra/matrixmultiply, or through
+//! faer (runtime SIMD dispatch up to AVX-512, a safe API over nalgebra's column-major
+//! storage) for the large transposed products where it measured faster, and spike-aware ones for
 //! operands whose entries are small non-negative integers (the spike and residual spike
 //! streams of the SNN body) through a gather kernel that only touches the non-zero
 //! entries. Not for anything but `f32` products of [`Mat`]s.
@@ -125,35 +126,60 @@ pub fn density(m: &Mat) -> f64 {
     nz as f64 / m.len().max(1) as f64
 }
 
+/// Whether fewer than [`SPIKE_DENSITY_MAX`] of `m`'s entries are non-zero; stops scanning
+/// as soon as the answer is no (at training's ≈ 25 % after about a fifth of the matrix).
+fn sparse_enough(m: &Mat) -> bool {
+    let limit = (m.len() as f64 * SPIKE_DENSITY_MAX) as usize;
+    let mut nz = 0usize;
+    for chunk in m.as_slice().chunks(4096) {
+        nz += chunk.iter().filter(|v| **v != 0.0).count();
+        if nz >= limit {
+            return false;
+        }
+    }
+    nz < limit
+}
+
 fn spike_backend(x: &Mat, spiking: bool) -> Backend {
-    if spiking && density(x) < SPIKE_DENSITY_MAX {
+    if spiking && sparse_enough(x) {
         Backend::Spikes
     } else {
         Backend::Dense
     }
 }
 
+/// Products with fewer multiply-adds than this stay on nalgebra/matrixmultiply: in the
+/// trainer (two gradient chunks on two cores) faer's per-call setup made the H 256 net
+/// 2.4× slower end to end (docs/MATMUL.md), while at H 2048 its transposed product is
+/// 1.8× matrixmultiply's.
+pub const FAER_MIN_MACS: usize = 1 << 26;
+
 /// The forward product `W · X` of a linear layer; `spiking` says that X holds small
 /// non-negative integers (spikes), which may then go through the gather kernel.
 pub fn linear_forward_product(w: &Mat, x: &Mat, spiking: bool) -> Mat {
-    let be = spike_backend(x, spiking);
-    nn(w, x, be, auto_par(w.nrows() * w.ncols() * x.ncols()))
+    match spike_backend(x, spiking) {
+        Backend::Spikes => nn(w, x, Backend::Spikes, Par::Seq),
+        Backend::Dense => w * x,
+    }
 }
 
 /// The weight gradient `dY · Xᵀ` of a linear layer (see [`linear_forward_product`]).
 pub fn weight_grad_product(dy: &Mat, x: &Mat, spiking: bool) -> Mat {
-    let be = spike_backend(x, spiking);
-    nt(dy, x, be, auto_par(dy.nrows() * dy.ncols() * x.nrows()))
+    match spike_backend(x, spiking) {
+        Backend::Spikes => nt(dy, x, Backend::Spikes, Par::Seq),
+        Backend::Dense => dy * x.transpose(),
+    }
 }
 
-/// The input gradient `Wᵀ · dY` of a linear layer.
+/// The input gradient `Wᵀ · dY` of a linear layer: faer for large products (nalgebra's
+/// transposed product is its slow case), nalgebra with an explicit transpose otherwise.
 pub fn tn_auto(w: &Mat, dy: &Mat) -> Mat {
-    tn(
-        w,
-        dy,
-        Backend::Dense,
-        auto_par(w.nrows() * w.ncols() * dy.ncols()),
-    )
+    let macs = w.nrows() * w.ncols() * dy.ncols();
+    if macs >= FAER_MIN_MACS {
+        tn(w, dy, Backend::Dense, auto_par(macs))
+    } else {
+        w.transpose() * dy
+    }
 }
 
 /// The sequential dense product `a · b` with every element summed `0 + a₀b₀ + a₁b₁ + …`
@@ -381,6 +407,15 @@ mod tests {
             let dense = nn(&w, &s, Backend::Dense, Par::Seq);
             assert!((dense - reference(&w, &s)).abs().max() < 1e-4);
         }
+    }
+
+    #[test]
+    fn the_density_test_counts_non_zero_entries() {
+        let sparse = spikes(100, 100, 0.02, false, 4);
+        let dense = spikes(100, 100, 0.25, false, 5);
+        assert!(density(&sparse) < SPIKE_DENSITY_MAX && sparse_enough(&sparse));
+        assert!(density(&dense) > SPIKE_DENSITY_MAX && !sparse_enough(&dense));
+        assert!(!sparse_enough(&Mat::from_element(3, 3, 1.0)));
     }
 
     #[test]
