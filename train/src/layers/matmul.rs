@@ -12,7 +12,7 @@
 //! - spikes ([`Backend::Spikes`]): every output element is `0 + v₁·a₁ + v₂·a₂ + …` over
 //!   the operand's non-zero entries in ascending inner index, each term a rounded product
 //!   and each sum rounded (no fused multiply-add). That is bit for bit the sequential dense
-//!   sum over the whole inner dimension [`reference`] computes, because a zero term adds
+//!   sum over the whole inner dimension [`reference()`] computes, because a zero term adds
 //!   exactly nothing (x + ±0 = x for x ≠ −0, and the sum starts at +0, so it is never −0):
 //!   tested. The two backends differ from each other in the last bits, as any two dense
 //!   orders do; which one a product uses depends only on the operand's data (its density),
@@ -219,7 +219,7 @@ impl Lists {
                 if v != 0.0 {
                     l.idx.push(k as u32);
                     l.val.push(v);
-                    l.ones &= v == 1.0;
+                    l.ones &= v.to_bits() == 1.0f32.to_bits();
                 }
             }
         }
@@ -249,7 +249,7 @@ impl Lists {
                     idx[fill[i]] = j as u32;
                     val[fill[i]] = x;
                     fill[i] += 1;
-                    ones &= x == 1.0;
+                    ones &= x.to_bits() == 1.0f32.to_bits();
                 }
             }
         }
