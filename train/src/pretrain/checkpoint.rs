@@ -83,7 +83,7 @@ impl Checkpoint {
         // Refused up front rather than found as a non-finite loss after an epoch.
         let positive = |v: f32| v.is_finite() && v > 0.0;
         let unit = |v: f32| v.is_finite() && (0.0..=1.0).contains(&v);
-        if !positive(config.lr) || !(config.lr_min.is_finite() && config.lr_min >= 0.0) {
+        if !(positive(config.lr) && config.lr_min.is_finite() && config.lr_min >= 0.0) {
             return Err(Error::Config(
                 "lr must be a positive number and lr_min a non-negative one",
             ));
