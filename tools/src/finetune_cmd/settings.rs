@@ -39,11 +39,10 @@ macro_rules! lay_flags {
 }
 pub(crate) use lay_flags;
 
-/// The fine-tuning method.
-
 /// Most parallel environments a fine-tuning run may ask for.
 pub(crate) const MAX_ENVS: usize = 1024;
 
+/// The fine-tuning method.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Method {
