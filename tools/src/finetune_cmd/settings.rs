@@ -238,8 +238,10 @@ impl FinetuneSettings {
         if !(1..=MAX_ENVS).contains(&self.envs) {
             bail!("--envs must be between 1 and {MAX_ENVS}");
         }
-        if self.iterations == 0 {
-            bail!("--iterations must be at least 1");
+        if self.iterations == 0 && self.sdli_adapt_epochs == 0 {
+            bail!(
+                "--iterations must be at least 1 (0 only with --sdli-adapt-epochs: adapt, save the state, stop)"
+            );
         }
         if self.max_episode_steps == Some(0) {
             bail!("--max-episode-steps must be at least 1");
