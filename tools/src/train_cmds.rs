@@ -476,11 +476,9 @@ mod tests {
 mod command_tests {
     use super::*;
 
-    /// `export` never writes the safetensors sidecar over its own blob and never replaces
-    /// an existing artifact without `--force`.
-    #[test]
-    fn export_refuses_a_safetensors_out_and_existing_files_without_force() {
-        let dir = std::env::temp_dir().join(format!("lsdppo-export-{}", std::process::id()));
+    /// A fresh scratch folder and an untrained tiny hatch checkpoint saved in it.
+    fn tiny_run(name: &str) -> (std::path::PathBuf, std::path::PathBuf) {
+        let dir = std::env::temp_dir().join(format!("lsdppo-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).expect("mkdir");
         let data = crate::test_support::random_hatch_dataset(8);
@@ -491,6 +489,14 @@ mod command_tests {
             .expect("ckpt")
             .save(&ckpt)
             .expect("save");
+        (dir, ckpt)
+    }
+
+    /// `export` never writes the safetensors sidecar over its own blob and never replaces
+    /// an existing artifact without `--force`.
+    #[test]
+    fn export_refuses_a_safetensors_out_and_existing_files_without_force() {
+        let (dir, ckpt) = tiny_run("export");
         let args = |out: &str, force: bool| ExportArgs {
             ckpt: ckpt.clone(),
             out: dir.join(out),
@@ -515,17 +521,7 @@ mod command_tests {
     /// evaluation runs (it used to evaluate, then fail without printing the results).
     #[test]
     fn eval_prepares_the_save_success_folder_before_evaluating() {
-        let dir = std::env::temp_dir().join(format!("lsdppo-evalsave-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).expect("mkdir");
-        let data = crate::test_support::random_hatch_dataset(8);
-        let mut net = SdpConfig::cpu_default(data.spec.obs_dim, data.spec.action_dim);
-        (net.hidden, net.cond_hidden, net.k_steps, net.k_finetune) = (16, 16, 4, 2);
-        let ckpt = dir.join("pretrain.ckpt");
-        Checkpoint::new("hatch", net, Default::default(), &data)
-            .expect("ckpt")
-            .save(&ckpt)
-            .expect("save");
+        let (dir, ckpt) = tiny_run("evalsave");
         let target = dir.join("not/yet/here/episode.demos");
         eval(&EvalArgs {
             model: ckpt,
