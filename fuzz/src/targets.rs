@@ -126,9 +126,11 @@ impl Target {
                 }
                 match sim::Dataset::read(&p, None) {
                     Err(_) => Outcome::Rejected,
-                    Ok(d) => match train::pretrain::Windows::of(&d, 4) {
-                        Ok(_) | Err(_) => Outcome::Loaded,
-                    },
+                    Ok(d) => {
+                        // Its training windows: an error is fine, a panic is a finding.
+                        let _ = train::pretrain::Windows::of(&d, 4);
+                        Outcome::Loaded
+                    }
                 }
             }
             Self::Checkpoint => {

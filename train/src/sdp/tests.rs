@@ -36,27 +36,28 @@ fn whole_sdp_backward_matches_finite_differences() {
         for n in &net.norms {
             ps.tensors[n.gain] *= 2.0;
         }
-        let b = 3;
-        let x = mat(4, b, 1);
-        let s = mat(5, b, 2);
-        let t = [0, 2, 3];
-        let w = mat(4, b, 3);
-        let (_, cache) = net.forward(&ps, &x, &t, &s, 0.2);
-        let mut grads = ps.zeros_like();
-        net.backward(&ps, &mut grads, &cache, &w);
-        for idx in 0..ps.tensors.len() {
-            let p0 = ps.tensors[idx].clone();
-            let e = check(&p0, &grads[idx], &mut |p| {
-                let mut q = ps.clone();
-                q.tensors[idx] = p.clone();
-                dot(&net.forward(&q, &x, &t, &s, 0.2).0, &w)
-            });
-            assert!(
-                e < FD_TOL,
-                "sdli {sdli}: {} relative error {e}",
-                ps.names[idx]
-            );
-        }
+        assert_backward_matches_fd(&net, &ps, 0.2, &format!("sdli {sdli}"));
+    }
+}
+
+/// Every parameter's backward gradient of `⟨forward(x, t, s), w⟩` on a fixed batch of 3
+/// against central finite differences, within `FD_TOL`; `psi` is the SDLI strength.
+#[track_caller]
+fn assert_backward_matches_fd(net: &Sdp, ps: &ParamSet, psi: f32, label: &str) {
+    let b = 3;
+    let (x, s, w) = (mat(4, b, 1), mat(5, b, 2), mat(4, b, 3));
+    let t = [0, 2, 3];
+    let (_, cache) = net.forward(ps, &x, &t, &s, psi);
+    let mut grads = ps.zeros_like();
+    net.backward(ps, &mut grads, &cache, &w);
+    for idx in 0..ps.tensors.len() {
+        let p0 = ps.tensors[idx].clone();
+        let e = check(&p0, &grads[idx], &mut |p| {
+            let mut q = ps.clone();
+            q.tensors[idx] = p.clone();
+            dot(&net.forward(&q, &x, &t, &s, psi).0, &w)
+        });
+        assert!(e < FD_TOL, "{label}: {} relative error {e}", ps.names[idx]);
     }
 }
 
@@ -78,22 +79,10 @@ fn ann_backward_matches_finite_differences_and_has_the_infer_core_layout() {
             spec.layer_name(l)
         );
     }
-    let b = 3;
-    let (x, s, w) = (mat(4, b, 1), mat(5, b, 2), mat(4, b, 3));
-    let t = [0, 2, 3];
-    let (_, cache) = net.forward(&ps, &x, &t, &s, 0.0);
+    let (x, s) = (mat(4, 3, 1), mat(5, 3, 2));
+    let (_, cache) = net.forward(&ps, &x, &[0, 2, 3], &s, 0.0);
     assert!(cache.spikes.is_empty());
-    let mut grads = ps.zeros_like();
-    net.backward(&ps, &mut grads, &cache, &w);
-    for idx in 0..ps.tensors.len() {
-        let p0 = ps.tensors[idx].clone();
-        let e = check(&p0, &grads[idx], &mut |p| {
-            let mut q = ps.clone();
-            q.tensors[idx] = p.clone();
-            dot(&net.forward(&q, &x, &t, &s, 0.0).0, &w)
-        });
-        assert!(e < FD_TOL, "{} relative error {e}", ps.names[idx]);
-    }
+    assert_backward_matches_fd(&net, &ps, 0.0, "ann");
     let with_sdli = SdpConfig {
         sdli: Some(SdliConfig::default()),
         ..cfg
