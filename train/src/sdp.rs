@@ -52,6 +52,12 @@ impl SdpCache {
 #[derive(Debug, Clone)]
 pub struct SdpCache {
     b: usize,
+    /// Condition columns per sample column: 1, or T with SDLI (time-stacked).
+    reps: usize,
+    /// The distinct denoising steps of the batch (the time MLP runs once per step).
+    steps: Distinct,
+    /// The distinct states of the batch (the condition MLP runs once per state).
+    states: Distinct,
     temb: Mat,
     th: Mat,
     thm: Mat,
@@ -65,6 +71,39 @@ pub struct SdpCache {
     zbar: Mat,
     /// Spikes emitted per layer (encoding, then block fc1/fc2 LIFs), for statistics.
     pub spikes: Vec<f32>,
+}
+
+/// The distinct values among a batch's columns: the first column of each (in order of
+/// first appearance) and, per column, which distinct value it holds. The time MLP and the
+/// condition MLP run once per distinct step and state: a column's output depends only on
+/// its own inputs, so the results are the same as running every column; the gradients
+/// of the columns that share a value are summed in column order before the MLP's
+/// backward pass.
+#[derive(Debug, Clone)]
+struct Distinct {
+    first: Vec<usize>,
+    of: Vec<usize>,
+}
+
+impl Distinct {
+    /// Groups columns `0..n` by `key`.
+    fn by<K: std::hash::Hash + Eq>(n: usize, key: impl Fn(usize) -> K) -> Self {
+        let mut seen = std::collections::HashMap::with_capacity(n);
+        let mut first = Vec::new();
+        let of = (0..n)
+            .map(|c| {
+                *seen.entry(key(c)).or_insert_with(|| {
+                    first.push(c);
+                    first.len() - 1
+                })
+            })
+            .collect();
+        Self { first, of }
+    }
+
+    fn len(&self) -> usize {
+        self.first.len()
+    }
 }
 
 /// The spiking body's part of an [`SdpCache`].
@@ -82,18 +121,44 @@ struct SnnCache {
 
 /// Repeats the columns of `m` (n × b) `t` times into n × t·b.
 fn repeat_time(m: &Mat, t: usize) -> Mat {
-    let b = m.ncols();
-    Mat::from_fn(m.nrows(), t * b, |i, c| m[(i, c % b.max(1))])
+    let len = m.len();
+    let mut out = Mat::zeros(m.nrows(), t * m.ncols());
+    for block in out.as_mut_slice().chunks_exact_mut(len.max(1)) {
+        block.copy_from_slice(m.as_slice());
+    }
+    out
 }
 
 /// Sums the t time blocks of an n × t·b matrix into n × b.
 fn sum_time(m: &Mat, t: usize) -> Mat {
     let b = m.ncols() / t.max(1);
     let mut out = Mat::zeros(m.nrows(), b);
-    for tau in 0..t {
-        out += m.columns(tau * b, b);
+    let len = out.len();
+    for block in m.as_slice().chunks_exact(len.max(1)).take(t) {
+        for (o, v) in out.as_mut_slice().iter_mut().zip(block) {
+            *o += v;
+        }
     }
     out
+}
+
+/// Copies column `from` of `src` into column `to` of `dst` at row `row` (same row count
+/// as `src`).
+fn put_column(dst: &mut [f32], dst_rows: usize, to: usize, row: usize, src: &Mat, from: usize) {
+    let n = src.nrows();
+    let at = to * dst_rows + row;
+    dst[at..at + n].copy_from_slice(&src.as_slice()[from * n..(from + 1) * n]);
+}
+
+/// Adds rows `row..row + n` of column `from` of `src` (n = `dst.nrows()`) into column `to`
+/// of `dst`.
+fn add_column(dst: &mut Mat, to: usize, src: &Mat, from: usize, row: usize) {
+    let n = dst.nrows();
+    let at = from * src.nrows() + row;
+    let s = &src.as_slice()[at..at + n];
+    for (o, v) in dst.as_mut_slice()[to * n..(to + 1) * n].iter_mut().zip(s) {
+        *o += v;
+    }
 }
 
 /// The SDLI gate of one state column at 1-based timestep `tau1` with strength `psi`.
@@ -185,41 +250,54 @@ impl Sdp {
     ) -> (Mat, SdpCache) {
         let c = &self.config;
         let (b, tt) = (x.ncols(), c.snn_t);
-        let temb = Mat::from_fn(c.time_dim, b, |j, col| {
-            infer_core::schedule::time_embedding(t[col], c.time_dim, j) as f32
+        let reps = if c.sdli.is_some() { tt } else { 1 };
+        // The time MLP once per distinct step.
+        let steps = Distinct::by(b, |col| t[col]);
+        let temb = Mat::from_fn(c.time_dim, steps.len(), |j, u| {
+            infer_core::schedule::time_embedding(t[steps.first[u]], c.time_dim, j) as f32
         });
         let th = self.linears[0].forward(ps, &temb);
         let thm = mish(&th);
         let ek = self.linears[1].forward(ps, &thm);
+        // The condition MLP once per distinct state (and SDLI timestep).
+        let states = Distinct::by(b, |col| {
+            s.column(col)
+                .iter()
+                .map(|v| v.to_bits())
+                .collect::<Vec<u32>>()
+        });
+        let nu = states.len();
         let cond_in = match c.sdli {
             Some(cfg) => {
-                let mut g = Mat::zeros(c.obs_dim, tt * b);
+                let mut g = Mat::zeros(c.obs_dim, tt * nu);
                 let mut col = vec![0.0; c.obs_dim];
-                for tau in 0..tt {
-                    for j in 0..b {
-                        let sj: Vec<f32> = s.column(j).iter().copied().collect();
+                for (u, &j) in states.first.iter().enumerate() {
+                    let sj: Vec<f32> = s.column(j).iter().copied().collect();
+                    for tau in 0..tt {
                         sdli_gate(&cfg, psi, &sj, (tau + 1) as f32, &mut col);
-                        g.column_mut(tau * b + j).copy_from_slice(&col);
+                        g.column_mut(tau * nu + u).copy_from_slice(&col);
                     }
                 }
                 g
             }
-            None => s.clone(),
+            None => Mat::from_fn(c.obs_dim, nu, |i, u| s[(i, states.first[u])]),
         };
         let ch = self.linears[2].forward(ps, &cond_in);
         let chm = mish(&ch);
         let es = self.linears[3].forward(ps, &chm);
-        let reps = es.ncols() / b.max(1);
-        let (xr, ekr) = if reps > 1 {
-            (repeat_time(x, reps), repeat_time(&ek, reps))
-        } else {
-            (x.clone(), ek)
-        };
-        let mut z = Mat::zeros(c.chunk_len() + c.time_out + c.cond_out, es.ncols());
-        z.rows_mut(0, c.chunk_len()).copy_from(&xr);
-        z.rows_mut(c.chunk_len(), c.time_out).copy_from(&ekr);
-        z.rows_mut(c.chunk_len() + c.time_out, c.cond_out)
-            .copy_from(&es);
+        // z = [x, e_k, e_s] per (timestep block, column).
+        let (a, to) = (c.chunk_len(), c.time_out);
+        let zr = a + to + c.cond_out;
+        let mut z = Mat::zeros(zr, reps * b);
+        let zs = z.as_mut_slice();
+        for tau in 0..reps {
+            for j in 0..b {
+                let oc = tau * b + j;
+                put_column(zs, zr, oc, 0, x, j);
+                put_column(zs, zr, oc, a, &ek, steps.of[j]);
+                put_column(zs, zr, oc, a + to, &es, tau * nu + states.of[j]);
+            }
+        }
         let (snn, ann_pre, ann_in, zbar, spikes) = if c.kind == NetKind::Ann {
             let mut h = z.clone();
             let mut ann_pre = Vec::with_capacity(c.blocks);
@@ -237,6 +315,9 @@ impl Sdp {
         let eps = self.decoder().forward(ps, &zbar);
         let cache = SdpCache {
             b,
+            reps,
+            steps,
+            states,
             temb,
             th,
             thm,
@@ -310,7 +391,7 @@ impl Sdp {
         let c = &self.config;
         let tt = c.snn_t;
         let dtop = self.decoder().backward(ps, grads, &cache.zbar, deps);
-        let reps = cache.z.ncols() / cache.b.max(1);
+        let reps = cache.reps;
         let dz = match &cache.snn {
             None => {
                 let mut dh = dtop;
@@ -351,13 +432,20 @@ impl Sdp {
                 self.linears[4].backward(ps, grads, &cache.z, &dpre)
             }
         };
-        let (a, to) = (c.chunk_len(), c.time_out);
-        let des = dz.rows(a + to, c.cond_out).into_owned();
+        // Gradients of the shared e_s and e_k columns, summed per distinct state / step in
+        // column order.
+        let (a, to, b) = (c.chunk_len(), c.time_out, cache.b);
+        let nu = cache.states.len();
+        let mut des = Mat::zeros(c.cond_out, cache.reps * nu);
+        let mut dek = Mat::zeros(to, cache.steps.len());
+        for oc in 0..dz.ncols() {
+            let (tau, j) = (oc / b.max(1), oc % b.max(1));
+            add_column(&mut des, tau * nu + cache.states.of[j], &dz, oc, a + to);
+            add_column(&mut dek, cache.steps.of[j], &dz, oc, a);
+        }
         let dchm = self.linears[3].backward(ps, grads, &cache.chm, &des);
         let dch = mish_backward(&cache.ch, &dchm);
         self.linears[2].backward(ps, grads, &cache.cond_in, &dch);
-        let dek = dz.rows(a, to).into_owned();
-        let dek = if reps > 1 { sum_time(&dek, reps) } else { dek };
         let dthm = self.linears[1].backward(ps, grads, &cache.thm, &dek);
         let dth = mish_backward(&cache.th, &dthm);
         self.linears[0].backward(ps, grads, &cache.temb, &dth);

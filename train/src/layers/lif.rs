@@ -62,17 +62,17 @@ impl Lif {
         let b = tb / t.max(1);
         let mut u = Mat::zeros(n, tb);
         let mut s = Mat::zeros(n, tb);
-        let mut v = Mat::zeros(n, b);
+        let mut v = vec![0.0f32; n * b];
+        let (ins, us, ss) = (input.as_slice(), u.as_mut_slice(), s.as_mut_slice());
         for tau in 0..t {
-            for j in 0..b {
-                let col = tau * b + j;
-                for i in 0..n {
-                    let ui = self.beta * v[(i, j)] + input[(i, col)];
-                    let si = self.spike(ui);
-                    u[(i, col)] = ui;
-                    s[(i, col)] = si;
-                    v[(i, j)] = ui - self.threshold * si;
-                }
+            let span = tau * b * n..(tau + 1) * b * n;
+            let (ic, uc, sc) = (&ins[span.clone()], &mut us[span.clone()], &mut ss[span]);
+            for (((vi, ii), ui), si) in v.iter_mut().zip(ic).zip(uc).zip(sc) {
+                let x = self.beta * *vi + ii;
+                let sp = self.spike(x);
+                *ui = x;
+                *si = sp;
+                *vi = x - self.threshold * sp;
             }
         }
         (s, LifCache { u })
@@ -84,16 +84,16 @@ impl Lif {
         let b = tb / t.max(1);
         let mut di = Mat::zeros(n, tb);
         // g_v: gradient of the post-reset membrane v_τ, flowing from step τ+1.
-        let mut g_v = Mat::zeros(n, b);
+        let mut g_v = vec![0.0f32; n * b];
+        let (dss, us, dis) = (ds.as_slice(), cache.u.as_slice(), di.as_mut_slice());
         for tau in (0..t).rev() {
-            for j in 0..b {
-                let col = tau * b + j;
-                for i in 0..n {
-                    let sg = self.surrogate_grad(cache.u[(i, col)]);
-                    let g_u = ds[(i, col)] * sg + g_v[(i, j)] * (1.0 - self.threshold * sg);
-                    di[(i, col)] = g_u;
-                    g_v[(i, j)] = self.beta * g_u;
-                }
+            let span = tau * b * n..(tau + 1) * b * n;
+            let (dc, uc, oc) = (&dss[span.clone()], &us[span.clone()], &mut dis[span]);
+            for (((gv, d), u), o) in g_v.iter_mut().zip(dc).zip(uc).zip(oc) {
+                let sg = self.surrogate_grad(*u);
+                let g_u = d * sg + *gv * (1.0 - self.threshold * sg);
+                *o = g_u;
+                *gv = self.beta * g_u;
             }
         }
         di

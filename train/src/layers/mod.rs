@@ -133,20 +133,30 @@ pub fn mish(x: &Mat) -> Mat {
     x.map(mish_scalar)
 }
 
-fn softplus(x: f32) -> f32 {
-    if x > 20.0 { x } else { x.exp().ln_1p() }
-}
+/// Above this, Mish is x and its derivative 1 in f32 (tanh(softplus(20)) rounds to 1).
+const MISH_LINEAR: f32 = 20.0;
 
-/// Mish of one value.
+/// Mish of one value with one exponential: with e = eˣ and n = e(e + 2),
+/// tanh(ln(1 + e)) = ((1 + e)² − 1) / ((1 + e)² + 1) = n / (n + 2).
 pub fn mish_scalar(x: f32) -> f32 {
-    x * softplus(x).tanh()
+    if x > MISH_LINEAR {
+        return x;
+    }
+    let e = x.exp();
+    let n = e * (e + 2.0);
+    x * n / (n + 2.0)
 }
 
-/// dy/dx of Mish: tanh(sp) + x·sech²(sp)·σ(x).
+/// dy/dx of Mish: tanh(sp) + x·sech²(sp)·σ(x) with sp = softplus(x), from one
+/// exponential: tanh(sp) = n/(n + 2), sech²(sp) = 4(n + 1)/(n + 2)², σ(x) = e/(1 + e).
 pub fn mish_grad(x: f32) -> f32 {
-    let t = softplus(x).tanh();
-    let sig = 1.0 / (1.0 + (-x).exp());
-    t + x * (1.0 - t * t) * sig
+    if x > MISH_LINEAR {
+        return 1.0;
+    }
+    let e = x.exp();
+    let n = e * (e + 2.0);
+    let d = n + 2.0;
+    n / d + x * (4.0 * (n + 1.0) / (d * d)) * (e / (1.0 + e))
 }
 
 /// Backward of Mish: dx = dy ∘ mish'(x).
@@ -244,6 +254,45 @@ mod tests {
         let dx = mish_backward(&x, &w);
         let e = check(&x, &dx, &mut |x| dot(&mish(x), &w));
         assert!(e < FD_TOL, "{e}");
+    }
+
+    #[test]
+    fn one_exponential_mish_matches_the_definition() {
+        // x·tanh(ln(1 + eˣ)) and its derivative in f64, against the f32 one-exp forms.
+        let (mut worst_y, mut worst_g) = (0.0f64, 0.0f64);
+        for i in 0..=6400 {
+            let x = -40.0 + i as f32 / 80.0;
+            let xd = f64::from(x);
+            let sp = xd.exp().ln_1p();
+            let t = sp.tanh();
+            let y = xd * t;
+            let sig = 1.0 / (1.0 + (-xd).exp());
+            let g = t + xd * (1.0 - t * t) * sig;
+            worst_y = worst_y.max((f64::from(mish_scalar(x)) - y).abs() / y.abs().max(1e-6));
+            worst_g = worst_g.max((f64::from(mish_grad(x)) - g).abs() / g.abs().max(1e-3));
+        }
+        // The three-transcendental f32 forms this replaced, for scale.
+        let (mut old_y, mut old_g) = (0.0f64, 0.0f64);
+        for i in 0..=6400 {
+            let x = -40.0 + i as f32 / 80.0;
+            let xd = f64::from(x);
+            let t = xd.exp().ln_1p().tanh();
+            let (y, g) = (xd * t, t + xd * (1.0 - t * t) / (1.0 + (-xd).exp()));
+            let sp = if x > 20.0 { x } else { x.exp().ln_1p() };
+            let tf = sp.tanh();
+            let gf = tf + x * (1.0 - tf * tf) / (1.0 + (-x).exp());
+            old_y = old_y.max((f64::from(x * tf) - y).abs() / y.abs().max(1e-6));
+            old_g = old_g.max((f64::from(gf) - g).abs() / g.abs().max(1e-3));
+        }
+        eprintln!(
+            "mish worst relative error {worst_y:e} (before {old_y:e}), mish' {worst_g:e} (before {old_g:e})"
+        );
+        // Both forms are worst where mish' crosses 0 (x ≈ −1.19, absolute error ~2e-8):
+        // 1.2e-5 before, 2.1e-5 now, measured.
+        assert!(
+            worst_y < 1e-6 && worst_g < 3e-5,
+            "mish {worst_y} mish' {worst_g}"
+        );
     }
 
     #[test]

@@ -33,53 +33,106 @@ impl LayerNorm {
         }
     }
 
-    /// Normalises every column of `x`.
+    /// Normalises every column of `x`. Each column's mean and variance are sequential
+    /// sums in feature order (the order of infer-core's f32 path); [`LANES`] columns are
+    /// summed side by side, which keeps every column's order and bits but lets the
+    /// independent sums overlap.
     pub fn forward(&self, ps: &ParamSet, x: &Mat) -> (Mat, NormCache) {
-        let n = x.nrows().max(1) as f32;
-        let (g, b) = (&ps.tensors[self.gain], &ps.tensors[self.shift]);
-        let mut xhat = x.clone();
-        let mut rstd = Vec::with_capacity(x.ncols());
-        let mut y = x.clone();
-        for (mut xc, mut yc) in xhat.column_iter_mut().zip(y.column_iter_mut()) {
-            let mean = xc.sum() / n;
-            let var = xc.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
-            let r = 1.0 / (var + self.eps).sqrt();
-            for (i, v) in xc.iter_mut().enumerate() {
-                *v = (*v - mean) * r;
-                yc[i] = *v * g[i] + b[i];
+        let (n, cols) = x.shape();
+        let nf = n.max(1) as f32;
+        let (g, b) = (
+            ps.tensors[self.gain].as_slice(),
+            ps.tensors[self.shift].as_slice(),
+        );
+        let xs = x.as_slice();
+        let mut xhat = Mat::zeros(n, cols);
+        let mut y = Mat::zeros(n, cols);
+        let mut rstd = vec![0.0f32; cols];
+        let mut mean = [0.0f32; LANES];
+        for c0 in (0..cols).step_by(LANES) {
+            let w = LANES.min(cols - c0);
+            column_sums(xs, n, c0, w, &mut mean, |v, _| v);
+            for m in &mut mean[..w] {
+                *m /= nf;
             }
-            rstd.push(r);
+            let mut var = [0.0f32; LANES];
+            column_sums(xs, n, c0, w, &mut var, |v, q| (v - mean[q]) * (v - mean[q]));
+            for q in 0..w {
+                let r = 1.0 / (var[q] / nf + self.eps).sqrt();
+                rstd[c0 + q] = r;
+                let c = c0 + q;
+                let src = &xs[c * n..(c + 1) * n];
+                let xh = &mut xhat.as_mut_slice()[c * n..(c + 1) * n];
+                for (h, v) in xh.iter_mut().zip(src) {
+                    *h = (*v - mean[q]) * r;
+                }
+                let yc = &mut y.as_mut_slice()[c * n..(c + 1) * n];
+                for (((o, h), gi), bi) in yc.iter_mut().zip(&*xh).zip(g).zip(b) {
+                    *o = *h * gi + bi;
+                }
+            }
         }
         (y, NormCache { xhat, rstd })
     }
 
     /// Accumulates dγ, dβ and returns dx.
     pub fn backward(&self, ps: &ParamSet, grads: &mut [Mat], cache: &NormCache, dy: &Mat) -> Mat {
-        let g = &ps.tensors[self.gain];
-        let n = dy.nrows().max(1) as f32;
-        let mut dx = dy.clone();
-        let (mut dg, mut db) = (Mat::zeros(g.nrows(), 1), Mat::zeros(g.nrows(), 1));
-        for (c, mut dxc) in dx.column_iter_mut().enumerate() {
-            let xh = cache.xhat.column(c);
-            let dyc = dy.column(c);
-            let mut sum_d = 0.0;
-            let mut sum_dx = 0.0;
-            for i in 0..dyc.len() {
+        let g = ps.tensors[self.gain].as_slice();
+        let (n, cols) = dy.shape();
+        let nf = n.max(1) as f32;
+        let mut dx = Mat::zeros(n, cols);
+        let (mut dg, mut db) = (vec![0.0f32; n], vec![0.0f32; n]);
+        let (dys, xhs) = (dy.as_slice(), cache.xhat.as_slice());
+        for c in 0..cols {
+            let (dyc, xh) = (&dys[c * n..(c + 1) * n], &xhs[c * n..(c + 1) * n]);
+            for i in 0..n {
                 dg[i] += dyc[i] * xh[i];
                 db[i] += dyc[i];
-                let d = dyc[i] * g[i];
-                sum_d += d;
-                sum_dx += d * xh[i];
             }
-            let r = cache.rstd[c];
-            for i in 0..dyc.len() {
+            // Two sums in LANES partial sums each (vectorisable); their order is fixed.
+            let (mut sd, mut sdx) = ([0.0f32; LANES], [0.0f32; LANES]);
+            for ((dch, xch), gch) in dyc.chunks(LANES).zip(xh.chunks(LANES)).zip(g.chunks(LANES)) {
+                for q in 0..dch.len() {
+                    let d = dch[q] * gch[q];
+                    sd[q] += d;
+                    sdx[q] += d * xch[q];
+                }
+            }
+            let (sum_d, sum_dx) = (sd.iter().sum::<f32>(), sdx.iter().sum::<f32>());
+            let r = cache.rstd[c] / nf;
+            let dxc = &mut dx.as_mut_slice()[c * n..(c + 1) * n];
+            for i in 0..n {
                 let d = dyc[i] * g[i];
-                dxc[i] = r / n * (n * d - sum_d - xh[i] * sum_dx);
+                dxc[i] = r * (nf * d - sum_d - xh[i] * sum_dx);
             }
         }
-        grads[self.gain] += dg;
-        grads[self.shift] += db;
+        grads[self.gain] += Mat::from_vec(n, 1, dg);
+        grads[self.shift] += Mat::from_vec(n, 1, db);
         dx
+    }
+}
+
+/// Columns summed side by side in [`LayerNorm::forward`] (and partial sums per column in
+/// its backward pass).
+const LANES: usize = 16;
+
+/// `out[q] = Σ_i f(x[i, c0 + q], q)` for the `w` columns from `c0`, each sum sequential in
+/// row order starting from 0 (the columns' sums interleaved, not reassociated).
+#[inline]
+fn column_sums(
+    xs: &[f32],
+    n: usize,
+    c0: usize,
+    w: usize,
+    out: &mut [f32; LANES],
+    f: impl Fn(f32, usize) -> f32,
+) {
+    let block = &xs[c0 * n..(c0 + w) * n];
+    *out = [0.0; LANES];
+    for i in 0..n {
+        for q in 0..w {
+            out[q] += f(block[q * n + i], q);
+        }
     }
 }
 
