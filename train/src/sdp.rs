@@ -142,6 +142,18 @@ fn sum_time(m: &Mat, t: usize) -> Mat {
     out
 }
 
+/// The sum of all entries of a spike matrix, in 16 partial sums (exact: the entries are
+/// small integers).
+fn total(m: &Mat) -> f32 {
+    let mut acc = [0.0f32; 16];
+    for ch in m.as_slice().chunks(16) {
+        for (a, v) in acc.iter_mut().zip(ch) {
+            *a += v;
+        }
+    }
+    acc.iter().sum()
+}
+
 /// Copies column `from` of `src` into column `to` of `dst` at row `row` (same row count
 /// as `src`).
 fn put_column(dst: &mut [f32], dst_rows: usize, to: usize, row: usize, src: &Mat, from: usize) {
@@ -338,25 +350,31 @@ impl Sdp {
     /// its cache, the decoder input z̄ = mean_τ h and the spikes per LIF layer.
     fn spiking_body(&self, ps: &ParamSet, z: &Mat, reps: usize) -> (SnnCache, Mat, Vec<f32>) {
         let tt = self.config.snn_t;
-        let pre = self.linears[4].forward(ps, z);
-        let (cur, ln_in) = self.norms[0].forward(ps, &pre);
-        let cur = if reps > 1 { cur } else { repeat_time(&cur, tt) };
         let lif = self.lif();
-        let (mut h, lif_in) = lif.forward(&cur, tt);
-        let mut spikes = vec![h.sum()];
+        // Each LayerNorm normalises its layer's output in place; the LIF applies the gain
+        // and shift as it reads it.
+        let pre = self.linears[4].forward(ps, z);
+        let ln_in = self.norms[0].normalize(pre);
+        let (g, sh) = self.norms[0].affine(ps);
+        let (mut h, lif_in) =
+            lif.forward_affine(LayerNorm::normalized(&ln_in), g, sh, tt, reps > 1);
+        let mut spikes = vec![total(&h)];
         let mut cache_h = Vec::new();
         let mut cache_s1 = Vec::new();
         let (mut ln1, mut ln2, mut lif1, mut lif2) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for m in 0..self.config.blocks {
+            let (norm1, norm2) = (&self.norms[1 + 2 * m], &self.norms[2 + 2 * m]);
             let p1 = self.linears[5 + 2 * m].forward_with(ps, &h, true);
-            let (a1, n1) = self.norms[1 + 2 * m].forward(ps, &p1);
-            let (s1, l1) = lif.forward(&a1, tt);
+            let n1 = norm1.normalize(p1);
+            let (g, sh) = norm1.affine(ps);
+            let (s1, l1) = lif.forward_affine(LayerNorm::normalized(&n1), g, sh, tt, true);
             let p2 = self.linears[6 + 2 * m].forward_with(ps, &s1, true);
-            let (a2, n2) = self.norms[2 + 2 * m].forward(ps, &p2);
-            let (s2, l2) = lif.forward(&a2, tt);
-            spikes.push(s1.sum());
-            spikes.push(s2.sum());
+            let n2 = norm2.normalize(p2);
+            let (g, sh) = norm2.affine(ps);
+            let (s2, l2) = lif.forward_affine(LayerNorm::normalized(&n2), g, sh, tt, true);
+            spikes.push(total(&s1));
+            spikes.push(total(&s2));
             let h_next = &h + &s2;
             cache_h.push(h);
             cache_s1.push(s1);
@@ -407,7 +425,7 @@ impl Sdp {
                 let mut dh = repeat_time(&dzbar, tt);
                 for m in (0..c.blocks).rev() {
                     let da2 = lif.backward(&sc.lif2[m], &dh, tt);
-                    let dp2 = self.norms[2 + 2 * m].backward(ps, grads, &sc.ln2[m], &da2);
+                    let dp2 = self.norms[2 + 2 * m].backward_in_place(ps, grads, &sc.ln2[m], da2);
                     let ds1 = self.linears[6 + 2 * m].backward_with(
                         ps,
                         grads,
@@ -415,8 +433,8 @@ impl Sdp {
                         &dp2,
                         true,
                     );
-                    let da1 = lif.backward(&sc.lif1[m], &ds1, tt);
-                    let dp1 = self.norms[1 + 2 * m].backward(ps, grads, &sc.ln1[m], &da1);
+                    let da1 = lif.backward_in_place(&sc.lif1[m], ds1, tt);
+                    let dp1 = self.norms[1 + 2 * m].backward_in_place(ps, grads, &sc.ln1[m], da1);
                     let dh_in = self.linears[5 + 2 * m].backward_with(
                         ps,
                         grads,
@@ -426,9 +444,9 @@ impl Sdp {
                     );
                     dh += dh_in; // identity residual: h_next = h + S2
                 }
-                let dcur = lif.backward(&sc.lif_in, &dh, tt);
+                let dcur = lif.backward_in_place(&sc.lif_in, dh, tt);
                 let dcur = if reps > 1 { dcur } else { sum_time(&dcur, tt) };
-                let dpre = self.norms[0].backward(ps, grads, &sc.ln_in, &dcur);
+                let dpre = self.norms[0].backward_in_place(ps, grads, &sc.ln_in, dcur);
                 self.linears[4].backward(ps, grads, &cache.z, &dpre)
             }
         };

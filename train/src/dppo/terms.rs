@@ -70,10 +70,24 @@ pub(super) fn entropy_term(
     dmu: &mut [Vec<f32>],
 ) -> (f64, usize) {
     let b = mus.len();
-    let a = mus.first().map_or(0, Vec::len);
-    if b == 0 || a == 0 {
+    if b == 0 || mus.first().is_none_or(Vec::is_empty) {
         return (0.0, 0);
     }
+    let means = step_means(mus, t);
+    let mut total = 0.0f64;
+    for ((mu, k), d) in mus.iter().zip(t).zip(dmu.iter_mut()) {
+        total += f64::from(entropy_column(mu, &means[k], coef, b, d));
+    }
+    (total, b)
+}
+
+/// The mean step μ̄ of every denoising step `t` among the columns `mus` (summed in column
+/// order).
+pub(super) fn step_means(
+    mus: &[Vec<f32>],
+    t: &[usize],
+) -> std::collections::BTreeMap<usize, Vec<f32>> {
+    let a = mus.first().map_or(0, Vec::len);
     let mut groups: std::collections::BTreeMap<usize, (Vec<f32>, usize)> = Default::default();
     for (mu, &k) in mus.iter().zip(t) {
         let g = groups.entry(k).or_insert_with(|| (vec![0.0; a], 0));
@@ -82,24 +96,34 @@ pub(super) fn entropy_term(
         }
         g.1 += 1;
     }
-    for g in groups.values_mut() {
-        let n = g.1 as f32;
-        g.0.iter_mut().for_each(|s| *s /= n);
-    }
-    let mut total = 0.0f64;
-    for (c, (mu, k)) in mus.iter().zip(t).enumerate() {
-        let mean = &groups[k].0;
-        let mut w = 0.0f32;
-        for r in 0..a {
-            let d = mu[r] - mean[r];
-            w += d * d / a as f32;
-            if coef > 0.0 {
-                dmu[c][r] -= coef * 2.0 * d / (a as f32 * b as f32);
-            }
+    groups
+        .into_iter()
+        .map(|(k, (mut sum, n))| {
+            sum.iter_mut().for_each(|s| *s /= n as f32);
+            (k, sum)
+        })
+        .collect()
+}
+
+/// ω_c of one column given its step's mean, adding the entropy term's dL/dμ (minibatch of
+/// `b` columns) to `dmu` when `coef` > 0.
+pub(super) fn entropy_column(
+    mu: &[f32],
+    mean: &[f32],
+    coef: f32,
+    b: usize,
+    dmu: &mut [f32],
+) -> f32 {
+    let a = mu.len();
+    let mut w = 0.0f32;
+    for r in 0..a {
+        let d = mu[r] - mean[r];
+        w += d * d / a as f32;
+        if coef > 0.0 {
+            dmu[r] -= coef * 2.0 * d / (a as f32 * b as f32);
         }
-        total += f64::from(w);
     }
-    (total, b)
+    w
 }
 
 #[cfg(test)]

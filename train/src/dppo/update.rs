@@ -4,6 +4,8 @@
 //! stop on approximate KL, the entropy and BC terms, and the decoder-only scope; it
 //! returns the named [`UpdateStats`]. Not the rollouts (see `trainer`).
 
+use std::ops::Range;
+
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 
@@ -12,12 +14,13 @@ use super::config::TrainScope;
 use super::step::{
     clip_eps, denoising_discount, gaussian_logprob, gaussian_logprob_grad_mu, train_std,
 };
-use super::terms::entropy_term;
+use super::terms::{entropy_column, entropy_term, step_means};
 use super::trainer::Finetuner;
 use crate::chunked;
 use crate::diffusion::Schedule;
 use crate::layers::Mat;
 use crate::rl::{Rollout, explained_variance};
+use crate::sdp::SdpCache;
 
 /// What one update measured (the last epoch that ran, or the last actor epoch).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -32,6 +35,13 @@ pub struct UpdateStats {
     pub action_variance: f64,
     /// Mean clipped surrogate minus its value at the rollout policy.
     pub surrogate_gain: f64,
+}
+
+/// What one actor column contributes to the update's statistics.
+struct ColumnStats {
+    kl: f64,
+    gain: f64,
+    outside: f64,
 }
 
 impl Finetuner {
@@ -103,13 +113,17 @@ impl Finetuner {
             let (mut omega_sum, mut omega_n) = (0.0f64, 0usize);
             for mb in pairs.chunks(cfg.minibatch.max(1)) {
                 let b = mb.len();
-                // Actor: one forward over the minibatch with per-column steps (or the
-                // decoder alone over the cached features).
                 let t: Vec<usize> = mb.iter().map(|&(_, i)| kf - 1 - i).collect();
                 let x = Mat::from_fn(a, b, |r, c| recs[mb[c].0].chain[mb[c].1][r]);
-                // The forward of each fixed gradient chunk in parallel, its ε̂ gathered.
+                let advs: Vec<f32> = mb.iter().map(|&(j, _)| adv[j]).collect();
+                let mean = advs.iter().sum::<f32>() / b as f32;
+                let std = (advs.iter().map(|x| (x - mean) * (x - mean)).sum::<f32>() / b as f32)
+                    .sqrt()
+                    .max(1e-8);
                 let rs = chunked::ranges(b, chunked::chunks_for(b));
-                let fwd = chunked::par_ranges(&rs, |_, r| {
+                // ε̂ of the columns in `r`: the whole actor with its cache, or the decoder
+                // alone over the cached features.
+                let forward = |r: &Range<usize>| -> (Mat, Option<SdpCache>, Option<Mat>) {
                     let w = r.len();
                     match &feats {
                         Some(f) => {
@@ -122,87 +136,115 @@ impl Finetuner {
                         None => {
                             let s = Mat::from_fn(od, w, |i, c| obs[mb[r.start + c].0][i]);
                             let xr = x.columns(r.start, w).into_owned();
-                            let (eps, cache) = self.net.forward(&self.actor, &xr, &t[r], &s, p);
+                            let (eps, cache) =
+                                self.net.forward(&self.actor, &xr, &t[r.clone()], &s, p);
                             (eps, Some(cache), None)
                         }
                     }
+                };
+                // The step means μ_θ of the columns in `r` and their pre-clip x0
+                // predictions (kept for the gradient).
+                let step = |r: &Range<usize>, eps: &Mat| -> (Vec<Vec<f32>>, Vec<Vec<f32>>) {
+                    r.clone()
+                        .enumerate()
+                        .map(|(q, c)| {
+                            let [c0, c1, m0, m1, _] = sched.rows[t[c]];
+                            let pre: Vec<f32> =
+                                (0..a).map(|i| c0 * x[(i, c)] - c1 * eps[(i, q)]).collect();
+                            let mu = (0..a)
+                                .map(|i| m0 * pre[i].clamp(-1.0, 1.0) + m1 * x[(i, c)])
+                                .collect();
+                            (pre, mu)
+                        })
+                        .unzip()
+                };
+                // The entropy gradient needs the mean μ of every step over the whole
+                // minibatch first: a forward pass without backward.
+                let means = (cfg.ent_coef > 0.0).then(|| {
+                    let mus: Vec<Vec<f32>> = chunked::par_ranges(&rs, |_, r| {
+                        let (eps, _, _) = forward(&r);
+                        step(&r, &eps).1
+                    })
+                    .into_iter()
+                    .flatten()
+                    .collect();
+                    step_means(&mus, &t)
                 });
-                let mut eps = Mat::zeros(a, b);
-                for (r, (e, _, _)) in rs.iter().zip(&fwd) {
-                    eps.columns_mut(r.start, r.len()).copy_from(e);
-                }
-                let advs: Vec<f32> = mb.iter().map(|&(j, _)| adv[j]).collect();
-                let mean = advs.iter().sum::<f32>() / b as f32;
-                let std = (advs.iter().map(|x| (x - mean) * (x - mean)).sum::<f32>() / b as f32)
-                    .sqrt()
-                    .max(1e-8);
-                // Step means μ_θ of every column (pre-clip values kept for the gradient).
-                let (mut pres, mut mus) = (Vec::with_capacity(b), Vec::with_capacity(b));
-                for c in 0..b {
-                    let [c0, c1, m0, m1, _] = sched.rows[t[c]];
-                    let pre: Vec<f32> = (0..a).map(|r| c0 * x[(r, c)] - c1 * eps[(r, c)]).collect();
-                    let mu: Vec<f32> = (0..a)
-                        .map(|r| m0 * pre[r].clamp(-1.0, 1.0) + m1 * x[(r, c)])
-                        .collect();
-                    pres.push(pre);
-                    mus.push(mu);
-                }
-                // dL/dμ per column: the clipped PPO term, then the entropy term.
-                let mut dmu = vec![vec![0.0f32; a]; b];
-                for (c, &(j, i)) in mb.iter().enumerate() {
-                    let stdv = train_std(sched.rows[t[c]][4]);
-                    let mu = &mus[c];
-                    let target = &recs[j].chain[i + 1];
-                    let new = gaussian_logprob(target, mu, stdv);
-                    let ratio = (new - recs[j].logp[i]).exp();
-                    kl_sum += f64::from((ratio - 1.0) - (new - recs[j].logp[i]));
-                    let eps_i = clip_eps(i, kf) * cfg.clip_scale;
-                    let adv_n = (advs[c] - mean) / std * denoising_discount(i, kf);
-                    let clipped =
-                        (ratio - 1.0).abs() > eps_i && (ratio - 1.0).signum() == adv_n.signum();
-                    // The clipped surrogate relative to the rollout policy (0 at ratio 1).
-                    gain_sum += f64::from(
-                        (ratio * adv_n).min(ratio.clamp(1.0 - eps_i, 1.0 + eps_i) * adv_n) - adv_n,
-                    );
-                    clip_sum += f64::from(u8::from((ratio - 1.0).abs() > eps_i));
-                    count += 1;
-                    if clipped {
-                        continue; // the clipped branch of the PPO min has zero gradient
-                    }
-                    // L = −adv·ratio/B; dL/dlogp = −adv·ratio/B.
-                    let dl = -adv_n * ratio / b as f32;
-                    let gmu = gaussian_logprob_grad_mu(target, mu, stdv);
-                    for r in 0..a {
-                        dmu[c][r] = dl * gmu[r];
-                    }
-                }
-                let (omega, n_omega) = entropy_term(&mus, &t, cfg.ent_coef, &mut dmu);
-                omega_sum += omega;
-                omega_n += n_omega;
-                // dμ/dε̂ = −m0·c1 where the x0 prediction was not clipped.
-                let mut deps = Mat::zeros(a, b);
-                for c in 0..b {
-                    let [_, c1, m0, _, _] = sched.rows[t[c]];
-                    for r in 0..a {
-                        if pres[c][r].abs() < 1.0 {
-                            deps[(r, c)] = dmu[c][r] * (-m0 * c1);
+                // Each chunk in parallel: forward, dL/dμ of its columns (the clipped PPO
+                // term, then the entropy term), dL/dε̂, backward. Its cache is dropped before
+                // the next chunk starts, so the memory of one chunk per core is reused.
+                let parts = chunked::par_ranges(&rs, |_, r| {
+                    let (eps, cache, fmb) = forward(&r);
+                    let (pres, mus) = step(&r, &eps);
+                    let mut deps = Mat::zeros(a, r.len());
+                    let mut cols = Vec::with_capacity(r.len());
+                    for (q, c) in r.clone().enumerate() {
+                        let (j, i) = mb[c];
+                        let stdv = train_std(sched.rows[t[c]][4]);
+                        let target = &recs[j].chain[i + 1];
+                        let new = gaussian_logprob(target, &mus[q], stdv);
+                        let ratio = (new - recs[j].logp[i]).exp();
+                        let eps_i = clip_eps(i, kf) * cfg.clip_scale;
+                        let adv_n = (advs[c] - mean) / std * denoising_discount(i, kf);
+                        let clipped =
+                            (ratio - 1.0).abs() > eps_i && (ratio - 1.0).signum() == adv_n.signum();
+                        cols.push(ColumnStats {
+                            kl: f64::from((ratio - 1.0) - (new - recs[j].logp[i])),
+                            // The clipped surrogate relative to the rollout policy (0 at ratio 1).
+                            gain: f64::from(
+                                (ratio * adv_n).min(ratio.clamp(1.0 - eps_i, 1.0 + eps_i) * adv_n)
+                                    - adv_n,
+                            ),
+                            outside: f64::from(u8::from((ratio - 1.0).abs() > eps_i)),
+                        });
+                        let mut dmu = vec![0.0f32; a];
+                        // The clipped branch of the PPO min has zero gradient; otherwise
+                        // L = −adv·ratio/B, dL/dlogp = −adv·ratio/B.
+                        if !clipped {
+                            let dl = -adv_n * ratio / b as f32;
+                            let gmu = gaussian_logprob_grad_mu(target, &mus[q], stdv);
+                            for (d, g) in dmu.iter_mut().zip(gmu) {
+                                *d = dl * g;
+                            }
+                        }
+                        if let Some(m) = &means {
+                            entropy_column(&mus[q], &m[&t[c]], cfg.ent_coef, b, &mut dmu);
+                        }
+                        // dμ/dε̂ = −m0·c1 where the x0 prediction was not clipped.
+                        let [_, c1, m0, _, _] = sched.rows[t[c]];
+                        for row in 0..a {
+                            if pres[q][row].abs() < 1.0 {
+                                deps[(row, q)] = dmu[row] * (-m0 * c1);
+                            }
                         }
                     }
-                }
-                // The backward of each chunk in parallel, summed in chunk order.
-                let parts = chunked::par_ranges(&rs, |k, r| {
-                    let d = deps.columns(r.start, r.len()).into_owned();
                     let mut g = self.actor.zeros_like();
-                    match &fwd[k] {
-                        (_, Some(cache), _) => self.net.backward(&self.actor, &mut g, cache, &d),
-                        (_, None, Some(f)) => {
-                            let _ = self.net.decoder().backward(&self.actor, &mut g, f, &d);
+                    match (&cache, &fmb) {
+                        (Some(cache), _) => self.net.backward(&self.actor, &mut g, cache, &deps),
+                        (None, Some(f)) => {
+                            let _ = self.net.decoder().backward(&self.actor, &mut g, f, &deps);
                         }
                         _ => {}
                     }
-                    g
+                    (g, cols, mus)
                 });
-                let mut ag = chunked::sum_grads(self.actor.zeros_like(), parts);
+                // Statistics in column order, gradients summed in chunk order.
+                let mut mus = Vec::with_capacity(b);
+                let mut grads = Vec::with_capacity(parts.len());
+                for (g, cols, m) in parts {
+                    for st in cols {
+                        kl_sum += st.kl;
+                        gain_sum += st.gain;
+                        clip_sum += st.outside;
+                        count += 1;
+                    }
+                    mus.extend(m);
+                    grads.push(g);
+                }
+                let (omega, n_omega) = entropy_term(&mus, &t, 0.0, &mut vec![vec![0.0; a]; b]);
+                omega_sum += omega;
+                omega_n += n_omega;
+                let mut ag = chunked::sum_grads(self.actor.zeros_like(), grads);
                 self.bc_grads(sched, p, rng, &mut ag);
                 if cfg.scope == TrainScope::Decoder {
                     let keep = [self.net.decoder().w, self.net.decoder().b];

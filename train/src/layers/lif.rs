@@ -58,45 +58,104 @@ impl Lif {
 
     /// Runs `t` timesteps on time-stacked input currents (`n × t·b`); returns the spikes.
     pub fn forward(&self, input: &Mat, t: usize) -> (Mat, LifCache) {
-        let (n, tb) = input.shape();
-        let b = tb / t.max(1);
-        let mut u = Mat::zeros(n, tb);
-        let mut s = Mat::zeros(n, tb);
+        let n = input.nrows();
+        self.forward_affine(input, &vec![1.0; n], &vec![0.0; n], t, true)
+    }
+
+    /// Runs `t` timesteps on the currents xᵢ·gainᵢ + shiftᵢ of `x` (a LayerNorm's
+    /// normalised output and its affine part, applied on the fly). With `stacked`, `x` is
+    /// time-stacked (`n × t·b`); without, it is one block of `b` columns that every
+    /// timestep reads (direct coding of the encoding layer).
+    pub fn forward_affine(
+        &self,
+        x: &Mat,
+        gain: &[f32],
+        shift: &[f32],
+        t: usize,
+        stacked: bool,
+    ) -> (Mat, LifCache) {
+        let n = x.nrows();
+        let b = if stacked {
+            x.ncols() / t.max(1)
+        } else {
+            x.ncols()
+        };
+        let mut u = vec![0.0f32; n * t * b];
+        let mut s = vec![0.0f32; n * t * b];
         let mut v = vec![0.0f32; n * b];
-        let (ins, us, ss) = (input.as_slice(), u.as_mut_slice(), s.as_mut_slice());
+        let xs = x.as_slice();
+        let (beta, thr) = (self.beta, self.threshold);
         for tau in 0..t {
+            let at = if stacked { tau * b * n } else { 0 };
             let span = tau * b * n..(tau + 1) * b * n;
-            let (ic, uc, sc) = (&ins[span.clone()], &mut us[span.clone()], &mut ss[span]);
-            for (((vi, ii), ui), si) in v.iter_mut().zip(ic).zip(uc).zip(sc) {
-                let x = self.beta * *vi + ii;
-                let sp = self.spike(x);
-                *ui = x;
-                *si = sp;
-                *vi = x - self.threshold * sp;
+            let (xc, uc, sc) = (&xs[at..at + b * n], &mut u[span.clone()], &mut s[span]);
+            let cols = xc
+                .chunks_exact(n.max(1))
+                .zip(uc.chunks_exact_mut(n.max(1)))
+                .zip(sc.chunks_exact_mut(n.max(1)))
+                .zip(v.chunks_exact_mut(n.max(1)));
+            for (((xcol, ucol), scol), vcol) in cols {
+                let lanes = xcol
+                    .iter()
+                    .zip(gain)
+                    .zip(shift)
+                    .zip(ucol.iter_mut())
+                    .zip(scol.iter_mut())
+                    .zip(vcol.iter_mut());
+                match self.spike {
+                    // The hot loop: a branch-free compare the compiler vectorises.
+                    SpikeFn::Heaviside => {
+                        for (((((xi, g), sh), ui), si), vi) in lanes {
+                            let uu = beta * *vi + (xi * g + sh);
+                            let sp = f32::from(u8::from(uu - thr >= 0.0));
+                            *ui = uu;
+                            *si = sp;
+                            *vi = uu - thr * sp;
+                        }
+                    }
+                    SpikeFn::Smooth => {
+                        for (((((xi, g), sh), ui), si), vi) in lanes {
+                            let uu = beta * *vi + (xi * g + sh);
+                            let sp = self.spike(uu);
+                            *ui = uu;
+                            *si = sp;
+                            *vi = uu - thr * sp;
+                        }
+                    }
+                }
             }
         }
-        (s, LifCache { u })
+        (
+            Mat::from_vec(n, t * b, s),
+            LifCache {
+                u: Mat::from_vec(n, t * b, u),
+            },
+        )
     }
 
     /// BPTT: the gradient of the input currents from the gradient of the spikes.
     pub fn backward(&self, cache: &LifCache, ds: &Mat, t: usize) -> Mat {
+        self.backward_in_place(cache, ds.clone(), t)
+    }
+
+    /// [`Lif::backward`] that overwrites `ds` with the input gradient (no new matrix).
+    pub fn backward_in_place(&self, cache: &LifCache, mut ds: Mat, t: usize) -> Mat {
         let (n, tb) = ds.shape();
         let b = tb / t.max(1);
-        let mut di = Mat::zeros(n, tb);
         // g_v: gradient of the post-reset membrane v_τ, flowing from step τ+1.
         let mut g_v = vec![0.0f32; n * b];
-        let (dss, us, dis) = (ds.as_slice(), cache.u.as_slice(), di.as_mut_slice());
+        let (dss, us) = (ds.as_mut_slice(), cache.u.as_slice());
         for tau in (0..t).rev() {
             let span = tau * b * n..(tau + 1) * b * n;
-            let (dc, uc, oc) = (&dss[span.clone()], &us[span.clone()], &mut dis[span]);
-            for (((gv, d), u), o) in g_v.iter_mut().zip(dc).zip(uc).zip(oc) {
+            let (dc, uc) = (&mut dss[span.clone()], &us[span]);
+            for ((gv, d), u) in g_v.iter_mut().zip(dc).zip(uc) {
                 let sg = self.surrogate_grad(*u);
-                let g_u = d * sg + *gv * (1.0 - self.threshold * sg);
-                *o = g_u;
+                let g_u = *d * sg + *gv * (1.0 - self.threshold * sg);
+                *d = g_u;
                 *gv = self.beta * g_u;
             }
         }
-        di
+        ds
     }
 }
 

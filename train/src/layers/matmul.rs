@@ -165,9 +165,28 @@ pub fn linear_forward_product(w: &Mat, x: &Mat, spiking: bool) -> Mat {
 
 /// The weight gradient `dY · Xᵀ` of a linear layer (see [`linear_forward_product`]).
 pub fn weight_grad_product(dy: &Mat, x: &Mat, spiking: bool) -> Mat {
+    let mut acc = Mat::zeros(dy.nrows(), x.nrows());
+    add_weight_grad(&mut acc, dy, x, spiking);
+    acc
+}
+
+/// `acc += dY · Xᵀ`: the weight gradient accumulated in place. The dense case is one faer
+/// product that adds into `acc` and reads X through a transposed view (nalgebra's
+/// `dy * x.transpose()` first copied X transposed: 4 % of a fine-tuning iteration,
+/// profiled).
+pub fn add_weight_grad(acc: &mut Mat, dy: &Mat, x: &Mat, spiking: bool) {
+    assert_eq!(dy.ncols(), x.ncols(), "dY·Xᵀ: inner dimensions");
+    assert_eq!(acc.shape(), (dy.nrows(), x.nrows()), "dY·Xᵀ: output shape");
     match spike_backend(x, spiking) {
-        Backend::Spikes => nt(dy, x, Backend::Spikes, Par::Seq),
-        Backend::Dense => dy * x.transpose(),
+        Backend::Spikes => *acc += nt(dy, x, Backend::Spikes, Par::Seq),
+        Backend::Dense => matmul(
+            view_mut(acc),
+            Accum::Add,
+            view(dy),
+            view(x).transpose(),
+            1.0,
+            Par::Seq,
+        ),
     }
 }
 

@@ -121,7 +121,7 @@ impl Linear {
         dy: &Mat,
         spiking: bool,
     ) -> Mat {
-        grads[self.w] += matmul::weight_grad_product(dy, x, spiking);
+        matmul::add_weight_grad(&mut grads[self.w], dy, x, spiking);
         let db = dy.column_sum();
         grads[self.b] += db;
         matmul::tn_auto(&ps.tensors[self.w], dy)

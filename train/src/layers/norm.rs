@@ -38,16 +38,32 @@ impl LayerNorm {
     /// summed side by side, which keeps every column's order and bits but lets the
     /// independent sums overlap.
     pub fn forward(&self, ps: &ParamSet, x: &Mat) -> (Mat, NormCache) {
-        let (n, cols) = x.shape();
-        let nf = n.max(1) as f32;
-        let (g, b) = (
+        let cache = self.normalize(x.clone());
+        let (g, b) = self.affine(ps);
+        let n = x.nrows();
+        let mut y = Vec::with_capacity(x.len());
+        for col in cache.xhat.as_slice().chunks_exact(n.max(1)) {
+            y.extend(col.iter().zip(g).zip(b).map(|((h, gi), bi)| h * gi + bi));
+        }
+        (Mat::from_vec(n, x.ncols(), y), cache)
+    }
+
+    /// The gain and shift as slices: the output of a column is x̂ᵢ·γᵢ + βᵢ.
+    pub fn affine<'a>(&self, ps: &'a ParamSet) -> (&'a [f32], &'a [f32]) {
+        (
             ps.tensors[self.gain].as_slice(),
             ps.tensors[self.shift].as_slice(),
-        );
-        let xs = x.as_slice();
-        let mut xhat = Mat::zeros(n, cols);
-        let mut y = Mat::zeros(n, cols);
+        )
+    }
+
+    /// Normalises `x` in place (x̂ = (x − mean)/σ per column, before gain and shift) and
+    /// keeps it as the cache: for a consumer that applies [`LayerNorm::affine`] itself
+    /// (the LIF layers), so the normalised output is never stored twice.
+    pub fn normalize(&self, mut x: Mat) -> NormCache {
+        let (n, cols) = x.shape();
+        let nf = n.max(1) as f32;
         let mut rstd = vec![0.0f32; cols];
+        let xs = x.as_mut_slice();
         let mut mean = [0.0f32; LANES];
         for c0 in (0..cols).step_by(LANES) {
             let w = LANES.min(cols - c0);
@@ -61,30 +77,44 @@ impl LayerNorm {
                 let r = 1.0 / (var[q] / nf + self.eps).sqrt();
                 rstd[c0 + q] = r;
                 let c = c0 + q;
-                let src = &xs[c * n..(c + 1) * n];
-                let xh = &mut xhat.as_mut_slice()[c * n..(c + 1) * n];
-                for (h, v) in xh.iter_mut().zip(src) {
-                    *h = (*v - mean[q]) * r;
-                }
-                let yc = &mut y.as_mut_slice()[c * n..(c + 1) * n];
-                for (((o, h), gi), bi) in yc.iter_mut().zip(&*xh).zip(g).zip(b) {
-                    *o = *h * gi + bi;
+                for v in &mut xs[c * n..(c + 1) * n] {
+                    *v = (*v - mean[q]) * r;
                 }
             }
         }
-        (y, NormCache { xhat, rstd })
+        NormCache { xhat: x, rstd }
+    }
+
+    /// The normalised input x̂ of a cache.
+    pub fn normalized(cache: &NormCache) -> &Mat {
+        &cache.xhat
     }
 
     /// Accumulates dγ, dβ and returns dx.
     pub fn backward(&self, ps: &ParamSet, grads: &mut [Mat], cache: &NormCache, dy: &Mat) -> Mat {
+        self.backward_in_place(ps, grads, cache, dy.clone())
+    }
+
+    /// [`LayerNorm::backward`] that overwrites `dy` with dx (no new matrix).
+    pub fn backward_in_place(
+        &self,
+        ps: &ParamSet,
+        grads: &mut [Mat],
+        cache: &NormCache,
+        mut dy: Mat,
+    ) -> Mat {
         let g = ps.tensors[self.gain].as_slice();
         let (n, cols) = dy.shape();
         let nf = n.max(1) as f32;
-        let mut dx = Mat::zeros(n, cols);
         let (mut dg, mut db) = (vec![0.0f32; n], vec![0.0f32; n]);
-        let (dys, xhs) = (dy.as_slice(), cache.xhat.as_slice());
-        for c in 0..cols {
-            let (dyc, xh) = (&dys[c * n..(c + 1) * n], &xhs[c * n..(c + 1) * n]);
+        let xhs = cache.xhat.as_slice();
+        for (c, dyc) in dy
+            .as_mut_slice()
+            .chunks_exact_mut(n.max(1))
+            .enumerate()
+            .take(cols)
+        {
+            let xh = &xhs[c * n..(c + 1) * n];
             for i in 0..n {
                 dg[i] += dyc[i] * xh[i];
                 db[i] += dyc[i];
@@ -100,15 +130,14 @@ impl LayerNorm {
             }
             let (sum_d, sum_dx) = (sd.iter().sum::<f32>(), sdx.iter().sum::<f32>());
             let r = cache.rstd[c] / nf;
-            let dxc = &mut dx.as_mut_slice()[c * n..(c + 1) * n];
             for i in 0..n {
                 let d = dyc[i] * g[i];
-                dxc[i] = r * (nf * d - sum_d - xh[i] * sum_dx);
+                dyc[i] = r * (nf * d - sum_d - xh[i] * sum_dx);
             }
         }
         grads[self.gain] += Mat::from_vec(n, 1, dg);
         grads[self.shift] += Mat::from_vec(n, 1, db);
-        dx
+        dy
     }
 }
 
