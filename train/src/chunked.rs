@@ -23,8 +23,10 @@ pub const GRAD_CHUNKS: usize = 2;
 /// Widest gradient chunk of the RL loops, columns: a minibatch of B columns is split into
 /// [`chunks_for`]`(B)` chunks. Wide minibatches (DPPO's 10,000) in narrow chunks keep each
 /// chunk's activations in cache and its buffers reused by the allocator; the count depends
-/// on B only, never on the thread count.
-pub const MAX_CHUNK_COLS: usize = 512;
+/// on B only, never on the thread count. 128 columns (384 time-stacked SNN columns, one
+/// chunk's forward cache ≈ 7 MB at H 256) measured 8–10 % faster per DPPO update than
+/// 512 on the AVX-512 machine (docs/RESULTS.md); 64 was slower again.
+pub const MAX_CHUNK_COLS: usize = 128;
 
 /// The fixed number of gradient chunks of a minibatch of `b` columns: at least
 /// [`GRAD_CHUNKS`], more when the chunks would be wider than [`MAX_CHUNK_COLS`].
