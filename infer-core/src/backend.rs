@@ -1,6 +1,6 @@
 //! The two numeric paths behind one `Backend` trait: what the network and the sampler need
 //! from a number type (dense and spike-driven layers, LIF, time embedding, observation
-//! normalisation, SDLI gate, read-out, one sampler step, un-normalisation) implemented
+//! normalisation, SDLI gate, spike-count decoder, one sampler step, un-normalisation) implemented
 //! once in IEEE f32 ([`F32`], the reference) and once in integer fixed point ([`Fixed`],
 //! the flight path). Not for the order of layers or steps (see `forward`) or for the
 //! arithmetic inside one layer (see `kernels`).
@@ -8,6 +8,7 @@
 use fixed::types::I16F16;
 
 use crate::counts::LayerCounts;
+use crate::decoder;
 use crate::error::ActError;
 use crate::fixed_math::{ONE, mul_q16, sat32};
 use crate::format::{Model, SCHED_COLS};
@@ -34,22 +35,23 @@ pub(crate) trait Backend {
         stat: &mut [Self::V],
         c: &mut LayerCounts,
     );
-    /// The varying columns, combined with `stat`, into `out` (no Mish/LayerNorm yet).
-    fn dense_dynamic(
-        m: &Model<'_>,
-        l: usize,
-        cols: Cols,
-        x: &[Self::V],
-        stat: &[Self::V],
-        out: &mut [Self::V],
-        c: &mut LayerCounts,
-    );
+    /// Two parts of a split product of layer `l` (each as `dense_static` left it) added
+    /// into `out`, rounded once (no Mish/LayerNorm yet).
+    fn combine(m: &Model<'_>, l: usize, a: &[Self::V], b: &[Self::V], out: &mut [Self::V]);
     fn post(m: &Model<'_>, l: usize, out: &mut [Self::V], c: &mut LayerCounts);
     fn lif(m: &Model<'_>, u: &mut [Self::V], input: &[Self::V], s: &mut [u8], c: &mut LayerCounts);
     fn time_embedding(m: &Model<'_>, t: usize, out: &mut [Self::V]);
     fn normalize_obs(m: &Model<'_>, raw: &[Self::V], out: &mut [Self::V]);
     fn sdli(m: &Model<'_>, tau1: usize, s: &[Self::V], out: &mut [Self::V]);
-    fn readout(t: usize, hsum: &[u8], out: &mut [Self::V]);
+    /// The SNN decoder of layer `l` on the spike counts `hsum` summed over `t` timesteps.
+    fn spike_decoder(
+        m: &Model<'_>,
+        l: usize,
+        t: usize,
+        hsum: &[u8],
+        out: &mut [Self::V],
+        c: &mut LayerCounts,
+    );
     fn noise(z_q16: i32) -> Self::V;
     fn step(
         m: &Model<'_>,
@@ -99,18 +101,9 @@ impl Backend for F32 {
     ) {
         kernels::dense_part_f32(m.layer_view(l), cols, x, stat, c);
     }
-    fn dense_dynamic(
-        m: &Model<'_>,
-        l: usize,
-        cols: Cols,
-        x: &[f32],
-        stat: &[f32],
-        out: &mut [f32],
-        c: &mut LayerCounts,
-    ) {
-        kernels::dense_part_f32(m.layer_view(l), cols, x, out, c);
-        for (o, v) in out.iter_mut().zip(stat) {
-            *o += v;
+    fn combine(_: &Model<'_>, _: usize, a: &[f32], b: &[f32], out: &mut [f32]) {
+        for ((o, x), y) in out.iter_mut().zip(a).zip(b) {
+            *o = x + y;
         }
     }
     fn post(m: &Model<'_>, l: usize, out: &mut [f32], c: &mut LayerCounts) {
@@ -141,10 +134,15 @@ impl Backend for F32 {
             kernels::sdli_f32(&p, tau1 as f32, s, out);
         }
     }
-    fn readout(t: usize, hsum: &[u8], out: &mut [f32]) {
-        for (o, &h) in out.iter_mut().zip(hsum) {
-            *o = f32::from(h) / t as f32;
-        }
+    fn spike_decoder(
+        m: &Model<'_>,
+        l: usize,
+        t: usize,
+        hsum: &[u8],
+        out: &mut [f32],
+        c: &mut LayerCounts,
+    ) {
+        decoder::spike_decoder_f32(m.layer_view(l), t, hsum, out, c);
     }
     fn noise(z_q16: i32) -> f32 {
         z_q16 as f32 / 65536.0
@@ -229,24 +227,8 @@ impl Backend for Fixed {
     ) {
         kernels::dense_static_q(m.layer_view(l), m.spec().weight_bits == 8, cols, x, stat, c);
     }
-    fn dense_dynamic(
-        m: &Model<'_>,
-        l: usize,
-        cols: Cols,
-        x: &[I16F16],
-        stat: &[I16F16],
-        out: &mut [I16F16],
-        c: &mut LayerCounts,
-    ) {
-        kernels::dense_dynamic_q(
-            m.layer_view(l),
-            m.spec().weight_bits == 8,
-            cols,
-            x,
-            stat,
-            out,
-            c,
-        );
+    fn combine(m: &Model<'_>, l: usize, a: &[I16F16], b: &[I16F16], out: &mut [I16F16]) {
+        kernels::combine_q(m.layer_view(l), a, b, out);
     }
     fn post(m: &Model<'_>, l: usize, out: &mut [I16F16], c: &mut LayerCounts) {
         kernels::finish_q(m.layer_view(l), m.fixed.ln_eps_q32, out, c);
@@ -277,11 +259,16 @@ impl Backend for Fixed {
             kernels::sdli_q(&m.fixed.sdli, p.inverted, tau1 as i32, s, out);
         }
     }
-    fn readout(t: usize, hsum: &[u8], out: &mut [I16F16]) {
-        let t = t.max(1) as i64;
-        for (o, &h) in out.iter_mut().zip(hsum) {
-            *o = I16F16::from_bits((((i64::from(h) << 16) + t / 2) / t) as i32);
-        }
+    fn spike_decoder(
+        m: &Model<'_>,
+        l: usize,
+        t: usize,
+        hsum: &[u8],
+        out: &mut [I16F16],
+        c: &mut LayerCounts,
+    ) {
+        let bits8 = m.spec().weight_bits == 8;
+        decoder::spike_decoder_q(m.layer_view(l), bits8, t, hsum, out, c);
     }
     fn noise(z_q16: i32) -> I16F16 {
         I16F16::from_bits(z_q16)

@@ -2,8 +2,18 @@
 //! work — a dense row adds its fan-in to `macs`, a spike adds its fan-out to `acs` once per
 //! unit of its count — so the totals are what ran, not a formula. Energy is a read-out of
 //! the counts under a per-operation cost table. Not for timing.
+//!
+//! Two accountings. The layer counters hold what the kernels **executed**: the condition
+//! MLP and the observation's columns of the input projection once per chunk (once per τ
+//! with SDLI), the SNN decoder as ACs over spike counts. [`OpCounts::paper_macs`] and
+//! [`OpCounts::paper_acs`] hold the **paper** accounting of the same run: every layer at
+//! every denoising step, as the paper and DPPO's code run the network — the time,
+//! condition, input and decoder layers dense at every step (with SDLI the condition MLP
+//! and the e_s columns at every SNN timestep of every step), the block ACs as executed.
+//! The paper MACs are the layer shapes times the steps run ([`paper_step_macs`]), the
+//! paper ACs are counted.
 
-use crate::spec::{MAX_K, MAX_LAYERS, MAX_T};
+use crate::spec::{MAX_K, MAX_LAYERS, MAX_T, ModelKind, ModelSpec};
 
 /// Counts of one weighted layer (and the LayerNorm, LIF or Mish that follow it).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -49,6 +59,37 @@ pub struct OpCounts {
     pub denoise_steps: u64,
     /// Action chunks produced.
     pub chunks: u64,
+    /// Paper accounting: the MACs of every dense layer at every denoising step run.
+    pub paper_macs: u64,
+    /// Paper accounting: the block ACs executed (the SNN decoder priced as MACs instead).
+    pub paper_acs: u64,
+}
+
+/// The MACs one denoising step of `spec` costs in the paper accounting: every layer that
+/// is not a block synapse, dense at every step (with SDLI the condition MLP and the e_s
+/// columns of the input projection once per SNN timestep, the rest once per step).
+pub const fn paper_step_macs(spec: &ModelSpec) -> u64 {
+    let mut total = 0u64;
+    let mut l = 0;
+    let reps = match (spec.kind, spec.sdli) {
+        (ModelKind::Snn, Some(_)) => spec.snn_t as u64,
+        _ => 1,
+    };
+    while l < spec.layer_count() {
+        let g = spec.layer(l);
+        let full = (g.fan_in * g.fan_out) as u64;
+        total += match l {
+            _ if g.synaptic => 0,
+            2 | 3 => reps * full,
+            4 => {
+                let es = spec.cond_out as u64 * g.fan_out as u64;
+                full - es + reps * es
+            }
+            _ => full,
+        };
+        l += 1;
+    }
+    total
 }
 
 impl Default for OpCounts {
@@ -64,6 +105,8 @@ impl Default for OpCounts {
             normalize_ops: 0,
             denoise_steps: 0,
             chunks: 0,
+            paper_macs: 0,
+            paper_acs: 0,
         }
     }
 }
@@ -91,7 +134,7 @@ impl OpCounts {
             a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
         }
         add_fields!(self, other; sampler_ops, noise_draws, sdli_gates, normalize_ops,
-            denoise_steps, chunks);
+            denoise_steps, chunks, paper_macs, paper_acs);
     }
 
     /// All MACs.
@@ -157,8 +200,13 @@ impl EnergyModel {
         (macs as f64 * self.e_mac_pj + acs as f64 * self.e_ac_pj) * 1e-6
     }
 
-    /// Energy of everything counted in `counts`, µJ.
+    /// Energy of everything counted in `counts` (executed accounting), µJ.
     pub fn of(&self, counts: &OpCounts) -> f64 {
         self.energy_uj(counts.macs(), counts.acs())
+    }
+
+    /// Energy of `counts` in the paper accounting, µJ.
+    pub fn of_paper(&self, counts: &OpCounts) -> f64 {
+        self.energy_uj(counts.paper_macs, counts.paper_acs)
     }
 }

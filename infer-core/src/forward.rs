@@ -2,7 +2,11 @@
 //! point): the denoising step of the SDP contract (time MLP, condition MLP, input
 //! projection, encoding LIF, spiking residual blocks, temporal mean, decoder) or of the
 //! ANN diffusion MLP, and the DDPM reverse chain around it. Also the caller-owned
-//! workspace. Not for what a number type does in each piece (see `backend`) or the
+//! workspace, and what a chunk computes once instead of at every step: the condition MLP
+//! and the e_s columns of the input projection (or first body layer) depend only on the
+//! observation (and, with SDLI, on τ), so they run once per chunk and weight set (once per
+//! τ with SDLI) into a cache of raw accumulators that each step adds to its own x and e_k
+//! columns before rounding once. Not for what a number type does in each piece (see `backend`) or the
 //! arithmetic of one layer (see `kernels`).
 
 use crate::backend::Backend;
@@ -29,6 +33,8 @@ impl WorkspaceSize {
     }
 
     /// What `spec` needs (a `const fn`, so a static buffer can be sized at compile time).
+    /// Of it, the cache of the observation's part of the input projection takes
+    /// `2·H` values per slot (one slot, or T with SDLI).
     pub const fn of(spec: &ModelSpec) -> Self {
         let a = spec.chunk_len();
         let h = spec.hidden as usize;
@@ -43,12 +49,22 @@ impl WorkspaceSize {
             + spec.z_in_len()
             + 2 * obs
             + spec.cond_hidden as usize
-            + 5 * h
+            + 4 * h
+            + 2 * h * cache_slots(spec)
             + membranes;
         Self {
             values,
             spikes: 3 * h,
         }
+    }
+}
+
+/// Slots of the e_s cache: the observation's contribution to the input projection is
+/// the same at every step, and with SDLI differs only per SNN timestep.
+const fn cache_slots(spec: &ModelSpec) -> usize {
+    match spec.sdli {
+        Some(_) => spec.snn_t as usize,
+        None => 1,
     }
 }
 
@@ -80,7 +96,7 @@ struct Parts<'a, V> {
     cur: &'a mut [V],
     stat: &'a mut [V],
     tmp: &'a mut [V],
-    zbar: &'a mut [V],
+    es: &'a mut [V],
     mem: &'a mut [V],
     h: &'a mut [u8],
     s: &'a mut [u8],
@@ -114,7 +130,7 @@ fn carve<'a, V>(spec: &ModelSpec, ws: &'a mut Workspace<'_, V>) -> Option<Parts<
         cur: take(&mut v, h),
         stat: take(&mut v, 2 * h),
         tmp: take(&mut v, h),
-        zbar: take(&mut v, h),
+        es: take(&mut v, 2 * h * cache_slots(spec)),
         mem: v,
         h: take(&mut b, h),
         s: take(&mut b, h),
@@ -141,28 +157,67 @@ pub struct ActOptions {
     pub noise: NoiseMode,
 }
 
-/// The condition MLP on `obs` into the e_s part of `zin`.
-fn condition<B: Backend>(
+/// Fills the e_s cache for weight set `set`: per slot, the condition MLP on the
+/// normalised state (gated for SNN timestep τ with SDLI) and the e_s columns of layer 4 (the
+/// input projection or first body layer), kept as raw accumulators without bias.
+fn fill_state_cache<B: Backend>(
     m: &Model<'_>,
     set: usize,
-    obs: &[B::V],
-    ch: &mut [B::V],
-    zin: &mut [B::V],
+    p: &mut Parts<'_, B::V>,
     c: &mut OpCounts,
 ) {
-    let es_at = m.spec().chunk_len() + m.spec().time_out as usize;
-    B::dense(m, set + 2, obs, ch, &mut c.layers[2]);
-    B::dense(m, set + 3, ch, &mut zin[es_at..], &mut c.layers[3]);
+    let spec = m.spec();
+    let es_at = spec.chunk_len() + spec.time_out as usize;
+    let h = spec.layer(4).fan_out;
+    let cols = Cols {
+        start: es_at,
+        len: spec.cond_out as usize,
+        bias: false,
+    };
+    for (tau, slot) in p.es.chunks_exact_mut(2 * h).enumerate() {
+        let state: &[B::V] = if spec.sdli.is_some() {
+            B::sdli(m, tau + 1, p.obs, p.gated);
+            c.sdli_gates += p.obs.len() as u64;
+            p.gated
+        } else {
+            p.obs
+        };
+        B::dense(m, set + 2, state, p.ch, &mut c.layers[2]);
+        let es = p.zin.get_mut(es_at..).unwrap_or(&mut []);
+        B::dense(m, set + 3, p.ch, es, &mut c.layers[3]);
+        B::dense_static(m, set + 4, cols, es, slot, &mut c.layers[4]);
+    }
 }
 
-/// One denoising step: ε̂ = network(x^t, t, s) into `p.eps`.
-fn denoise<B: Backend>(m: &Model<'_>, t: usize, p: &mut Parts<'_, B::V>, c: &mut OpCounts) {
-    // The fine-tuned weight set (if any) runs the last K' steps.
-    let set = if m.spec().has_finetuned && t < usize::from(m.spec().k_finetune) {
+/// Layer 4's output for cache slot `slot`: the step's raw x/e_k part (in `p.stat`) plus
+/// the cached e_s part, rounded once, then its LayerNorm or Mish, into `p.cur`.
+fn layer4_out<B: Backend>(
+    m: &Model<'_>,
+    set: usize,
+    slot: usize,
+    p: &mut Parts<'_, B::V>,
+    c: &mut OpCounts,
+) {
+    let h = m.spec().layer(4).fan_out;
+    let es = p.es.chunks_exact(2 * h).nth(slot).unwrap_or(&[]);
+    B::combine(m, set + 4, p.stat, es, p.cur);
+    B::post(m, set + 4, p.cur, &mut c.layers[4]);
+}
+
+/// The weight set of denoising step `t`: the fine-tuned one (if any) runs the last K'
+/// steps. Returned as the layer-index offset of the set.
+fn weight_set(m: &Model<'_>, t: usize) -> usize {
+    if m.spec().has_finetuned && t < usize::from(m.spec().k_finetune) {
         MAX_LAYERS
     } else {
         0
-    };
+    }
+}
+
+/// One denoising step: ε̂ = network(x^t, t, s) into `p.eps`, with the e_s cache of the
+/// step's weight set already filled.
+fn denoise<B: Backend>(m: &Model<'_>, t: usize, p: &mut Parts<'_, B::V>, c: &mut OpCounts) {
+    let set = weight_set(m, t);
     let spec = m.spec();
     let a = spec.chunk_len();
     let to = spec.time_out as usize;
@@ -170,11 +225,25 @@ fn denoise<B: Backend>(m: &Model<'_>, t: usize, p: &mut Parts<'_, B::V>, c: &mut
     B::dense(m, set, p.temb, p.th, &mut c.layers[0]);
     B::dense(m, set + 1, p.th, &mut p.zin[a..a + to], &mut c.layers[1]);
     p.zin[..a].copy_from_slice(p.x);
+    // The x and e_k columns of layer 4 and its bias: once per step.
+    let static_cols = a + to;
+    let cols = Cols {
+        start: 0,
+        len: static_cols,
+        bias: true,
+    };
+    B::dense_static(
+        m,
+        set + 4,
+        cols,
+        &p.zin[..static_cols],
+        p.stat,
+        &mut c.layers[4],
+    );
     let decoder = spec.layer_count() - 1;
     match spec.kind {
         ModelKind::Ann => {
-            condition::<B>(m, set, p.obs, p.ch, p.zin, c);
-            B::dense(m, set + 4, p.zin, p.cur, &mut c.layers[4]);
+            layer4_out::<B>(m, set, 0, p, c);
             for l in 5..decoder {
                 B::dense(m, set + l, p.cur, p.tmp, &mut c.layers[l]);
                 core::mem::swap(&mut p.cur, &mut p.tmp);
@@ -184,53 +253,16 @@ fn denoise<B: Backend>(m: &Model<'_>, t: usize, p: &mut Parts<'_, B::V>, c: &mut
         ModelKind::Snn => {
             let h = spec.hidden as usize;
             let sdli = spec.sdli.is_some();
-            let static_cols = a + to;
-            if sdli {
-                // The x and e_k part of the input projection (and its bias) does not
-                // depend on τ: computed once per step, the e_s part once per timestep.
-                let cols = Cols {
-                    start: 0,
-                    len: static_cols,
-                    bias: true,
-                };
-                B::dense_static(
-                    m,
-                    set + 4,
-                    cols,
-                    &p.zin[..static_cols],
-                    p.stat,
-                    &mut c.layers[4],
-                );
-            } else {
-                condition::<B>(m, set, p.obs, p.ch, p.zin, c);
-                B::dense(m, set + 4, p.zin, p.cur, &mut c.layers[4]);
+            if !sdli {
+                layer4_out::<B>(m, set, 0, p, c);
             }
             p.mem.fill(B::V::default());
             p.hsum.fill(0);
             for tau in 0..spec.snn_t as usize {
                 let acs_before = c.acs();
                 if sdli {
-                    // SDLI: the state reaching the network changes per timestep, so the
-                    // condition MLP and the e_s columns of the input projection run again
-                    // (and are counted).
-                    B::sdli(m, tau + 1, p.obs, p.gated);
-                    c.sdli_gates += p.obs.len() as u64;
-                    condition::<B>(m, set, p.gated, p.ch, p.zin, c);
-                    let cols = Cols {
-                        start: static_cols,
-                        len: spec.cond_out as usize,
-                        bias: false,
-                    };
-                    B::dense_dynamic(
-                        m,
-                        set + 4,
-                        cols,
-                        &p.zin[static_cols..],
-                        p.stat,
-                        p.cur,
-                        &mut c.layers[4],
-                    );
-                    B::post(m, set + 4, p.cur, &mut c.layers[4]);
+                    // SDLI: the gated state differs per timestep (not per step).
+                    layer4_out::<B>(m, set, tau, p, c);
                 }
                 let (enc, mut blocks) = p.mem.split_at_mut(h);
                 B::lif(m, enc, p.cur, p.h, &mut c.layers[4]);
@@ -255,8 +287,15 @@ fn denoise<B: Backend>(m: &Model<'_>, t: usize, p: &mut Parts<'_, B::V>, c: &mut
                     *slot += acs_tau;
                 }
             }
-            B::readout(spec.snn_t as usize, p.hsum, p.zbar);
-            B::dense(m, set + decoder, p.zbar, p.eps, &mut c.layers[decoder]);
+            let t_snn = spec.snn_t as usize;
+            B::spike_decoder(
+                m,
+                set + decoder,
+                t_snn,
+                p.hsum,
+                p.eps,
+                &mut c.layers[decoder],
+            );
         }
     }
 }
@@ -295,9 +334,22 @@ pub(crate) fn run<B: Backend>(
         *x = B::noise(rng.gaussian_q16());
     }
     counts.noise_draws += p.x.len() as u64;
+    let mut cached_set = None;
+    let paper_step_macs = crate::counts::paper_step_macs(spec);
+    let decoder = spec.layer_count() - 1;
     for t in (0..spec.k_steps as usize).rev() {
         let (macs, acs) = (counts.macs(), counts.acs());
+        let set = weight_set(m, t);
+        if cached_set != Some(set) {
+            fill_state_cache::<B>(m, set, &mut p, counts);
+            cached_set = Some(set);
+        }
+        let decoder_acs = counts.layers[decoder].acs;
         denoise::<B>(m, t, &mut p, counts);
+        // The paper accounting of this step: every dense layer in full, the block ACs
+        // as executed (the SNN decoder's ACs are priced as its dense MACs instead).
+        counts.paper_macs += paper_step_macs;
+        counts.paper_acs += (counts.acs() - acs) - (counts.layers[decoder].acs - decoder_acs);
         let noisy = opts.noise == NoiseMode::Ddpm && t > 0;
         counts.sampler_ops += B::step(m, t, p.x, p.eps, noisy.then_some(&mut rng));
         if noisy {

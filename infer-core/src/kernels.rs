@@ -208,12 +208,12 @@ pub(crate) fn lif_f32(
 // ---------------------------------------------------------------- fixed path
 
 /// Reads quantized weights: i8 or i16 little-endian.
-trait WeightBytes {
+pub(crate) trait WeightBytes {
     const SIZE: usize;
     fn get(b: &[u8]) -> i32;
 }
-struct W8;
-struct W16;
+pub(crate) struct W8;
+pub(crate) struct W16;
 impl WeightBytes for W8 {
     const SIZE: usize = 1;
     #[inline]
@@ -311,27 +311,13 @@ pub(crate) fn dense_static_q(
     }
 }
 
-/// The varying part of a split product, added to the stored raw static part and rounded
-/// once, exactly as the unsplit product would be.
-pub(crate) fn dense_dynamic_q(
-    l: &LayerView<'_>,
-    bits8: bool,
-    cols: Cols,
-    x: &[I16F16],
-    raw: &[I16F16],
-    out: &mut [I16F16],
-    c: &mut LayerCounts,
-) {
+/// The two parts of a split product added in their raw accumulators and rounded once,
+/// exactly as the unsplit product would be (integer addition is associative): `out[o] =
+/// round((a[o] + b[o]) / 2^frac)`, no Mish/LayerNorm yet.
+pub(crate) fn combine_q(l: &LayerView<'_>, a: &[I16F16], b: &[I16F16], out: &mut [I16F16]) {
     let frac = l.w_frac;
-    let mut emit = |o: usize, acc: i64| {
-        if let Some(v) = out.get_mut(o) {
-            *v = I16F16::from_bits(sat32(shr_round(acc + load_i64(raw, o), frac)));
-        }
-    };
-    if bits8 {
-        dense_q_acc::<W8>(l, cols, x, c, &mut emit);
-    } else {
-        dense_q_acc::<W16>(l, cols, x, c, &mut emit);
+    for (o, v) in out.iter_mut().enumerate() {
+        *v = I16F16::from_bits(sat32(shr_round(load_i64(a, o) + load_i64(b, o), frac)));
     }
 }
 

@@ -46,13 +46,23 @@
 //! encoding LIF turns `c` into spikes `h`, each of the M blocks computes `S1 =
 //! LIF(LN(W1 h + b1))`, `S2 = LIF(LN(W2 S1 + b2))`, `h ← h + S2` (multi-level spikes);
 //! `z̄ = (1/T) Σ_τ h`, `ε̂ = W_out z̄ + b`. Block synapses only ever see spike counts and
-//! are executed spike by spike (ACs); the time, condition, input and output layers are
-//! dense (MACs). Membranes start at 0 every step; soft reset subtracts the threshold.
-//! With SDLI the state entering the condition MLP at timestep τ is `s ⊙ gate_τ`, so the
-//! condition MLP and the e_s columns of the input projection run once per timestep (and
-//! are counted so); the x and e_k columns and the bias run once per step, their exact
-//! accumulators kept so the split product rounds exactly like the whole one.
-//! An ANN blob replaces everything after the time and condition MLPs by a Mish MLP body.
+//! are executed spike by spike (ACs); the time, condition and input layers are dense
+//! (MACs). Membranes start at 0 every step; soft reset subtracts the threshold.
+//!
+//! What a chunk executes (the `executed` accounting of [`OpCounts`]): the time MLP and the
+//! x and e_k columns of the input projection (with its bias) once per denoising step; the
+//! condition MLP and the e_s columns once per chunk and weight set, kept as exact raw
+//! accumulators that each step adds to its own before rounding once (so the split product
+//! rounds exactly like the whole one); the decoder as accumulations over the summed spike
+//! counts `T·z̄` (a count c adds the weight c times, counted as c · fan-out ACs), divided by
+//! T once. With SDLI the state entering the condition MLP at timestep τ is `s ⊙ gate_τ`,
+//! which depends on the state and τ but not on the step: the cache then holds one slot
+//! per τ. [`OpCounts::paper_macs`] and [`OpCounts::paper_acs`] give the same run in the
+//! `paper` accounting (every layer at every denoising step, as the paper and DPPO's code run
+//! it). The e_k columns are not cached across chunks: a per-k table would cost K × H
+//! values (160 KiB at paper widths) of workspace that must survive between calls.
+//! An ANN blob replaces everything after the time and condition MLPs by a Mish MLP body
+//! (its first body layer split and cached like the input projection).
 //!
 //! # Sampler
 //!
@@ -72,6 +82,7 @@
 //! | operation | accumulator | overflow argument | on overflow |
 //! |---|---|---|---|
 //! | dense (MAC) row | i64 | \|x\| < 2³¹, \|w\| < 2¹⁵, fan-in ≤ 2¹² ⇒ \|Σ\| < 2⁵⁸; bias·2^frac < 2⁵⁵ | cannot; result rounded once, saturated to i32 |
+//! | SNN decoder row | i64 | Σ counts·w < fan-in · T(M+1) · 2¹⁵ < 2³⁴, ·2¹⁶ < 2⁵⁰ | cannot; divided by T·2^frac once, saturated |
 //! | synaptic (AC) row | i32 | counts ≤ M+1 ≤ 5, \|w\| < 2¹⁵, fan-in ≤ 2¹² ⇒ \|Σ\| < 6.8·10⁸ < 2³¹ | cannot; rescaled in i64, saturated |
 //! | LayerNorm | i64 / u64 | deviations pre-shifted so Σd² < 2⁶²; \|d·rstd\| < 2⁴⁰ | cannot; output saturated |
 //! | LIF membrane | i64 then i32 | β·u rounded once | saturates |
@@ -160,6 +171,7 @@ mod act_tables;
 mod backend;
 pub mod counts;
 pub mod crc;
+mod decoder;
 pub mod error;
 pub mod fixed_math;
 pub mod format;

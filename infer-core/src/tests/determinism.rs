@@ -53,8 +53,16 @@ fn fixed_path_golden_chunk() {
         GOLDEN,
         "bits {bits:?}"
     );
+    // The paper accounting of the same chunk is what the kernels executed before the
+    // per-chunk caching (the golden counts of 2026-12-13).
+    assert_eq!((r.counts.paper_acs, r.counts.paper_macs), (11_904, 13_344));
 }
 /// (CRC-32 of the chunk's bits, ACs, MACs), recorded 2026-12-13 on x86_64. The MACs went
 /// from 17,376 to 13,344 when the SDLI input projection was split into its static part
-/// (once per step) and its e_s part (per timestep); the bits did not change.
-const GOLDEN: (u32, u64, u64) = (2_177_351_269, 11_904, 13_344);
+/// (once per step) and its e_s part (per timestep); the bits did not change. On
+/// 2026-12-15 the condition MLP and the e_s columns moved to once per chunk and τ, and the
+/// decoder to accumulations over spike counts (its H × A MACs per step became 1,890 ACs
+/// per chunk): MACs 13,344 → 5,040, ACs 11,904 → 13,794. The bits did not change: the
+/// decoder now divides its exact integer sum by T once instead of rounding z̄ to Q16.16,
+/// and on this model that rounding never reached an output bit.
+const GOLDEN: (u32, u64, u64) = (2_177_351_269, 13_794, 5_040);

@@ -2,7 +2,7 @@
 //! to the plain blob, with K' = K every step uses the fine-tuned set, and with K' < K both
 //! sets act. Not for the blob layout of the second set (see `blob` and `format::layout`).
 
-use super::fixtures::{assert_same_f32_run, blob_of, obs_of, run, small_spec, to_fixed};
+use super::fixtures::{blob_of, obs_of, run, small_spec, to_fixed};
 use crate::synthetic::SyntheticSource;
 use crate::*;
 
@@ -60,10 +60,23 @@ fn fine_tuned_set_runs_exactly_the_last_k_prime_steps() {
         run::<I16F16>(&m1, &fo, 3, NoiseMode::Ddpm).out,
         run::<I16F16>(&m0, &fo, 3, NoiseMode::Ddpm).out
     );
-    assert_same_f32_run(
-        &run::<f32>(&m1, &obs, 3, NoiseMode::Ddpm),
-        &run::<f32>(&m0, &obs, 3, NoiseMode::Ddpm),
+    let (f1, f0) = (
+        run::<f32>(&m1, &obs, 3, NoiseMode::Ddpm),
+        run::<f32>(&m0, &obs, 3, NoiseMode::Ddpm),
     );
+    assert!(
+        f1.out
+            .iter()
+            .zip(&f0.out)
+            .all(|(a, b)| a.to_bits() == b.to_bits())
+    );
+    // Each weight set fills its own e_s cache, so the two-set blob runs the condition MLP
+    // once per set: twice the plain blob's, and the same paper accounting.
+    let (c1, c0) = (f1.counts, f0.counts);
+    assert_eq!(c1.layers[2].calls, 2 * c0.layers[2].calls);
+    assert_eq!((c1.paper_macs, c1.paper_acs), (c0.paper_macs, c0.paper_acs));
+    assert_eq!(c1.layers[0], c0.layers[0]);
+    assert_eq!(c1.layers[5..], c0.layers[5..]);
     // With K' = K every step uses the fine-tuned set: equal to a plain blob of those weights.
     let mut all_ft = with_ft;
     all_ft.k_finetune = all_ft.k_steps;

@@ -95,7 +95,7 @@ impl Reference<'_> {
         self.linear(l + 1, &h, macs)
     }
 
-    fn eps(&self, x: &[f64], t: usize, obs: &[f64], counts: &mut (u64, u64, u64)) -> Vec<f64> {
+    fn eps(&self, x: &[f64], t: usize, obs: &[f64], counts: &mut Counts) -> Vec<f64> {
         let s = &self.spec;
         let (macs, acs, spikes) = (&mut counts.0, &mut counts.1, &mut counts.2);
         let td = s.time_dim as usize;
@@ -170,11 +170,12 @@ impl Reference<'_> {
                 *a += f64::from(b);
             }
         }
+        counts.3 += hsum.iter().sum::<f64>() as u64;
         let zbar: Vec<f64> = hsum.iter().map(|v| v / f64::from(s.snn_t)).collect();
-        self.linear(decoder, &zbar, macs)
+        self.linear(decoder, &zbar, &mut counts.0)
     }
 
-    fn act(&self, obs_raw: &[f32], seed: u64, noise: NoiseMode) -> (Vec<f64>, (u64, u64, u64)) {
+    fn act(&self, obs_raw: &[f32], seed: u64, noise: NoiseMode) -> (Vec<f64>, Counts) {
         let s = &self.spec;
         let k = s.k_steps as usize;
         let obs: Vec<f64> = obs_raw
@@ -192,7 +193,7 @@ impl Reference<'_> {
         let mut x: Vec<f64> = (0..s.chunk_len())
             .map(|_| f64::from(rng.gaussian_q16()) / 65536.0)
             .collect();
-        let mut counts = (0, 0, 0);
+        let mut counts = (0, 0, 0, 0);
         for t in (0..k).rev() {
             let e = self.eps(&x, t, &obs, &mut counts);
             let row =
@@ -221,6 +222,10 @@ impl Reference<'_> {
     }
 }
 
+/// What the reference counts: (MACs and ACs with every layer at every step, spikes
+/// emitted, spike counts entering the SNN decoder).
+type Counts = (u64, u64, u64, u64);
+
 /// Named tolerance of the f32 path against the f64 reference (absolute, on actions of
 /// scale 1): the 1e-5.
 const F32_VS_REFERENCE: f64 = 1e-5;
@@ -240,7 +245,7 @@ fn f32_path_matches_an_independent_reference() {
             for noise in [NoiseMode::Ddpm, NoiseMode::MeanPath] {
                 let obs = obs_of(spec, seed + 100);
                 let got = run::<f32>(&model, &obs, seed, noise);
-                let (want, (macs, acs, spikes)) = reference.act(&obs, seed, noise);
+                let (want, (macs, acs, spikes, decoder_in)) = reference.act(&obs, seed, noise);
                 for (i, (g, w)) in got.out.iter().zip(&want).enumerate() {
                     let err = (f64::from(*g) - w).abs();
                     assert!(
@@ -250,9 +255,14 @@ fn f32_path_matches_an_independent_reference() {
                     );
                 }
                 // The counters agree with operations recounted from the reference's own
-                // spikes: ACs = Σ input spike count × fan-out.
-                assert_eq!(got.counts.macs(), macs, "MACs");
-                assert_eq!(got.counts.acs(), acs, "ACs");
+                // spikes: ACs = Σ input spike count × fan-out. The reference runs every
+                // layer at every step, which is the paper accounting; the executed ACs add
+                // the SNN decoder's, run over the summed spike counts.
+                assert_eq!(got.counts.paper_macs, macs, "paper MACs");
+                assert_eq!(got.counts.paper_acs, acs, "paper ACs");
+                let decoder = spec.layer(spec.layer_count() - 1);
+                let decoder_acs = decoder_in * decoder.fan_out as u64;
+                assert_eq!(got.counts.acs(), acs + decoder_acs, "executed ACs");
                 assert_eq!(got.counts.spikes(), spikes, "spikes");
             }
         }
