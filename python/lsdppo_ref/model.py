@@ -232,7 +232,8 @@ def load_safetensors(path: str) -> Sdp:
         meta = f.metadata() or {}
         if "sdp_config" not in meta:
             raise ValueError(f"{path}: no sdp_config metadata (not written by lsdppo export?)")
-        tensors = {k: f.get_tensor(k) for k in f.keys()}
+        # The normalisation ranges travel as tensors beside the weights.
+        tensors = {k: f.get_tensor(k) for k in f.keys() if not k.startswith("normalization.")}
     net = Sdp(SdpConfig.from_json(meta["sdp_config"]))
     net.load_state(tensors)
     return net

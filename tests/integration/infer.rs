@@ -19,14 +19,24 @@ fn args(random: Option<Preset>, kind: Kind) -> EnergyArgs {
 
 #[test]
 fn ann_macs_equal_the_papers_formula() {
-    // E_ANN = K · Σ_l MACs_l · E_MAC: every dense layer runs once per denoising step.
+    // Paper accounting, E_ANN = K · Σ_l MACs_l · E_MAC: every dense layer runs once per
+    // denoising step.
     let spec = preset_spec(Preset::Cpu, Kind::Ann, 23);
-    let per_step: u64 = (0..spec.layer_count())
-        .map(|l| (spec.layer(l).fan_in * spec.layer(l).fan_out) as u64)
-        .sum();
+    let full = |l: usize| (spec.layer(l).fan_in * spec.layer(l).fan_out) as u64;
+    let per_step: u64 = (0..spec.layer_count()).map(full).sum();
+    let k = u64::from(spec.k_steps);
     let report = energy_report(&args(Some(Preset::Cpu), Kind::Ann)).expect("energy");
+    let paper = &report.json["paper_accounting"];
+    let paper_macs = paper["macs"].as_u64().expect("paper macs");
+    assert_eq!(paper_macs, k * per_step);
+    assert_eq!(paper["acs"].as_u64(), Some(0));
+    let fp32 = paper["energy_uj"]["fp32_45nm"].as_f64().expect("fp32");
+    assert!((fp32 - EnergyModel::FP32_45NM.energy_uj(paper_macs, 0)).abs() < 1e-9);
+    // Executed: the condition MLP and the e_s columns of the first body layer run once
+    // per chunk instead of K times.
+    let once = full(2) + full(3) + u64::from(spec.cond_out) * u64::from(spec.hidden);
     let macs = report.json["macs"].as_u64().expect("macs");
-    assert_eq!(macs, u64::from(spec.k_steps) * per_step);
+    assert_eq!(macs, k * per_step - (k - 1) * once);
     assert_eq!(report.json["acs"].as_u64(), Some(0));
     let fp32 = report.json["energy_uj"]["fp32_45nm"]
         .as_f64()
@@ -51,6 +61,15 @@ fn snn_report_shape_and_totals() {
         assert!(j.get(key).is_some(), "missing {key}");
     }
     assert_eq!(j["kind"], "snn");
+    let paper = &j["paper_accounting"];
+    for key in ["macs", "acs", "energy_uj", "ann_equivalent_energy_uj"] {
+        assert!(paper.get(key).is_some(), "missing paper_accounting.{key}");
+    }
+    // The paper accounting runs every dense layer at every step; the block ACs are the
+    // same, the decoder's ACs are priced as MACs there.
+    let (macs, acs) = (j["macs"].as_u64(), j["acs"].as_u64());
+    assert!(paper["macs"].as_u64() > macs && macs > Some(0));
+    assert!(paper["acs"].as_u64() < acs && paper["acs"].as_u64() > Some(0));
     let layers = j["layers"].as_array().expect("layers");
     let sum = |k: &str| {
         layers

@@ -1,6 +1,8 @@
 //! `lsdppo energy` and `lsdppo bench infer`: run infer-core's counting kernel on a blob
 //! (or a seeded synthetic model of a named shape, built by `train::energy`) and report
-//! counted operations, energy under every preset, and latency. Not for training or
+//! counted operations, energy under every preset in both accountings (`executed`: what
+//! the kernels ran, the default; `paper`: every layer at every denoising step), and
+//! latency. Not for training or
 //! evaluation in the simulator, nor for the synthetic models themselves (`train::energy`).
 
 use std::path::PathBuf;
@@ -97,10 +99,18 @@ pub fn preset_spec(preset: Preset, kind: Kind, obs_dim: u16) -> ModelSpec {
     energy::preset_spec(preset.into(), kind.into(), obs_dim)
 }
 
-fn energy_object(counts: &OpCounts) -> Value {
+/// µJ per preset of `counts` in the executed (`paper` false) or paper accounting.
+fn energy_object(counts: &OpCounts, paper: bool) -> Value {
     let map: serde_json::Map<String, Value> = EnergyModel::PRESETS
         .iter()
-        .map(|p| (p.name.to_string(), json!(p.of(counts))))
+        .map(|p| {
+            let uj = if paper {
+                p.of_paper(counts)
+            } else {
+                p.of(counts)
+            };
+            (p.name.to_string(), json!(uj))
+        })
         .collect();
     Value::Object(map)
 }
@@ -215,26 +225,39 @@ pub fn energy_report(args: &EnergyArgs) -> Result<EnergyReport> {
     )?;
     writeln!(
         text,
-        "{:<12} {:>14} {:>22}",
-        "preset", "µJ per chunk", "ANN-equivalent µJ"
+        "paper accounting (every layer at every denoising step): {} MACs, {} ACs; ANN-equivalent {} MACs",
+        counts.paper_macs, counts.paper_acs, ann_counts.paper_macs
+    )?;
+    writeln!(
+        text,
+        "{:<12} {:>14} {:>14} {:>20} {:>20}",
+        "µJ per chunk", "executed", "paper", "ANN-equiv. executed", "ANN-equiv. paper"
     )?;
     for p in EnergyModel::PRESETS {
         writeln!(
             text,
-            "{:<12} {:>14.3} {:>22.3}",
+            "{:<12} {:>14.3} {:>14.3} {:>20.3} {:>20.3}",
             p.name,
             p.of(&counts),
-            p.of(&ann_counts)
+            p.of_paper(&counts),
+            p.of(&ann_counts),
+            p.of_paper(&ann_counts)
         )?;
     }
     let json = json!({
         "kind": kind, "obs_dim": spec.obs_dim, "k_steps": spec.k_steps,
         "macs": counts.macs(), "acs": counts.acs(),
-        "energy_uj": energy_object(&counts),
-        "ann_equivalent_energy_uj": energy_object(&ann_counts),
+        "energy_uj": energy_object(&counts, false),
+        "ann_equivalent_energy_uj": energy_object(&ann_counts, false),
         "ann_equivalent_macs": ann_counts.macs(),
         "spikes": counts.spikes(),
         "layers": layers,
+        "accounting": "executed",
+        "paper_accounting": {
+            "macs": counts.paper_macs, "acs": counts.paper_acs,
+            "energy_uj": energy_object(&counts, true),
+            "ann_equivalent_energy_uj": energy_object(&ann_counts, true),
+        },
     });
     Ok(EnergyReport { text, json })
 }

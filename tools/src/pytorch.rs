@@ -382,7 +382,7 @@ mod tests {
                 action_min: vec![-0.5, -1.0, 0.0],
                 action_max: vec![0.5, 2.0, 1.0],
             };
-            let st = safetensors_bytes(&net, &ps).expect("safetensors");
+            let st = safetensors_bytes(&net, &ps, &norm).expect("safetensors");
             let bytes = blob(&net, &ps, &norm, ExportOptions::default()).expect("blob");
             let reference = parity_reference(&st, &bytes, 32, 5).expect("reference");
             // ε̂ must depend on the inputs (spikes fire), or the comparison proves little.

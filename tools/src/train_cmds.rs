@@ -273,7 +273,10 @@ pub fn export(args: &ExportArgs) -> Result<()> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
     write_atomic(&args.out, &bytes)?;
-    write_atomic(&st_path, &safetensors_bytes(&ck.net, &ck.ema)?)?;
+    write_atomic(
+        &st_path,
+        &safetensors_bytes(&ck.net, &ck.ema, &ck.normalization)?,
+    )?;
     println!(
         "{}: {} bytes (i{} weights{}), EMA weights of epoch {}; safetensors {}",
         args.out.display(),

@@ -304,13 +304,84 @@ mod tests {
     }
 }
 
+/// Names of the normalisation tensors a safetensors export carries beside the weights.
+pub const NORMALIZATION_TENSORS: [&str; 4] = [
+    "normalization.obs_min",
+    "normalization.obs_max",
+    "normalization.action_min",
+    "normalization.action_max",
+];
+
+/// The conventions a PyTorch user needs to run the exported network without reading the
+/// Rust code, as safetensors metadata (key, text). `config` is the network config as JSON.
+fn conventions(net: &Sdp, config: String) -> Vec<(String, String)> {
+    let c = &net.config;
+    let k = c.k_steps;
+    let sampler = format!(
+        "DDPM, eps prediction, K = {k}; cosine schedule abar(i) = cos^2(((i/K + 0.008)/1.008)*pi/2) \
+         / abar(0), beta_t = 1 - abar(t+1)/abar(t) clipped to [0, 0.999], the sampler's abar_t = \
+         prod_(j<=t) (1 - beta_j); reverse step t = K-1 .. 0: x0 = sqrt(1/abar_t) x - \
+         sqrt(1/abar_t - 1) eps_hat clipped to [-1, 1], mu = beta_t sqrt(abar_(t-1))/(1 - abar_t) x0 \
+         + (1 - abar_(t-1)) sqrt(1 - beta_t)/(1 - abar_t) x (abar_(-1) = 1), std = \
+         sqrt(beta_t (1 - abar_(t-1))/(1 - abar_t)) floored at the export std floor (default 1e-3), noise \
+         N(0, 1) clipped to +-3, none at t = 0; x^K ~ N(0, 1) clipped to +-3; the final chunk \
+         clipped to [-1, 1]"
+    );
+    let pairs = [
+        ("format", "pt".to_owned()),
+        ("sdp_config", config),
+        (
+            "input_order",
+            "input_proj / body.fc1 input = concat([x, e_k, e_s]): x the noisy normalised chunk \
+             (horizon*action_dim), e_k = time.fc2(mish(time.fc1(temb(k)))) (time_out), e_s = \
+             cond.fc2(mish(cond.fc1(s))) (cond_out) with s the normalised observation"
+                .to_owned(),
+        ),
+        (
+            "chunk_layout",
+            "step-major: entry i*action_dim + d is action dimension d of chunk step i".to_owned(),
+        ),
+        (
+            "time_embedding",
+            "temb(k)[j] = sin(k f_j) for j < dim/2, cos(k f_(j - dim/2)) after, f_j = \
+             exp(-j ln(10000)/(dim/2 - 1)); k the 0-based denoising step index"
+                .to_owned(),
+        ),
+        (
+            "activations",
+            "Mish after time.fc1, cond.fc1 and every ANN body layer; SNN: LayerNorm (population \
+             variance, eps ln_eps) after input_proj and every block fc, then LIF; decoder linear"
+                .to_owned(),
+        ),
+        (
+            "spike_rule",
+            "u = beta*u + I; spike S = 1 iff u >= threshold (H(0) = 1); soft reset u -= S*threshold; \
+             membranes 0 at the start of every denoising step; the same current enters all T \
+             timesteps (per-timestep SDLI gate on s otherwise); residual h += S2 (multi-level); \
+             decoder input zbar = (1/T) sum_tau h"
+                .to_owned(),
+        ),
+        ("sampler", sampler),
+        (
+            "normalization",
+            "tensors normalization.*: s = (obs - obs_min)/(obs_max - obs_min + 1e-6)*2 - 1; \
+             action = (x + 1)/2 * (action_max - action_min + 1e-6) + action_min per dimension"
+                .to_owned(),
+        ),
+    ];
+    pairs.into_iter().map(|(k, v)| (k.to_owned(), v)).collect()
+}
+
 /// The parameters as a safetensors file: every tensor under its PyTorch-style name
 /// (`time.fc1.weight` of shape `[out, in]`, `….bias` and LayerNorm `….norm.weight` /
-/// `….norm.bias` of shape `[n]`), f32 little-endian, row-major, plus metadata with the
-/// network config as JSON under `sdp_config`.
-pub fn safetensors_bytes(net: &Sdp, params: &ParamSet) -> Result<Vec<u8>> {
+/// `….norm.bias` of shape `[n]`), f32 little-endian, row-major; the normalisation ranges
+/// as the tensors [`NORMALIZATION_TENSORS`]; metadata `format: pt`, the network config as
+/// JSON under `sdp_config`, and the conventions (input order, chunk layout, time
+/// embedding, activations, spike rule, sampler, normalisation) as text.
+pub fn safetensors_bytes(net: &Sdp, params: &ParamSet, norm: &Normalization) -> Result<Vec<u8>> {
     use safetensors::tensor::TensorView;
-    let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = params
+    let le = |v: &[f32]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
+    let mut bytes: Vec<(String, Vec<usize>, Vec<u8>)> = params
         .names
         .iter()
         .zip(&params.tensors)
@@ -323,6 +394,15 @@ pub fn safetensors_bytes(net: &Sdp, params: &ParamSet) -> Result<Vec<u8>> {
             (name.clone(), shape, data)
         })
         .collect();
+    let ranges = [
+        &norm.obs_min,
+        &norm.obs_max,
+        &norm.action_min,
+        &norm.action_max,
+    ];
+    for (name, v) in NORMALIZATION_TENSORS.iter().zip(ranges) {
+        bytes.push(((*name).to_owned(), vec![v.len()], le(v)));
+    }
     let views = bytes
         .iter()
         .map(|(n, s, d)| {
@@ -331,7 +411,8 @@ pub fn safetensors_bytes(net: &Sdp, params: &ParamSet) -> Result<Vec<u8>> {
         .collect::<std::result::Result<Vec<_>, _>>()
         .map_err(|e| Error::Spec(e.to_string()))?;
     let config = serde_json::to_string(&net.config).map_err(|e| Error::Spec(e.to_string()))?;
-    let meta = std::collections::HashMap::from([("sdp_config".to_owned(), config)]);
+    let meta: std::collections::HashMap<String, String> =
+        conventions(net, config).into_iter().collect();
     safetensors::serialize(views, Some(meta)).map_err(|e| Error::Spec(e.to_string()))
 }
 
@@ -346,9 +427,37 @@ mod safetensors_tests {
         (cfg.hidden, cfg.cond_hidden) = (8, 6);
         let mut ps = ParamSet::new();
         let net = Sdp::new(cfg, &mut ps, 1);
-        let bytes = safetensors_bytes(&net, &ps).expect("serialize");
+        let norm = Normalization {
+            obs_min: vec![-1.0, -2.0, 0.0, 0.5, -3.0],
+            obs_max: vec![1.0, 2.0, 1.0, 0.75, 3.0],
+            action_min: vec![-0.5, -1.0],
+            action_max: vec![0.5, 2.0],
+        };
+        let bytes = safetensors_bytes(&net, &ps, &norm).expect("serialize");
         let st = safetensors::SafeTensors::deserialize(&bytes).expect("parse");
-        assert_eq!(st.len(), ps.tensors.len());
+        assert_eq!(st.len(), ps.tensors.len() + NORMALIZATION_TENSORS.len());
+        let obs_max = st.tensor("normalization.obs_max").expect("obs_max");
+        assert_eq!(obs_max.shape(), &[5]);
+        assert_eq!(&obs_max.data()[12..16], &0.75f32.to_le_bytes());
+        let act_min = st.tensor("normalization.action_min").expect("action_min");
+        assert_eq!(act_min.shape(), &[2]);
+        assert_eq!(&act_min.data()[4..8], &(-1.0f32).to_le_bytes());
+        let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).expect("metadata");
+        let meta = meta.metadata().clone().expect("metadata present");
+        assert_eq!(meta.get("format").map(String::as_str), Some("pt"));
+        for key in [
+            "sdp_config",
+            "input_order",
+            "chunk_layout",
+            "time_embedding",
+            "activations",
+            "spike_rule",
+            "sampler",
+            "normalization",
+        ] {
+            assert!(meta.get(key).is_some_and(|v| !v.is_empty()), "{key}");
+        }
+        assert!(meta["spike_rule"].contains("u >= threshold"));
         let w = st.tensor("input_proj.weight").expect("input_proj");
         assert_eq!(w.shape(), &[8, 2 * 4 + 32 + 64]);
         let m = &ps.tensors[net.linears[4].w];
