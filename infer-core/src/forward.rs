@@ -14,6 +14,7 @@ use crate::counts::OpCounts;
 use crate::error::ActError;
 use crate::format::Model;
 use crate::kernels::Cols;
+use crate::probe::Probe;
 use crate::rng::SplitMix64;
 use crate::spec::{MAX_LAYERS, ModelKind, ModelSpec};
 
@@ -216,7 +217,13 @@ fn weight_set(m: &Model<'_>, t: usize) -> usize {
 
 /// One denoising step: ε̂ = network(x^t, t, s) into `p.eps`, with the e_s cache of the
 /// step's weight set already filled.
-fn denoise<B: Backend>(m: &Model<'_>, t: usize, p: &mut Parts<'_, B::V>, c: &mut OpCounts) {
+fn denoise<B: Backend>(
+    m: &Model<'_>,
+    t: usize,
+    p: &mut Parts<'_, B::V>,
+    c: &mut OpCounts,
+    probe: &mut dyn Probe<B::V>,
+) {
     let set = weight_set(m, t);
     let spec = m.spec();
     let a = spec.chunk_len();
@@ -266,6 +273,7 @@ fn denoise<B: Backend>(m: &Model<'_>, t: usize, p: &mut Parts<'_, B::V>, c: &mut
                 }
                 let (enc, mut blocks) = p.mem.split_at_mut(h);
                 B::lif(m, enc, p.cur, p.h, &mut c.layers[4]);
+                probe.spikes(t, tau, 4, p.h);
                 for b in 0..spec.blocks as usize {
                     let (l1, l2) = (5 + 2 * b, 6 + 2 * b);
                     let (u1, rest) = core::mem::take(&mut blocks).split_at_mut(h);
@@ -273,8 +281,10 @@ fn denoise<B: Backend>(m: &Model<'_>, t: usize, p: &mut Parts<'_, B::V>, c: &mut
                     blocks = rest;
                     B::synaptic(m, set + l1, p.h, p.tmp, &mut c.layers[l1]);
                     B::lif(m, u1, p.tmp, p.s, &mut c.layers[l1]);
+                    probe.spikes(t, tau, l1, p.s);
                     B::synaptic(m, set + l2, p.s, p.tmp, &mut c.layers[l2]);
                     B::lif(m, u2, p.tmp, p.s, &mut c.layers[l2]);
+                    probe.spikes(t, tau, l2, p.s);
                     for (hv, &sv) in p.h.iter_mut().zip(p.s.iter()) {
                         *hv = hv.saturating_add(sv); // identity residual: multi-level spikes
                     }
@@ -308,6 +318,7 @@ pub(crate) fn run<B: Backend>(
     ws: &mut Workspace<'_, B::V>,
     counts: &mut OpCounts,
     out: &mut [B::V],
+    probe: &mut dyn Probe<B::V>,
 ) -> Result<(), ActError> {
     let spec = m.spec();
     if obs.len() != spec.obs_dim as usize {
@@ -345,7 +356,9 @@ pub(crate) fn run<B: Backend>(
             cached_set = Some(set);
         }
         let decoder_acs = counts.layers[decoder].acs;
-        denoise::<B>(m, t, &mut p, counts);
+        probe.before_step(t, p.x);
+        denoise::<B>(m, t, &mut p, counts, probe);
+        probe.eps(t, p.eps);
         // The paper accounting of this step: every dense layer in full, the block ACs
         // as executed (the SNN decoder's ACs are priced as its dense MACs instead).
         counts.paper_macs += paper_step_macs;

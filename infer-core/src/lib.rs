@@ -178,6 +178,7 @@ pub mod format;
 mod forward;
 mod gauss_table;
 mod kernels;
+pub mod probe;
 pub mod rng;
 pub mod schedule;
 pub mod spec;
@@ -192,6 +193,7 @@ pub use error::{ActError, ModelError, WriteError};
 pub use fixed::types::I16F16;
 pub use format::{FORMAT_VERSION, MAGIC, Model};
 pub use forward::{ActOptions, NoiseMode, Workspace, WorkspaceSize};
+pub use probe::{NoProbe, Probe};
 pub use spec::{LayerGeom, ModelKind, ModelSpec, SdliParams};
 pub use writer::{SourceTensor, TensorSource, blob_len, write_blob};
 
@@ -212,6 +214,7 @@ pub trait Numeric: Copy + Default + sealed::Sealed {
         ws: &mut Workspace<'_, Self>,
         counts: &mut OpCounts,
         out: &mut [Self],
+        probe: &mut dyn Probe<Self>,
     ) -> Result<(), ActError>;
 }
 
@@ -232,8 +235,9 @@ macro_rules! numeric_path {
                 ws: &mut Workspace<'_, $v>,
                 counts: &mut OpCounts,
                 out: &mut [$v],
+                probe: &mut dyn Probe<$v>,
             ) -> Result<(), ActError> {
-                forward::run::<$backend>(model, obs, opts, ws, counts, out)
+                forward::run::<$backend>(model, obs, opts, ws, counts, out, probe)
             }
         }
     };
@@ -255,5 +259,20 @@ pub fn act<V: Numeric>(
     counts: &mut OpCounts,
     out: &mut [V],
 ) -> Result<(), ActError> {
-    V::run_chain(model, obs, opts, ws, counts, out)
+    V::run_chain(model, obs, opts, ws, counts, out, &mut NoProbe)
+}
+
+/// [`act`] with a [`Probe`] called before each denoising step (it may replace x^t), after
+/// every LIF layer and after every denoiser call: for comparing the two paths layer by
+/// layer. Counts and errors as [`act`].
+pub fn act_probed<V: Numeric>(
+    model: &Model<'_>,
+    obs: &[V],
+    opts: ActOptions,
+    ws: &mut Workspace<'_, V>,
+    counts: &mut OpCounts,
+    out: &mut [V],
+    probe: &mut dyn Probe<V>,
+) -> Result<(), ActError> {
+    V::run_chain(model, obs, opts, ws, counts, out, probe)
 }

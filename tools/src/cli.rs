@@ -6,8 +6,8 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 use crate::{
-    baseline_cmd, bench_finetune, demo_cmds, finetune_cmd, infer_cmds, quickstart, report_cmd,
-    sim_cmds, train_cmds,
+    baseline_cmd, bench_finetune, crosscheck_cmd, demo_cmds, finetune_cmd, infer_cmds, quickstart,
+    report_cmd, sim_cmds, train_cmds,
 };
 
 /// Low-energy spiking diffusion policies for zero-g manipulation (L-SDPPO).
@@ -39,6 +39,9 @@ pub enum Command {
     Eval(train_cmds::EvalArgs),
     /// Count the operations of one action chunk and price them under every energy preset.
     Energy(infer_cmds::EnergyArgs),
+    /// Run the f32 and fixed-point paths of a blob on the same inputs: spike agreement per
+    /// layer, executed ACs, first diverging spike, action errors.
+    Crosscheck(crosscheck_cmd::CrosscheckArgs),
     /// Train and evaluate a Gaussian baseline of the paper's Table II: gbc, ppo or gppo (DP and
     /// DPPO are `pretrain --kind ann` and `finetune --method dppo`).
     #[command(subcommand)]
@@ -100,6 +103,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Some(Command::Baseline(cmd)) => baseline_cmd::baseline(&cmd).map(|()| ExitCode::SUCCESS),
         Some(Command::Report(args)) => report_cmd::report(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Energy(args)) => infer_cmds::energy(&args).map(|()| ExitCode::SUCCESS),
+        Some(Command::Crosscheck(args)) => crosscheck_cmd::run(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Bench(BenchCommand::ParityRef(args))) => {
             crate::pytorch::parity_ref(&args).map(|()| ExitCode::SUCCESS)
         }

@@ -10,6 +10,7 @@ pub mod baseline_cmd;
 pub mod bench_finetune;
 pub mod cli;
 pub mod cpu;
+pub mod crosscheck_cmd;
 pub mod demo_cmds;
 pub mod finetune_cmd;
 pub mod infer_cmds;

@@ -25,6 +25,7 @@ pub mod sdp;
 
 pub use error::{Error, Result};
 pub mod chunked;
+pub mod crosscheck;
 pub mod diffusion;
 pub mod dppo;
 pub mod energy;

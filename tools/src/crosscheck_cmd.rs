@@ -1,0 +1,152 @@
+//! `lsdppo crosscheck`: runs infer-core's f32 and fixed-point paths on the same inputs of a
+//! blob (or of a seeded synthetic model of a named shape) and reports their spike
+//! agreement per LIF layer, the executed ACs of each path, the first diverging spike and
+//! the action errors. A thin command over `train::crosscheck`, which holds the comparison;
+//! not for energy (`lsdppo energy`) or timing (`lsdppo bench infer`).
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use infer_core::{Model, NoiseMode};
+use train::crosscheck::{Options, Report, crosscheck};
+use train::energy::synthetic_blob;
+
+use crate::infer_cmds::{Kind, Preset, preset_spec};
+
+/// Arguments of `lsdppo crosscheck`.
+#[derive(Debug, Args)]
+pub struct CrosscheckArgs {
+    /// A model blob exported by `lsdppo export` (with f32 weights, the default).
+    #[arg(long, conflicts_with = "random", required_unless_present = "random")]
+    pub model: Option<PathBuf>,
+    /// Build a synthetic model of this shape with seeded random weights instead.
+    #[arg(long, value_enum)]
+    pub random: Option<Preset>,
+    /// Observation length of the synthetic model.
+    #[arg(long, default_value_t = 31, requires = "random")]
+    pub obs_dim: u16,
+    /// Network kind of the synthetic model.
+    #[arg(long, value_enum, default_value_t = Kind::Snn, requires = "random")]
+    pub kind: Kind,
+    /// Action chunks to run (chunk c uses observation and sampler seed `seed + c`).
+    #[arg(long, default_value_t = 200)]
+    pub chunks: usize,
+    /// Seed of the synthetic weights and base seed of the observations and the sampler.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Sample with DDPM noise instead of the mean path.
+    #[arg(long)]
+    pub ddpm: bool,
+    /// Print one JSON object as the last line of stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The table `lsdppo crosscheck` prints for people.
+pub fn render(r: &Report) -> Result<String> {
+    let mut t = String::new();
+    writeln!(
+        t,
+        "{} chunks, {} denoiser calls; the fixed path fed the f32 path's x^t at every call",
+        r.chunks, r.calls
+    )?;
+    writeln!(
+        t,
+        "{:<14} {:>12} {:>12} {:>10}",
+        "LIF layer", "spikes f32", "spikes fixed", "agreement"
+    )?;
+    for l in &r.layers {
+        writeln!(
+            t,
+            "{:<14} {:>12} {:>12} {:>9.5}%",
+            l.name,
+            l.spikes_f32,
+            l.spikes_fixed,
+            100.0 * l.agreement
+        )?;
+    }
+    let pct = 100.0 * r.calls_with_spike_mismatch as f64 / r.calls.max(1) as f64;
+    writeln!(
+        t,
+        "calls with a spike mismatch: {} of {} ({pct:.2}%)",
+        r.calls_with_spike_mismatch, r.calls
+    )?;
+    match r.first_divergence {
+        Some(d) => writeln!(
+            t,
+            "first divergence: step {}, τ {}, layer {}, neuron {}",
+            d.step, d.tau, d.layer, d.neuron
+        )?,
+        None => writeln!(t, "first divergence: none (every spike agreed)")?,
+    }
+    writeln!(
+        t,
+        "executed ACs: f32 {}, fixed {}; action error (free-running chains, raw units): mean {:.6}, max {:.6}",
+        r.acs_f32, r.acs_fixed, r.action_err_mean, r.action_err_max
+    )?;
+    Ok(t)
+}
+
+/// Runs the cross-check the arguments describe.
+pub fn crosscheck_report(args: &CrosscheckArgs) -> Result<Report> {
+    let blob = match (&args.model, args.random) {
+        (Some(path), _) => {
+            std::fs::read(path).with_context(|| format!("reading model blob {}", path.display()))?
+        }
+        (None, Some(preset)) => {
+            synthetic_blob(&preset_spec(preset, args.kind, args.obs_dim), args.seed)?
+        }
+        (None, None) => bail!("give --model <file> or --random <preset>"),
+    };
+    let model = Model::from_bytes(&blob).map_err(|e| match &args.model {
+        Some(p) => anyhow::anyhow!("{}: {e}", p.display()),
+        None => anyhow::anyhow!("{e}"),
+    })?;
+    let opts = Options {
+        chunks: args.chunks,
+        seed: args.seed,
+        noise: if args.ddpm {
+            NoiseMode::Ddpm
+        } else {
+            NoiseMode::MeanPath
+        },
+    };
+    Ok(crosscheck(&model, opts)?)
+}
+
+/// `lsdppo crosscheck`.
+pub fn run(args: &CrosscheckArgs) -> Result<()> {
+    let report = crosscheck_report(args)?;
+    print!("{}", render(&report)?);
+    if args.json {
+        println!("{}", serde_json::to_string(&report)?);
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn random_cpu_model_reports_every_lif_layer() {
+        let args = CrosscheckArgs {
+            model: None,
+            random: Some(Preset::Cpu),
+            obs_dim: 9,
+            kind: Kind::Snn,
+            chunks: 2,
+            seed: 4,
+            ddpm: false,
+            json: true,
+        };
+        let r = crosscheck_report(&args).expect("crosscheck");
+        assert_eq!((r.chunks, r.calls), (2, 40));
+        // CPU preset: the encoding LIF and two blocks of two layers.
+        assert_eq!(r.layers.len(), 5);
+        let text = render(&r).expect("render");
+        assert!(text.contains("block1.fc2") && text.contains("first divergence"));
+    }
+}

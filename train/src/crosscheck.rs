@@ -1,0 +1,456 @@
+//! Cross-check of infer-core's two numeric paths on one blob: the f32 reference and the
+//! integer fixed-point path run on the same observations and seeds, and every denoiser call
+//! of the fixed path is fed the f32 path's own x^t (quantized to Q16.16), so the spikes of
+//! each LIF layer are compared call by call on the same input. The free-running fixed chain
+//! gives the action errors and its executed ACs.
+//!
+//! What it is for: `lsdppo crosscheck` and tests that bound the disagreement of the paths
+//! (the agreement floors of the fixed path). What it is not for: the paths themselves
+//! (infer-core) or comparing against the trainer's float forward (`export`'s tests).
+
+use infer_core::{
+    ActOptions, I16F16, Model, ModelKind, NoiseMode, Numeric, OpCounts, Probe, Workspace,
+    act_probed,
+};
+use serde::Serialize;
+
+use crate::energy::{observation, quantize};
+use crate::{Error, Result};
+
+/// The first spike that differed, in execution order (step K − 1 first).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct Divergence {
+    /// Denoising step index t (K − 1 … 0).
+    pub step: usize,
+    /// SNN timestep τ (0-based).
+    pub tau: usize,
+    /// Name of the weighted layer whose LIF neurons fired differently.
+    pub layer: &'static str,
+    /// Neuron index in that layer.
+    pub neuron: usize,
+}
+
+/// Spike agreement of one LIF layer over every compared call.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LayerAgreement {
+    /// Layer name (`input_proj` for the encoding LIF, `block0.fc1`, …).
+    pub name: &'static str,
+    /// Spikes of the f32 path.
+    pub spikes_f32: u64,
+    /// Spikes of the fixed path on the same inputs.
+    pub spikes_fixed: u64,
+    /// Fraction of neuron updates whose spike was the same on both paths.
+    pub agreement: f64,
+}
+
+/// What `lsdppo crosscheck --json` prints (its keys are the JSON keys).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Report {
+    /// Chunks run.
+    pub chunks: usize,
+    /// Denoiser calls compared (chunks × K).
+    pub calls: usize,
+    /// Calls in which at least one spike differed.
+    pub calls_with_spike_mismatch: usize,
+    /// Mean |a_fixed − a_f32| over every action entry of every chunk (raw action units).
+    pub action_err_mean: f64,
+    /// Largest |a_fixed − a_f32|.
+    pub action_err_max: f64,
+    /// ACs the f32 path executed (free-running chains).
+    pub acs_f32: u64,
+    /// ACs the fixed path executed (free-running chains).
+    pub acs_fixed: u64,
+    /// The first differing spike, or `None` when every spike agreed.
+    pub first_divergence: Option<Divergence>,
+    /// Per LIF layer, in execution order.
+    pub layers: Vec<LayerAgreement>,
+}
+
+/// Options of a cross-check.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Options {
+    /// Chunks to run; chunk c uses observation and sampler seed `seed + c`.
+    pub chunks: usize,
+    /// Base seed.
+    pub seed: u64,
+    /// Mean path (the default of the command) or DDPM noise.
+    pub noise: NoiseMode,
+}
+
+/// The LIF layers of `model` in execution order: the input projection, then every block
+/// layer (none for an ANN).
+fn lif_layers(model: &Model<'_>) -> Vec<usize> {
+    let spec = model.spec();
+    match spec.kind {
+        ModelKind::Snn => (4..spec.layer_count() - 1).collect(),
+        ModelKind::Ann => Vec::new(),
+    }
+}
+
+/// Where slot (t, τ, LIF layer j) of a chunk's spikes starts in a flat buffer.
+#[derive(Debug, Clone, Copy)]
+struct Slots {
+    t_snn: usize,
+    lifs: usize,
+    width: usize,
+}
+
+impl Slots {
+    fn of(model: &Model<'_>) -> Self {
+        let spec = model.spec();
+        Self {
+            t_snn: usize::from(spec.snn_t),
+            lifs: lif_layers(model).len(),
+            width: usize::from(spec.hidden),
+        }
+    }
+    fn len(&self, k: usize) -> usize {
+        k * self.t_snn * self.lifs * self.width
+    }
+    /// The range of (t, τ, layer); `layer` is the weighted-layer index (≥ 4).
+    fn range(&self, t: usize, tau: usize, layer: usize) -> std::ops::Range<usize> {
+        let j = layer.saturating_sub(4);
+        let start = ((t * self.t_snn + tau) * self.lifs + j) * self.width;
+        start..start + self.width
+    }
+}
+
+/// Records what the f32 path saw and emitted: x^t before every step, every spike.
+struct Recorder {
+    slots: Slots,
+    x: Vec<Vec<f32>>,
+    spikes: Vec<u8>,
+}
+
+impl Probe<f32> for Recorder {
+    fn before_step(&mut self, t: usize, x: &mut [f32]) {
+        if let Some(slot) = self.x.get_mut(t) {
+            slot.clear();
+            slot.extend_from_slice(x);
+        }
+    }
+    fn spikes(&mut self, t: usize, tau: usize, layer: usize, spikes: &[u8]) {
+        if let Some(dst) = self.spikes.get_mut(self.slots.range(t, tau, layer)) {
+            dst.copy_from_slice(spikes);
+        }
+    }
+}
+
+/// Running tallies of the comparison, over all chunks.
+#[derive(Debug, Default, PartialEq)]
+struct Tally {
+    /// Per LIF layer j: (agreeing updates, updates, f32 spikes, fixed spikes).
+    layers: Vec<(u64, u64, u64, u64)>,
+    mismatched_calls: usize,
+    first: Option<Divergence>,
+}
+
+/// Feeds the fixed path the recorded x^t and compares its spikes with the recorded ones.
+struct Forced<'a> {
+    rec: &'a Recorder,
+    tally: &'a mut Tally,
+    names: &'a [&'static str],
+    call_mismatch: bool,
+}
+
+impl Forced<'_> {
+    fn end_call(&mut self) {
+        if self.call_mismatch {
+            self.tally.mismatched_calls += 1;
+        }
+        self.call_mismatch = false;
+    }
+}
+
+impl Probe<I16F16> for Forced<'_> {
+    fn before_step(&mut self, t: usize, x: &mut [I16F16]) {
+        if let Some(want) = self.rec.x.get(t) {
+            for (v, &w) in x.iter_mut().zip(want) {
+                *v = I16F16::saturating_from_num(w);
+            }
+        }
+    }
+    fn spikes(&mut self, t: usize, tau: usize, layer: usize, spikes: &[u8]) {
+        let want = self
+            .rec
+            .spikes
+            .get(self.rec.slots.range(t, tau, layer))
+            .unwrap_or(&[]);
+        let j = layer.saturating_sub(4);
+        let Some(row) = self.tally.layers.get_mut(j) else {
+            return;
+        };
+        for (n, (&a, &b)) in want.iter().zip(spikes).enumerate() {
+            row.1 += 1;
+            row.2 += u64::from(a);
+            row.3 += u64::from(b);
+            if a == b {
+                row.0 += 1;
+            } else {
+                self.call_mismatch = true;
+                if self.tally.first.is_none() {
+                    self.tally.first = Some(Divergence {
+                        step: t,
+                        tau,
+                        layer: self.names.get(j).copied().unwrap_or("?"),
+                        neuron: n,
+                    });
+                }
+            }
+        }
+    }
+    fn eps(&mut self, _t: usize, _eps: &[I16F16]) {
+        self.end_call();
+    }
+}
+
+/// Caller-owned workspace and output of one path.
+struct Run<V> {
+    values: Vec<V>,
+    spikes: Vec<u8>,
+    out: Vec<V>,
+}
+
+impl<V: Numeric> Run<V> {
+    fn new(model: &Model<'_>) -> Self {
+        let size = model.workspace_size();
+        Self {
+            values: vec![V::default(); size.values],
+            spikes: vec![0; size.spikes],
+            out: vec![V::default(); model.spec().chunk_len()],
+        }
+    }
+
+    fn act(
+        &mut self,
+        model: &Model<'_>,
+        obs: &[V],
+        opts: ActOptions,
+        counts: &mut OpCounts,
+        probe: &mut dyn Probe<V>,
+    ) -> Result<()> {
+        let mut ws = Workspace::new(&mut self.values, &mut self.spikes);
+        act_probed(model, obs, opts, &mut ws, counts, &mut self.out, probe)
+            .map_err(|e| Error::Infer(e.to_string()))
+    }
+}
+
+/// Runs the cross-check of `model` (which must carry f32 weights).
+pub fn crosscheck(model: &Model<'_>, opts: Options) -> Result<Report> {
+    let spec = *model.spec();
+    if !spec.has_f32 {
+        return Err(Error::Infer(
+            "the blob carries no f32 weights: export it without --no-f32 to cross-check".into(),
+        ));
+    }
+    let k = usize::from(spec.k_steps);
+    let lifs = lif_layers(model);
+    let names: Vec<&'static str> = lifs.iter().map(|&l| spec.layer_name(l)).collect();
+    let slots = Slots::of(model);
+    let mut rec = Recorder {
+        slots,
+        x: vec![Vec::new(); k],
+        spikes: vec![0; slots.len(k)],
+    };
+    let mut tally = Tally {
+        layers: vec![(0, 0, 0, 0); lifs.len()],
+        ..Tally::default()
+    };
+    let (mut f32_run, mut fixed_run) = (Run::<f32>::new(model), Run::<I16F16>::new(model));
+    let (mut c32, mut cq, mut scratch) = (
+        OpCounts::default(),
+        OpCounts::default(),
+        OpCounts::default(),
+    );
+    let (mut err_sum, mut err_max, mut entries) = (0.0f64, 0.0f64, 0usize);
+    for c in 0..opts.chunks {
+        let seed = opts.seed.wrapping_add(c as u64);
+        let obs = observation(model, seed);
+        let obs_q = quantize(&obs);
+        let act_opts = ActOptions {
+            seed,
+            noise: opts.noise,
+        };
+        f32_run.act(model, &obs, act_opts, &mut c32, &mut rec)?;
+        let mut forced = Forced {
+            rec: &rec,
+            tally: &mut tally,
+            names: &names,
+            call_mismatch: false,
+        };
+        fixed_run.act(model, &obs_q, act_opts, &mut scratch, &mut forced)?;
+        fixed_run.act(model, &obs_q, act_opts, &mut cq, &mut infer_core::NoProbe)?;
+        for (a, q) in f32_run.out.iter().zip(&fixed_run.out) {
+            let e = (f64::from(*a) - q.to_num::<f64>()).abs();
+            err_sum += e;
+            err_max = err_max.max(e);
+            entries += 1;
+        }
+    }
+    let layers = names
+        .iter()
+        .zip(&tally.layers)
+        .map(|(&name, &(same, all, s32, sq))| LayerAgreement {
+            name,
+            spikes_f32: s32,
+            spikes_fixed: sq,
+            agreement: if all == 0 {
+                1.0
+            } else {
+                same as f64 / all as f64
+            },
+        })
+        .collect();
+    Ok(Report {
+        chunks: opts.chunks,
+        calls: opts.chunks * k,
+        calls_with_spike_mismatch: tally.mismatched_calls,
+        action_err_mean: if entries == 0 {
+            0.0
+        } else {
+            err_sum / entries as f64
+        },
+        action_err_max: err_max,
+        acs_f32: c32.acs(),
+        acs_fixed: cq.acs(),
+        first_divergence: tally.first,
+        layers,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::energy::{Preset, preset_spec, synthetic_blob};
+
+    fn small() -> infer_core::ModelSpec {
+        let mut s = preset_spec(Preset::Cpu, ModelKind::Snn, 9);
+        (s.hidden, s.cond_hidden, s.k_steps, s.k_finetune) = (32, 32, 6, 3);
+        s
+    }
+
+    #[test]
+    fn report_shape_and_invariants_on_a_synthetic_model() {
+        let spec = small();
+        let blob = synthetic_blob(&spec, 3).expect("blob");
+        let model = Model::from_bytes(&blob).expect("model");
+        let opts = Options {
+            chunks: 4,
+            seed: 1,
+            noise: NoiseMode::MeanPath,
+        };
+        let r = crosscheck(&model, opts).expect("crosscheck");
+        assert_eq!((r.chunks, r.calls), (4, 4 * usize::from(spec.k_steps)));
+        assert_eq!(r.layers.len(), 1 + 2 * usize::from(spec.blocks));
+        assert_eq!(r.layers[0].name, "input_proj");
+        assert!(r.layers.iter().all(|l| (0.0..=1.0).contains(&l.agreement)));
+        assert!(
+            r.layers.iter().any(|l| l.spikes_f32 > 0),
+            "the model spikes"
+        );
+        assert!(r.acs_f32 > 0 && r.acs_fixed > 0);
+        assert!(r.action_err_max >= r.action_err_mean && r.action_err_mean >= 0.0);
+        assert!(r.calls_with_spike_mismatch <= r.calls);
+        // A divergence is reported exactly when some call mismatched, and names a layer.
+        assert_eq!(
+            r.first_divergence.is_some(),
+            r.calls_with_spike_mismatch > 0
+        );
+        if let Some(d) = r.first_divergence {
+            assert!(d.step < usize::from(spec.k_steps) && d.tau < usize::from(spec.snn_t));
+            assert!(r.layers.iter().any(|l| l.name == d.layer));
+        }
+        let json = serde_json::to_value(&r).expect("json");
+        for key in [
+            "chunks",
+            "calls",
+            "calls_with_spike_mismatch",
+            "action_err_mean",
+            "action_err_max",
+            "acs_f32",
+            "acs_fixed",
+            "first_divergence",
+            "layers",
+        ] {
+            assert!(json.get(key).is_some(), "{key}");
+        }
+        assert_eq!(json.as_object().map(|o| o.len()), Some(9));
+    }
+
+    #[test]
+    fn a_flipped_spike_is_counted_and_is_the_first_divergence() {
+        let spec = small();
+        let blob = synthetic_blob(&spec, 3).expect("blob");
+        let model = Model::from_bytes(&blob).expect("model");
+        let slots = Slots::of(&model);
+        let k = usize::from(spec.k_steps);
+        let mut rec = Recorder {
+            slots,
+            x: vec![vec![0.25; spec.chunk_len()]; k],
+            spikes: vec![0; slots.len(k)],
+        };
+        let width = usize::from(spec.hidden);
+        let mut pattern = vec![0u8; width];
+        pattern[3] = 1;
+        rec.spikes(5, 1, 6, &pattern);
+        let mut tally = Tally {
+            layers: vec![(0, 0, 0, 0); slots.lifs],
+            ..Tally::default()
+        };
+        let names = ["input_proj", "block0.fc1", "block0.fc2", "b1", "b2"];
+        let mut forced = Forced {
+            rec: &rec,
+            tally: &mut tally,
+            names: &names,
+            call_mismatch: false,
+        };
+        // The forced input is the recorded x^t in Q16.16.
+        let mut x = vec![I16F16::ZERO; spec.chunk_len()];
+        forced.before_step(5, &mut x);
+        assert!(x.iter().all(|v| v.to_bits() == 1 << 14));
+        // The same spikes agree; one flipped neuron (7) is a mismatch of that call only.
+        forced.spikes(5, 1, 6, &pattern);
+        forced.eps(5, &[]);
+        let mut flipped = pattern.clone();
+        flipped[7] = 1;
+        forced.spikes(5, 1, 6, &flipped);
+        forced.spikes(5, 2, 6, &flipped);
+        forced.eps(5, &[]);
+        assert_eq!(tally.mismatched_calls, 1);
+        let first = Divergence {
+            step: 5,
+            tau: 1,
+            layer: "block0.fc2",
+            neuron: 7,
+        };
+        assert_eq!(tally.first, Some(first));
+        let w = width as u64;
+        // Layer 6 is LIF slot 2: 3 updates of `width` neurons. τ = 2 was recorded silent,
+        // so there both spikes of `flipped` disagree: 3 disagreements, f32 spikes 1 + 1 + 0,
+        // fixed 1 + 2 + 2.
+        assert_eq!(tally.layers[2], (3 * w - 3, 3 * w, 2, 5));
+    }
+
+    #[test]
+    fn an_ann_has_no_spike_layers_and_a_blob_without_f32_is_an_error() {
+        let spec = small().ann_equivalent();
+        let blob = synthetic_blob(&spec, 3).expect("blob");
+        let model = Model::from_bytes(&blob).expect("model");
+        let opts = Options {
+            chunks: 2,
+            seed: 0,
+            noise: NoiseMode::MeanPath,
+        };
+        let r = crosscheck(&model, opts).expect("ann");
+        assert!(r.layers.is_empty() && r.first_divergence.is_none());
+        assert_eq!(
+            (r.acs_f32, r.acs_fixed, r.calls_with_spike_mismatch),
+            (0, 0, 0)
+        );
+        let mut no_f32 = small();
+        no_f32.has_f32 = false;
+        let blob = synthetic_blob(&no_f32, 3).expect("blob");
+        let model = Model::from_bytes(&blob).expect("model");
+        assert!(crosscheck(&model, opts).is_err());
+    }
+}
