@@ -45,6 +45,8 @@
 //! CondMLP(s)` (Linear→Mish→Linear), `c = LN(W_in [x, e_k, e_s] + b)`; for τ = 1..T the
 //! encoding LIF turns `c` into spikes `h`, each of the M blocks computes `S1 =
 //! LIF(LN(W1 h + b1))`, `S2 = LIF(LN(W2 S1 + b2))`, `h ← h + S2` (multi-level spikes);
+//! the one spike rule, on both paths and in the trainer: a neuron spikes iff its membrane
+//! `u ≥ threshold` (H(0) = 1), then subtracts the threshold;
 //! `z̄ = (1/T) Σ_τ h`, `ε̂ = W_out z̄ + b`. Block synapses only ever see spike counts and
 //! are executed spike by spike (ACs); the time, condition and input layers are dense
 //! (MACs). Membranes start at 0 every step; soft reset subtracts the threshold.
@@ -118,7 +120,8 @@
 //! | 96–115 | 5 × i32 | SDLI T_min, T_max − T_min, ψ, 1/κ, η in Q16.16 |
 //! | 116–127 | | zero |
 //!
-//! SDLI fields are zero when flag bit 1 is clear. The fixed-point header constants must
+//! The network a blob describes spikes iff `u ≥ threshold` (H(0) = 1; see "The
+//! network"). SDLI fields are zero when flag bit 1 is clear. The fixed-point header constants must
 //! equal what [`format::FixedParams::of`] computes from the f32 fields.
 //! The reader also requires the blob's two numeric copies to describe one network: every
 //! Q16.16 table, bias and LayerNorm parameter and every quantized weight (and its

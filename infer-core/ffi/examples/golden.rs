@@ -52,7 +52,16 @@ fn ac_bound(spec: &ModelSpec) -> u64 {
         .filter(|g| g.synaptic)
         .map(|g| (g.fan_in * g.fan_out) as u64 * (u64::from(spec.blocks) + 1))
         .sum();
-    per_call * u64::from(spec.k_steps) * u64::from(spec.snn_t)
+    // The SNN decoder adds each output row's weight once per unit of the summed spike
+    // count, at most T · (M + 1) per input and step.
+    let decoder = match spec.kind {
+        infer_core::ModelKind::Snn => {
+            let g = spec.layer(spec.layer_count() - 1);
+            (g.fan_in * g.fan_out) as u64 * (u64::from(spec.blocks) + 1)
+        }
+        infer_core::ModelKind::Ann => 0,
+    };
+    (per_call + decoder) * u64::from(spec.k_steps) * u64::from(spec.snn_t)
 }
 
 fn budgets() -> Result<(), String> {
