@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use train::export::write_atomic;
 
 use crate::runs::{
-    Entry, blob_of, collect, curves, display, methods_of, paper_width_energy, tasks_of,
+    Entry, blob_of, collect, curves, display, methods_of, paper_width_energies, tasks_of,
 };
 use crate::tables::{Table, table2, table3};
 use crate::{Error, Result, plot};
@@ -38,7 +38,8 @@ pub fn write_report(runs: &Path, out: &Path, paper_widths: bool) -> Result<Repor
     if paper_widths {
         for e in &mut entries {
             if let Some(b) = blob_of(&runs.join(&e.task).join(&e.method)) {
-                e.ec_paper = Some(paper_width_energy(&b)?);
+                let (executed, paper) = paper_width_energies(&b)?;
+                (e.ec_paper, e.ec_paper_all_steps) = (Some(executed), Some(paper));
             }
         }
     }

@@ -48,8 +48,11 @@ pub struct Entry {
     pub ec: Option<f64>,
     /// Average return.
     pub ar: f64,
-    /// Energy per chunk at the paper's widths, µJ (only with `--paper-widths`).
+    /// Energy per chunk at the paper's widths, µJ, executed accounting (only with
+    /// `--paper-widths`).
     pub ec_paper: Option<f64>,
+    /// The same in the paper accounting (every layer at every denoising step).
+    pub ec_paper_all_steps: Option<f64>,
 }
 
 fn method_rank(m: &str) -> (usize, String) {
@@ -137,6 +140,7 @@ pub fn read_entry(task: &str, method: &str, path: &Path) -> Result<Entry> {
         ec,
         ar: number(&v, "avg_return", path)?,
         ec_paper: None,
+        ec_paper_all_steps: None,
     })
 }
 
@@ -228,11 +232,11 @@ pub fn blob_of(dir: &Path) -> Option<PathBuf> {
         .find(|p| p.exists())
 }
 
-/// FP32 45 nm energy (µJ) of one chunk of the paper-width version of the blob at `path`
-/// ([`train::energy::paper_width_energy`]).
-pub fn paper_width_energy(path: &Path) -> Result<f64> {
+/// FP32 45 nm energy (µJ) of one chunk of the paper-width version of the blob at `path`,
+/// executed and paper accounting ([`train::energy::paper_width_energies`]).
+pub fn paper_width_energies(path: &Path) -> Result<(f64, f64)> {
     let bytes = std::fs::read(path).map_err(|e| Error::io("reading", path, e))?;
-    train::energy::paper_width_energy(&bytes).map_err(|e| Error::bad(path, e.to_string()))
+    train::energy::paper_width_energies(&bytes).map_err(|e| Error::bad(path, e.to_string()))
 }
 
 #[cfg(test)]

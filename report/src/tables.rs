@@ -70,11 +70,13 @@ fn md_grid(
 }
 
 fn csv(entries: &[Entry], methods: &[String]) -> String {
-    let mut s = String::from("task,method,episodes,sr,sr_ci_lo,sr_ci_hi,ec_uj,ar,ec_paper_uj\n");
+    let mut s = String::from(
+        "task,method,episodes,sr,sr_ci_lo,sr_ci_hi,ec_uj,ar,ec_paper_uj,ec_paper_all_steps_uj\n",
+    );
     for e in entries.iter().filter(|e| methods.contains(&e.method)) {
         let _ = writeln!(
             s,
-            "{},{},{},{:.4},{:.4},{:.4},{},{:.3},{}",
+            "{},{},{},{:.4},{:.4},{:.4},{},{:.3},{},{}",
             e.task,
             display(&e.method),
             e.episodes,
@@ -84,6 +86,8 @@ fn csv(entries: &[Entry], methods: &[String]) -> String {
             e.ec.map_or(String::new(), |x| format!("{x:.4}")),
             e.ar,
             e.ec_paper.map_or(String::new(), |x| format!("{x:.3}")),
+            e.ec_paper_all_steps
+                .map_or(String::new(), |x| format!("{x:.3}")),
         );
     }
     s
@@ -134,12 +138,20 @@ pub fn table2(entries: &[Entry]) -> Table {
     );
     if entries.iter().any(|e| e.ec_paper.is_some()) {
         md += &md_grid(
-            "EC at the paper's widths (µJ per chunk, seeded random weights, 45 nm)",
+            "EC at the paper's widths (µJ per chunk, seeded random weights, 45 nm; executed)",
             &tasks,
             &methods,
             &map,
             &|e| opt(e.ec_paper, 1),
             &|r| opt(average(r, |e| e.ec_paper), 1),
+        );
+        md += &md_grid(
+            "EC at the paper's widths, paper accounting (every layer at every denoising step)",
+            &tasks,
+            &methods,
+            &map,
+            &|e| opt(e.ec_paper_all_steps, 1),
+            &|r| opt(average(r, |e| e.ec_paper_all_steps), 1),
         );
     }
     Table {

@@ -49,22 +49,24 @@ pub fn render(r: &Report) -> Result<String> {
     let mut t = String::new();
     writeln!(
         t,
-        "{} chunks, {} denoiser calls; the fixed path fed the f32 path's x^t at every call",
+        "{} chunks, {} denoiser calls; spikes: the fixed path fed the f32 path's x^t at every call; ACs: free-running chains",
         r.chunks, r.calls
     )?;
     writeln!(
         t,
-        "{:<14} {:>12} {:>12} {:>10}",
-        "LIF layer", "spikes f32", "spikes fixed", "agreement"
+        "{:<14} {:>12} {:>12} {:>10} {:>14} {:>14}",
+        "LIF layer", "spikes f32", "spikes fixed", "agreement", "ACs f32", "ACs fixed"
     )?;
     for l in &r.layers {
         writeln!(
             t,
-            "{:<14} {:>12} {:>12} {:>9.5}%",
+            "{:<14} {:>12} {:>12} {:>9.5}% {:>14} {:>14}",
             l.name,
             l.spikes_f32,
             l.spikes_fixed,
-            100.0 * l.agreement
+            100.0 * l.agreement,
+            l.acs_f32,
+            l.acs_fixed
         )?;
     }
     let pct = 100.0 * r.calls_with_spike_mismatch as f64 / r.calls.max(1) as f64;

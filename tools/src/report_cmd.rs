@@ -58,7 +58,8 @@ pub fn report(args: &ReportArgs) -> Result<()> {
             .map(|e| {
                 json!({"task": e.task, "method": e.method, "episodes": e.episodes, "success_rate": e.sr,
                        "success_ci95": e.ci, "energy_uj_per_chunk": e.ec, "avg_return": e.ar,
-                       "energy_uj_per_chunk_paper_widths": e.ec_paper})
+                       "energy_uj_per_chunk_paper_widths": e.ec_paper,
+                       "energy_uj_per_chunk_paper_widths_paper_accounting": e.ec_paper_all_steps})
             })
             .collect();
         println!(

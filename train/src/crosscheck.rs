@@ -41,6 +41,13 @@ pub struct LayerAgreement {
     pub spikes_fixed: u64,
     /// Fraction of neuron updates whose spike was the same on both paths.
     pub agreement: f64,
+    /// ACs the layer's product executed on the f32 path (free-running chains; not in the
+    /// JSON, whose shape the issue fixes).
+    #[serde(skip)]
+    pub acs_f32: u64,
+    /// The same on the fixed path.
+    #[serde(skip)]
+    pub acs_fixed: u64,
 }
 
 /// What `lsdppo crosscheck --json` prints (its keys are the JSON keys).
@@ -289,11 +296,14 @@ pub fn crosscheck(model: &Model<'_>, opts: Options) -> Result<Report> {
     }
     let layers = names
         .iter()
+        .zip(&lifs)
         .zip(&tally.layers)
-        .map(|(&name, &(same, all, s32, sq))| LayerAgreement {
+        .map(|((&name, &l), &(same, all, s32, sq))| LayerAgreement {
             name,
             spikes_f32: s32,
             spikes_fixed: sq,
+            acs_f32: c32.layers.get(l).map_or(0, |c| c.acs),
+            acs_fixed: cq.layers.get(l).map_or(0, |c| c.acs),
             agreement: if all == 0 {
                 1.0
             } else {
@@ -349,6 +359,11 @@ mod tests {
             "the model spikes"
         );
         assert!(r.acs_f32 > 0 && r.acs_fixed > 0);
+        // Per layer: the encoding layer is dense (no ACs), the block layers' ACs add up to
+        // the total less the decoder's.
+        assert_eq!((r.layers[0].acs_f32, r.layers[0].acs_fixed), (0, 0));
+        let block_acs: u64 = r.layers.iter().map(|l| l.acs_f32).sum();
+        assert!(block_acs > 0 && block_acs < r.acs_f32);
         assert!(r.action_err_max >= r.action_err_mean && r.action_err_mean >= 0.0);
         assert!(r.calls_with_spike_mismatch <= r.calls);
         // A divergence is reported exactly when some call mismatched, and names a layer.

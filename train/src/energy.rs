@@ -176,11 +176,18 @@ pub fn ann_reference_energy(spec: &ModelSpec) -> Result<f64> {
 
 /// FP32 45 nm energy (µJ) of one chunk of the paper-width version of the model in `blob`
 /// ([`paper_width_spec`], synthetic weights, observation and sampler of seed 0, fixed-point
-/// path).
+/// path), in the executed accounting (what the kernels ran).
 pub fn paper_width_energy(blob: &[u8]) -> Result<f64> {
+    paper_width_energies(blob).map(|(executed, _)| executed)
+}
+
+/// [`paper_width_energy`] in both accountings: (executed, paper — every layer at every
+/// denoising step), FP32 45 nm µJ per chunk.
+pub fn paper_width_energies(blob: &[u8]) -> Result<(f64, f64)> {
     let model = Model::from_bytes(blob).map_err(infer_err)?;
     let counts = synthetic_counts(&paper_width_spec(model.spec()), 0, Path::Fixed)?;
-    Ok(EnergyModel::FP32_45NM.of(&counts))
+    let e = EnergyModel::FP32_45NM;
+    Ok((e.of(&counts), e.of_paper(&counts)))
 }
 
 #[cfg(test)]
@@ -208,6 +215,13 @@ mod tests {
         // The ANN reference of an SNN is the same MAC count priced at FP32 45 nm.
         let snn = preset_spec(Preset::Cpu, ModelKind::Snn, 23);
         let e = ann_reference_energy(&snn).expect("ann reference");
+        // The paper-width price of a blob in both accountings: the paper one runs every
+        // layer at every step, so it costs more.
+        let blob = synthetic_blob(&snn, 1).expect("blob");
+        let (executed, paper) = paper_width_energies(&blob).expect("paper widths");
+        assert!(paper > executed && executed > 0.0, "{paper} vs {executed}");
+        let again = paper_width_energy(&blob).expect("executed");
+        assert_eq!(again.to_bits(), executed.to_bits());
         assert!(
             (e - EnergyModel::FP32_45NM.of(&fixed)).abs() < 1e-12 * e,
             "{e}"
