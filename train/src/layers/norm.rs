@@ -34,7 +34,7 @@ impl LayerNorm {
     }
 
     /// Normalises every column of `x`. Each column's mean and variance are sequential
-    /// sums in feature order (the order of infer-core's f32 path); [`LANES`] columns are
+    /// sums in feature order (the order of infer-core's f32 path); 16 columns are
     /// summed side by side, which keeps every column's order and bits but lets the
     /// independent sums overlap.
     pub fn forward(&self, ps: &ParamSet, x: &Mat) -> (Mat, NormCache) {
