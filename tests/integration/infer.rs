@@ -14,6 +14,10 @@ fn args(random: Option<Preset>, kind: Kind) -> EnergyArgs {
         seed: 5,
         path: Path::Fixed,
         json: true,
+        budget_uj: None,
+        preset: "fp32_45nm".into(),
+        budget_acs: None,
+        budget_macs: None,
     }
 }
 

@@ -65,6 +65,32 @@ pub struct EnergyArgs {
     /// Print one JSON object as the last line of stdout.
     #[arg(long)]
     pub json: bool,
+    /// Fail (exit code 1, measured and allowed figures in the message) when one chunk's
+    /// executed energy under --preset exceeds this many µJ.
+    #[arg(long)]
+    pub budget_uj: Option<f64>,
+    /// The energy preset --budget-uj is priced with (fp32_45nm, int32_45nm, int16_45nm,
+    /// int8_45nm).
+    #[arg(long, default_value = "fp32_45nm")]
+    pub preset: String,
+    /// Fail when one chunk executes more accumulates (ACs) than this.
+    #[arg(long)]
+    pub budget_acs: Option<u64>,
+    /// Fail when one chunk executes more multiply-accumulates (MACs) than this.
+    #[arg(long)]
+    pub budget_macs: Option<u64>,
+}
+
+impl EnergyArgs {
+    /// The budget flags.
+    pub fn limits(&self) -> crate::energy_budget::Limits {
+        crate::energy_budget::Limits {
+            uj: self.budget_uj,
+            preset: self.preset.clone(),
+            acs: self.budget_acs,
+            macs: self.budget_macs,
+        }
+    }
 }
 
 impl From<Preset> for energy::Preset {
@@ -126,12 +152,25 @@ pub struct EnergyReport {
 
 /// `lsdppo energy`.
 pub fn energy(args: &EnergyArgs) -> Result<()> {
-    let report = energy_report(args)?;
+    let limits = args.limits();
+    limits.validate()?;
+    let mut report = energy_report(args)?;
+    let verdict = limits
+        .any()
+        .then(|| limits.check(&report.json))
+        .transpose()?;
+    if let Some(v) = &verdict {
+        report.text += &v.text();
+        report.json["budget"] = v.json();
+    }
     print!("{}", report.text);
     if args.json {
         println!("{}", report.json);
     }
-    Ok(())
+    match verdict {
+        Some(v) if !v.within() => bail!(v.failure()),
+        _ => Ok(()),
+    }
 }
 
 /// Runs one chunk as `lsdppo energy` does and builds its report.

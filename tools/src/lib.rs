@@ -12,6 +12,7 @@ pub mod cli;
 pub mod cpu;
 pub mod crosscheck_cmd;
 pub mod demo_cmds;
+pub mod energy_budget;
 pub mod finetune_cmd;
 pub mod infer_cmds;
 pub mod pytorch;

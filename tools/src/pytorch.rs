@@ -169,8 +169,18 @@ pub fn load_safetensors(bytes: &[u8]) -> Result<(Sdp, ParamSet)> {
     let config: SdpConfig = serde_json::from_str(cfg_text)?;
     let mut ps = ParamSet::new();
     let net = Sdp::new(config, &mut ps, 0);
-    if st.len() != ps.tensors.len() {
-        bail!("{} tensors, the network has {}", st.len(), ps.tensors.len());
+    // The network's tensors plus, since the export carries them, the normalisation ranges
+    // (`normalization.*`, not weights).
+    let weights = st
+        .names()
+        .iter()
+        .filter(|n| !n.starts_with("normalization."))
+        .count();
+    if weights != ps.tensors.len() {
+        bail!(
+            "{weights} weight tensors, the network has {}",
+            ps.tensors.len()
+        );
     }
     for (name, t) in ps.names.iter().zip(ps.tensors.iter_mut()) {
         let v = st.tensor(name).with_context(|| format!("tensor {name}"))?;
