@@ -2,15 +2,17 @@
 //! formula, JSON shape, blob files, and clear errors for bad files.
 
 use infer_core::{EnergyModel, ModelKind};
-use tools::infer_cmds::{EnergyArgs, Kind, Path, Preset, energy_report, preset_spec};
+use tools::infer_cmds::{EnergyArgs, Kind, ModelSource, Path, Preset, energy_report, preset_spec};
 use train::energy::synthetic_blob;
 
 fn args(random: Option<Preset>, kind: Kind) -> EnergyArgs {
     EnergyArgs {
-        model: None,
-        random,
-        obs_dim: 23,
-        kind,
+        source: ModelSource {
+            model: None,
+            random,
+            obs_dim: 23,
+            kind,
+        },
         seed: 5,
         path: Path::Fixed,
         json: true,
@@ -102,8 +104,12 @@ fn a_blob_file_counts_like_the_same_synthetic_model() {
     assert_eq!(spec.kind, ModelKind::Snn);
     std::fs::write(&path, synthetic_blob(&spec, 5).expect("blob")).expect("write");
     let from_file = energy_report(&EnergyArgs {
-        model: Some(path.clone()),
-        random: None,
+        source: ModelSource {
+            model: Some(path.clone()),
+            random: None,
+            obs_dim: 23,
+            kind: Kind::Snn,
+        },
         ..args(None, Kind::Snn)
     })
     .expect("file");
@@ -114,8 +120,12 @@ fn a_blob_file_counts_like_the_same_synthetic_model() {
     bytes[300] ^= 0x40;
     std::fs::write(&path, &bytes).expect("write");
     let err = energy_report(&EnergyArgs {
-        model: Some(path.clone()),
-        random: None,
+        source: ModelSource {
+            model: Some(path.clone()),
+            random: None,
+            obs_dim: 23,
+            kind: Kind::Snn,
+        },
         ..args(None, Kind::Snn)
     })
     .expect_err("corrupt blob");

@@ -5,31 +5,20 @@
 //! not for energy (`lsdppo energy`) or timing (`lsdppo bench infer`).
 
 use std::fmt::Write as _;
-use std::path::PathBuf;
 
-use anyhow::{Context, Result, bail};
+use anyhow::Result;
 use clap::Args;
-use infer_core::{Model, NoiseMode};
+use infer_core::NoiseMode;
 use train::crosscheck::{Options, Report, crosscheck};
-use train::energy::synthetic_blob;
 
-use crate::infer_cmds::{Kind, Preset, preset_spec};
+use crate::infer_cmds::ModelSource;
 
 /// Arguments of `lsdppo crosscheck`.
 #[derive(Debug, Args)]
 pub struct CrosscheckArgs {
-    /// A model blob exported by `lsdppo export` (with f32 weights, the default).
-    #[arg(long, conflicts_with = "random", required_unless_present = "random")]
-    pub model: Option<PathBuf>,
-    /// Build a synthetic model of this shape with seeded random weights instead.
-    #[arg(long, value_enum)]
-    pub random: Option<Preset>,
-    /// Observation length of the synthetic model.
-    #[arg(long, default_value_t = 31, requires = "random")]
-    pub obs_dim: u16,
-    /// Network kind of the synthetic model.
-    #[arg(long, value_enum, default_value_t = Kind::Snn, requires = "random")]
-    pub kind: Kind,
+    /// The model: a blob file (exported with f32 weights, the default) or a synthetic one.
+    #[command(flatten)]
+    pub source: ModelSource,
     /// Action chunks to run (chunk c uses observation and sampler seed `seed + c`).
     #[arg(long, default_value_t = 200)]
     pub chunks: usize,
@@ -93,19 +82,8 @@ pub fn render(r: &Report) -> Result<String> {
 
 /// Runs the cross-check the arguments describe.
 pub fn crosscheck_report(args: &CrosscheckArgs) -> Result<Report> {
-    let blob = match (&args.model, args.random) {
-        (Some(path), _) => {
-            std::fs::read(path).with_context(|| format!("reading model blob {}", path.display()))?
-        }
-        (None, Some(preset)) => {
-            synthetic_blob(&preset_spec(preset, args.kind, args.obs_dim), args.seed)?
-        }
-        (None, None) => bail!("give --model <file> or --random <preset>"),
-    };
-    let model = Model::from_bytes(&blob).map_err(|e| match &args.model {
-        Some(p) => anyhow::anyhow!("{}: {e}", p.display()),
-        None => anyhow::anyhow!("{e}"),
-    })?;
+    let blob = args.source.blob(args.seed)?;
+    let model = args.source.parse(&blob)?;
     let opts = Options {
         chunks: args.chunks,
         seed: args.seed,
@@ -131,14 +109,17 @@ pub fn run(args: &CrosscheckArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::infer_cmds::{Kind, Preset};
 
     #[test]
     fn random_cpu_model_reports_every_lif_layer() {
         let args = CrosscheckArgs {
-            model: None,
-            random: Some(Preset::Cpu),
-            obs_dim: 9,
-            kind: Kind::Snn,
+            source: ModelSource {
+                model: None,
+                random: Some(Preset::Cpu),
+                obs_dim: 9,
+                kind: Kind::Snn,
+            },
             chunks: 2,
             seed: 4,
             ddpm: false,

@@ -41,9 +41,10 @@ pub enum Path {
     F32,
 }
 
-/// Arguments of `lsdppo energy`.
-#[derive(Debug, Args)]
-pub struct EnergyArgs {
+/// Which model a command runs: a blob file, or a synthetic model of a preset's shape with
+/// seeded random weights (`lsdppo energy`, `lsdppo crosscheck`).
+#[derive(Debug, Clone, Args)]
+pub struct ModelSource {
     /// A model blob exported by `lsdppo export`.
     #[arg(long, conflicts_with = "random", required_unless_present = "random")]
     pub model: Option<PathBuf>,
@@ -56,6 +57,37 @@ pub struct EnergyArgs {
     /// Network kind of the synthetic model.
     #[arg(long, value_enum, default_value_t = Kind::Snn, requires = "random")]
     pub kind: Kind,
+}
+
+impl ModelSource {
+    /// The blob's bytes: the file, or the synthetic model with weights from `seed`.
+    pub fn blob(&self, seed: u64) -> Result<Vec<u8>> {
+        match (&self.model, self.random) {
+            (Some(path), _) => std::fs::read(path)
+                .with_context(|| format!("reading model blob {}", path.display())),
+            (None, Some(preset)) => Ok(synthetic_blob(
+                &preset_spec(preset, self.kind, self.obs_dim),
+                seed,
+            )?),
+            (None, None) => bail!("give --model <file> or --random <preset>"),
+        }
+    }
+
+    /// The validated model of `blob`, errors naming the file.
+    pub fn parse<'a>(&self, blob: &'a [u8]) -> Result<Model<'a>> {
+        Model::from_bytes(blob).map_err(|e| match &self.model {
+            Some(p) => anyhow::anyhow!("{}: {e}", p.display()),
+            None => anyhow::anyhow!("{e}"),
+        })
+    }
+}
+
+/// Arguments of `lsdppo energy`.
+#[derive(Debug, Args)]
+pub struct EnergyArgs {
+    /// The model: a blob file or a synthetic one.
+    #[command(flatten)]
+    pub source: ModelSource,
     /// Seed of the synthetic weights, the observation and the sampler noise.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -176,19 +208,8 @@ pub fn energy(args: &EnergyArgs) -> Result<()> {
 /// Runs one chunk as `lsdppo energy` does and builds its report.
 pub fn energy_report(args: &EnergyArgs) -> Result<EnergyReport> {
     use std::fmt::Write as _;
-    let blob = match (&args.model, args.random) {
-        (Some(path), _) => {
-            std::fs::read(path).with_context(|| format!("reading model blob {}", path.display()))?
-        }
-        (None, Some(preset)) => {
-            synthetic_blob(&preset_spec(preset, args.kind, args.obs_dim), args.seed)?
-        }
-        (None, None) => bail!("give --model <file> or --random <preset>"),
-    };
-    let model = Model::from_bytes(&blob).map_err(|e| match &args.model {
-        Some(p) => anyhow::anyhow!("{}: {e}", p.display()),
-        None => anyhow::anyhow!("{e}"),
-    })?;
+    let blob = args.source.blob(args.seed)?;
+    let model = args.source.parse(&blob)?;
     let spec = *model.spec();
     let obs = observation(&model, args.seed);
     let counts = count_chunk(&model, &obs, args.seed, args.path.into())?;
