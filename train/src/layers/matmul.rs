@@ -224,56 +224,86 @@ struct Lists {
 }
 
 impl Lists {
-    /// Output column j ← the non-zero rows of column j of `b` (for `a · b`).
+    /// Output column j ← the non-zero rows of column j of `b` (for `a · b`). Branch-free:
+    /// every row index is written at the cursor and the cursor moves only past non-zeros
+    /// (a data-dependent branch mispredicts at the SNN's ≈ 25 % and cost 4× as much).
     fn of_columns(b: &Mat) -> Self {
-        let mut l = Lists {
-            start: Vec::with_capacity(b.ncols() + 1),
-            idx: Vec::new(),
-            val: Vec::new(),
-            ones: true,
-        };
-        for col in b.column_iter() {
-            l.start.push(l.idx.len());
-            for (k, &v) in col.iter().enumerate() {
-                if v != 0.0 {
-                    l.idx.push(k as u32);
-                    l.val.push(v);
-                    l.ones &= v.to_bits() == 1.0f32.to_bits();
-                }
+        let (k, n) = b.shape();
+        let mut idx = vec![0u32; b.len() + 1];
+        let mut start = Vec::with_capacity(n + 1);
+        let mut at = 0usize;
+        for j in 0..n {
+            start.push(at);
+            for (i, &v) in b.as_slice()[j * k..(j + 1) * k].iter().enumerate() {
+                idx[at] = i as u32;
+                at += usize::from(v != 0.0);
             }
         }
-        l.start.push(l.idx.len());
-        l
+        start.push(at);
+        idx.truncate(at);
+        Self::with_values(start, idx, b, |j, i| (i, j))
     }
 
-    /// Output column r ← the non-zero columns of row r of `b` (for `a · bᵀ`).
+    /// Output column r ← the non-zero columns of row r of `b` (for `a · bᵀ`), ascending.
+    /// Branch-free like [`Lists::of_columns`]: each row's segment has one spare slot for
+    /// the cursor's write past its last entry; the segments are then packed.
     fn of_rows(b: &Mat) -> Self {
         let (r, c) = b.shape();
-        let mut count = vec![0usize; r + 1];
-        for v in b.column_iter() {
-            for (i, x) in v.iter().enumerate() {
-                count[i + 1] += usize::from(*x != 0.0);
+        let mut count = vec![0usize; r];
+        for col in b.as_slice().chunks_exact(r.max(1)).take(c) {
+            for (n, x) in count.iter_mut().zip(col) {
+                *n += usize::from(*x != 0.0);
             }
         }
-        for i in 0..r {
-            count[i + 1] += count[i];
+        let mut fill = Vec::with_capacity(r);
+        let mut padded = 0usize;
+        for n in &count {
+            fill.push(padded);
+            padded += n + 1;
         }
-        let nz = count[r];
-        let (mut idx, mut val) = (vec![0u32; nz], vec![0.0f32; nz]);
-        let mut fill = count.clone();
-        let mut ones = true;
-        for j in 0..c {
-            for (i, &x) in b.column(j).iter().enumerate() {
-                if x != 0.0 {
-                    idx[fill[i]] = j as u32;
-                    val[fill[i]] = x;
-                    fill[i] += 1;
-                    ones &= x.to_bits() == 1.0f32.to_bits();
+        let mut pidx = vec![0u32; padded];
+        for (j, col) in b.as_slice().chunks_exact(r.max(1)).take(c).enumerate() {
+            for (f, &x) in fill.iter_mut().zip(col) {
+                pidx[*f] = j as u32;
+                *f += usize::from(x != 0.0);
+            }
+        }
+        let mut start = Vec::with_capacity(r + 1);
+        let mut idx = Vec::with_capacity(padded);
+        let mut seg = 0usize;
+        for n in &count {
+            start.push(idx.len());
+            idx.extend_from_slice(&pidx[seg..seg + n]);
+            seg += n + 1;
+        }
+        start.push(idx.len());
+        Self::with_values(start, idx, b, |row, col| (row, col as usize))
+    }
+
+    /// The lists with their values: none stored when every non-zero entry of `b` is 1 (the
+    /// spike streams), else `b` at (`at(list, index)`) for every entry.
+    fn with_values(
+        start: Vec<usize>,
+        idx: Vec<u32>,
+        b: &Mat,
+        at: impl Fn(usize, usize) -> (usize, usize),
+    ) -> Self {
+        // Over the slice (nalgebra's element iterator cost 3 ns per entry here), folded
+        // without a short cut so the compiler vectorises it.
+        let ones = b.as_slice().iter().fold(true, |ok, v| {
+            ok & ((*v == 0.0) | (v.to_bits() == 1.0f32.to_bits()))
+        });
+        let mut val = Vec::new();
+        if !ones {
+            val.reserve(idx.len());
+            for l in 0..start.len().saturating_sub(1) {
+                for &i in &idx[start[l]..start[l + 1]] {
+                    val.push(b[at(l, i as usize)]);
                 }
             }
         }
         Lists {
-            start: count,
+            start,
             idx,
             val,
             ones,
@@ -283,15 +313,21 @@ impl Lists {
 
 /// out[:, j] = Σ over list j of val · a[:, idx], element sums in list order.
 ///
-/// The output is computed in row blocks of 32 (two AVX-512 registers per column) for four
-/// output columns at a time (eight independent accumulator chains), so a block of `a`'s
-/// rows stays in cache while every output column walks its list; rows past the last full
-/// block go through a plain loop with the same order.
+/// The output is computed in blocks of [`RB`] rows (four AVX-512 registers of
+/// accumulators), one output column at a time walking its list, so the block of `a`'s rows
+/// stays in cache across the columns; rows past the last full block go through a plain
+/// loop with the same order. `a` is first copied to a 64-byte aligned buffer: nalgebra's
+/// buffers are 16-byte aligned, and with every 64-float block split across cache lines the
+/// kernel took 2.2× as long (366 vs 166 µs at H 256, 25 % spikes; docs/MATMUL.md).
 fn gather(a: &Mat, lists: &Lists, ncols: usize) -> Mat {
     let m = a.nrows();
     let mut out = Mat::zeros(m, ncols);
+    let mut buf = vec![0.0f32; a.len() + 16];
+    let skip = (16 - (buf.as_ptr() as usize / 4) % 16) % 16;
+    let aligned = &mut buf[skip..skip + a.len()];
+    aligned.copy_from_slice(a.as_slice());
     pulp::Arch::new().dispatch(Gather {
-        a: a.as_slice(),
+        a: aligned,
         m,
         lists,
         out: out.as_mut_slice(),
@@ -300,9 +336,7 @@ fn gather(a: &Mat, lists: &Lists, ncols: usize) -> Mat {
 }
 
 /// Rows per block of the gather kernel.
-const RB: usize = 32;
-/// Output columns walked together.
-const NC: usize = 4;
+const RB: usize = 64;
 
 struct Gather<'a> {
     a: &'a [f32],
@@ -311,62 +345,42 @@ struct Gather<'a> {
     out: &'a mut [f32],
 }
 
-#[inline(always)]
-fn add_block<const ONES: bool>(acc: &mut [f32; RB], a: &[f32], off: usize, v: f32) {
-    let src: &[f32; RB] = a[off..off + RB].try_into().expect("block");
-    for r in 0..RB {
-        if ONES {
-            acc[r] += src[r];
-        } else {
-            acc[r] += v * src[r];
-        }
-    }
-}
-
 impl Gather<'_> {
     #[inline(always)]
     fn run<const ONES: bool>(self) {
         let Gather { a, m, lists, out } = self;
-        let ncols = lists.start.len() - 1;
+        let ncols = lists.start.len().saturating_sub(1);
         let full = m / RB * RB;
         let (idx, val) = (&lists.idx, &lists.val);
+        let value = |p: usize| if ONES { 1.0 } else { val[p] };
         for i0 in (0..full).step_by(RB) {
-            let mut j0 = 0;
-            while j0 < ncols {
-                let nc = NC.min(ncols - j0);
-                let mut acc = [[0.0f32; RB]; NC];
-                let s: [usize; NC] = std::array::from_fn(|c| lists.start[j0 + c.min(nc - 1)]);
-                let e: [usize; NC] = std::array::from_fn(|c| {
-                    if c < nc {
-                        lists.start[j0 + c + 1]
-                    } else {
-                        s[c]
-                    }
-                });
-                let common = (0..NC).map(|c| e[c] - s[c]).min().unwrap_or(0);
-                for t in 0..common {
-                    for c in 0..NC {
-                        let p = s[c] + t;
-                        add_block::<ONES>(&mut acc[c], a, idx[p] as usize * m + i0, val[p]);
+            for j in 0..ncols {
+                let mut acc = [0.0f32; RB];
+                for p in lists.start[j]..lists.start[j + 1] {
+                    let off = idx[p] as usize * m + i0;
+                    // A fixed-size block, so the accumulators stay in registers.
+                    let Ok(src) = <&[f32; RB]>::try_from(&a[off..off + RB]) else {
+                        continue; // unreachable: the slice has RB entries
+                    };
+                    let v = value(p);
+                    for r in 0..RB {
+                        if ONES {
+                            acc[r] += src[r];
+                        } else {
+                            acc[r] += v * src[r];
+                        }
                     }
                 }
-                for c in 0..nc {
-                    for p in s[c] + common..e[c] {
-                        add_block::<ONES>(&mut acc[c], a, idx[p] as usize * m + i0, val[p]);
-                    }
-                    let o = (j0 + c) * m + i0;
-                    out[o..o + RB].copy_from_slice(&acc[c]);
-                }
-                j0 += nc;
+                out[j * m + i0..j * m + i0 + RB].copy_from_slice(&acc);
             }
         }
         if full < m {
             for j in 0..ncols {
-                let (s, e) = (lists.start[j], lists.start[j + 1]);
                 let dst = &mut out[j * m + full..(j + 1) * m];
-                for (&k, &v) in idx[s..e].iter().zip(&val[s..e]) {
-                    let src = &a[k as usize * m + full..(k as usize + 1) * m];
-                    for (d, x) in dst.iter_mut().zip(src) {
+                for p in lists.start[j]..lists.start[j + 1] {
+                    let k = idx[p] as usize;
+                    let v = value(p);
+                    for (d, x) in dst.iter_mut().zip(&a[k * m + full..(k + 1) * m]) {
                         *d += v * x;
                     }
                 }
