@@ -277,7 +277,7 @@ impl Lists {
             seg += n + 1;
         }
         start.push(idx.len());
-        Self::with_values(start, idx, b, |row, col| (row, col as usize))
+        Self::with_values(start, idx, b, |row, col| (row, col))
     }
 
     /// The lists with their values: none stored when every non-zero entry of `b` is 1 (the
