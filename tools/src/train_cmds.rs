@@ -425,7 +425,7 @@ pub fn save_success(r: &EvalResult, path: &Path, source: &str, seed: u64) -> Res
 /// The human-readable summary line of an evaluation.
 pub fn eval_line(r: &EvalResult) -> String {
     format!(
-        "{} / {}: success {:.3} [{:.3}, {:.3}] over {} episodes, return {:.2}, length {:.1}, {:.2} µJ per chunk (ANN {:.2})",
+        "{} / {}: success {:.3} [{:.3}, {:.3}] over {} episodes, return {:.2}, length {:.1}, {:.2} µJ per chunk (ANN {:.2}), {:.1} µJ per episode",
         r.task,
         r.backend,
         r.success_rate,
@@ -435,7 +435,8 @@ pub fn eval_line(r: &EvalResult) -> String {
         r.avg_return,
         r.mean_length,
         r.energy_uj_per_chunk,
-        r.ann_energy_uj_per_chunk
+        r.ann_energy_uj_per_chunk,
+        r.energy_uj_per_episode
     )
 }
 
@@ -452,6 +453,9 @@ pub fn eval_json(r: &EvalResult) -> serde_json::Value {
            "success_ci95": r.success_ci95, "avg_return": r.avg_return, "mean_length": r.mean_length,
            "energy_uj_per_chunk": finite(r.energy_uj_per_chunk), "ann_energy_uj_per_chunk": finite(r.ann_energy_uj_per_chunk),
            "energy_uj_per_chunk_by_preset": r.energy_uj_per_chunk_by_preset.iter()
+               .map(|(k, v)| (k.to_string(), json!(v))).collect::<serde_json::Map<_, _>>(),
+           "energy_uj_per_episode": finite(r.energy_uj_per_episode),
+           "energy_uj_per_episode_by_preset": r.energy_uj_per_episode_by_preset.iter()
                .map(|(k, v)| (k.to_string(), json!(v))).collect::<serde_json::Map<_, _>>()})
 }
 

@@ -42,6 +42,13 @@ fn tiny_model_trains_exports_and_runs_on_every_backend() {
         assert!((r.mean_length - 8.0).abs() < 1e-9, "{r:?}");
         assert!(r.avg_return.is_finite() && r.avg_return >= 0.0 && r.avg_return <= 8.0);
         assert!(r.energy_uj_per_chunk > 0.0 && r.ann_energy_uj_per_chunk > 0.0);
+        // Every episode runs 8 control steps, i.e. ⌈8 / horizon⌉ chunks.
+        let chunks = 8usize.div_ceil(ck.net.config.horizon) as f64;
+        let ratio = r.energy_uj_per_episode / r.energy_uj_per_chunk;
+        assert!(
+            (ratio - chunks).abs() < 1e-9,
+            "{ratio} chunks per episode, want {chunks}"
+        );
         assert!(r.success_ci95[0] <= r.success_rate && r.success_rate <= r.success_ci95[1]);
         results.push(r);
     }

@@ -107,6 +107,11 @@ pub struct EvalResult {
     pub ann_energy_uj_per_chunk: f64,
     /// Counted energy per chunk under every preset.
     pub energy_uj_per_chunk_by_preset: Vec<(&'static str, f64)>,
+    /// Counted energy per episode (the sum over the chunks it executed, averaged over the
+    /// episodes), µJ, FP32 45 nm preset.
+    pub energy_uj_per_episode: f64,
+    /// Counted energy per episode under every preset.
+    pub energy_uj_per_episode_by_preset: Vec<(&'static str, f64)>,
     /// The recorded successful episode of lowest index (poses for trajectory plots).
     #[serde(skip)]
     pub first_success: Option<sim::Episode>,
@@ -161,6 +166,7 @@ fn summarize(
     }
     let chunks = counts.chunks.max(1) as f64;
     let per_chunk = |m: &EnergyModel| m.of(&counts) / chunks;
+    let per_episode = |m: &EnergyModel| m.of(&counts) / n as f64;
     Ok(EvalResult {
         task: cfg.task.clone(),
         backend: cfg.backend.name(),
@@ -174,6 +180,11 @@ fn summarize(
         energy_uj_per_chunk_by_preset: EnergyModel::PRESETS
             .iter()
             .map(|p| (p.name, per_chunk(p)))
+            .collect(),
+        energy_uj_per_episode: per_episode(&EnergyModel::FP32_45NM),
+        energy_uj_per_episode_by_preset: EnergyModel::PRESETS
+            .iter()
+            .map(|p| (p.name, per_episode(p)))
             .collect(),
         first_success: outs_ok.into_iter().find(|o| o.success).map(|o| o.episode),
     })
