@@ -247,5 +247,102 @@ fn killed_runs_resume_to_the_bytes_of_an_uninterrupted_run() {
             "ppo killed at {at:?}"
         );
     }
+
+    // GBC has no resume: a kill leaves no checkpoint or a whole one (atomic writes), and
+    // training again gives the bytes of the uninterrupted run.
+    let gbc = |out: &str| -> Vec<String> {
+        let mut v: Vec<String> = [
+            "baseline",
+            "gbc",
+            "--demos",
+            &d("hatch.demos"),
+            "--out",
+            &d(out),
+        ]
+        .map(str::to_owned)
+        .to_vec();
+        v.extend(
+            "--epochs 40 --seed 4 --episodes 2"
+                .split_whitespace()
+                .map(str::to_owned),
+        );
+        v
+    };
+    let t_gbc = timed(&gbc("gbc-ref"));
+    let gbc_files = ["gbc.ckpt", "eval.json"];
+    let want: Vec<Vec<u8>> = gbc_files
+        .iter()
+        .map(|f| bytes(&dir.join("gbc-ref").join(f)))
+        .collect();
+    for k in 0..3 {
+        let out = format!("gbc-{k}");
+        let at = t_gbc.mul_f64(rng.random_range(0.1..0.9));
+        killed(&gbc(&out), at);
+        let ck = dir.join(&out).join("gbc.ckpt");
+        let mut again = gbc(&out);
+        if ck.exists() {
+            train::gbc::GbcCheckpoint::load(&ck)
+                .expect("a GBC checkpoint left by a kill reads back whole");
+            again.push("--force".to_owned());
+        }
+        run_ok(&again);
+        for (f, w) in gbc_files.iter().zip(&want) {
+            assert!(
+                bytes(&dir.join(&out).join(f)) == *w,
+                "gbc killed at {at:?}: {f} differs"
+            );
+        }
+    }
+
+    // Gaussian PPO from the GBC checkpoint (the baseline's state and metrics, as PPO's).
+    let gbc_ckpt = d("gbc-ref/gbc.ckpt");
+    let gppo = |out: &str| -> Vec<String> {
+        let mut v: Vec<String> = [
+            "baseline",
+            "gppo",
+            "--task",
+            "hatch",
+            "--gbc",
+            &gbc_ckpt,
+            "--out",
+            &d(out),
+        ]
+        .map(str::to_owned)
+        .to_vec();
+        v.extend(
+            "--iterations 8 --envs 2 --seed 3 --episodes 2"
+                .split_whitespace()
+                .map(str::to_owned),
+        );
+        v
+    };
+    let t_gppo = timed(&gppo("gppo-ref"));
+    let want: Vec<Vec<u8>> = files
+        .iter()
+        .map(|f| bytes(&dir.join("gppo-ref").join(f)))
+        .collect();
+    for k in 0..3 {
+        let out = format!("gppo-{k}");
+        let at = t_gppo.mul_f64(rng.random_range(0.1..0.9));
+        killed(&gppo(&out), at);
+        let mut again = gppo(&out);
+        if dir.join(&out).join("ppo.state").exists() {
+            again.push("--resume".to_owned());
+        } else {
+            let _ = std::fs::remove_dir_all(dir.join(&out));
+        }
+        run_ok(&again);
+        for (f, w) in files.iter().zip(&want) {
+            assert!(
+                bytes(&dir.join(&out).join(f)) == *w,
+                "gppo killed at {at:?}: {f} differs"
+            );
+        }
+        assert_eq!(
+            metrics(&dir.join(&out).join("metrics.jsonl")),
+            metrics(&dir.join("gppo-ref/metrics.jsonl")),
+            "gppo killed at {at:?}"
+        );
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
