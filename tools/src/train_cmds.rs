@@ -104,7 +104,8 @@ pub(crate) fn bar(len: u64, prefix: &str) -> ProgressBar {
 pub fn pretrain(args: &PretrainArgs) -> Result<()> {
     let data = Dataset::read(&args.demos, None)?;
     let task = data.spec.name.clone();
-    std::fs::create_dir_all(&args.out)
+    // Removed again if the run fails before writing anything into it.
+    let _run = train::run::RunDir::create(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let ckpt = checkpoint_path(&args.out);
     let mut ck = if args.resume {

@@ -30,6 +30,21 @@ pub const VALIDATION: &str = "validation.jsonl";
 #[derive(Debug, Clone)]
 pub struct RunDir {
     root: PathBuf,
+    /// Set when [`RunDir::create`] made the folder: the last clone to go removes it again
+    /// if nothing was written into it (a run that failed before its first file leaves no
+    /// empty folder behind).
+    _created: Option<std::sync::Arc<Created>>,
+}
+
+/// A folder this process created; dropping it removes the folder if it is still empty
+/// (`remove_dir` refuses a non-empty one, so written results always stay).
+#[derive(Debug)]
+struct Created(PathBuf);
+
+impl Drop for Created {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir(&self.0);
+    }
 }
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
@@ -41,15 +56,22 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
 
 impl RunDir {
     /// The folder `root`, created (with its parents) when missing.
+    /// If this call made it, it is removed again when the last clone of the returned value
+    /// is dropped with the folder still empty.
     pub fn create(root: &Path) -> Result<Self> {
+        let fresh = !root.exists();
         std::fs::create_dir_all(root).map_err(io_err(root))?;
-        Ok(Self::at(root))
+        Ok(Self {
+            root: root.to_owned(),
+            _created: fresh.then(|| std::sync::Arc::new(Created(root.to_owned()))),
+        })
     }
 
     /// The folder `root` as it is (nothing is created).
     pub fn at(root: &Path) -> Self {
         Self {
             root: root.to_owned(),
+            _created: None,
         }
     }
 
@@ -252,6 +274,35 @@ impl Budget {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn a_created_folder_left_empty_is_removed_and_one_with_results_stays() {
+        let base = std::env::temp_dir().join(format!("lsdppo-rundir-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&base);
+        let (empty, used) = (base.join("empty"), base.join("used"));
+        {
+            let a = RunDir::create(&empty).expect("create");
+            let copy = a.clone();
+            drop(a);
+            assert!(empty.is_dir(), "a clone still holds the folder");
+            drop(copy);
+        }
+        assert!(
+            !empty.exists(),
+            "an empty folder this run created is removed"
+        );
+        {
+            let run = RunDir::create(&used).expect("create");
+            std::fs::write(run.path("metrics.jsonl"), b"{}\n").expect("write");
+        }
+        assert!(used.join("metrics.jsonl").exists(), "results stay");
+        // A folder that existed before is never removed, even empty.
+        let before = base.join("before");
+        std::fs::create_dir_all(&before).expect("mkdir");
+        drop(RunDir::create(&before).expect("create"));
+        assert!(before.is_dir());
+        let _ = std::fs::remove_dir_all(&base);
+    }
+
     use super::*;
 
     fn temp(name: &str) -> PathBuf {
