@@ -206,11 +206,48 @@ fn killed_runs_resume_to_the_bytes_of_an_uninterrupted_run() {
         );
     }
 
-    // The PPO baseline (its state, metrics and the evaluation it ends with).
-    let ppo = |out: &str| -> Vec<String> {
-        let mut v: Vec<String> = ["baseline", "ppo", "--task", "hatch", "--out", &d(out)]
+    // The PPO baselines (their state, metrics and the evaluation they end with): kill,
+    // `--resume` from the state if one was left, compare with the uninterrupted run.
+    let ppo_like = |name: &str,
+                    args: &dyn Fn(&str) -> Vec<String>,
+                    kills: usize,
+                    rng: &mut rand_chacha::ChaCha8Rng| {
+        let reference = format!("{name}-ref");
+        let t = timed(&args(&reference));
+        let files = ["ppo.state", "eval.json"];
+        let want: Vec<Vec<u8>> = files
+            .iter()
+            .map(|f| bytes(&dir.join(&reference).join(f)))
+            .collect();
+        for k in 0..kills {
+            let out = format!("{name}-{k}");
+            let at = t.mul_f64(rng.random_range(0.1..0.9));
+            killed(&args(&out), at);
+            let mut again = args(&out);
+            if dir.join(&out).join("ppo.state").exists() {
+                again.push("--resume".to_owned());
+            } else {
+                let _ = std::fs::remove_dir_all(dir.join(&out));
+            }
+            run_ok(&again);
+            for (f, w) in files.iter().zip(&want) {
+                assert!(
+                    bytes(&dir.join(&out).join(f)) == *w,
+                    "{name} killed at {at:?}: {f} differs"
+                );
+            }
+            assert_eq!(
+                metrics(&dir.join(&out).join("metrics.jsonl")),
+                metrics(&dir.join(&reference).join("metrics.jsonl")),
+                "{name} killed at {at:?}"
+            );
+        }
+    };
+    let ppo_args = |kind: &str, extra: &[&str], out: &str| -> Vec<String> {
+        let mut v: Vec<String> = ["baseline", kind, "--task", "hatch", "--out", &d(out)]
             .map(str::to_owned)
             .to_vec();
+        v.extend(extra.iter().map(|s| (*s).to_owned()));
         v.extend(
             "--iterations 8 --envs 2 --seed 3 --episodes 2"
                 .split_whitespace()
@@ -218,35 +255,7 @@ fn killed_runs_resume_to_the_bytes_of_an_uninterrupted_run() {
         );
         v
     };
-    let t_ppo = timed(&ppo("ppo-ref"));
-    let files = ["ppo.state", "eval.json"];
-    let want: Vec<Vec<u8>> = files
-        .iter()
-        .map(|f| bytes(&dir.join("ppo-ref").join(f)))
-        .collect();
-    for k in 0..5 {
-        let out = format!("ppo-{k}");
-        let at = t_ppo.mul_f64(rng.random_range(0.1..0.9));
-        killed(&ppo(&out), at);
-        let mut again = ppo(&out);
-        if dir.join(&out).join("ppo.state").exists() {
-            again.push("--resume".to_owned());
-        } else {
-            let _ = std::fs::remove_dir_all(dir.join(&out));
-        }
-        run_ok(&again);
-        for (f, w) in files.iter().zip(&want) {
-            assert!(
-                bytes(&dir.join(&out).join(f)) == *w,
-                "ppo killed at {at:?}: {f} differs"
-            );
-        }
-        assert_eq!(
-            metrics(&dir.join(&out).join("metrics.jsonl")),
-            metrics(&dir.join("ppo-ref/metrics.jsonl")),
-            "ppo killed at {at:?}"
-        );
-    }
+    ppo_like("ppo", &|out| ppo_args("ppo", &[], out), 5, &mut rng);
 
     // GBC has no resume: a kill leaves no checkpoint or a whole one (atomic writes), and
     // training again gives the bytes of the uninterrupted run.
@@ -294,55 +303,13 @@ fn killed_runs_resume_to_the_bytes_of_an_uninterrupted_run() {
         }
     }
 
-    // Gaussian PPO from the GBC checkpoint (the baseline's state and metrics, as PPO's).
+    // Gaussian PPO from the GBC checkpoint.
     let gbc_ckpt = d("gbc-ref/gbc.ckpt");
-    let gppo = |out: &str| -> Vec<String> {
-        let mut v: Vec<String> = [
-            "baseline",
-            "gppo",
-            "--task",
-            "hatch",
-            "--gbc",
-            &gbc_ckpt,
-            "--out",
-            &d(out),
-        ]
-        .map(str::to_owned)
-        .to_vec();
-        v.extend(
-            "--iterations 8 --envs 2 --seed 3 --episodes 2"
-                .split_whitespace()
-                .map(str::to_owned),
-        );
-        v
-    };
-    let t_gppo = timed(&gppo("gppo-ref"));
-    let want: Vec<Vec<u8>> = files
-        .iter()
-        .map(|f| bytes(&dir.join("gppo-ref").join(f)))
-        .collect();
-    for k in 0..3 {
-        let out = format!("gppo-{k}");
-        let at = t_gppo.mul_f64(rng.random_range(0.1..0.9));
-        killed(&gppo(&out), at);
-        let mut again = gppo(&out);
-        if dir.join(&out).join("ppo.state").exists() {
-            again.push("--resume".to_owned());
-        } else {
-            let _ = std::fs::remove_dir_all(dir.join(&out));
-        }
-        run_ok(&again);
-        for (f, w) in files.iter().zip(&want) {
-            assert!(
-                bytes(&dir.join(&out).join(f)) == *w,
-                "gppo killed at {at:?}: {f} differs"
-            );
-        }
-        assert_eq!(
-            metrics(&dir.join(&out).join("metrics.jsonl")),
-            metrics(&dir.join("gppo-ref/metrics.jsonl")),
-            "gppo killed at {at:?}"
-        );
-    }
+    ppo_like(
+        "gppo",
+        &|out| ppo_args("gppo", &["--gbc", &gbc_ckpt], out),
+        3,
+        &mut rng,
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
