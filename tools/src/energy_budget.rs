@@ -60,9 +60,9 @@ impl Limits {
         Ok(())
     }
 
-    /// Compares the executed figures of an `lsdppo energy` JSON object with the limits.
+    /// Compares the executed figures of an `lsdppo energy` JSON object with the limits
+    /// (checked beforehand with [`Limits::validate`]).
     pub fn check(&self, report: &Value) -> Result<Verdict> {
-        self.validate()?;
         let number = |v: &Value, what: &str| {
             v.as_f64()
                 .ok_or_else(|| anyhow::anyhow!("the energy report has no number for {what}"))

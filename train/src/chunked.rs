@@ -24,8 +24,9 @@ pub const GRAD_CHUNKS: usize = 2;
 /// [`chunks_for`]`(B)` chunks. Wide minibatches (DPPO's 10,000) in narrow chunks keep each
 /// chunk's activations in cache and its buffers reused by the allocator; the count depends
 /// on B only, never on the thread count. 128 columns (384 time-stacked SNN columns, one
-/// chunk's forward cache ≈ 7 MB at H 256) measured 8–10 % faster per DPPO update than
-/// 512 on the AVX-512 machine (docs/RESULTS.md); 64 was slower again.
+/// chunk's forward cache ≈ 7 MB at H 256) gave DPPO updates of 10.2–11.2 s against
+/// 11.1–12.5 s with 512 in one round on the AVX-512 machine (docs/RESULTS.md); 64 gave
+/// 11.9 s.
 pub const MAX_CHUNK_COLS: usize = 128;
 
 /// The fixed number of gradient chunks of a minibatch of `b` columns: at least

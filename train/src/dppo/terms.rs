@@ -61,13 +61,14 @@ impl Finetuner {
 
 /// The entropy term of paper Eq. 24 on one minibatch: ω_c = (1/A)·Σ_r (μ_rc − μ̄_r,g)² where
 /// g groups the columns of the same denoising step `t` (their empirical action variance),
-/// and L = −(c_e/B)·Σ_c ω_c. Adds dL/dμ to `dmu` (when `coef` > 0) and returns (Σ_c ω_c,
-/// columns). The group mean's own derivative sums to zero over the group, so it drops out.
+/// and L = −(c_e/B)·Σ_c ω_c. Adds dL/dμ to `dmu` (when given and `coef` > 0) and returns
+/// (Σ_c ω_c, columns). The group mean's own derivative sums to zero over the group, so it
+/// drops out.
 pub(super) fn entropy_term(
     mus: &[Vec<f32>],
     t: &[usize],
     coef: f32,
-    dmu: &mut [Vec<f32>],
+    mut dmu: Option<&mut [Vec<f32>]>,
 ) -> (f64, usize) {
     let b = mus.len();
     if b == 0 || mus.first().is_none_or(Vec::is_empty) {
@@ -75,7 +76,11 @@ pub(super) fn entropy_term(
     }
     let means = step_means(mus, t);
     let mut total = 0.0f64;
-    for ((mu, k), d) in mus.iter().zip(t).zip(dmu.iter_mut()) {
+    for (c, (mu, k)) in mus.iter().zip(t).enumerate() {
+        let d = dmu
+            .as_deref_mut()
+            .and_then(|d| d.get_mut(c))
+            .map(Vec::as_mut_slice);
         total += f64::from(entropy_column(mu, &means[k], coef, b, d));
     }
     (total, b)
@@ -106,21 +111,21 @@ pub(super) fn step_means(
 }
 
 /// ω_c of one column given its step's mean, adding the entropy term's dL/dμ (minibatch of
-/// `b` columns) to `dmu` when `coef` > 0.
+/// `b` columns) to `dmu` when given and `coef` > 0.
 pub(super) fn entropy_column(
     mu: &[f32],
     mean: &[f32],
     coef: f32,
     b: usize,
-    dmu: &mut [f32],
+    mut dmu: Option<&mut [f32]>,
 ) -> f32 {
     let a = mu.len();
     let mut w = 0.0f32;
     for r in 0..a {
         let d = mu[r] - mean[r];
         w += d * d / a as f32;
-        if coef > 0.0 {
-            dmu[r] -= coef * 2.0 * d / (a as f32 * b as f32);
+        if let Some(g) = dmu.as_deref_mut().filter(|_| coef > 0.0) {
+            g[r] -= coef * 2.0 * d / (a as f32 * b as f32);
         }
     }
     w
@@ -140,11 +145,11 @@ mod tests {
         let coef = 0.3;
         let loss = |m: &[Vec<f32>]| {
             let mut d = vec![vec![0.0; 3]; 5];
-            let (w, n) = entropy_term(m, &t, coef, &mut d);
+            let (w, n) = entropy_term(m, &t, coef, Some(d.as_mut_slice()));
             -f64::from(coef) * w / n as f64
         };
         let mut grad = vec![vec![0.0f32; 3]; 5];
-        let (w, n) = entropy_term(&mus, &t, coef, &mut grad);
+        let (w, n) = entropy_term(&mus, &t, coef, Some(grad.as_mut_slice()));
         assert_eq!(n, 5);
         assert!(w > 0.0);
         for c in 0..5 {
@@ -164,7 +169,12 @@ mod tests {
         // Identical means within a group: no variance, no gradient.
         let same = vec![vec![0.5f32; 3]; 5];
         let mut g = vec![vec![0.0f32; 3]; 5];
-        assert!(entropy_term(&same, &t, coef, &mut g).0.abs() < 1e-12);
+        assert!(
+            entropy_term(&same, &t, coef, Some(g.as_mut_slice()))
+                .0
+                .abs()
+                < 1e-12
+        );
         assert!(g.iter().flatten().all(|v| v.abs() < 1e-12));
     }
 }

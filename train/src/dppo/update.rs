@@ -208,7 +208,13 @@ impl Finetuner {
                             }
                         }
                         if let Some(m) = &means {
-                            entropy_column(&mus[q], &m[&t[c]], cfg.ent_coef, b, &mut dmu);
+                            entropy_column(
+                                &mus[q],
+                                &m[&t[c]],
+                                cfg.ent_coef,
+                                b,
+                                Some(dmu.as_mut_slice()),
+                            );
                         }
                         // dμ/dε̂ = −m0·c1 where the x0 prediction was not clipped.
                         let [_, c1, m0, _, _] = sched.rows[t[c]];
@@ -241,7 +247,7 @@ impl Finetuner {
                     mus.extend(m);
                     grads.push(g);
                 }
-                let (omega, n_omega) = entropy_term(&mus, &t, 0.0, &mut vec![vec![0.0; a]; b]);
+                let (omega, n_omega) = entropy_term(&mus, &t, 0.0, None);
                 omega_sum += omega;
                 omega_n += n_omega;
                 let mut ag = chunked::sum_grads(self.actor.zeros_like(), grads);

@@ -34,8 +34,9 @@ pub enum Backend {
 
 /// Density (fraction of non-zero entries) below which a spike operand goes through the
 /// gather kernel. Measured on the trainer's shapes (docs/MATMUL.md): at the SNN's ≈ 25 %
-/// the gather kernel is 2–3× slower than faer's AVX-512 dense product and at 10 % still
-/// slower for the forward product, so only very sparse operands take it.
+/// the aligned gather kernel with its index lists is only ≈ 1.1× faer's AVX-512 dense
+/// product at H 256 (and slower at H 2048), which showed no gain end to end, so only very
+/// sparse operands take it.
 pub const SPIKE_DENSITY_MAX: f64 = 0.05;
 
 /// Products with fewer multiply-adds than this run on one thread; larger ones split

@@ -284,14 +284,11 @@ mod tests {
             old_y = old_y.max((f64::from(x * tf) - y).abs() / y.abs().max(1e-6));
             old_g = old_g.max((f64::from(gf) - g).abs() / g.abs().max(1e-3));
         }
-        eprintln!(
-            "mish worst relative error {worst_y:e} (before {old_y:e}), mish' {worst_g:e} (before {old_g:e})"
-        );
-        // Both forms are worst where mish' crosses 0 (x ≈ −1.19, absolute error ~2e-8):
-        // 1.2e-5 before, 2.1e-5 now, measured.
+        // No more than twice the error of the form it replaced (both are worst where mish'
+        // crosses 0, x ≈ −1.19, an absolute error of ~2e-8).
         assert!(
-            worst_y < 1e-6 && worst_g < 3e-5,
-            "mish {worst_y} mish' {worst_g}"
+            worst_y <= 2.0 * old_y && worst_g <= 2.0 * old_g,
+            "mish {worst_y} (before {old_y}), mish' {worst_g} (before {old_g})"
         );
     }
 
