@@ -2,74 +2,141 @@
 //! seeded attempts, through the same generation path the demonstrations use.
 //!
 //! `cargo run -p expert --release --example expert_sweep -- <task|all> [attempts] [noise]`
-//! sweeps; `... -- trace <task> <attempt> [noise]` prints one attempt's phases;
-//! `... -- gen <task>` times the generation of 200 demonstrations.
+//! sweeps; `... -- trace <task> <attempt> [noise] [base_seed]` prints one attempt's phases;
+//! `... -- gen <task>` times the generation of 200 demonstrations;
+//! `... -- seeds <task|all> [attempts] [noise] [first_seed] [last_seed]` runs `attempts`
+//! attempts under each base seed (default 100 attempts, noise 0.1, seeds 0–9) and prints
+//! the per-seed success table with the phases the failures ended in.
 
-use expert::generate::{GenConfig, attempt_seed};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
+use expert::generate::{GenConfig, Outcome, attempt_seed, run_attempt, run_attempt_traced};
+use rayon::prelude::*;
 
-fn trace(task: &str, index: usize, noise: f32) {
-    let mut env = sim::Env::new(task, sim::Params::default()).expect("env");
-    let seed = attempt_seed(0, index);
-    let mut obs = env.reset(seed);
-    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0e11_0e11_0e11_0e11);
-    let mut ex = expert::make_expert(task).expect("expert");
-    ex.reset(&env, &obs, &mut rng);
-    println!("mode {}", ex.mode());
+fn trace(task: &str, index: usize, noise: f32, base: u64) {
+    let mut cfg = GenConfig::new(task);
+    cfg.seed = base;
+    cfg.noise = noise;
     let mut last = "";
-    for t in 0..env.spec().max_episode_steps {
-        let a = match ex.act(&env, &obs) {
-            Ok(a) => a,
-            Err(e) => {
-                println!("t {t} error {e}");
-                return;
-            }
-        };
-        let mut exec = a;
-        if noise > 0.0 {
-            use rand::Rng;
-            for v in exec.iter_mut().take(6) {
-                let g: f32 = rng.random_range(-1.7..1.7);
-                *v = (*v + noise * g).clamp(-1.0, 1.0);
-            }
-        }
-        let s = env.step(&exec).expect("step");
-        if ex.phase() != last || t % 20 == 0 || std::env::var("ALL").is_ok() {
-            last = ex.phase();
+    let all = std::env::var("ALL").is_ok();
+    let round = |v: &[f32], s: f32| v.iter().map(|x| (x * s).round() / s).collect::<Vec<_>>();
+    let a = run_attempt_traced(&cfg, index, &mut |s| {
+        if s.phase != last || s.t % 20 == 0 || all {
+            last = s.phase;
             println!(
-                "t {t} phase {} stage {} r {:.3} a {:?} obs {:?}",
-                ex.phase(),
-                s.info.stage,
-                s.reward,
-                a.map(|v| (v * 100.0).round() / 100.0),
-                &s.obs[..s.obs.len().min(40)]
-                    .iter()
-                    .map(|v| (v * 1000.0).round() / 1000.0)
-                    .collect::<Vec<_>>()
+                "t {} phase {} stage {} r {:.3} a {:?} obs {:?}",
+                s.t,
+                s.phase,
+                s.step.info.stage,
+                s.step.reward,
+                round(s.clean, 100.0),
+                round(&s.step.obs[..s.step.obs.len().min(40)], 1000.0)
             );
         }
-        obs = s.obs;
-        if s.success {
-            println!("success at {t}");
-            return;
-        }
-    }
-    println!("timeout in phase {}", ex.phase());
+    })
+    .expect("attempt");
+    println!(
+        "seed {} mode {}: {:?} after {} steps, final phase {}",
+        attempt_seed(base, index),
+        a.mode,
+        a.outcome,
+        a.episode.len(),
+        a.final_phase
+    );
 }
 
 fn rayon_threads() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
+/// Success per base seed, with the phases failed attempts ended in; returns the lowest
+/// success rate over the seeds.
+fn seeds(task: &str, attempts: usize, noise: f32, seeds: std::ops::RangeInclusive<u64>) -> f64 {
+    let mut worst = 1.0f64;
+    let mut total = (0usize, 0usize);
+    for base in seeds {
+        let mut cfg = GenConfig::new(task);
+        cfg.seed = base;
+        cfg.noise = noise;
+        let results: Vec<_> = (0..attempts)
+            .into_par_iter()
+            .map(|i| run_attempt(&cfg, i).expect("attempt"))
+            .collect();
+        let ok = results
+            .iter()
+            .filter(|a| a.outcome == Outcome::Success)
+            .count();
+        let mut failed: Vec<(String, usize)> = Vec::new();
+        for a in results.iter().filter(|a| a.outcome != Outcome::Success) {
+            let what = match a.outcome {
+                Outcome::QpFailure => format!("qp-failure/{}", a.final_phase),
+                _ => format!("timeout/{}", a.final_phase),
+            };
+            match failed.iter_mut().find(|(w, _)| *w == what) {
+                Some((_, c)) => *c += 1,
+                None => failed.push((what, 1)),
+            }
+        }
+        failed.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+        let failed_at: Vec<String> = results
+            .iter()
+            .filter(|a| a.outcome != Outcome::Success)
+            .map(|a| a.index.to_string())
+            .collect();
+        let rate = ok as f64 / attempts as f64;
+        worst = worst.min(rate);
+        total.0 += ok;
+        total.1 += attempts;
+        println!(
+            "| {task} | {base} | {ok}/{attempts} | {rate:.2} | {} | {} |",
+            failed
+                .iter()
+                .map(|(w, c)| format!("{w} {c}"))
+                .collect::<Vec<_>>()
+                .join(", "),
+            failed_at.join(" ")
+        );
+    }
+    println!(
+        "{task}: lowest {worst:.2}, pooled {}/{} ({:.3})",
+        total.0,
+        total.1,
+        total.0 as f64 / total.1 as f64
+    );
+    worst
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let arg = |i: usize| args.get(i).map(String::as_str);
+    if arg(0) == Some("seeds") {
+        let which = arg(1).unwrap_or("all");
+        let attempts = arg(2).and_then(|s| s.parse().ok()).unwrap_or(100);
+        let noise = arg(3).and_then(|s| s.parse().ok()).unwrap_or(0.1);
+        let first = arg(4).and_then(|s| s.parse().ok()).unwrap_or(0);
+        let last = arg(5).and_then(|s| s.parse().ok()).unwrap_or(9);
+        let tasks: Vec<&str> = if which == "all" {
+            sim::TASK_NAMES.to_vec()
+        } else {
+            vec![which]
+        };
+        println!(
+            "| task | base seed | successes | rate | failures (outcome/phase count) | failed attempts |"
+        );
+        println!("|---|---|---|---|---|---|");
+        let mut worst = Vec::new();
+        for task in tasks {
+            worst.push((task, seeds(task, attempts, noise, first..=last)));
+        }
+        for (task, w) in worst {
+            println!("{task}: lowest per-seed success {w:.2}");
+        }
+        return;
+    }
     if arg(0) == Some("trace") {
         let task = arg(1).unwrap_or("stow");
         let index = arg(2).and_then(|s| s.parse().ok()).unwrap_or(0);
         let noise = arg(3).and_then(|s| s.parse().ok()).unwrap_or(0.0);
-        trace(task, index, noise);
+        let base = arg(4).and_then(|s| s.parse().ok()).unwrap_or(0);
+        trace(task, index, noise, base);
         return;
     }
     if arg(0) == Some("gen") {

@@ -1,25 +1,27 @@
-//! Demonstration generation: run expert attempts in parallel until enough succeed, with
-//! DART-style noise injection, and collect the successful episodes and statistics.
+//! Demonstration generation: try every episode with the expert until it succeeds, in
+//! parallel, with DART-style noise injection, and collect the successful episodes and
+//! statistics.
 //!
-//! What it is for: one attempt = a fresh env reset from a seed derived from the base seed
-//! and the attempt index, an expert whose mode is drawn from the same seed, and a loop in
-//! which the executed action is the expert's clean action plus Gaussian noise of std
-//! `noise` on the six motion entries (clipped to [−1, 1]; the gripper entry is executed
-//! clean) while the recorded action is the clean label (Laskey et al., DART, 2017). No
-//! noise is injected while the expert reports a delicate phase ([`crate::Expert::delicate`]:
-//! settling and releasing a free object on its seat). The
+//! What it is for: one attempt = a fresh env reset from a seed derived from the base seed,
+//! the episode index and the try ([`episode_seed`]), an expert whose mode is drawn from the
+//! same seed, and a loop in which the executed action is the expert's clean action plus
+//! Gaussian noise of std `noise` on the six motion entries (clipped to [−1, 1]; the
+//! gripper entry is executed clean) while the recorded action is the clean label (Laskey
+//! et al., DART, 2017). No noise is injected while the expert reports a delicate phase
+//! ([`crate::Expert::delicate`]: settling and releasing a free object on its seat). The
 //! episode is kept to `tail` steps after the success predicate first holds. Failed
-//! attempts are discarded and counted, by reason. Results are deterministic for a base
-//! seed whatever the thread count: attempts run in index-ordered batches and the first
-//! `episodes` successes by index are kept. What it is not for: drawing progress bars or
-//! writing files (the `lsdppo demos` command does that with what this returns).
+//! attempts are discarded and counted, by reason, and the episode is tried again with its
+//! next seed. Because an episode's tries depend on the base seed and its index alone, the
+//! result is the same for any thread count and any split into shards
+//! ([`sim::record::ShardInfo`]). What it is not for: drawing progress bars or writing
+//! files (the `lsdppo demos` command does that with what this returns).
 
 use std::time::Instant;
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
-use sim::record::Episode;
+use sim::record::{Episode, ShardInfo};
 use sim::seed;
 use sim::{Env, Params};
 
@@ -37,8 +39,14 @@ pub struct GenConfig {
     pub seed: u64,
     /// Std of the DART noise on the motion entries of executed actions (0 = none).
     pub noise: f32,
-    /// Stop after this many attempts even if fewer succeeded.
+    /// Fail once this many attempts ran (a bound on the work, never a change of which
+    /// episodes are kept).
     pub max_attempts: usize,
+    /// Attempts per episode: episode `j` is retried with fresh seeds of its own until one
+    /// succeeds or this many failed.
+    pub retries: usize,
+    /// The slice of the run to generate (`None`: all `episodes`).
+    pub shard: Option<ShardInfo>,
     /// Control steps recorded after the first success step.
     pub tail: usize,
     /// Simulator parameters.
@@ -48,7 +56,8 @@ pub struct GenConfig {
 }
 
 impl GenConfig {
-    /// Defaults for `task`: 200 episodes, seed 0, noise 0.1, up to 1000 attempts, tail 10.
+    /// Defaults for `task`: 200 episodes, seed 0, noise 0.1, up to 1000 attempts and 10 per
+    /// episode, tail 10, the whole run.
     pub fn new(task: &str) -> Self {
         Self {
             task: task.to_owned(),
@@ -56,6 +65,8 @@ impl GenConfig {
             seed: 0,
             noise: 0.1,
             max_attempts: 1000,
+            retries: 10,
+            shard: None,
             tail: 10,
             params: Params::default(),
             max_episode_steps: None,
@@ -87,6 +98,8 @@ pub struct Attempt {
     pub episode_return: f32,
     /// The expert's mode.
     pub mode: &'static str,
+    /// The expert's phase when the attempt ended (where a timeout got stuck).
+    pub final_phase: &'static str,
     /// QP solve times, µs.
     pub solve_us: Vec<f64>,
 }
@@ -98,6 +111,18 @@ pub fn attempt_seed(base: u64, i: usize) -> u64 {
     seed::scramble(base.wrapping_add((i as u64 + 1).wrapping_mul(seed::GOLDEN)))
 }
 
+/// The env seed of try `retry` of episode `episode` under base seed `base`: a function
+/// of the three alone, so an episode is the same whichever shard or thread runs it. The
+/// first try is [`attempt_seed`]`(base, episode)`; retry `r` uses the stream of base
+/// seed [`seed::mix`]`(base, r)`.
+pub fn episode_seed(base: u64, episode: usize, retry: usize) -> u64 {
+    if retry == 0 {
+        attempt_seed(base, episode)
+    } else {
+        attempt_seed(seed::mix(base, retry as u64), episode)
+    }
+}
+
 /// A standard normal sample (Box–Muller) from `rng`.
 fn gaussian(rng: &mut ChaCha8Rng) -> f32 {
     let u1: f32 = rng.random_range(f32::EPSILON..1.0);
@@ -105,13 +130,57 @@ fn gaussian(rng: &mut ChaCha8Rng) -> f32 {
     (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
 }
 
-/// Runs attempt `index` of `cfg`.
+/// One control step of an attempt, as [`run_attempt_traced`] reports it.
+#[derive(Debug)]
+pub struct TraceStep<'a> {
+    /// Control step index.
+    pub t: usize,
+    /// The expert's phase after choosing this step's action.
+    pub phase: &'static str,
+    /// The clean (recorded) action.
+    pub clean: &'a [f32; 7],
+    /// The executed action (clean plus DART noise).
+    pub executed: &'a [f32; 7],
+    /// What the env returned.
+    pub step: &'a sim::Step,
+}
+
+/// Runs attempt `index` of `cfg`'s base-seed stream (env seed [`attempt_seed`]`(seed,
+/// index)`; the first try of episode `index`).
 pub fn run_attempt(cfg: &GenConfig, index: usize) -> Result<Attempt> {
+    run_seeded(cfg, index, attempt_seed(cfg.seed, index), &mut |_| {})
+}
+
+/// Runs attempt `index` of `cfg`, calling `trace` after every control step (the same
+/// attempt as [`run_attempt`]: tracing changes nothing).
+pub fn run_attempt_traced(
+    cfg: &GenConfig,
+    index: usize,
+    trace: &mut dyn FnMut(TraceStep<'_>),
+) -> Result<Attempt> {
+    run_seeded(cfg, index, attempt_seed(cfg.seed, index), trace)
+}
+
+/// Runs try `retry` of episode `episode` ([`episode_seed`]).
+pub fn run_episode_try(cfg: &GenConfig, episode: usize, retry: usize) -> Result<Attempt> {
+    run_seeded(
+        cfg,
+        episode,
+        episode_seed(cfg.seed, episode, retry),
+        &mut |_| {},
+    )
+}
+
+fn run_seeded(
+    cfg: &GenConfig,
+    index: usize,
+    seed: u64,
+    trace: &mut dyn FnMut(TraceStep<'_>),
+) -> Result<Attempt> {
     let mut env = Env::new(&cfg.task, cfg.params.clone())?;
     if let Some(n) = cfg.max_episode_steps {
         env = env.with_max_episode_steps(n);
     }
-    let seed = attempt_seed(cfg.seed, index);
     let mut obs = env.reset(seed);
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0e11_0e11_0e11_0e11);
     let mut expert = make_expert(&cfg.task)?;
@@ -120,7 +189,7 @@ pub fn run_attempt(cfg: &GenConfig, index: usize) -> Result<Attempt> {
     let mut ret = 0.0;
     let mut since_success: Option<usize> = None;
     let mut outcome = Outcome::Timeout;
-    for _ in 0..env.spec().max_episode_steps {
+    for t in 0..env.spec().max_episode_steps {
         let clean = match expert.act(&env, &obs) {
             Ok(a) => a,
             Err(ExpertError::Qp(_)) => {
@@ -136,6 +205,13 @@ pub fn run_attempt(cfg: &GenConfig, index: usize) -> Result<Attempt> {
             }
         }
         let step = env.step(&exec)?;
+        trace(TraceStep {
+            t,
+            phase: expert.phase(),
+            clean: &clean,
+            executed: &exec,
+            step: &step,
+        });
         episode.push(&clean, &step);
         ret += step.reward;
         obs = step.obs;
@@ -161,6 +237,7 @@ pub fn run_attempt(cfg: &GenConfig, index: usize) -> Result<Attempt> {
         episode,
         episode_return: ret,
         mode: expert.mode(),
+        final_phase: expert.phase(),
         solve_us: expert.qp_stats().solve_us.clone(),
     })
 }
@@ -171,11 +248,14 @@ pub type Progress<'a> = &'a (dyn Fn(usize, usize) + Sync);
 /// Everything a generation run produced.
 #[derive(Debug, Clone)]
 pub struct Generated {
-    /// The first `episodes` successful episodes, by attempt index.
+    /// The successful episodes, by episode index (an episode whose every try failed is
+    /// missing).
     pub episodes: Vec<Episode>,
+    /// Episodes of the slice whose every try failed.
+    pub exhausted: usize,
     /// Attempts run.
     pub attempts: usize,
-    /// Successful attempts among them (may exceed `episodes` in the last batch).
+    /// Successful attempts among them (one per kept episode).
     pub successes: usize,
     /// Attempts that timed out.
     pub timeouts: usize,
@@ -195,46 +275,75 @@ pub struct Generated {
     pub seconds: f64,
 }
 
-/// Runs attempts in parallel (rayon's pool) until `cfg.episodes` succeed or
-/// `cfg.max_attempts` ran.
+/// Generates the episodes of `cfg` (all of them, or the slice of `cfg.shard`): every
+/// episode is tried with its own seeds ([`episode_seed`]) until one try succeeds or
+/// `cfg.retries` failed, tries running in parallel on rayon's pool in index-ordered
+/// batches. What an episode records depends on the base seed and its index alone, so
+/// shards of a run joined in order equal the whole run.
 pub fn generate(cfg: &GenConfig, progress: Progress<'_>) -> Result<Generated> {
-    if cfg.episodes == 0 || cfg.max_attempts == 0 {
+    if cfg.episodes == 0 || cfg.max_attempts == 0 || cfg.retries == 0 {
         return Err(ExpertError::Config(
-            "episodes and max_attempts must be at least 1",
+            "episodes, max_attempts and retries must be at least 1",
         ));
     }
     if !(cfg.noise.is_finite() && (0.0..=1.0).contains(&cfg.noise)) {
         return Err(ExpertError::Config("noise must be in [0, 1]"));
     }
+    let range = match cfg.shard {
+        Some(s) if s.episodes != cfg.episodes || s.count == 0 || s.index >= s.count => {
+            return Err(ExpertError::Config(
+                "the shard must be I/N with I < N of the configured episode count",
+            ));
+        }
+        Some(s) => s.range(),
+        None => 0..cfg.episodes,
+    };
     make_expert(&cfg.task)?;
     let start = Instant::now();
     let batch = 4 * rayon::current_num_threads().max(1);
-    let mut kept = Vec::new();
+    let mut slots: Vec<Option<Attempt>> = vec![None; range.len()];
+    let mut pending: Vec<usize> = range.clone().collect();
     let (mut attempts, mut successes, mut timeouts, mut qp_failures) = (0, 0, 0, 0);
     let mut solve_us = Vec::new();
-    while kept.len() < cfg.episodes && attempts < cfg.max_attempts {
-        let end = (attempts + batch).min(cfg.max_attempts);
-        let results: Vec<Result<Attempt>> = (attempts..end)
-            .into_par_iter()
-            .map(|i| run_attempt(cfg, i))
-            .collect();
-        for r in results {
-            let a = r?;
-            attempts += 1;
-            solve_us.extend_from_slice(&a.solve_us);
-            match a.outcome {
-                Outcome::Success => {
-                    successes += 1;
-                    if kept.len() < cfg.episodes {
-                        kept.push(a);
+    for retry in 0..cfg.retries {
+        let mut failed = Vec::new();
+        for chunk in pending.chunks(batch) {
+            if attempts + chunk.len() > cfg.max_attempts {
+                return Err(ExpertError::Config(
+                    "max_attempts reached before every episode succeeded or ran out of retries",
+                ));
+            }
+            let results: Vec<Result<Attempt>> = chunk
+                .par_iter()
+                .map(|&j| run_episode_try(cfg, j, retry))
+                .collect();
+            for (&j, r) in chunk.iter().zip(results) {
+                let a = r?;
+                attempts += 1;
+                solve_us.extend_from_slice(&a.solve_us);
+                match a.outcome {
+                    Outcome::Success => {
+                        successes += 1;
+                        slots[j - range.start] = Some(a);
+                    }
+                    Outcome::Timeout => {
+                        timeouts += 1;
+                        failed.push(j);
+                    }
+                    Outcome::QpFailure => {
+                        qp_failures += 1;
+                        failed.push(j);
                     }
                 }
-                Outcome::Timeout => timeouts += 1,
-                Outcome::QpFailure => qp_failures += 1,
             }
+            progress(attempts, successes);
         }
-        progress(attempts, successes);
+        pending = failed;
+        if pending.is_empty() {
+            break;
+        }
     }
+    let kept: Vec<Attempt> = slots.into_iter().flatten().collect();
     solve_us.sort_by(f64::total_cmp);
     let pct = |p: f64| {
         solve_us
@@ -258,6 +367,7 @@ pub fn generate(cfg: &GenConfig, progress: Progress<'_>) -> Result<Generated> {
             .sum::<f64>()
             / n,
         episodes: kept.into_iter().map(|a| a.episode).collect(),
+        exhausted: pending.len(),
         attempts,
         successes,
         timeouts,

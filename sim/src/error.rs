@@ -58,6 +58,9 @@ pub enum SimError {
         /// The underlying error.
         source: std::io::Error,
     },
+    /// Dataset shards that do not form one complete generation run.
+    #[error("cannot merge the shards: {0}")]
+    Shards(String),
     /// A dataset file could not be decoded or does not match what the caller expects.
     #[error("{path}: {reason}")]
     BadDataset {

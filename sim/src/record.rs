@@ -214,6 +214,56 @@ pub struct Generator {
     pub attempts: usize,
     /// Successful attempts among them.
     pub successes: usize,
+    /// Attempts allowed per episode (absent in files written before per-episode retries).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub retries: Option<usize>,
+    /// Which slice of a larger run the file holds (absent for a whole run).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shard: Option<ShardInfo>,
+}
+
+/// The slice of a generation run one shard holds: episodes
+/// [`ShardInfo::range`] of a run of `episodes` episodes split `count` ways.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ShardInfo {
+    /// 0-based shard index, below `count`.
+    pub index: usize,
+    /// Number of shards the run is split into.
+    pub count: usize,
+    /// Episodes of the whole run.
+    pub episodes: usize,
+}
+
+impl ShardInfo {
+    /// Parses `I/N` (0-based I < N) for a run of `episodes` episodes; every shard must get
+    /// at least one episode.
+    pub fn parse(text: &str, episodes: usize) -> Result<Self> {
+        let bad = |why: &str| SimError::InvalidParams(format!("shard `{text}`: {why}"));
+        let (i, n) = text
+            .split_once('/')
+            .ok_or_else(|| bad("expected I/N, e.g. 0/4"))?;
+        let index: usize = i.trim().parse().map_err(|_| bad("I is not a number"))?;
+        let count: usize = n.trim().parse().map_err(|_| bad("N is not a number"))?;
+        if count == 0 || index >= count {
+            return Err(bad("needs 0 ≤ I < N"));
+        }
+        if count > episodes {
+            return Err(bad(&format!(
+                "{count} shards of {episodes} episodes leave some shard empty"
+            )));
+        }
+        Ok(Self {
+            index,
+            count,
+            episodes,
+        })
+    }
+
+    /// The episode indices of this shard: `[E·I/N, E·(I+1)/N)`.
+    pub fn range(&self) -> std::ops::Range<usize> {
+        let at = |i: usize| (self.episodes as u128 * i as u128 / self.count as u128) as usize;
+        at(self.index)..at(self.index + 1)
+    }
 }
 
 fn fnv1a(bytes: &[u8]) -> u64 {
@@ -327,6 +377,109 @@ impl Dataset {
         };
         let bytes = self.encode()?;
         crate::fsio::write_atomic(path, &bytes).map_err(io)
+    }
+
+    /// Joins the `count` shards of one generation run (any order) into the dataset the
+    /// unsharded run writes: the same task, generator source, seed, noise and retries in
+    /// every part, each shard index once with the episode count its slice has, episodes
+    /// in shard order, attempts and successes summed, statistics and checksum recomputed.
+    pub fn merge_shards(mut parts: Vec<Dataset>) -> Result<Self> {
+        let bad = |why: String| SimError::Shards(why);
+        let Some(first) = parts.first() else {
+            return Err(bad("no shards given".to_owned()));
+        };
+        let info = |d: &Dataset, k: usize| -> Result<(Generator, ShardInfo)> {
+            let g = d.generator.clone().ok_or_else(|| {
+                bad(format!(
+                    "part {k} has no generator record (not written by `lsdppo demos`)"
+                ))
+            })?;
+            let s = g.shard.ok_or_else(|| {
+                bad(format!(
+                    "part {k} is a whole run, not a shard (no --shard when generated)"
+                ))
+            })?;
+            Ok((g, s))
+        };
+        let (g0, s0) = info(first, 0)?;
+        let spec = first.spec.clone();
+        if parts.len() != s0.count {
+            return Err(bad(format!(
+                "{} parts given for a run split into {} shards",
+                parts.len(),
+                s0.count
+            )));
+        }
+        for (k, d) in parts.iter().enumerate() {
+            let (g, s) = info(d, k)?;
+            if d.spec != spec {
+                return Err(bad(format!(
+                    "part {k} is task `{}` ({} obs / {} action dims), part 0 is `{}` ({} / {})",
+                    d.spec.name,
+                    d.spec.obs_dim,
+                    d.spec.action_dim,
+                    spec.name,
+                    spec.obs_dim,
+                    spec.action_dim
+                )));
+            }
+            let same = g.source == g0.source
+                && g.seed == g0.seed
+                && g.noise.to_bits() == g0.noise.to_bits()
+                && g.retries == g0.retries;
+            if !same {
+                return Err(bad(format!(
+                    "part {k} was generated differently (source `{}`, seed {}, noise {}, retries {:?}) \
+                     from part 0 (`{}`, {}, {}, {:?})",
+                    g.source, g.seed, g.noise, g.retries, g0.source, g0.seed, g0.noise, g0.retries
+                )));
+            }
+            if s.count != s0.count || s.episodes != s0.episodes {
+                return Err(bad(format!(
+                    "part {k} is shard {}/{} of {} episodes, part 0 is a shard of {}/{} of {} episodes",
+                    s.index, s.count, s.episodes, s0.index, s0.count, s0.episodes
+                )));
+            }
+            if d.episodes.len() > s.range().len() {
+                return Err(bad(format!(
+                    "part {k} (shard {}/{}) holds {} episodes, its slice has {}",
+                    s.index,
+                    s.count,
+                    d.episodes.len(),
+                    s.range().len()
+                )));
+            }
+        }
+        parts.sort_by_key(|d| d.generator.as_ref().and_then(|g| g.shard).map(|s| s.index));
+        for (i, d) in parts.iter().enumerate() {
+            let s = d.generator.as_ref().and_then(|g| g.shard).map(|s| s.index);
+            if s != Some(i) {
+                return Err(bad(format!(
+                    "shard {i}/{} is missing (or another is given twice)",
+                    s0.count
+                )));
+            }
+        }
+        let attempts = parts
+            .iter()
+            .filter_map(|d| d.generator.as_ref())
+            .map(|g| g.attempts)
+            .sum();
+        let successes = parts
+            .iter()
+            .filter_map(|d| d.generator.as_ref())
+            .map(|g| g.successes)
+            .sum();
+        let episodes = parts.into_iter().flat_map(|d| d.episodes).collect();
+        let mut merged = Dataset::new(spec, episodes)?;
+        merged.generator = Some(Generator {
+            attempts,
+            successes,
+            shard: None,
+            ..g0
+        });
+        merged.seal()?;
+        Ok(merged)
     }
 
     /// Reads a dataset and checks it: magic, version, checksum, the dimensions of every

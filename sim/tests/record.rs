@@ -136,6 +136,8 @@ fn reader_rejects_an_out_of_range_number() {
         noise: 0.0,
         attempts: 1,
         successes: 1,
+        retries: None,
+        shard: None,
     });
     // Were it parsed as infinity, the reader would checksum it re-encoded as `null`.
     d.episodes[0].observations[1][0] = f32::INFINITY;
@@ -146,4 +148,26 @@ fn reader_rejects_an_out_of_range_number() {
     std::fs::write(&path, text.replace("null", "3.5e38")).unwrap();
     let e = Dataset::read(&path, None).unwrap_err();
     assert!(e.to_string().contains("number out of range"), "{e}");
+}
+
+#[test]
+fn shard_ranges_cover_a_run_once_in_order() {
+    use sim::record::ShardInfo;
+    for episodes in [1usize, 7, 200, 1001] {
+        for count in 1..=episodes.min(9) {
+            let mut next = 0;
+            for index in 0..count {
+                let s = ShardInfo::parse(&format!("{index}/{count}"), episodes).expect("parse");
+                let r = s.range();
+                assert_eq!(r.start, next, "{index}/{count} of {episodes}");
+                assert!(!r.is_empty(), "{index}/{count} of {episodes} is empty");
+                next = r.end;
+            }
+            assert_eq!(next, episodes, "{count} shards of {episodes}");
+        }
+    }
+    for bad in ["4/4", "1/0", "x/2", "1", "1/3/4", "-1/3"] {
+        assert!(ShardInfo::parse(bad, 10).is_err(), "`{bad}` accepted");
+    }
+    assert!(ShardInfo::parse("0/11", 10).is_err(), "an empty shard accepted");
 }

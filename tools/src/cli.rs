@@ -28,6 +28,8 @@ pub enum Command {
     Demos(demo_cmds::DemosArgs),
     /// Convert a demonstration dataset to DPPO's npz layout (train.npz, normalization.npz).
     ExportNpz(demo_cmds::ExportNpzArgs),
+    /// Join the shards of one `demos --shard I/N` run into the dataset the unsharded run writes.
+    MergeDemos(demo_cmds::MergeDemosArgs),
     /// Pretrain a spiking diffusion policy on demonstrations (DDPM behaviour cloning).
     Pretrain(train_cmds::PretrainArgs),
     /// Fine-tune a pretrained checkpoint with DPPO in the simulator: sdppo, l-sdppo (SDPPO +
@@ -87,6 +89,9 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Some(Command::Demos(args)) => demo_cmds::demos(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::ExportNpz(args)) => demo_cmds::export_npz(&args).map(|()| ExitCode::SUCCESS),
+        Some(Command::MergeDemos(args)) => {
+            demo_cmds::merge_demos(&args).map(|()| ExitCode::SUCCESS)
+        }
         Some(Command::Pretrain(args)) => train_cmds::pretrain(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Export(args)) => train_cmds::export(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Eval(args)) => train_cmds::eval(&args).map(|()| ExitCode::SUCCESS),

@@ -29,9 +29,18 @@ pub struct DemosArgs {
     /// Std of the DART noise added to executed motion actions (labels stay clean).
     #[arg(long, default_value_t = 0.1)]
     pub noise: f32,
-    /// Give up after this many attempts.
+    /// Fail once this many attempts ran (a bound on the work; it never changes which
+    /// episodes are recorded).
     #[arg(long, default_value_t = 2000)]
     pub max_attempts: usize,
+    /// Tries per episode: a failed try is repeated with the episode's next seed.
+    #[arg(long, default_value_t = 10)]
+    pub retries: usize,
+    /// Generate only slice I of N (0-based) of the `--episodes` run: episodes
+    /// [E·I/N, E·(I+1)/N). `lsdppo merge-demos` joins the N shards into the file the
+    /// unsharded run writes.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<String>,
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
@@ -55,12 +64,20 @@ pub fn demos(args: &DemosArgs) -> Result<()> {
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
+    let shard = args
+        .shard
+        .as_deref()
+        .map(|s| sim::record::ShardInfo::parse(s, args.episodes))
+        .transpose()?;
+    let wanted = shard.map_or(args.episodes, |s| s.range().len());
     let mut cfg = GenConfig::new(&args.task);
     cfg.episodes = args.episodes;
     cfg.seed = args.seed;
     cfg.noise = args.noise;
     cfg.max_attempts = args.max_attempts;
-    let bar = ProgressBar::new(args.episodes as u64);
+    cfg.retries = args.retries;
+    cfg.shard = shard;
+    let bar = ProgressBar::new(wanted as u64);
     bar.set_style(
         ProgressStyle::with_template(
             "{prefix} [{bar:30}] {pos}/{len} demos {msg} ({elapsed}, eta {eta})",
@@ -70,7 +87,7 @@ pub fn demos(args: &DemosArgs) -> Result<()> {
     );
     bar.set_prefix(args.task.clone());
     let progress = |attempts: usize, successes: usize| {
-        bar.set_position(successes.min(args.episodes) as u64);
+        bar.set_position(successes.min(wanted) as u64);
         bar.set_message(format!("{attempts} attempts"));
     };
     let run = || generate(&cfg, &progress);
@@ -83,12 +100,13 @@ pub fn demos(args: &DemosArgs) -> Result<()> {
     };
     bar.finish_and_clear();
     let g = result?;
-    if g.episodes.len() < args.episodes {
+    if g.episodes.len() < wanted {
         bail!(
-            "only {} of {} demonstrations succeeded in {} attempts ({} timeouts, {} QP failures); nothing written",
+            "only {} of {wanted} demonstrations succeeded in {} attempts ({} episodes failed all {} tries; {} timeouts, {} QP failures); nothing written",
             g.episodes.len(),
-            args.episodes,
             g.attempts,
+            g.exhausted,
+            args.retries,
             g.timeouts,
             g.qp_failures
         );
@@ -103,6 +121,8 @@ pub fn demos(args: &DemosArgs) -> Result<()> {
         noise: args.noise,
         attempts: g.attempts,
         successes: g.successes,
+        retries: Some(args.retries),
+        shard,
     });
     data.seal()?;
     data.write(&out)?;
@@ -135,6 +155,9 @@ pub fn demos(args: &DemosArgs) -> Result<()> {
                 "qp_solve_us_median": g.qp_solve_us_median, "qp_solve_us_p99": g.qp_solve_us_p99,
                 "seconds": g.seconds, "out": out.display().to_string(),
                 "timeouts": g.timeouts, "qp_failures": g.qp_failures, "noise": args.noise,
+                "retries": args.retries,
+                "shard": shard.map(|s| json!({"index": s.index, "count": s.count, "episodes": s.episodes,
+                                             "first_episode": s.range().start, "len": s.range().len()})),
                 "modes": g.modes.iter().map(|(m, c)| json!({"mode": m, "episodes": c})).collect::<Vec<_>>(),
             })
         );
@@ -173,6 +196,61 @@ pub fn export_npz(args: &ExportNpzArgs) -> Result<()> {
             "{}",
             json!({"episodes": data.episodes.len(), "steps": steps, "train": train.display().to_string(),
                    "normalization": norm.display().to_string()})
+        );
+    }
+    Ok(())
+}
+
+/// Arguments of `lsdppo merge-demos`.
+#[derive(Debug, Args)]
+pub struct MergeDemosArgs {
+    /// The shard files (`lsdppo demos --shard I/N` outputs), in any order.
+    #[arg(required = true)]
+    pub shards: Vec<PathBuf>,
+    /// Output dataset file.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Replace an existing output file.
+    #[arg(long)]
+    pub force: bool,
+    /// Print one JSON object as the last line of stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `lsdppo merge-demos`.
+pub fn merge_demos(args: &MergeDemosArgs) -> Result<()> {
+    if args.out.exists() && !args.force {
+        bail!("{} exists; pass --force to replace it", args.out.display());
+    }
+    if args.shards.iter().any(|p| p == &args.out) {
+        bail!("--out {} is also one of the shards", args.out.display());
+    }
+    let parts = args
+        .shards
+        .iter()
+        .map(|p| Dataset::read(p, None))
+        .collect::<std::result::Result<Vec<_>, _>>()?;
+    let merged = Dataset::merge_shards(parts)?;
+    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    merged.write(&args.out)?;
+    let steps: usize = merged.episodes.iter().map(|e| e.actions.len()).sum();
+    let g = merged.generator.as_ref();
+    println!(
+        "{} shards of task {} → {} episodes, {steps} steps, written to {}",
+        args.shards.len(),
+        merged.spec.name,
+        merged.episodes.len(),
+        args.out.display()
+    );
+    if args.json {
+        println!(
+            "{}",
+            json!({"task": merged.spec.name, "shards": args.shards.len(), "episodes": merged.episodes.len(),
+                   "steps": steps, "attempts": g.map(|g| g.attempts), "successes": g.map(|g| g.successes),
+                   "out": args.out.display().to_string()})
         );
     }
     Ok(())

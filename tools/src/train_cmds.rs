@@ -417,6 +417,8 @@ pub fn save_success(r: &EvalResult, path: &Path, source: &str, seed: u64) -> Res
         noise: 0.0,
         attempts: r.episodes,
         successes: (r.success_rate * r.episodes as f64).round() as usize,
+        retries: None,
+        shard: None,
     });
     data.seal()?;
     data.write(path)?;
