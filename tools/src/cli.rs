@@ -6,8 +6,8 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 use crate::{
-    baseline_cmd, bench_finetune, crosscheck_cmd, demo_cmds, finetune_cmd, infer_cmds, quickstart,
-    report_cmd, sim_cmds, train_cmds,
+    baseline_cmd, bench_finetune, crosscheck_cmd, demo_cmds, finetune_cmd, import_cmd, infer_cmds,
+    quickstart, report_cmd, sim_cmds, train_cmds,
 };
 
 /// Low-energy spiking diffusion policies for zero-g manipulation (L-SDPPO).
@@ -35,6 +35,9 @@ pub enum Command {
     Finetune(finetune_cmd::FinetuneArgs),
     /// Export a checkpoint's EMA weights as an infer-core blob (and a safetensors file).
     Export(train_cmds::ExportArgs),
+    /// Import a safetensors file (from `lsdppo export` or the PyTorch reference) into an
+    /// infer-core blob.
+    Import(import_cmd::ImportArgs),
     /// Evaluate a checkpoint or blob in the simulator.
     Eval(train_cmds::EvalArgs),
     /// Count the operations of one action chunk and price them under every energy preset.
@@ -89,6 +92,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Some(Command::ExportNpz(args)) => demo_cmds::export_npz(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Pretrain(args)) => train_cmds::pretrain(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Export(args)) => train_cmds::export(&args).map(|()| ExitCode::SUCCESS),
+        Some(Command::Import(args)) => import_cmd::import(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Eval(args)) => train_cmds::eval(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Bench(BenchCommand::Finetune(args))) => {
             bench_finetune::bench_finetune(&args).map(|()| ExitCode::SUCCESS)

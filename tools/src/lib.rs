@@ -14,6 +14,7 @@ pub mod crosscheck_cmd;
 pub mod demo_cmds;
 pub mod energy_budget;
 pub mod finetune_cmd;
+pub mod import_cmd;
 pub mod infer_cmds;
 pub mod pytorch;
 pub mod quickstart;

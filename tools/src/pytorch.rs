@@ -156,51 +156,12 @@ impl PyTorch {
     }
 }
 
-/// The trainer's network and weights from the bytes of a `.safetensors` export (config
-/// from its `sdp_config` metadata, every tensor by name, shapes checked).
+/// The trainer's network and weights from the bytes of a `.safetensors` export
+/// ([`train::import::read_safetensors`]: config from its `sdp_config` metadata, every
+/// tensor by name, shapes, dtypes and values checked).
 pub fn load_safetensors(bytes: &[u8]) -> Result<(Sdp, ParamSet)> {
-    let st = safetensors::SafeTensors::deserialize(bytes)?;
-    let (_, meta) = safetensors::SafeTensors::read_metadata(bytes)?;
-    let cfg_text = meta
-        .metadata()
-        .as_ref()
-        .and_then(|m| m.get("sdp_config"))
-        .ok_or_else(|| anyhow!("no sdp_config metadata: not a safetensors of `lsdppo export`"))?;
-    let config: SdpConfig = serde_json::from_str(cfg_text)?;
-    let mut ps = ParamSet::new();
-    let net = Sdp::new(config, &mut ps, 0);
-    // The network's tensors plus, since the export carries them, the normalisation ranges
-    // (`normalization.*`, not weights).
-    let weights = st
-        .names()
-        .iter()
-        .filter(|n| !n.starts_with("normalization."))
-        .count();
-    if weights != ps.tensors.len() {
-        bail!(
-            "{weights} weight tensors, the network has {}",
-            ps.tensors.len()
-        );
-    }
-    for (name, t) in ps.names.iter().zip(ps.tensors.iter_mut()) {
-        let v = st.tensor(name).with_context(|| format!("tensor {name}"))?;
-        let (r, c) = t.shape();
-        let want: &[usize] = if c == 1 { &[r] } else { &[r, c] };
-        if v.dtype() != safetensors::Dtype::F32 || v.shape() != want {
-            bail!(
-                "{name}: {:?} {:?}, expected F32 {want:?}",
-                v.dtype(),
-                v.shape()
-            );
-        }
-        let vals: Vec<f32> = v
-            .data()
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-            .collect();
-        *t = Mat::from_row_slice(r, c, &vals);
-    }
-    Ok((net, ps))
+    let imported = train::import::read_safetensors(bytes)?;
+    Ok((imported.net, imported.params))
 }
 
 /// Arguments of the hidden `lsdppo bench parity-ref`.
@@ -392,7 +353,8 @@ mod tests {
                 action_min: vec![-0.5, -1.0, 0.0],
                 action_max: vec![0.5, 2.0, 1.0],
             };
-            let st = safetensors_bytes(&net, &ps, &norm).expect("safetensors");
+            let st =
+                safetensors_bytes(&net, &ps, &norm, ExportOptions::default()).expect("safetensors");
             let bytes = blob(&net, &ps, &norm, ExportOptions::default()).expect("blob");
             let reference = parity_reference(&st, &bytes, 32, 5).expect("reference");
             // ε̂ must depend on the inputs (spikes fire), or the comparison proves little.
@@ -424,6 +386,107 @@ mod tests {
             assert_eq!(out["ok"], true, "{name}: {out}");
             assert_eq!(out["chain_cases"], 4, "{name}: {out}");
             assert!(out["grad_max_rel_diff"].is_f64(), "{name}: {out}");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// A freshly initialised torch model saved by `python -m lsdppo_ref.save`, imported by
+    /// `lsdppo import` into a blob: the blob evaluates in the simulator on infer-core's f32
+    /// path, and its f32 action chunks match the torch model's own chain (and the trainer's
+    /// ε̂ on the imported weights matches torch's) within 1e-5; SNN + SDLI and ANN.
+    /// SKIPPED where torch is not importable.
+    #[test]
+    fn a_torch_model_saved_as_safetensors_imports_into_a_blob_matching_torch() {
+        let py = match PyTorch::find(None) {
+            Ok(py) => py,
+            Err(e) => {
+                println!("SKIPPED: {e:#}");
+                return;
+            }
+        };
+        let dir = std::env::temp_dir().join(format!("lsdppo-torch-import-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let env = sim::Env::new("hatch", sim::Params::default()).expect("env");
+        let (obs, act) = (env.spec().obs_dim, env.spec().action_dim);
+        for (name, ann) in [("snn", false), ("ann", true)] {
+            let mut cfg = SdpConfig::cpu_default(obs, act);
+            (cfg.hidden, cfg.cond_hidden, cfg.k_steps, cfg.k_finetune) = (32, 24, 6, 3);
+            cfg.sdli = (!ann).then_some(SdliConfig {
+                psi_max: 0.8,
+                ..SdliConfig::default()
+            });
+            if ann {
+                cfg = cfg.ann_of();
+            }
+            let st_path = dir.join(format!("{name}.safetensors"));
+            let saved = py
+                .run(
+                    "save",
+                    &[
+                        "--config".into(),
+                        serde_json::to_string(&cfg).expect("json"),
+                        "--out".into(),
+                        st_path.display().to_string(),
+                        "--seed".into(),
+                        "7".into(),
+                        "--ln-gain".into(),
+                        "1.5".into(),
+                        "--task".into(),
+                        "hatch".into(),
+                        "--obs-range".into(),
+                        "-2".into(),
+                        "3".into(),
+                    ],
+                )
+                .expect("torch saves the model");
+            println!("{name}: saved {saved}");
+            let blob_path = dir.join(format!("{name}.sdp"));
+            crate::import_cmd::import(&crate::import_cmd::ImportArgs {
+                safetensors: st_path.clone(),
+                out: blob_path.clone(),
+                weight_bits: None,
+                no_f32: false,
+                force: false,
+                json: true,
+            })
+            .expect("lsdppo import");
+            let (st, bytes) = (
+                std::fs::read(&st_path).expect("safetensors"),
+                std::fs::read(&blob_path).expect("blob"),
+            );
+            let model = Model::from_bytes(&bytes).expect("valid blob");
+            assert_eq!(model.spec().task, 0, "the task travels in the metadata");
+            // `lsdppo eval`-able: a short episode on the f32 path.
+            let eval = train::eval::EvalConfig {
+                task: "hatch".into(),
+                episodes: 1,
+                seed: 0,
+                backend: train::eval::Backend::F32,
+                max_episode_steps: Some(8),
+                end_on_success: false,
+            };
+            let r = train::eval::evaluate_blob(&bytes, None, &eval).expect("eval");
+            assert_eq!(r.episodes, 1);
+            let reference = parity_reference(&st, &bytes, 32, 5).expect("reference");
+            let ref_path = dir.join(format!("{name}.json"));
+            std::fs::write(&ref_path, reference.to_string()).expect("write");
+            let out = py
+                .run(
+                    "parity",
+                    &[
+                        "--safetensors".into(),
+                        st_path.display().to_string(),
+                        "--blob".into(),
+                        blob_path.display().to_string(),
+                        "--reference".into(),
+                        ref_path.display().to_string(),
+                    ],
+                )
+                .expect("the torch model matches the imported blob");
+            println!("{name}: {out}");
+            assert_eq!(out["ok"], true, "{name}: {out}");
+            assert_eq!(out["chain_cases"], 4, "{name}: {out}");
         }
         let _ = std::fs::remove_dir_all(&dir);
     }

@@ -190,7 +190,7 @@ pub fn quickstart(args: &QuickstartArgs) -> Result<()> {
     write_atomic(&blob_path, &bytes)?;
     write_atomic(
         &blob_path.with_extension("safetensors"),
-        &safetensors_bytes(&ck.net, &ck.ema, &ck.normalization)?,
+        &safetensors_bytes(&ck.net, &ck.ema, &ck.normalization, opts)?,
     )?;
     println!(
         "[5/5] running the fixed-point policy ({} episodes)…",

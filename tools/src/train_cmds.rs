@@ -239,7 +239,7 @@ pub struct ExportArgs {
     pub json: bool,
 }
 
-fn parse_bits(s: &str) -> std::result::Result<u8, String> {
+pub(crate) fn parse_bits(s: &str) -> std::result::Result<u8, String> {
     match s {
         "8" => Ok(8),
         "16" => Ok(16),
@@ -276,7 +276,7 @@ pub fn export(args: &ExportArgs) -> Result<()> {
     write_atomic(&args.out, &bytes)?;
     write_atomic(
         &st_path,
-        &safetensors_bytes(&ck.net, &ck.ema, &ck.normalization)?,
+        &safetensors_bytes(&ck.net, &ck.ema, &ck.normalization, opts)?,
     )?;
     println!(
         "{}: {} bytes (i{} weights{}), EMA weights of epoch {}; safetensors {}",

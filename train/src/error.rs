@@ -30,6 +30,9 @@ pub enum Error {
     /// The simulator refused something.
     #[error(transparent)]
     Sim(#[from] sim::SimError),
+    /// A safetensors file could not be imported (the source names the key or tensor).
+    #[error("safetensors import: {0}")]
+    Import(#[from] crate::import::ImportError),
     /// infer-core refused a blob or an input.
     #[error("infer-core: {0}")]
     Infer(String),

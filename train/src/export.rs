@@ -312,9 +312,31 @@ pub const NORMALIZATION_TENSORS: [&str; 4] = [
     "normalization.action_max",
 ];
 
+/// The metadata keys that carry what the blob needs beyond the tensors and `sdp_config`
+/// ([`ExportOptions`]), with the value `train::import` assumes when a file (e.g. one
+/// written by PyTorch) lacks the key: the task (`hatch` … `drawer`, or `none` for the
+/// blob's task id 255), the quantized weight bits, whether the blob keeps f32 weights,
+/// and the sampler's std floor.
+pub const OPTION_KEYS: [(&str, &str); 4] = [
+    ("task", "none"),
+    ("weight_bits", "16"),
+    ("with_f32", "true"),
+    ("std_floor", "0.001"),
+];
+
+/// The name written under the `task` metadata key for a blob task id: the simulator's
+/// task name, or `none` for an id that names no task (255).
+pub fn task_name(id: u8) -> &'static str {
+    sim::TASK_NAMES
+        .get(usize::from(id))
+        .copied()
+        .unwrap_or("none")
+}
+
 /// The conventions a PyTorch user needs to run the exported network without reading the
-/// Rust code, as safetensors metadata (key, text). `config` is the network config as JSON.
-fn conventions(net: &Sdp, config: String) -> Vec<(String, String)> {
+/// Rust code, as safetensors metadata (key, text). `config` is the network config as JSON;
+/// `opts` fills the [`OPTION_KEYS`].
+fn conventions(net: &Sdp, config: String, opts: ExportOptions) -> Vec<(String, String)> {
     let c = &net.config;
     let k = c.k_steps;
     let sampler = format!(
@@ -330,6 +352,11 @@ fn conventions(net: &Sdp, config: String) -> Vec<(String, String)> {
     let pairs = [
         ("format", "pt".to_owned()),
         ("sdp_config", config),
+        ("task", task_name(opts.task).to_owned()),
+        ("weight_bits", opts.weight_bits.to_string()),
+        ("with_f32", opts.with_f32.to_string()),
+        // `Display` of an f32 is the shortest text that parses back to the same bits.
+        ("std_floor", opts.std_floor.to_string()),
         (
             "input_order",
             "input_proj / body.fc1 input = concat([x, e_k, e_s]): x the noisy normalised chunk \
@@ -376,18 +403,33 @@ fn conventions(net: &Sdp, config: String) -> Vec<(String, String)> {
 /// (`time.fc1.weight` of shape `[out, in]`, `….bias` and LayerNorm `….norm.weight` /
 /// `….norm.bias` of shape `[n]`), f32 little-endian, row-major; the normalisation ranges
 /// as the tensors [`NORMALIZATION_TENSORS`]; metadata `format: pt`, the network config as
-/// JSON under `sdp_config`, and the conventions (input order, chunk layout, time
-/// embedding, activations, spike rule, sampler, normalisation) as text.
-pub fn safetensors_bytes(net: &Sdp, params: &ParamSet, norm: &Normalization) -> Result<Vec<u8>> {
+/// JSON under `sdp_config`, the export options under [`OPTION_KEYS`] (`train::import`
+/// reads them back to write the same blob), and the conventions (input order, chunk
+/// layout, time embedding, activations, spike rule, sampler, normalisation) as text. The
+/// bytes depend only on the arguments (the header is written in one canonical order).
+pub fn safetensors_bytes(
+    net: &Sdp,
+    params: &ParamSet,
+    norm: &Normalization,
+    opts: ExportOptions,
+) -> Result<Vec<u8>> {
     use safetensors::tensor::TensorView;
     let le = |v: &[f32]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
+    let weights: Vec<usize> = net.linears.iter().map(|l| l.w).collect();
     let mut bytes: Vec<(String, Vec<usize>, Vec<u8>)> = params
         .names
         .iter()
         .zip(&params.tensors)
-        .map(|(name, t)| {
+        .enumerate()
+        .map(|(k, (name, t))| {
             let (r, c) = t.shape();
-            let shape = if c == 1 { vec![r] } else { vec![r, c] };
+            // A weight is [out, in] even when it has one input (cond.fc1 of a 1-D
+            // observation), as PyTorch's nn.Linear holds it; vectors are [n].
+            let shape = if c == 1 && !weights.contains(&k) {
+                vec![r]
+            } else {
+                vec![r, c]
+            };
             let data: Vec<u8> = (0..r)
                 .flat_map(|i| (0..c).flat_map(move |j| t[(i, j)].to_le_bytes()))
                 .collect();
@@ -412,8 +454,39 @@ pub fn safetensors_bytes(net: &Sdp, params: &ParamSet, norm: &Normalization) -> 
         .map_err(|e| Error::Spec(e.to_string()))?;
     let config = serde_json::to_string(&net.config).map_err(|e| Error::Spec(e.to_string()))?;
     let meta: std::collections::HashMap<String, String> =
-        conventions(net, config).into_iter().collect();
-    safetensors::serialize(views, Some(meta)).map_err(|e| Error::Spec(e.to_string()))
+        conventions(net, config, opts).into_iter().collect();
+    let out = safetensors::serialize(views, Some(meta)).map_err(|e| Error::Spec(e.to_string()))?;
+    canonical_header(&out).map_err(|e| Error::Spec(e.to_string()))
+}
+
+/// `bytes` (a safetensors file) with its header rewritten in one canonical order:
+/// `__metadata__` with its keys sorted, then the tensor entries (serde_json's map order,
+/// which does not depend on hashing).
+/// The safetensors crate writes the metadata map in hash order, which differs from run
+/// to run; this makes an export a function of its inputs. The data is kept as it is.
+pub fn canonical_header(
+    bytes: &[u8],
+) -> std::result::Result<Vec<u8>, safetensors::SafeTensorError> {
+    use serde_json::{Map, Value};
+    let (n, meta) = safetensors::SafeTensors::read_metadata(bytes)?;
+    let mut header = Map::new();
+    if let Some(m) = meta.metadata() {
+        let sorted: std::collections::BTreeMap<&String, &String> = m.iter().collect();
+        header.insert("__metadata__".to_owned(), serde_json::to_value(sorted)?);
+    }
+    for name in meta.offset_keys() {
+        if let Some(info) = meta.info(&name) {
+            header.insert(name, serde_json::to_value(info)?);
+        }
+    }
+    let mut text = serde_json::to_vec(&Value::Object(header))?;
+    // The data that follows starts 8-byte aligned, as the crate's own writer pads it.
+    text.resize(text.len().next_multiple_of(8), b' ');
+    let mut out = Vec::with_capacity(8 + text.len() + bytes.len() - 8 - n);
+    out.extend_from_slice(&(text.len() as u64).to_le_bytes());
+    out.extend_from_slice(&text);
+    out.extend_from_slice(&bytes[8 + n..]);
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -433,7 +506,8 @@ mod safetensors_tests {
             action_min: vec![-0.5, -1.0],
             action_max: vec![0.5, 2.0],
         };
-        let bytes = safetensors_bytes(&net, &ps, &norm).expect("serialize");
+        let bytes =
+            safetensors_bytes(&net, &ps, &norm, ExportOptions::default()).expect("serialize");
         let st = safetensors::SafeTensors::deserialize(&bytes).expect("parse");
         assert_eq!(st.len(), ps.tensors.len() + NORMALIZATION_TENSORS.len());
         let obs_max = st.tensor("normalization.obs_max").expect("obs_max");

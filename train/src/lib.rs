@@ -14,7 +14,7 @@
 //! rollouts, GAE, critic, reward scaler, observation normalisers shared by the RL
 //! trainers); `dppo` (SDPPO / L-SDPPO fine-tuning);
 //! `gbc`, `gauss_ppo` (the Gaussian baselines); `run` (a run folder: state, metrics,
-//! best validation, time budget); `eval`, `export`, `files`.
+//! best validation, time budget); `eval`, `export`, `import` (safetensors back to a network), `files`.
 //!
 //! Matrices are nalgebra `DMatrix<f32>` (products through matrixmultiply, ≈ 40 GFLOP/s on
 //! one core here, docs/ARCHITECTURE.md); batches are columns, so a layer is one product.
@@ -34,6 +34,7 @@ pub mod export;
 pub mod files;
 pub mod gauss_ppo;
 pub mod gbc;
+pub mod import;
 pub mod optim;
 pub mod pretrain;
 pub mod rl;
