@@ -166,7 +166,10 @@ pub fn synthetic_counts(spec: &ModelSpec, seed: u64, path: Path) -> Result<OpCou
 /// reference evaluation reports beside a model's counted energy. An ANN's MAC count does
 /// not depend on the observation.
 pub fn ann_reference_energy(spec: &ModelSpec) -> Result<f64> {
-    let ann_spec = spec.ann_equivalent();
+    let mut ann_spec = spec.ann_equivalent();
+    // The reference runs the f32 path whatever the model's own blob keeps (a flight blob
+    // without f32 weights made `lsdppo eval --backend fixed` fail here).
+    ann_spec.has_f32 = true;
     let blob = synthetic_blob(&ann_spec, 0)?;
     let ann = Model::from_bytes(&blob).map_err(infer_err)?;
     let obs = vec![0.0f32; usize::from(ann_spec.obs_dim)];
@@ -193,6 +196,16 @@ pub fn paper_width_energies(blob: &[u8]) -> Result<(f64, f64)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_ann_reference_of_a_blob_without_f32_weights_is_the_same() {
+        let mut s = ModelSpec::cpu_default(9, 3);
+        (s.hidden, s.cond_hidden, s.k_steps, s.k_finetune) = (16, 12, 4, 2);
+        let with = ann_reference_energy(&s).expect("with f32");
+        s.has_f32 = false;
+        let without = ann_reference_energy(&s).expect("a flight blob's spec");
+        assert_eq!(with.to_bits(), without.to_bits());
+    }
 
     #[test]
     fn paper_width_spec_keeps_the_chain_and_widens_the_layers() {
