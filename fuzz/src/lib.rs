@@ -1,19 +1,22 @@
 //! `fuzz`: a seeded mutation fuzzer of every reader that takes an artifact from disk — the
 //! model blob (`infer_core::Model::from_bytes`, then `act` on both paths), the dataset
-//! (`sim::Dataset::read`) and the pretraining checkpoint (`train::pretrain::Checkpoint::load`,
-//! then export of its weights into a blob) — on stable Rust, with no instrumentation.
+//! (`sim::Dataset::read`), the pretraining checkpoint (`train::pretrain::Checkpoint::load`,
+//! then export of its weights into a blob) and the safetensors file of `lsdppo import`
+//! (`train::import::read_safetensors`, then its blob on both paths) — on stable Rust, with
+//! no instrumentation.
 //!
 //! Each case takes a valid seed artifact built in-process and applies 1–6 mutations drawn
 //! from one seeded stream: byte flips, truncation, insertion, and edits aimed at the header
-//! fields; half of the cases are then resealed with a correct checksum so they reach the
-//! validators behind it. A reader may accept or reject a case; it may not panic, abort or
+//! fields (for safetensors also edits of the header JSON: a shape, dtype, offset, tensor
+//! name, config field or export option); half of the cases are then resealed with a
+//! correct checksum (safetensors: header length) so they reach the validators behind it. A reader may accept or reject a case; it may not panic, abort or
 //! return garbage (an accepted blob must give finite actions or a typed error for valid,
 //! NaN, infinite and huge observations). Panics are caught, counted and written as
 //! reproducers (`<out>/<target>-<case>.bin`) so a fix can be checked on the exact input.
 //! The same seed gives the same cases, so a reported case can be rerun alone.
 //!
 //! Not for coverage-guided fuzzing (cargo-fuzz and AFL++ need nightly or extra tools;
-//! this runs in CI as it is) and not for the safetensors file (nothing reads it back yet).
+//! this runs in CI as it is).
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
@@ -57,7 +60,9 @@ pub fn case_input(target: Target, seed: &[u8], run_seed: u64, case: u64) -> Vec<
     let mut rng = ChaCha8Rng::seed_from_u64(sim::seed::derive(run_seed, case));
     let mut b = seed.to_vec();
     for _ in 0..rng.random_range(1..=6) {
-        mutate(&mut b, target.header_len(), &mut rng);
+        if !target.mutate_structure(&mut b, &mut rng) {
+            mutate(&mut b, target.header_len(), &mut rng);
+        }
     }
     if rng.random_bool(0.5) {
         target.reseal(&mut b);
@@ -184,6 +189,49 @@ mod tests {
         assert_eq!(a, case_input(Target::Blob, &seed, 5, 17));
         assert_ne!(a, case_input(Target::Blob, &seed, 6, 17));
         assert_ne!(a, seed, "a case differs from its seed");
+    }
+
+    #[test]
+    fn the_safetensors_seed_imports_and_resealing_fixes_its_header_length() {
+        let seed = Target::Safetensors.seed_artifact().expect("seed");
+        let imp = train::import::read_safetensors(&seed).expect("the seed imports");
+        assert_eq!(imp.options.task, 0);
+        assert!(imp.net.config.sdli.is_some());
+        // Two spaces more in the header: the length field no longer matches.
+        let n = u64::from_le_bytes(seed[..8].try_into().expect("8 bytes")) as usize;
+        let mut b = seed[..8 + n].to_vec();
+        b.extend_from_slice(b"        ");
+        b.extend_from_slice(&seed[8 + n..]);
+        assert!(train::import::read_safetensors(&b).is_err());
+        Target::Safetensors.reseal(&mut b);
+        train::import::read_safetensors(&b).expect("resealed");
+    }
+
+    #[test]
+    fn header_edits_of_safetensors_reach_the_import_checks() {
+        // Across seeded cases, the header-JSON edits produce each kind of typed refusal
+        // (not only parse errors), so they test the checks behind the parser.
+        let seed = Target::Safetensors.seed_artifact().expect("seed");
+        let mut seen = std::collections::BTreeSet::new();
+        for case in 0..400 {
+            let mut rng = ChaCha8Rng::seed_from_u64(case);
+            let mut b = seed.clone();
+            if !targets::mutate_safetensors_header(&mut b, &mut rng) {
+                continue;
+            }
+            if let Err(train::Error::Import(e)) = train::import::read_safetensors(&b) {
+                let text = e.to_string();
+                seen.insert(
+                    text.split_whitespace()
+                        .take(2)
+                        .collect::<Vec<_>>()
+                        .join(" "),
+                );
+            }
+        }
+        for want in ["tensor `", "metadata `", "not a"] {
+            assert!(seen.iter().any(|s| s.starts_with(want)), "{want}: {seen:?}");
+        }
     }
 
     #[test]

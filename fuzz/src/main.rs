@@ -13,11 +13,11 @@ use std::process::ExitCode;
 use clap::Parser;
 use fuzz::Target;
 
-/// Seeded mutation fuzzing of the model blob, dataset and checkpoint readers.
+/// Seeded mutation fuzzing of the model blob, dataset, checkpoint and safetensors readers.
 #[derive(Debug, Parser)]
 #[command(name = "lsdppo-fuzz", version)]
 struct Args {
-    /// blob, dataset, checkpoint or all.
+    /// blob, dataset, checkpoint, safetensors or all.
     #[arg(long, default_value = "all")]
     target: String,
     /// Cases per target (the budget).
@@ -48,7 +48,7 @@ fn run(args: &Args) -> anyhow::Result<bool> {
     } else {
         vec![Target::of_name(&args.target).ok_or_else(|| {
             anyhow::anyhow!(
-                "unknown target `{}`; valid: blob, dataset, checkpoint, all",
+                "unknown target `{}`; valid: blob, dataset, checkpoint, safetensors, all",
                 args.target
             )
         })?]
