@@ -36,6 +36,12 @@ const HOLD_DIST: f32 = 0.03;
 const CUBE_OUT: f32 = 0.008;
 /// Consecutive steps without a hold before a held object counts as lost.
 const LOST_STEPS: u32 = 3;
+/// Change of the object's velocity since the close-in began that means the hand is
+/// pushing it, m/s (a free object in zero g keeps its drift velocity until touched).
+const PUSHED: f32 = 0.03;
+/// Grasp-point distance under which a pushed object is squeezed at once, m (beyond it the
+/// hand backs off instead of chasing it).
+const PUSHED_GRASP: f32 = 0.015;
 
 /// Where the catch is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -82,6 +88,8 @@ pub(crate) struct Catch {
     lost: u32,
     /// Offset from the grasp point to the stand-off point (direction of approach), m.
     standoff: Vector,
+    /// The object's velocity when the close-in began (the drift the hand matches), m/s.
+    drift: Vector,
 }
 
 impl Catch {
@@ -92,6 +100,7 @@ impl Catch {
             timer: Timer::default(),
             lost: 0,
             standoff,
+            drift: Vector::ZERO,
         }
     }
 
@@ -154,6 +163,7 @@ impl Catch {
             Phase::Approach => {
                 if (standoff - robot.ee).length() < AT_STANDOFF && robot.open() {
                     self.enter(Phase::CloseIn);
+                    self.drift = obj.vel;
                 }
                 let near = (standoff - robot.ee).length() < 0.04;
                 let goal = Goal::at(standoff, rot)
@@ -162,12 +172,19 @@ impl Catch {
                 Some((goal, if near { MATCH } else { TRANSIT }, -1.0))
             }
             Phase::CloseIn => {
-                if (obj.grasp - robot.ee).length() < AT_GRASP {
+                // Matching the object's current velocity while touching it would chase
+                // a push: the hand speeds the object up, then follows it faster. The hand
+                // keeps the drift it saw before contact, and a push either closes the
+                // fingers (the grasp point is between them) or backs off.
+                let dist = (obj.grasp - robot.ee).length();
+                let pushed = (obj.vel - self.drift).length() > PUSHED;
+                if dist < AT_GRASP || (pushed && dist < PUSHED_GRASP) {
                     self.enter(Phase::Squeeze);
-                } else if self.timer.tick(CLOSE_LIMIT) {
+                } else if pushed || self.timer.tick(CLOSE_LIMIT) {
                     self.enter(Phase::Reopen);
                 }
-                let goal = Goal::at(carrot(robot.ee, obj.grasp, CLOSE_STEP), rot).moving(obj.vel);
+                let goal =
+                    Goal::at(carrot(robot.ee, obj.grasp, CLOSE_STEP), rot).moving(self.drift);
                 Some((goal, MATCH, -1.0))
             }
             Phase::Squeeze => {
