@@ -169,5 +169,8 @@ fn shard_ranges_cover_a_run_once_in_order() {
     for bad in ["4/4", "1/0", "x/2", "1", "1/3/4", "-1/3"] {
         assert!(ShardInfo::parse(bad, 10).is_err(), "`{bad}` accepted");
     }
-    assert!(ShardInfo::parse("0/11", 10).is_err(), "an empty shard accepted");
+    assert!(
+        ShardInfo::parse("0/11", 10).is_err(),
+        "an empty shard accepted"
+    );
 }

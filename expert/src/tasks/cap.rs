@@ -60,7 +60,7 @@ impl Cap {
     /// A cap expert (mode drawn at reset).
     pub(crate) fn new() -> Result<Self> {
         Ok(Self {
-            carrier: Carrier::new(&MODES, HEIGHTS.len())?,
+            carrier: Carrier::new(&MODES, HEIGHTS.len())?.guard_pushes(true),
             phase: Phase::Catch,
             timer: Timer::default(),
             seated: Timer::default(),

@@ -38,6 +38,8 @@ pub(crate) struct Carrier {
     catch: Catch,
     /// Task variants per approach side.
     variants: usize,
+    /// Whether catches guard against pushing the object.
+    guard: bool,
 }
 
 impl Carrier {
@@ -49,13 +51,22 @@ impl Carrier {
             base: Base::new(modes)?,
             catch: Catch::new(APPROACHES[0]),
             variants,
+            guard: false,
         })
+    }
+
+    /// This carrier with the catch's push guard on or off ([`Catch::guard_pushes`]).
+    pub(crate) fn guard_pushes(mut self, on: bool) -> Self {
+        self.guard = on;
+        self.catch = self.catch.guard_pushes(on);
+        self
     }
 
     /// Starts an episode: draws the mode and starts a fresh catch from its approach side.
     pub(crate) fn reset(&mut self, obs: &[f32], rng: &mut ChaCha8Rng) {
         self.base.reset(obs, rng);
-        self.catch = Catch::new(APPROACHES[self.base.mode / self.variants]);
+        self.catch =
+            Catch::new(APPROACHES[self.base.mode / self.variants]).guard_pushes(self.guard);
     }
 
     /// The task variant of the mode drawn at reset (0 ≤ variant < `variants`).

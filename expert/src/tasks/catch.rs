@@ -90,6 +90,8 @@ pub(crate) struct Catch {
     standoff: Vector,
     /// The object's velocity when the close-in began (the drift the hand matches), m/s.
     drift: Vector,
+    /// Whether the close-in guards against pushing the object ([`Catch::guard_pushes`]).
+    guard: bool,
 }
 
 impl Catch {
@@ -101,7 +103,19 @@ impl Catch {
             lost: 0,
             standoff,
             drift: Vector::ZERO,
+            guard: false,
         }
+    }
+
+    /// This catch with the push guard on: during the close-in the hand keeps the drift
+    /// velocity it saw before contact, and once the object is pushed it squeezes (grasp
+    /// point between the fingers) or backs off instead of chasing it. It helps the cap's
+    /// lid, which a chasing hand spun away (cap over seeds 0–9: lowest seed 0.91 → 0.94),
+    /// and hurts the drawer's cube, which the chase usually ends up grasping (drawer seeds
+    /// 0–1: 0.95 / 0.92 → 0.90 / 0.86), so each expert chooses.
+    pub(crate) fn guard_pushes(mut self, on: bool) -> Self {
+        self.guard = on;
+        self
     }
 
     /// Grasp point for a cube centred at `centre`: shifted out along the approach
@@ -172,19 +186,19 @@ impl Catch {
                 Some((goal, if near { MATCH } else { TRANSIT }, -1.0))
             }
             Phase::CloseIn => {
-                // Matching the object's current velocity while touching it would chase
-                // a push: the hand speeds the object up, then follows it faster. The hand
-                // keeps the drift it saw before contact, and a push either closes the
-                // fingers (the grasp point is between them) or backs off.
+                // With the guard, the hand does not match the object's current velocity
+                // (touching it, that chases a push: the hand speeds the object up, then
+                // follows it faster) but the drift it saw before contact, and a push
+                // either closes the fingers (grasp point between them) or backs off.
                 let dist = (obj.grasp - robot.ee).length();
-                let pushed = (obj.vel - self.drift).length() > PUSHED;
+                let pushed = self.guard && (obj.vel - self.drift).length() > PUSHED;
                 if dist < AT_GRASP || (pushed && dist < PUSHED_GRASP) {
                     self.enter(Phase::Squeeze);
                 } else if pushed || self.timer.tick(CLOSE_LIMIT) {
                     self.enter(Phase::Reopen);
                 }
-                let goal =
-                    Goal::at(carrot(robot.ee, obj.grasp, CLOSE_STEP), rot).moving(self.drift);
+                let matched = if self.guard { self.drift } else { obj.vel };
+                let goal = Goal::at(carrot(robot.ee, obj.grasp, CLOSE_STEP), rot).moving(matched);
                 Some((goal, MATCH, -1.0))
             }
             Phase::Squeeze => {
