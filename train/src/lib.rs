@@ -39,3 +39,4 @@ pub mod optim;
 pub mod pretrain;
 pub mod rl;
 pub mod run;
+pub mod variant;

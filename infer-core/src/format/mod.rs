@@ -11,6 +11,7 @@ pub use agree::FIXED_RANGE;
 mod header;
 mod layout;
 mod model;
+mod rewrite;
 
 pub(crate) use header::write_header;
 pub use header::{FORMAT_VERSION, FixedParams, HEADER_LEN, MAGIC, SdliFixed, to_q16};
@@ -20,6 +21,7 @@ pub use layout::{
     TensorList, TensorSlot, align_up,
 };
 pub use model::{LayerView, Model};
+pub use rewrite::{F32Source, set_sdli_psi};
 
 /// Fractional bits of every Q16.16 value (activations, biases, tables).
 pub const Q: u32 = 16;
