@@ -1,6 +1,7 @@
 //! Plots as SVG text, drawn with `plotters`: learning and loss curves against the
 //! iteration or epoch ([`curves_svg`], [`line_svg`], [`lines_svg`]) and the three
-//! orthogonal views of an episode's paths ([`episode_svg`]).
+//! orthogonal views of an episode's paths ([`episode_svg`]), and success against energy
+//! with the Pareto front marked ([`pareto_svg`]).
 //!
 //! What it is for: figures with ticks, a grid, a legend, a logarithmic y axis for loss
 //! curves and the same scale on both axes of a trajectory view. What it is not for:
@@ -12,9 +13,11 @@
 //! returns that case as [`Error::Plot`] for callers that want to know.
 
 mod curves;
+mod pareto;
 mod trajectory;
 
 pub use curves::{YScale, curves_svg, line_svg, lines_svg};
+pub use pareto::{ParetoPoint, pareto_svg};
 pub use trajectory::episode_svg;
 
 use plotters::prelude::*;
