@@ -7,7 +7,7 @@ use clap::{Parser, Subcommand};
 
 use crate::{
     baseline_cmd, bench_finetune, crosscheck_cmd, demo_cmds, finetune_cmd, import_cmd, infer_cmds,
-    quickstart, report_cmd, sim_cmds, train_cmds,
+    quickstart, report_cmd, sim_cmds, sweep_cmd, train_cmds,
 };
 
 /// Low-energy spiking diffusion policies for zero-g manipulation (L-SDPPO).
@@ -42,6 +42,9 @@ pub enum Command {
     Import(import_cmd::ImportArgs),
     /// Evaluate a checkpoint or blob in the simulator.
     Eval(train_cmds::EvalArgs),
+    /// Success against executed energy over models × weight bits × SDLI ψ on the
+    /// fixed-point path: point files (resumable), sweep.csv, sweep.json, Pareto plots.
+    Sweep(sweep_cmd::SweepArgs),
     /// Count the operations of one action chunk and price them under every energy preset.
     Energy(infer_cmds::EnergyArgs),
     /// Run the f32 and fixed-point paths of a blob on the same inputs: spike agreement per
@@ -111,6 +114,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Some(Command::Finetune(args)) => finetune_cmd::finetune(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Baseline(cmd)) => baseline_cmd::baseline(&cmd).map(|()| ExitCode::SUCCESS),
         Some(Command::Report(args)) => report_cmd::report(&args).map(|()| ExitCode::SUCCESS),
+        Some(Command::Sweep(args)) => sweep_cmd::sweep(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Energy(args)) => infer_cmds::energy(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Crosscheck(args)) => crosscheck_cmd::run(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Bench(BenchCommand::ParityRef(args))) => {

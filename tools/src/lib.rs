@@ -20,6 +20,7 @@ pub mod pytorch;
 pub mod quickstart;
 pub mod report_cmd;
 pub mod sim_cmds;
+pub mod sweep_cmd;
 pub mod train_cmds;
 
 /// Fixtures shared by the unit tests of the subcommands.
