@@ -541,13 +541,13 @@ fn csv(rows: &[Value]) -> String {
     for v in rows {
         let psi = v["psi"].as_f64().map_or(String::new(), |p| format!("{p}"));
         s += &format!(
-            "{},{},{psi},{},{},{},{}",
+            "{},{},{psi},{},{:.6},{:.6},{:.6}",
             v["model"].as_str().unwrap_or(""),
             v["weight_bits"],
             v["episodes"],
-            v["success_rate"],
-            v["success_ci95"][0],
-            v["success_ci95"][1]
+            v["success_rate"].as_f64().unwrap_or(f64::NAN),
+            v["success_ci95"][0].as_f64().unwrap_or(f64::NAN),
+            v["success_ci95"][1].as_f64().unwrap_or(f64::NAN)
         );
         for per in ["chunk", "episode"] {
             for p in &presets {
@@ -566,14 +566,22 @@ fn csv(rows: &[Value]) -> String {
 
 /// The table printed for people.
 fn table(summary: &Value) -> String {
+    let points: Vec<&Value> = summary["points"].as_array().into_iter().flatten().collect();
+    // The model column is as wide as its longest name, so long paths keep the columns aligned.
+    let w = points
+        .iter()
+        .map(|v| v["model"].as_str().unwrap_or("").chars().count())
+        .max()
+        .unwrap_or(0)
+        .max("model".len());
     let mut s = format!(
-        "{:<28} {:>4} {:>5} {:>8} {:>15} {:>12} {:>14} {:>6}\n",
+        "{:<w$} {:>4} {:>5} {:>8} {:>15} {:>12} {:>14} {:>6}\n",
         "model", "bits", "psi", "success", "95 % interval", "µJ/chunk", "µJ/episode", "pareto"
     );
-    for v in summary["points"].as_array().into_iter().flatten() {
+    for v in points {
         let psi = v["psi"].as_f64().map_or("-".into(), |p| format!("{p:.2}"));
         s += &format!(
-            "{:<28} {:>4} {:>5} {:>8.3} {:>15} {:>12.3} {:>14.1} {:>6}\n",
+            "{:<w$} {:>4} {:>5} {:>8.3} {:>15} {:>12.3} {:>14.1} {:>6}\n",
             v["model"].as_str().unwrap_or(""),
             v["weight_bits"].as_u64().unwrap_or(0),
             psi,

@@ -370,3 +370,28 @@ fn bad_inputs_are_refused_with_clear_errors() {
     assert_eq!(run(&ok, false).expect("flight psi").evaluated, 1);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The people's table keeps its columns aligned whatever the model names' lengths, and the
+/// CSV prints every number of a row at one precision (enough to tell the Pareto front's
+/// neighbours apart).
+#[test]
+fn table_columns_align_and_csv_keeps_six_decimals() {
+    let point = |model: &str, e: f64, pareto: bool| {
+        json!({"model": model, "weight_bits": 8, "psi": 0.1, "episodes": 20,
+               "success_rate": 0.95, "success_ci95": [0.8388748398148705, 0.99],
+               "energy_uj_per_chunk": {DEFAULT_PRESET: e},
+               "energy_uj_per_episode": {DEFAULT_PRESET: e * 75.0}, "pareto": pareto})
+    };
+    let long = "runs/a-rather-long-folder-name/finetuned-with-sdli.sdp";
+    let summary = json!({"points": [point("m.sdp", 6.48742, true), point(long, 6.48743, false)]});
+    let t = table(&summary);
+    let widths: Vec<usize> = t.lines().map(|l| l.chars().count()).collect();
+    assert_eq!(widths.len(), 3, "{t}");
+    assert!(widths.iter().all(|&w| w == widths[0]), "ragged table:\n{t}");
+    assert!(t.lines().nth(2).unwrap().starts_with(long), "{t}");
+    let c = csv(summary["points"].as_array().unwrap());
+    let row = c.lines().nth(1).unwrap();
+    assert!(row.contains(",0.950000,0.838875,0.990000,"), "{row}");
+    assert!(row.contains(",6.487420,"), "{row}");
+    assert!(c.lines().nth(2).unwrap().contains(",6.487430,"), "{c}");
+}
