@@ -45,6 +45,13 @@ const OPEN_TO: f32 = 0.2;
 const REOPEN: f32 = 0.15;
 /// Height of the drop point above the drawer's interior centre, m.
 const DROP_DEPTH: f32 = 0.005;
+/// Lateral distance from the point above the drop beyond which the cube is carried over
+/// at [`CLEAR`] above it, m.
+const SIDE_CLEAR: f32 = 0.03;
+/// Extra height of the carry over the drawer, m.
+const CLEAR: f32 = 0.05;
+/// Control steps of lowering without the cube inside before it is lifted and lowered again.
+const LOWER_LIMIT: u32 = 60;
 /// Height above the drop point the cube is carried to first, m.
 const ABOVE: f32 = 0.06;
 
@@ -74,6 +81,8 @@ pub(crate) struct Drawer {
     phase: Phase,
     timer: Timer,
     outside: Timer,
+    /// Steps of the current lowering with the cube outside the drawer.
+    lowering: Timer,
 }
 
 impl Drawer {
@@ -84,12 +93,14 @@ impl Drawer {
             phase: Phase::Front,
             timer: Timer::default(),
             outside: Timer::default(),
+            lowering: Timer::default(),
         })
     }
 
     fn enter(&mut self, phase: Phase) {
         self.phase = phase;
         self.timer.restart();
+        self.lowering.restart();
     }
 }
 
@@ -186,15 +197,30 @@ impl Expert for Drawer {
                 command
             }
             Phase::Above => {
+                // Far to the side of the drop point, carry the cube over it higher up
+                // first: a straight path swept the cube across the open drawer's end
+                // and pushed the drawer shut under it.
                 let above = drop + Vector::new(ABOVE, 0.0, 0.0);
-                if (above - cube).length() < 0.008 || self.timer.tick(40) {
+                let off = cube - above;
+                let side = Vector::new(0.0, off.y, off.z).length();
+                let to = if side > SIDE_CLEAR && off.x < CLEAR {
+                    above + Vector::new(CLEAR, 0.0, 0.0)
+                } else {
+                    above
+                };
+                if off.length() < 0.008 || self.timer.tick(40) {
                     self.enter(Phase::Lower);
                 }
-                (Goal::at(carry(&robot, cube, above), home), TRANSIT, 1.0)
+                (Goal::at(carry(&robot, cube, to), home), TRANSIT, 1.0)
             }
             Phase::Lower => {
+                // A cube lowered from a point it did not quite reach (the late exit of
+                // Above) can catch on the drawer's rim and pin the arm: lift it back
+                // above the drop point and lower it again.
                 if (drop - cube).length() < 0.005 || (inside && self.timer.tick(40)) {
                     self.enter(Phase::Release);
+                } else if !inside && self.lowering.tick(LOWER_LIMIT) {
+                    self.enter(Phase::Above);
                 }
                 (
                     Goal::at(
