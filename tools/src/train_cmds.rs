@@ -50,6 +50,10 @@ pub struct PretrainArgs {
     /// Seed (overrides the config).
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Weight λ of the firing-rate penalty (overrides the config's `spike_penalty`): the
+    /// loss becomes ε-MSE + λ × the SNN's mean spikes per neuron and timestep; 0 is off.
+    #[arg(long, value_name = "LAMBDA")]
+    pub spike_penalty: Option<f32>,
     /// Continue the run in --out from its checkpoint (with its own epochs, seed and
     /// settings: --epochs, --seed or --config that differ are refused).
     #[arg(long)]
@@ -131,6 +135,15 @@ pub fn pretrain(args: &PretrainArgs) -> Result<()> {
                 ck.config.seed
             );
         }
+        if let Some(l) = args
+            .spike_penalty
+            .filter(|l| l.to_bits() != ck.config.spike_penalty.to_bits())
+        {
+            bail!(
+                "--resume continues the run's spike penalty {}; --spike-penalty {l} differs",
+                ck.config.spike_penalty
+            );
+        }
         if let Some(p) = &args.config {
             bail!(
                 "--config {} is for new runs; a resumed run keeps the settings in its checkpoint",
@@ -169,6 +182,9 @@ pub fn pretrain(args: &PretrainArgs) -> Result<()> {
         if let Some(s) = args.seed {
             cfg.seed = s;
         }
+        if let Some(l) = args.spike_penalty {
+            cfg.spike_penalty = l;
+        }
         Checkpoint::new(&task, net, cfg, &data)?
     };
     let windows = Windows::of(&data, ck.net.config.horizon)?;
@@ -186,8 +202,11 @@ pub fn pretrain(args: &PretrainArgs) -> Result<()> {
             "loss {:.4}, {:.0} samples/s",
             r.loss, r.samples_per_s
         ));
-        let line =
+        let mut line =
             json!({"epoch": r.epoch, "loss": r.loss, "lr": r.lr, "samples_per_s": r.samples_per_s});
+        if let Some(rate) = r.spike_rate {
+            line["spike_rate"] = json!(rate);
+        }
         if let Err(e) = metrics.append(&line) {
             write_err.get_or_insert(e);
         }
@@ -206,12 +225,21 @@ pub fn pretrain(args: &PretrainArgs) -> Result<()> {
         windows.len(),
         ckpt.display()
     );
-    if args.json {
+    let rate = last.and_then(|r| r.spike_rate);
+    if let Some(rate) = rate {
         println!(
-            "{}",
-            json!({"task": task, "epochs": ck.epoch, "windows": windows.len(), "loss": loss,
-                   "samples_per_s": sps, "checkpoint": ckpt.display().to_string()})
+            "spike rate {rate:.4} per neuron and timestep (last epoch), penalty weight {}",
+            ck.config.spike_penalty
         );
+    }
+    if args.json {
+        let mut line = json!({"task": task, "epochs": ck.epoch, "windows": windows.len(),
+               "loss": loss, "samples_per_s": sps, "checkpoint": ckpt.display().to_string(),
+               "spike_penalty": ck.config.spike_penalty});
+        if let Some(rate) = rate {
+            line["spike_rate"] = json!(rate);
+        }
+        println!("{line}");
     }
     Ok(())
 }
@@ -346,7 +374,12 @@ fn is_checkpoint(path: &Path) -> Result<bool> {
     let mut f = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
     std::io::Read::read_exact(&mut f, &mut head)
         .with_context(|| format!("{}: too short to be a model", path.display()))?;
-    Ok(&head == train::pretrain::CKPT_MAGIC || &head == train::pretrain::CKPT_MAGIC_V1)
+    Ok([
+        train::pretrain::CKPT_MAGIC,
+        train::pretrain::CKPT_MAGIC_V2,
+        train::pretrain::CKPT_MAGIC_V1,
+    ]
+    .contains(&&head))
 }
 
 /// `lsdppo eval`.

@@ -28,7 +28,7 @@ use crate::{Error, Result};
 mod checkpoint;
 mod windows;
 
-pub use checkpoint::{CKPT_MAGIC, CKPT_MAGIC_V1, Checkpoint};
+pub use checkpoint::{CKPT_MAGIC, CKPT_MAGIC_V1, CKPT_MAGIC_V2, Checkpoint};
 pub use windows::Windows;
 
 /// Pretraining hyper-parameters (defaults from docs/METHOD.md §2, scaled epochs for a CPU).
@@ -59,6 +59,22 @@ pub struct PretrainConfig {
     pub chunks: usize,
     /// Seed of initialisation and sampling.
     pub seed: u64,
+    /// Weight λ of the firing-rate penalty: the loss is the ε-MSE plus λ × the SNN's mean
+    /// firing rate (spikes per neuron and timestep, averaged over its LIF layers and the
+    /// batch). 0, the default, trains on the MSE alone; the ANN refuses a nonzero weight.
+    pub spike_penalty: f32,
+}
+
+impl PretrainConfig {
+    /// Refuses settings that cannot train: a spike penalty that is negative or not finite.
+    pub fn validate(&self) -> Result<()> {
+        if !self.spike_penalty.is_finite() || self.spike_penalty < 0.0 {
+            return Err(Error::Config(
+                "spike_penalty must be a finite weight ≥ 0 (0 turns the penalty off)",
+            ));
+        }
+        Ok(())
+    }
 }
 
 impl Default for PretrainConfig {
@@ -76,6 +92,7 @@ impl Default for PretrainConfig {
             checkpoint_every: 10,
             chunks: 2,
             seed: 0,
+            spike_penalty: 0.0,
         }
     }
 }
@@ -93,6 +110,9 @@ pub struct EpochReport {
     pub samples_per_s: f64,
     /// Learning rate used.
     pub lr: f32,
+    /// Mean firing rate of the SNN over the epoch's batches (spikes per neuron and
+    /// timestep, averaged over the LIF layers); `None` for the ANN.
+    pub spike_rate: Option<f32>,
 }
 
 /// Trains from the checkpoint's epoch up to `until` epochs (at most the configured
@@ -117,10 +137,19 @@ pub fn train(
         order.shuffle(&mut rng);
         let lr = cosine_lr(epoch, cfg.epochs, cfg.warmup_epochs, cfg.lr, cfg.lr_min);
         let mut loss_sum = 0.0f64;
+        let mut rate_sum = 0.0f64;
         let mut batches = 0usize;
         for idx in order.chunks(cfg.batch) {
-            let (loss, grads) = denoise_batch_grads(
-                &ck.net, &ck.params, windows, idx, &sched, 0.0, cfg.chunks, &mut rng,
+            let (loss, rate, grads) = denoise_batch_grads(
+                &ck.net,
+                &ck.params,
+                windows,
+                idx,
+                &sched,
+                0.0,
+                cfg.spike_penalty,
+                cfg.chunks,
+                &mut rng,
             );
             if !loss.is_finite() {
                 return Err(Error::Config("training loss became non-finite"));
@@ -135,6 +164,7 @@ pub fn train(
                 }
             }
             loss_sum += f64::from(loss);
+            rate_sum += f64::from(rate);
             batches += 1;
         }
         ck.epoch += 1;
@@ -149,6 +179,8 @@ pub fn train(
             loss: mean,
             samples_per_s: n as f64 / start.elapsed().as_secs_f64().max(1e-9),
             lr,
+            spike_rate: (ck.net.config.kind == crate::sdp::NetKind::Snn)
+                .then_some((rate_sum / batches.max(1) as f64) as f32),
         });
         if let Some(p) = ckpt_path
             && (done || ck.epoch.is_multiple_of(cfg.checkpoint_every.max(1)))
@@ -160,9 +192,10 @@ pub fn train(
 }
 
 /// The ε-MSE of `net`/`params` on the windows `idx` (one batch: t ~ U{0..K−1} and ε drawn
-/// from `rng` in that order) and its gradient, with the SDLI strength `psi`. The batch is
-/// split into `chunks` column ranges computed in parallel and summed in range order, so the
-/// result does not depend on the thread count.
+/// from `rng` in that order), the SNN's mean firing rate on the batch (0 for the ANN) and
+/// the gradient of MSE + `spike_penalty` × that rate, with the SDLI strength `psi`. The
+/// batch is split into `chunks` column ranges computed in parallel and summed in range
+/// order, so the result does not depend on the thread count.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn denoise_batch_grads(
     net: &Sdp,
@@ -171,9 +204,10 @@ pub(crate) fn denoise_batch_grads(
     idx: &[usize],
     sched: &Schedule,
     psi: f32,
+    spike_penalty: f32,
     chunks: usize,
     rng: &mut ChaCha8Rng,
-) -> (f32, Vec<Mat>) {
+) -> (f32, f32, Vec<Mat>) {
     let b = idx.len();
     let k = net.config.k_steps;
     let x0 = Mat::from_fn(windows.actions.nrows(), b, |i, j| {
@@ -197,17 +231,26 @@ pub(crate) fn denoise_batch_grads(
                 psi,
             );
             let (loss, mut d) = mse(&pred, &eps.columns(a, w).into_owned());
-            // The batch loss is the mean over all columns: weight each chunk by its share.
-            d *= w as f32 / b as f32;
-            net.backward(params, grads, &cache, &d);
-            loss * w as f32 / b as f32
+            // The batch loss is the mean over all columns: weight each chunk by its share
+            // (the penalty's too, so it is λ × the rate of the whole batch).
+            let share = w as f32 / b as f32;
+            d *= share;
+            net.backward_rate(params, grads, &cache, &d, spike_penalty * share);
+            // Every LIF layer has `hidden` neurons over T steps of the chunk's w columns.
+            let c = &net.config;
+            let per_layer = (c.hidden * c.snn_t * w).max(1) as f32;
+            let rate =
+                cache.spikes.iter().sum::<f32>() / (per_layer * cache.spikes.len().max(1) as f32);
+            let rate = if cache.spikes.is_empty() { 0.0 } else { rate };
+            (loss * share, rate * share)
         },
     );
-    let mut loss = 0.0;
-    for l in losses {
+    let (mut loss, mut rate) = (0.0, 0.0);
+    for (l, r) in losses {
         loss += l;
+        rate += r;
     }
-    (loss, grads)
+    (loss, rate, grads)
 }
 
 /// Default checkpoint path of a run directory.

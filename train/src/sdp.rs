@@ -406,7 +406,32 @@ impl Sdp {
 
     /// Accumulates the parameter gradients of a forward pass given dL/dε̂.
     pub fn backward(&self, ps: &ParamSet, grads: &mut [Mat], cache: &SdpCache, deps: &Mat) {
+        self.backward_rate(ps, grads, cache, deps, 0.0);
+    }
+
+    /// [`Sdp::backward`] of the loss plus `rate` × the mean firing rate of the spiking body
+    /// (spikes per neuron and timestep of this forward pass's columns, averaged over its
+    /// 1 + 2·blocks LIF layers). Each spike's gradient gains rate / (layers · its layer's
+    /// neurons · T · columns), which the surrogate carries to the membrane like any other;
+    /// the residual stream adds no term of its own (its spikes are the layers'). `rate` 0 is
+    /// exactly [`Sdp::backward`]; the ANN has no spikes and ignores it.
+    pub fn backward_rate(
+        &self,
+        ps: &ParamSet,
+        grads: &mut [Mat],
+        cache: &SdpCache,
+        deps: &Mat,
+        rate: f32,
+    ) {
         let c = &self.config;
+        // The penalty's gradient on every spike of a layer whose spike matrix is `m`.
+        let layers = (1 + 2 * c.blocks) as f32;
+        let pen = |m: &mut Mat| {
+            if rate != 0.0 {
+                let g = rate / (layers * m.len().max(1) as f32);
+                m.as_mut_slice().iter_mut().for_each(|v| *v += g);
+            }
+        };
         let tt = c.snn_t;
         let dtop = self.decoder().backward(ps, grads, &cache.zbar, deps);
         let reps = cache.reps;
@@ -424,15 +449,22 @@ impl Sdp {
                 let dzbar = dtop / tt as f32;
                 let mut dh = repeat_time(&dzbar, tt);
                 for m in (0..c.blocks).rev() {
-                    let da2 = lif.backward(&sc.lif2[m], &dh, tt);
+                    let da2 = if rate != 0.0 {
+                        let mut ds2 = dh.clone();
+                        pen(&mut ds2);
+                        lif.backward_in_place(&sc.lif2[m], ds2, tt)
+                    } else {
+                        lif.backward(&sc.lif2[m], &dh, tt)
+                    };
                     let dp2 = self.norms[2 + 2 * m].backward_in_place(ps, grads, &sc.ln2[m], da2);
-                    let ds1 = self.linears[6 + 2 * m].backward_with(
+                    let mut ds1 = self.linears[6 + 2 * m].backward_with(
                         ps,
                         grads,
                         &sc.block_s1[m],
                         &dp2,
                         true,
                     );
+                    pen(&mut ds1);
                     let da1 = lif.backward_in_place(&sc.lif1[m], ds1, tt);
                     let dp1 = self.norms[1 + 2 * m].backward_in_place(ps, grads, &sc.ln1[m], da1);
                     let dh_in = self.linears[5 + 2 * m].backward_with(
@@ -444,6 +476,7 @@ impl Sdp {
                     );
                     dh += dh_in; // identity residual: h_next = h + S2
                 }
+                pen(&mut dh);
                 let dcur = lif.backward_in_place(&sc.lif_in, dh, tt);
                 let dcur = if reps > 1 { dcur } else { sum_time(&dcur, tt) };
                 let dpre = self.norms[0].backward_in_place(ps, grads, &sc.ln_in, dcur);

@@ -80,7 +80,7 @@ mod tests {
         assert_eq!(blob_variant(&b8, Some(16), None).unwrap(), b16);
         let p = blob_variant(&b8, None, Some(0.05)).unwrap();
         let m = Model::from_bytes(&p).unwrap();
-        assert_eq!(m.spec().sdli.unwrap().psi, 0.05);
+        assert_eq!(m.spec().sdli.unwrap().psi.to_bits(), 0.05f32.to_bits());
         assert_eq!(m.spec().weight_bits, 8);
     }
 

@@ -86,10 +86,20 @@ fn pretrain_resume_trims_metrics_and_refuses_a_new_epoch_count() {
         kind: KindArg::Snn,
         epochs,
         seed: None,
+        spike_penalty: None,
         resume,
         json: false,
     };
     pretrain(&args(Some(2), false)).expect("fresh run");
+    // The run's metrics report its firing rate, and a resume may not change its penalty.
+    let first = std::fs::read_to_string(out.join("metrics.jsonl")).expect("metrics");
+    assert!(first.contains("\"spike_rate\""), "{first}");
+    let e = pretrain(&PretrainArgs {
+        spike_penalty: Some(0.5),
+        ..args(None, true)
+    })
+    .expect_err("--spike-penalty on resume");
+    assert!(e.to_string().contains("spike penalty 0"), "{e}");
     let m = out.join("metrics.jsonl");
     let mut text = std::fs::read_to_string(&m).expect("metrics");
     text.push_str("{\"epoch\":7,\"loss\":0.5,\"lr\":0.001,\"samples_per_s\":1.0}\n");

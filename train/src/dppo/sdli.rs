@@ -49,13 +49,14 @@ impl Finetuner {
             order.shuffle(&mut rng);
             let (mut sum, mut n) = (0.0f64, 0usize);
             for idx in order.chunks(batch) {
-                let (loss, grads) = crate::pretrain::denoise_batch_grads(
+                let (loss, _, grads) = crate::pretrain::denoise_batch_grads(
                     &self.net,
                     &self.actor,
                     w,
                     idx,
                     &sched,
                     c.psi_max,
+                    0.0,
                     2,
                     &mut rng,
                 );

@@ -1,6 +1,6 @@
 //! The pretraining checkpoint: what a run needs to continue (weights, EMA, optimiser,
-//! progress) and what evaluation and export read, with its file format (format 2, and the
-//! format-1 files still read). Not for the training loop.
+//! progress) and what evaluation and export read, with its file format (format 3, and the
+//! format-1 and format-2 files still read). Not for the training loop.
 
 use std::path::Path;
 
@@ -39,17 +39,110 @@ pub struct Checkpoint {
     pub losses: Vec<f32>,
 }
 
-/// Magic of checkpoint files (format 2: the network config carries its kind).
-pub const CKPT_MAGIC: &[u8; 8] = b"LSDPCKP2";
+/// Magic of checkpoint files (format 3: the training config carries the spike penalty).
+pub const CKPT_MAGIC: &[u8; 8] = b"LSDPCKP3";
+/// Magic of format-2 checkpoints (the network config carries its kind), still read.
+pub const CKPT_MAGIC_V2: &[u8; 8] = b"LSDPCKP2";
 /// Magic of format-1 checkpoints (spiking networks only), still read.
 pub const CKPT_MAGIC_V1: &[u8; 8] = b"LSDPCKPT";
 
-/// A format-1 checkpoint, as stored.
+/// The training config of format-1 and format-2 checkpoints: no spike penalty (it was 0).
+#[derive(Serialize, Deserialize)]
+pub(crate) struct PretrainConfigV2 {
+    epochs: usize,
+    batch: usize,
+    lr: f32,
+    lr_min: f32,
+    warmup_epochs: usize,
+    weight_decay: f32,
+    ema_decay: f32,
+    ema_every: usize,
+    ema_start_epoch: usize,
+    checkpoint_every: usize,
+    chunks: usize,
+    seed: u64,
+}
+
+impl From<PretrainConfigV2> for PretrainConfig {
+    fn from(v: PretrainConfigV2) -> Self {
+        Self {
+            epochs: v.epochs,
+            batch: v.batch,
+            lr: v.lr,
+            lr_min: v.lr_min,
+            warmup_epochs: v.warmup_epochs,
+            weight_decay: v.weight_decay,
+            ema_decay: v.ema_decay,
+            ema_every: v.ema_every,
+            ema_start_epoch: v.ema_start_epoch,
+            checkpoint_every: v.checkpoint_every,
+            chunks: v.chunks,
+            seed: v.seed,
+            spike_penalty: 0.0,
+        }
+    }
+}
+
+#[cfg(test)]
+impl From<&PretrainConfig> for PretrainConfigV2 {
+    fn from(c: &PretrainConfig) -> Self {
+        Self {
+            epochs: c.epochs,
+            batch: c.batch,
+            lr: c.lr,
+            lr_min: c.lr_min,
+            warmup_epochs: c.warmup_epochs,
+            weight_decay: c.weight_decay,
+            ema_decay: c.ema_decay,
+            ema_every: c.ema_every,
+            ema_start_epoch: c.ema_start_epoch,
+            checkpoint_every: c.checkpoint_every,
+            chunks: c.chunks,
+            seed: c.seed,
+        }
+    }
+}
+
+#[cfg(test)]
+impl Checkpoint {
+    /// Writes `self` as a format-2 file (which has no spike penalty), for the reading tests.
+    pub(crate) fn save_v2(&self, path: &Path) -> Result<()> {
+        #[derive(Serialize)]
+        struct V2<'a> {
+            task: &'a str,
+            net: &'a Sdp,
+            config: PretrainConfigV2,
+            params: &'a ParamSet,
+            ema: &'a ParamSet,
+            optim: &'a AdamW,
+            epoch: usize,
+            global_step: u64,
+            normalization: &'a Normalization,
+            losses: &'a [f32],
+        }
+        let v2 = V2 {
+            task: &self.task,
+            net: &self.net,
+            config: (&self.config).into(),
+            params: &self.params,
+            ema: &self.ema,
+            optim: &self.optim,
+            epoch: self.epoch,
+            global_step: self.global_step,
+            normalization: &self.normalization,
+            losses: &self.losses,
+        };
+        crate::files::save(path, CKPT_MAGIC_V2, &v2)
+    }
+}
+
+/// A format-1 (`net` an [`crate::sdp::SdpV1`]) or format-2 (`net` an [`Sdp`]) checkpoint,
+/// as stored.
 #[derive(Deserialize)]
-struct CheckpointV1 {
+struct CheckpointOld<N> {
     task: String,
-    net: crate::sdp::SdpV1,
-    config: PretrainConfig,
+    net: N,
+    config: PretrainConfigV2,
     params: ParamSet,
     ema: ParamSet,
     optim: AdamW,
@@ -91,6 +184,12 @@ impl Checkpoint {
         if !unit(config.weight_decay) || !unit(config.ema_decay) {
             return Err(Error::Config(
                 "weight_decay and ema_decay must be numbers in [0, 1]",
+            ));
+        }
+        config.validate()?;
+        if config.spike_penalty != 0.0 && net_config.kind != crate::sdp::NetKind::Snn {
+            return Err(Error::Config(
+                "spike_penalty needs the spiking network (the ANN has no spikes)",
             ));
         }
         let mut params = ParamSet::new();
@@ -142,6 +241,9 @@ impl Checkpoint {
                 "network of {need} bytes is beyond the {MAX_NET_BYTES}-byte limit"
             ));
         }
+        self.config
+            .validate()
+            .map_err(|e| format!("training config: {e}"))?;
         let mut fresh_params = ParamSet::new();
         let fresh = Sdp::new(c.clone(), &mut fresh_params, 0);
         if fresh.linears != self.net.linears || fresh.norms != self.net.norms {
@@ -186,25 +288,39 @@ impl Checkpoint {
         Ok(())
     }
 
-    /// Decodes either checkpoint format (magic and CRC checked).
+    /// Decodes any checkpoint format (magic and CRC checked).
     fn decode(path: &Path) -> Result<Self> {
-        match crate::files::load(path, CKPT_MAGIC, "checkpoint") {
-            Err(Error::BadFile { reason, .. }) if reason.contains("(magic)") => {
-                let v: CheckpointV1 = crate::files::load(path, CKPT_MAGIC_V1, "checkpoint")?;
-                Ok(Self {
-                    task: v.task,
-                    net: v.net.into(),
-                    config: v.config,
-                    params: v.params,
-                    ema: v.ema,
-                    optim: v.optim,
-                    epoch: v.epoch,
-                    global_step: v.global_step,
-                    normalization: v.normalization,
-                    losses: v.losses,
-                })
-            }
-            other => other,
+        let magic = |r: &Result<Self>| matches!(r, Err(Error::BadFile { reason, .. }) if reason.contains("(magic)"));
+        let v3 = crate::files::load(path, CKPT_MAGIC, "checkpoint");
+        if !magic(&v3) {
+            return v3;
+        }
+        let v2 = crate::files::load::<CheckpointOld<Sdp>>(path, CKPT_MAGIC_V2, "checkpoint")
+            .map(Self::from_old);
+        if !magic(&v2) {
+            return v2;
+        }
+        let v1 = crate::files::load::<CheckpointOld<crate::sdp::SdpV1>>(
+            path,
+            CKPT_MAGIC_V1,
+            "checkpoint",
+        )?;
+        Ok(Self::from_old(v1))
+    }
+
+    /// An older checkpoint in the current form (no spike penalty).
+    fn from_old<N: Into<Sdp>>(v: CheckpointOld<N>) -> Self {
+        Self {
+            task: v.task,
+            net: v.net.into(),
+            config: v.config.into(),
+            params: v.params,
+            ema: v.ema,
+            optim: v.optim,
+            epoch: v.epoch,
+            global_step: v.global_step,
+            normalization: v.normalization,
+            losses: v.losses,
         }
     }
 }

@@ -86,7 +86,7 @@ fn format_1_checkpoints_still_load_as_spiking_networks() {
         linears: &'a [crate::layers::Linear],
         norms: &'a [crate::layers::norm::LayerNorm],
         spike: crate::layers::lif::SpikeFn,
-        train: &'a PretrainConfig,
+        train: super::checkpoint::PretrainConfigV2,
         params: &'a ParamSet,
         ema: &'a ParamSet,
         optim: &'a AdamW,
@@ -126,7 +126,7 @@ fn format_1_checkpoints_still_load_as_spiking_networks() {
         linears: &ck.net.linears,
         norms: &ck.net.norms,
         spike: ck.net.spike,
-        train: &ck.config,
+        train: (&ck.config).into(),
         params: &ck.params,
         ema: &ck.ema,
         optim: &ck.optim,
@@ -227,4 +227,70 @@ fn bad_settings_and_inconsistent_checkpoints_are_refused_up_front() {
         bad.check().is_err(),
         "a configuration beyond the size limit"
     );
+}
+
+/// The firing-rate penalty does what it is for: on the toy dataset, the same run with
+/// λ = 2 ends with fewer spikes per neuron and timestep than with λ = 0 (and λ = 0 is the
+/// plain MSE run: its reported rate is measured, not trained on). Bad weights are refused.
+#[test]
+fn spike_penalty_lowers_the_firing_rate() {
+    let data = toy_dataset(4, 24);
+    let w = Windows::of(&data, 4).expect("windows");
+    let run = |lambda: f32| {
+        let cfg = PretrainConfig {
+            spike_penalty: lambda,
+            ..tiny_cfg(12)
+        };
+        let mut ck = Checkpoint::new("hatch", tiny_net(23), cfg, &data).expect("ckpt");
+        let mut rates = Vec::new();
+        train(&mut ck, &w, 12, None, &mut |r| {
+            rates.push(r.spike_rate.expect("snn"))
+        })
+        .expect("train");
+        (
+            rates[0],
+            *rates.last().expect("rates"),
+            *ck.losses.last().expect("loss"),
+        )
+    };
+    let (r0_first, r0, loss0) = run(0.0);
+    let (_, r2, loss2) = run(2.0);
+    assert!(r0 > 0.0 && r0_first > 0.0, "the plain run spikes: {r0}");
+    assert!(r2 < 0.7 * r0, "penalised rate {r2} vs plain {r0}");
+    assert!(loss0.is_finite() && loss2.is_finite());
+    for bad in [-1.0, f32::NAN, f32::INFINITY] {
+        let cfg = PretrainConfig {
+            spike_penalty: bad,
+            ..tiny_cfg(1)
+        };
+        let err = Checkpoint::new("hatch", tiny_net(23), cfg, &data).expect_err("refused");
+        assert!(err.to_string().contains("spike_penalty"), "{err}");
+    }
+    let ann = PretrainConfig {
+        spike_penalty: 0.5,
+        ..tiny_cfg(1)
+    };
+    let err = Checkpoint::new("hatch", tiny_net(23).ann_of(), ann, &data).expect_err("ann");
+    assert!(err.to_string().contains("ANN"), "{err}");
+}
+
+/// A format-2 checkpoint (before the spike penalty existed) loads as the same run with
+/// the penalty off, and a format-3 one keeps its penalty.
+#[test]
+fn format_2_checkpoints_load_with_the_penalty_off() {
+    let data = toy_dataset(2, 8);
+    let mut ck = Checkpoint::new("hatch", tiny_net(23), tiny_cfg(2), &data).expect("ckpt");
+    let w = Windows::of(&data, 4).expect("windows");
+    train(&mut ck, &w, 1, None, &mut |_| {}).expect("train");
+    let path = std::env::temp_dir().join(format!("lsdppo-v2-{}.ckpt", std::process::id()));
+    ck.save_v2(&path).expect("write v2");
+    assert_eq!(&std::fs::read(&path).expect("read")[..8], CKPT_MAGIC_V2);
+    let back = Checkpoint::load(&path).expect("format 2 loads");
+    assert_eq!(back, ck);
+    ck.config.spike_penalty = 0.25;
+    ck.save(&path).expect("write v3");
+    let back = Checkpoint::load(&path).expect("format 3 loads");
+    let _ = std::fs::remove_file(&path);
+    assert_eq!(back.config.spike_penalty.to_bits(), 0.25f32.to_bits());
+    assert_eq!(back, ck);
 }

@@ -40,6 +40,50 @@ fn whole_sdp_backward_matches_finite_differences() {
     }
 }
 
+/// The firing-rate penalty's gradient: `backward_rate` of ⟨ε̂, w⟩ + λ × the mean spike
+/// rate (over the LIF layers, each over its neurons, T steps and the batch) against finite
+/// differences of that objective, with the smooth spike, with and without SDLI.
+#[test]
+fn rate_penalty_backward_matches_finite_differences() {
+    for sdli in [false, true] {
+        let mut ps = ParamSet::new();
+        let mut net = Sdp::new(tiny(sdli), &mut ps, 5);
+        net.spike = SpikeFn::Smooth;
+        for n in &net.norms {
+            ps.tensors[n.gain] *= 2.0;
+        }
+        let (b, lambda, psi) = (3, 0.7f32, 0.2);
+        let (x, s, w) = (mat(4, b, 1), mat(5, b, 2), mat(4, b, 3));
+        let t = [0, 2, 3];
+        let per_layer = (net.config.hidden * net.config.snn_t * b) as f32;
+        let objective = |q: &ParamSet| {
+            let (e, c) = net.forward(q, &x, &t, &s, psi);
+            let rate = c.spikes.iter().sum::<f32>() / (per_layer * c.spikes.len() as f32);
+            dot(&e, &w) + f64::from(lambda * rate)
+        };
+        let (_, cache) = net.forward(&ps, &x, &t, &s, psi);
+        assert_eq!(cache.spikes.len(), 1 + 2 * net.config.blocks);
+        let mut grads = ps.zeros_like();
+        net.backward_rate(&ps, &mut grads, &cache, &w, lambda);
+        let mut plain = ps.zeros_like();
+        net.backward(&ps, &mut plain, &cache, &w);
+        assert!(grads != plain, "the penalty changes the gradient");
+        for idx in 0..ps.tensors.len() {
+            let p0 = ps.tensors[idx].clone();
+            let e = check(&p0, &grads[idx], &mut |p| {
+                let mut q = ps.clone();
+                q.tensors[idx] = p.clone();
+                objective(&q)
+            });
+            assert!(
+                e < FD_TOL,
+                "sdli {sdli}: {} relative error {e}",
+                ps.names[idx]
+            );
+        }
+    }
+}
+
 /// Every parameter's backward gradient of `⟨forward(x, t, s), w⟩` on a fixed batch of 3
 /// against central finite differences, within `FD_TOL`; `psi` is the SDLI strength.
 #[track_caller]
