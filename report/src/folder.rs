@@ -1,6 +1,7 @@
 //! The report folder: Table II and III (Markdown and CSV), the learning curves of every
-//! task that has fine-tuning logs, and one trajectory plot per task that kept a successful
-//! episode, all written atomically into one folder.
+//! task that has fine-tuning logs, a success-against-energy plot per task over every
+//! method with a counted energy (its Pareto front marked), and one trajectory plot per
+//! task that kept a successful episode, all written atomically into one folder.
 //!
 //! What it is for: `lsdppo report`, as a function tests can call. What it is not for:
 //! printing or JSON (the command does that with the returned [`Report`]).
@@ -91,6 +92,35 @@ pub fn write_report(runs: &Path, out: &Path, paper_widths: bool) -> Result<Repor
                 write(format!("curves_{task}_{what}.svg"), &svg)?;
             }
         }
+        // Success against energy per chunk, every method with a counted energy.
+        let priced: Vec<&Entry> = entries
+            .iter()
+            .filter(|e| e.task == task && e.ec.is_some_and(f64::is_finite))
+            .collect();
+        if !priced.is_empty() {
+            let pairs: Vec<(f64, f64)> = priced
+                .iter()
+                .map(|e| (e.sr, e.ec.unwrap_or(f64::NAN)))
+                .collect();
+            let points: Vec<plot::ParetoPoint> = priced
+                .iter()
+                .zip(plot::pareto_flags(&pairs))
+                .map(|(e, pareto)| plot::ParetoPoint {
+                    energy: e.ec.unwrap_or(f64::NAN),
+                    success: e.sr,
+                    ci95: e.ci,
+                    pareto,
+                })
+                .collect();
+            let labels: Vec<String> = priced.iter().map(|e| display(&e.method)).collect();
+            let svg = plot::pareto_svg_labelled(
+                &format!("{task}: success against energy per chunk, every method"),
+                "counted energy per chunk, µJ (fp32_45nm, as in Table II)",
+                &points,
+                &labels,
+            );
+            write(format!("pareto_{task}.svg"), &svg)?;
+        }
         if let Some((m, path)) = trajectory {
             let data = sim::Dataset::read(&path, None)?;
             if let Some(ep) = data.episodes.first() {
@@ -134,6 +164,21 @@ mod tests {
         );
         let md3 = std::fs::read_to_string(out.join("table3.md")).expect("table3.md");
         assert_eq!(md3, r.table3.markdown);
+        // One success-against-energy plot per task, a label for each priced method.
+        for task in tasks_of(&r.entries) {
+            let svg = std::fs::read_to_string(out.join(format!("pareto_{task}.svg")))
+                .expect("pareto plot");
+            let texts = plot::texts(&svg);
+            for e in r.entries.iter().filter(|e| e.task == task) {
+                assert_eq!(
+                    texts.contains(&display(&e.method).as_str()),
+                    e.ec.is_some(),
+                    "{task}/{}: {texts:?}",
+                    e.method
+                );
+            }
+            assert!(texts.contains(&"Pareto front"), "{texts:?}");
+        }
         let _ = std::fs::remove_dir_all(&out);
     }
 }

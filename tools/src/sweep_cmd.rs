@@ -172,21 +172,8 @@ pub fn model_hash(bytes: &[u8]) -> String {
     format!("{h:016x}")
 }
 
-/// The Pareto flags of (success, energy) pairs: a point is on the front when no other
-/// has success higher or equal and energy lower or equal with at least one strictly
-/// better. A point with a non-finite value is never on the front and dominates nothing.
-pub fn pareto_flags(points: &[(f64, f64)]) -> Vec<bool> {
-    let ok = |(s, e): (f64, f64)| s.is_finite() && e.is_finite();
-    points
-        .iter()
-        .map(|&(s, e)| {
-            ok((s, e))
-                && !points
-                    .iter()
-                    .any(|&(s2, e2)| ok((s2, e2)) && s2 >= s && e2 <= e && (s2 > s || e2 < e))
-        })
-        .collect()
-}
+/// The Pareto flags (shared with `lsdppo report`).
+pub use report::plot::pareto_flags;
 
 /// `lsdppo sweep`.
 pub fn sweep(args: &SweepArgs) -> Result<()> {

@@ -17,7 +17,7 @@ mod pareto;
 mod trajectory;
 
 pub use curves::{YScale, curves_svg, line_svg, lines_svg};
-pub use pareto::{ParetoPoint, pareto_svg};
+pub use pareto::{ParetoPoint, pareto_flags, pareto_svg, pareto_svg_labelled};
 pub use trajectory::episode_svg;
 
 use plotters::prelude::*;

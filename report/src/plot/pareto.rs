@@ -24,18 +24,48 @@ pub struct ParetoPoint {
     pub pareto: bool,
 }
 
+/// The Pareto flags of (success, energy) pairs: a point is on the front when no other
+/// has success higher or equal and energy lower or equal with at least one strictly
+/// better. A point with a non-finite value is never on the front and dominates nothing.
+pub fn pareto_flags(points: &[(f64, f64)]) -> Vec<bool> {
+    let ok = |(s, e): (f64, f64)| s.is_finite() && e.is_finite();
+    points
+        .iter()
+        .map(|&(s, e)| {
+            ok((s, e))
+                && !points
+                    .iter()
+                    .any(|&(s2, e2)| ok((s2, e2)) && s2 >= s && e2 <= e && (s2 > s || e2 < e))
+        })
+        .collect()
+}
+
 /// The SVG plot of `points` (success in [0, 1] against energy in µJ on a linear axis);
 /// a marked empty plot when no point has a finite energy.
 pub fn pareto_svg(title: &str, xlabel: &str, points: &[ParetoPoint]) -> String {
-    draw(title, xlabel, points).unwrap_or_else(|e| empty_svg(title, &e.to_string(), SIZE))
+    pareto_svg_labelled(title, xlabel, points, &[])
 }
 
-fn draw(title: &str, xlabel: &str, points: &[ParetoPoint]) -> Result<String> {
-    let pts: Vec<ParetoPoint> = points
+/// [`pareto_svg`] with a name written beside each point (`labels[i]` for `points[i]`;
+/// points past the end of `labels` have none), for plots whose points are methods.
+pub fn pareto_svg_labelled(
+    title: &str,
+    xlabel: &str,
+    points: &[ParetoPoint],
+    labels: &[String],
+) -> String {
+    draw(title, xlabel, points, labels).unwrap_or_else(|e| empty_svg(title, &e.to_string(), SIZE))
+}
+
+fn draw(title: &str, xlabel: &str, points: &[ParetoPoint], labels: &[String]) -> Result<String> {
+    let keep = |p: &ParetoPoint| p.energy.is_finite() && p.success.is_finite();
+    let named: Vec<(ParetoPoint, &str)> = points
         .iter()
-        .copied()
-        .filter(|p| p.energy.is_finite() && p.success.is_finite())
+        .enumerate()
+        .filter(|(_, p)| keep(p))
+        .map(|(i, p)| (*p, labels.get(i).map_or("", String::as_str)))
         .collect();
+    let pts: Vec<ParetoPoint> = named.iter().map(|(p, _)| *p).collect();
     let (Some(lo), Some(hi)) = (
         pts.iter().map(|p| p.energy).reduce(f64::min),
         pts.iter().map(|p| p.energy).reduce(f64::max),
@@ -100,6 +130,15 @@ fn draw(title: &str, xlabel: &str, points: &[ParetoPoint]) -> Result<String> {
             .map_err(plot_err)?
             .label("dominated")
             .legend(swatch(other_colour));
+        chart
+            .draw_series(named.iter().filter(|(_, l)| !l.is_empty()).map(|(p, l)| {
+                Text::new(
+                    (*l).to_owned(),
+                    (p.energy, p.success),
+                    (FONT, 12).into_font().color(&BLACK),
+                )
+            }))
+            .map_err(plot_err)?;
         legend(&mut chart, SeriesLabelPosition::UpperRight, 13)?;
         root.present().map_err(plot_err)?;
     }
@@ -131,5 +170,24 @@ mod tests {
         assert!(super::super::texts(&svg).contains(&"Pareto front"));
         let empty = pareto_svg("t", "x", &[]);
         assert!(empty.contains(super::super::NO_DATA));
+        let named = pareto_svg_labelled(
+            "t",
+            "x",
+            &[
+                p(1.0, 0.5, true),
+                p(f64::NAN, 0.9, false),
+                p(2.5, 0.6, true),
+            ],
+            &["SDP".into(), "skipped".into(), "L-SDPPO".into()],
+        );
+        let texts = super::super::texts(&named);
+        assert!(
+            texts.contains(&"SDP") && texts.contains(&"L-SDPPO"),
+            "{texts:?}"
+        );
+        assert!(
+            !texts.contains(&"skipped"),
+            "a point without energy is not drawn"
+        );
     }
 }
