@@ -130,14 +130,24 @@ fn draw(title: &str, xlabel: &str, points: &[ParetoPoint], labels: &[String]) ->
             .map_err(plot_err)?
             .label("dominated")
             .legend(swatch(other_colour));
+        // Points at the same place share one label, their names joined in order.
+        let mut spots: Vec<((f64, f64), String)> = Vec::new();
+        for (p, l) in named.iter().filter(|(_, l)| !l.is_empty()) {
+            let at = (p.energy, p.success);
+            match spots.iter_mut().find(|(q, _)| *q == at) {
+                Some((_, text)) => {
+                    text.push_str(", ");
+                    text.push_str(l);
+                }
+                None => spots.push((at, (*l).to_owned())),
+            }
+        }
         chart
-            .draw_series(named.iter().filter(|(_, l)| !l.is_empty()).map(|(p, l)| {
-                Text::new(
-                    (*l).to_owned(),
-                    (p.energy, p.success),
-                    (FONT, 12).into_font().color(&BLACK),
-                )
-            }))
+            .draw_series(
+                spots
+                    .into_iter()
+                    .map(|(at, text)| Text::new(text, at, (FONT, 12).into_font().color(&BLACK))),
+            )
             .map_err(plot_err)?;
         legend(&mut chart, SeriesLabelPosition::UpperRight, 13)?;
         root.present().map_err(plot_err)?;
@@ -189,5 +199,12 @@ mod tests {
             !texts.contains(&"skipped"),
             "a point without energy is not drawn"
         );
+        let shared = pareto_svg_labelled(
+            "t",
+            "x",
+            &[p(1.0, 0.5, true), p(1.0, 0.5, true)],
+            &["GBC".into(), "PPO".into()],
+        );
+        assert!(super::super::texts(&shared).contains(&"GBC, PPO"));
     }
 }
