@@ -2,9 +2,10 @@
 //! the drawer, release, and push the drawer shut.
 //!
 //! What it is for: the phase machine over the observation (layout in `sim::tasks::drawer`):
-//! handle stand-off → reach → grip → pull open → let go → back off → catch (shared) →
-//! above the drawer → lower in → release → back out → shove the handle shut with the
-//! closed fingers. Fallbacks: a handle that slips while pulling is gripped again; a lost
+//! handle stand-off → reach → grip → pull open → let go → back off (out in front of the
+//! cube) → catch (shared) → above the drawer (over the handle's top from its side) →
+//! lower in (palm beside the handle) → release → back out → shove the handle shut with
+//! the closed fingers. Fallbacks: a handle that slips while pulling is gripped again; a lost
 //! cube is caught again; a cube that leaves the drawer before it is shut is caught again
 //! (re-opening the drawer first if it is no longer open enough). Modes: the approach side
 //! of the catch (front, from above, from below) times the drop spot in the drawer (far
@@ -52,8 +53,27 @@ const SIDE_CLEAR: f32 = 0.03;
 const CLEAR: f32 = 0.05;
 /// Control steps of lowering without the cube inside before it is lifted and lowered again.
 const LOWER_LIMIT: u32 = 60;
+/// Height above the cube (along x) the hand backs off to from the handle before the catch,
+/// m: the catch's stand-offs are 7–8 cm out, the pad tips reach 2.5 cm beyond the eef.
+const CATCH_FRONT: f32 = 0.1;
 /// Height above the drop point the cube is carried to first, m.
 const ABOVE: f32 = 0.06;
+/// Distance along y from the handle's centre within which a carried cube counts as on the
+/// handle's side of the drawer, m: the handle's half width (0.01), a tumbling cube's
+/// reach from its centre (up to 0.035) and a margin.
+const HANDLE_SIDE: f32 = 0.06;
+/// Height above the handle's centre a cube on the handle's side is carried at before it
+/// moves across to the drop point, m: the bar stands 3 cm above its centre, a cube's
+/// corners reach 3.5 cm from its centre, and a margin.
+const HANDLE_TOP: f32 = 0.08;
+/// Offset along y from the handle's centre beyond which the eef may not go toward the
+/// handle while it carries the cube into the drawer, m: the palm is 18 cm wide along the
+/// hand's y (world y at home; half width 0.09) and the handle bar 2 cm (half 0.01), and
+/// the bar stands 6 cm above the rim on the +y end wall, so a hand lowered more than
+/// 5 mm to +y of the drawer's centre line puts its palm on the bar's top and stalls with
+/// the cube above the rim (the `high` spot is on the centre line, and an off-centre grasp
+/// shifts the hand by up to a centimetre). 5 mm margin.
+const PALM_CLEAR: f32 = -(0.09 + 0.01 + 0.005);
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Phase {
@@ -120,7 +140,10 @@ impl Expert for Drawer {
         let vel = v3(obs, 25);
         let inside = obs[29] > 0.5;
         let obj = self.carrier.cube(cube, vel);
-        let drop = drawer + Vector::new(DROP_DEPTH, 0.0, 0.0) + SPOTS[self.carrier.variant()];
+        let mut drop = drawer + Vector::new(DROP_DEPTH, 0.0, 0.0) + SPOTS[self.carrier.variant()];
+        // Keep the palm beside the handle: the cube goes where, with the hand's offset
+        // from it, the eef stays PALM_CLEAR to −y of the handle's centre.
+        drop.y = drop.y.min(handle.y + PALM_CLEAR + (cube.y - robot.ee.y));
         let grip_at = handle + GRIP_AT;
         let near = |p: Vector, tol: f32| (p - robot.ee).length() < tol;
         // A cube that left the drawer after the release is caught again.
@@ -183,7 +206,14 @@ impl Expert for Drawer {
                 (Goal::at(robot.ee, home), FINE, -1.0)
             }
             Phase::BackOff => {
-                let away = handle + Vector::new(0.08, 0.0, 0.0);
+                // Out in front of the cube before the catch: its stand-off is on the
+                // cube's far (+x) side, and the straight path there from the handle swept
+                // the fingers past the tumbling cube and knocked it away.
+                let away = Vector::new(
+                    (handle.x + 0.08).max(cube.x + CATCH_FRONT),
+                    handle.y,
+                    handle.z,
+                );
                 if near(away, 0.01) {
                     self.enter(Phase::Catch);
                 }
@@ -203,7 +233,18 @@ impl Expert for Drawer {
                 let above = drop + Vector::new(ABOVE, 0.0, 0.0);
                 let off = cube - above;
                 let side = Vector::new(0.0, off.y, off.z).length();
-                let to = if side > SIDE_CLEAR && off.x < CLEAR {
+                // A cube caught on the handle's side (+y) of the drawer is lifted clear
+                // of the handle's top before it moves across: carried straight back, it
+                // hit the handle and pushed the drawer shut.
+                let over = handle.x + HANDLE_TOP;
+                let to = if cube.y > handle.y - HANDLE_SIDE {
+                    self.timer.restart();
+                    if cube.x < over - 0.005 {
+                        Vector::new(over + 0.005, cube.y, cube.z)
+                    } else {
+                        Vector::new(over, above.y, above.z)
+                    }
+                } else if side > SIDE_CLEAR && off.x < CLEAR {
                     above + Vector::new(CLEAR, 0.0, 0.0)
                 } else {
                     above
