@@ -25,8 +25,13 @@ use crate::policy::Expert;
 /// Heights of the alignment point above the seat, m.
 const HEIGHTS: [f32; 2] = [0.04, 0.07];
 const MODES: [&str; 6] = catch_modes!("near", "far");
-/// Grasp point beyond the knob's centre along the lid axis, m (pad tips clear the plate).
-const KNOB_OUT: f32 = 0.01;
+/// Grasp point beyond the knob's centre along the lid axis, m. The pads reach 2.5 cm
+/// past the grasp point toward the plate and the hand keeps its home orientation, so the
+/// tips clear the plate's face by this less 5 mm, and the 9 cm plate tilted by θ comes
+/// 4.5 cm·tan θ nearer at its edges: at 1 cm the tips touched a lid tilted by more than
+/// about 6° (it starts tilted by up to 10° and turns), and each touch pushed the lid on;
+/// at 1.5 cm they clear it to about 12°, and the pads still cover 3 of the knob's 4 cm.
+const KNOB_OUT: f32 = 0.015;
 /// How far past the seat the press aims, m.
 const PRESS: f32 = 0.002;
 /// Height above the seat the lid is held at before the release, m.
