@@ -40,6 +40,8 @@ pub(crate) struct Carrier {
     variants: usize,
     /// Whether catches guard against pushing the object.
     guard: bool,
+    /// Whether catches close in along their approach axis.
+    axial: bool,
 }
 
 impl Carrier {
@@ -52,6 +54,7 @@ impl Carrier {
             catch: Catch::new(APPROACHES[0]),
             variants,
             guard: false,
+            axial: false,
         })
     }
 
@@ -62,11 +65,20 @@ impl Carrier {
         self
     }
 
+    /// This carrier with the catch closing in along its approach axis or not
+    /// ([`Catch::close_on_axis`]).
+    pub(crate) fn close_on_axis(mut self, on: bool) -> Self {
+        self.axial = on;
+        self.catch = self.catch.close_on_axis(on);
+        self
+    }
+
     /// Starts an episode: draws the mode and starts a fresh catch from its approach side.
     pub(crate) fn reset(&mut self, obs: &[f32], rng: &mut ChaCha8Rng) {
         self.base.reset(obs, rng);
-        self.catch =
-            Catch::new(APPROACHES[self.base.mode / self.variants]).guard_pushes(self.guard);
+        self.catch = Catch::new(APPROACHES[self.base.mode / self.variants])
+            .guard_pushes(self.guard)
+            .close_on_axis(self.axial);
     }
 
     /// The task variant of the mode drawn at reset (0 ≤ variant < `variants`).

@@ -9,7 +9,7 @@
 
 use rapier3d::prelude::{Rotation, Vector};
 
-use super::{Goal, MATCH, Robot, TRANSIT, Timer, carrot};
+use super::{Goal, MATCH, Robot, TRANSIT, Timer, carrot, descend};
 use crate::mpc::MpcWeights;
 
 /// Stand-offs (offset from the grasp point, m) of the three approach sides a catch can take:
@@ -92,6 +92,8 @@ pub(crate) struct Catch {
     drift: Vector,
     /// Whether the close-in guards against pushing the object ([`Catch::guard_pushes`]).
     guard: bool,
+    /// Whether the close-in runs along the approach axis ([`Catch::close_on_axis`]).
+    axial: bool,
 }
 
 impl Catch {
@@ -104,7 +106,21 @@ impl Catch {
             standoff,
             drift: Vector::ZERO,
             guard: false,
+            axial: false,
         }
+    }
+
+    /// This catch closing in along its approach axis: the goal is the point on the axis
+    /// through the grasp point `CLOSE_STEP` nearer than the hand, so an offset across the
+    /// axis is removed at once rather than in proportion to the advance. The pads open
+    /// 4 cm either side of the eef and a tumbling cube reaches 3.5 cm from its centre:
+    /// a hand that arrived off the axis by more than 5 mm touched the cube with a pad,
+    /// and the chase after the push drove it out of reach (drawer over seeds 0–9: pooled
+    /// 0.988 → 0.993). The cap's lid did worse with it (seeds 0–4: 4 → 8 failures), so
+    /// each expert chooses.
+    pub(crate) fn close_on_axis(mut self, on: bool) -> Self {
+        self.axial = on;
+        self
     }
 
     /// This catch with the push guard on: during the close-in the hand keeps the drift
@@ -198,7 +214,12 @@ impl Catch {
                     self.enter(Phase::Reopen);
                 }
                 let matched = if self.guard { self.drift } else { obj.vel };
-                let goal = Goal::at(carrot(robot.ee, obj.grasp, CLOSE_STEP), rot).moving(matched);
+                let to = if self.axial {
+                    descend(robot.ee, obj.grasp, dir, CLOSE_STEP)
+                } else {
+                    carrot(robot.ee, obj.grasp, CLOSE_STEP)
+                };
+                let goal = Goal::at(to, rot).moving(matched);
                 Some((goal, MATCH, -1.0))
             }
             Phase::Squeeze => {

@@ -3,9 +3,9 @@
 //!
 //! What it is for: the phase machine over the observation (layout in `sim::tasks::drawer`):
 //! handle stand-off → reach → grip → pull open → let go → back off (out in front of the
-//! cube) → catch (shared) → above the drawer (over the handle's top from its side) →
-//! lower in (palm beside the handle) → release → back out → shove the handle shut with
-//! the closed fingers. Fallbacks: a handle that slips while pulling is gripped again; a lost
+//! cube) → catch (shared; closing in along the approach axis) → above the drawer (over
+//! the handle's top from its side) → lower in (palm beside the handle) → release → back
+//! out → shove the handle shut with the closed fingers. Fallbacks: a handle that slips while pulling is gripped again; a lost
 //! cube is caught again; a cube that leaves the drawer before it is shut is caught again
 //! (re-opening the drawer first if it is no longer open enough). Modes: the approach side
 //! of the catch (front, from above, from below) times the drop spot in the drawer (far
@@ -109,7 +109,7 @@ impl Drawer {
     /// A drawer expert (mode drawn at reset).
     pub(crate) fn new() -> Result<Self> {
         Ok(Self {
-            carrier: Carrier::new(&MODES, SPOTS.len())?,
+            carrier: Carrier::new(&MODES, SPOTS.len())?.close_on_axis(true),
             phase: Phase::Front,
             timer: Timer::default(),
             outside: Timer::default(),
