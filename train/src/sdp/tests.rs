@@ -24,18 +24,25 @@ fn tiny(sdli: bool) -> SdpConfig {
     }
 }
 
+/// The tiny network with the smooth stand-in spike (so the forward pass is
+/// differentiable) and doubled LayerNorm gains, which drive the neurons through their
+/// threshold region.
+fn smooth_net(sdli: bool, seed: u64) -> (Sdp, ParamSet) {
+    let mut ps = ParamSet::new();
+    let mut net = Sdp::new(tiny(sdli), &mut ps, seed);
+    net.spike = SpikeFn::Smooth;
+    for n in &net.norms {
+        ps.tensors[n.gain] *= 2.0;
+    }
+    (net, ps)
+}
+
 /// The whole network's backward pass against finite differences, with the smooth
 /// stand-in spike so the forward pass is differentiable.
 #[test]
 fn whole_sdp_backward_matches_finite_differences() {
     for sdli in [false, true] {
-        let mut ps = ParamSet::new();
-        let mut net = Sdp::new(tiny(sdli), &mut ps, 3);
-        net.spike = SpikeFn::Smooth;
-        // Larger LayerNorm gains drive the neurons through their threshold region.
-        for n in &net.norms {
-            ps.tensors[n.gain] *= 2.0;
-        }
+        let (net, ps) = smooth_net(sdli, 3);
         assert_backward_matches_fd(&net, &ps, 0.2, &format!("sdli {sdli}"));
     }
 }
@@ -46,12 +53,7 @@ fn whole_sdp_backward_matches_finite_differences() {
 #[test]
 fn rate_penalty_backward_matches_finite_differences() {
     for sdli in [false, true] {
-        let mut ps = ParamSet::new();
-        let mut net = Sdp::new(tiny(sdli), &mut ps, 5);
-        net.spike = SpikeFn::Smooth;
-        for n in &net.norms {
-            ps.tensors[n.gain] *= 2.0;
-        }
+        let (net, ps) = smooth_net(sdli, 5);
         let (b, lambda, psi) = (3, 0.7f32, 0.2);
         let (x, s, w) = (mat(4, b, 1), mat(5, b, 2), mat(4, b, 3));
         let t = [0, 2, 3];
