@@ -266,7 +266,9 @@ impl ShardInfo {
     }
 }
 
-fn fnv1a(bytes: &[u8]) -> u64 {
+/// FNV-1a 64 of `bytes` (dataset checksums; other crates use it to notice a changed
+/// file, never for security).
+pub fn fnv1a(bytes: &[u8]) -> u64 {
     let mut h = 0xcbf2_9ce4_8422_2325u64;
     for b in bytes {
         h ^= u64::from(*b);

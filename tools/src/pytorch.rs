@@ -312,17 +312,20 @@ mod tests {
     use train::export::{ExportOptions, blob, safetensors_bytes};
     use train::sdp::SdliConfig;
 
+    /// The PyTorch reference, or `None` after printing why the test is SKIPPED.
+    fn torch_or_skip() -> Option<PyTorch> {
+        PyTorch::find(None)
+            .map_err(|e| println!("SKIPPED: {e:#}"))
+            .ok()
+    }
+
     /// The Python reference against the trainer's ε̂ (1e-5), infer-core's f32 chain (1e-5
     /// of the action range) and the training step's gradients on small exported networks
     /// (SNN, SNN + SDLI, ANN); SKIPPED where torch is not importable.
     #[test]
     fn pytorch_reference_reproduces_the_f32_eps_within_1e_5() {
-        let py = match PyTorch::find(None) {
-            Ok(py) => py,
-            Err(e) => {
-                println!("SKIPPED: {e:#}");
-                return;
-            }
+        let Some(py) = torch_or_skip() else {
+            return;
         };
         let dir = std::env::temp_dir().join(format!("lsdppo-parity-{}", std::process::id()));
         std::fs::create_dir_all(&dir).expect("temp dir");
@@ -397,12 +400,8 @@ mod tests {
     /// SKIPPED where torch is not importable.
     #[test]
     fn a_torch_model_saved_as_safetensors_imports_into_a_blob_matching_torch() {
-        let py = match PyTorch::find(None) {
-            Ok(py) => py,
-            Err(e) => {
-                println!("SKIPPED: {e:#}");
-                return;
-            }
+        let Some(py) = torch_or_skip() else {
+            return;
         };
         let dir = std::env::temp_dir().join(format!("lsdppo-torch-import-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);

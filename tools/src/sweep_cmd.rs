@@ -161,15 +161,10 @@ pub fn parse_psi_list(text: &str) -> Result<Vec<f32>> {
     )
 }
 
-/// FNV-1a 64 of `bytes` as 16 hex digits: identifies a model file's bytes in the point
+/// FNV-1a 64 of `bytes` ([`sim::record::fnv1a`]) as 16 hex digits: identifies a model file's bytes in the point
 /// files (not a security hash; a changed file only has to be noticed).
 pub fn model_hash(bytes: &[u8]) -> String {
-    let mut h = 0xcbf2_9ce4_8422_2325u64;
-    for b in bytes {
-        h ^= u64::from(*b);
-        h = h.wrapping_mul(0x100_0000_01b3);
-    }
-    format!("{h:016x}")
+    format!("{:016x}", sim::record::fnv1a(bytes))
 }
 
 /// The Pareto flags (shared with `lsdppo report`).

@@ -236,13 +236,7 @@ pub(crate) fn denoise_batch_grads(
             let share = w as f32 / b as f32;
             d *= share;
             net.backward_rate(params, grads, &cache, &d, spike_penalty * share);
-            // Every LIF layer has `hidden` neurons over T steps of the chunk's w columns.
-            let c = &net.config;
-            let per_layer = (c.hidden * c.snn_t * w).max(1) as f32;
-            let rate =
-                cache.spikes.iter().sum::<f32>() / (per_layer * cache.spikes.len().max(1) as f32);
-            let rate = if cache.spikes.is_empty() { 0.0 } else { rate };
-            (loss * share, rate * share)
+            (loss * share, net.mean_spike_rate(&cache) * share)
         },
     );
     let (mut loss, mut rate) = (0.0, 0.0);

@@ -409,6 +409,17 @@ impl Sdp {
         self.backward_rate(ps, grads, cache, deps, 0.0);
     }
 
+    /// The mean firing rate of a forward pass: spikes per neuron and timestep of its
+    /// columns, averaged over the LIF layers (each has `hidden` neurons over T steps);
+    /// 0 for the ANN. What [`Sdp::backward_rate`] penalises.
+    pub fn mean_spike_rate(&self, cache: &SdpCache) -> f32 {
+        if cache.spikes.is_empty() {
+            return 0.0;
+        }
+        let per_layer = (self.config.hidden * self.config.snn_t * cache.b).max(1) as f32;
+        cache.spikes.iter().sum::<f32>() / (per_layer * cache.spikes.len() as f32)
+    }
+
     /// [`Sdp::backward`] of the loss plus `rate` × the mean firing rate of the spiking body
     /// (spikes per neuron and timestep of this forward pass's columns, averaged over its
     /// 1 + 2·blocks LIF layers). Each spike's gradient gains rate / (layers · its layer's

@@ -65,6 +65,8 @@ fn rate_penalty_backward_matches_finite_differences() {
         };
         let (_, cache) = net.forward(&ps, &x, &t, &s, psi);
         assert_eq!(cache.spikes.len(), 1 + 2 * net.config.blocks);
+        let by_hand = cache.spikes.iter().sum::<f32>() / (per_layer * cache.spikes.len() as f32);
+        assert_eq!(net.mean_spike_rate(&cache).to_bits(), by_hand.to_bits());
         let mut grads = ps.zeros_like();
         net.backward_rate(&ps, &mut grads, &cache, &w, lambda);
         let mut plain = ps.zeros_like();
