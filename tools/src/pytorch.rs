@@ -312,6 +312,29 @@ mod tests {
     use train::export::{ExportOptions, blob, safetensors_bytes};
     use train::sdp::SdliConfig;
 
+    /// `python -m lsdppo_ref parity` on a safetensors file, a blob and the Rust reference
+    /// JSON: it must pass on all 4 chain cases; returns its report.
+    fn parity_check(py: &PyTorch, name: &str, st: &Path, blob: &Path, reference: &Path) -> Value {
+        let arg = |p: &Path| p.display().to_string();
+        let out = py
+            .run(
+                "parity",
+                &[
+                    "--safetensors".into(),
+                    arg(st),
+                    "--blob".into(),
+                    arg(blob),
+                    "--reference".into(),
+                    arg(reference),
+                ],
+            )
+            .expect("the parity check runs and passes");
+        println!("{name}: {out}");
+        assert_eq!(out["ok"], true, "{name}: {out}");
+        assert_eq!(out["chain_cases"], 4, "{name}: {out}");
+        out
+    }
+
     /// The PyTorch reference, or `None` after printing why the test is SKIPPED.
     fn torch_or_skip() -> Option<PyTorch> {
         PyTorch::find(None)
@@ -372,22 +395,8 @@ mod tests {
             );
             std::fs::write(&st_path, &st).expect("write");
             std::fs::write(&ref_path, reference.to_string()).expect("write");
-            let out = py
-                .run(
-                    "parity",
-                    &[
-                        "--safetensors".into(),
-                        st_path.display().to_string(),
-                        "--blob".into(),
-                        "unused-with-reference".into(),
-                        "--reference".into(),
-                        ref_path.display().to_string(),
-                    ],
-                )
-                .expect("the parity check runs and passes");
-            println!("{name}: {out}");
-            assert_eq!(out["ok"], true, "{name}: {out}");
-            assert_eq!(out["chain_cases"], 4, "{name}: {out}");
+            let blob_arg = Path::new("unused-with-reference");
+            let out = parity_check(&py, name, &st_path, blob_arg, &ref_path);
             assert!(out["grad_max_rel_diff"].is_f64(), "{name}: {out}");
         }
         let _ = std::fs::remove_dir_all(&dir);
@@ -470,22 +479,7 @@ mod tests {
             let reference = parity_reference(&st, &bytes, 32, 5).expect("reference");
             let ref_path = dir.join(format!("{name}.json"));
             std::fs::write(&ref_path, reference.to_string()).expect("write");
-            let out = py
-                .run(
-                    "parity",
-                    &[
-                        "--safetensors".into(),
-                        st_path.display().to_string(),
-                        "--blob".into(),
-                        blob_path.display().to_string(),
-                        "--reference".into(),
-                        ref_path.display().to_string(),
-                    ],
-                )
-                .expect("the torch model matches the imported blob");
-            println!("{name}: {out}");
-            assert_eq!(out["ok"], true, "{name}: {out}");
-            assert_eq!(out["chain_cases"], 4, "{name}: {out}");
+            parity_check(&py, name, &st_path, &blob_path, &ref_path);
         }
         let _ = std::fs::remove_dir_all(&dir);
     }
