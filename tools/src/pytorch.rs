@@ -508,6 +508,7 @@ mod tests {
             seconds: 0.01,
             against_pytorch: Some(Some(PathBuf::from("/nonexistent/python"))),
             pytorch_threads: 2,
+            only: None,
             json: true,
         };
         let err = crate::quickstart::bench_train(&args).expect_err("no interpreter");

@@ -265,6 +265,9 @@ pub struct BenchTrainArgs {
     /// Threads of the PyTorch reference.
     #[arg(long, default_value_t = 2)]
     pub pytorch_threads: usize,
+    /// Time only this configuration (default: both).
+    #[arg(long, value_parser = ["cpu", "paper"])]
+    pub only: Option<String>,
     /// Print one JSON object as the last line of stdout.
     #[arg(long)]
     pub json: bool,
@@ -314,6 +317,9 @@ pub fn bench_train(args: &BenchTrainArgs) -> Result<serde_json::Value> {
         ("cpu", SdpConfig::cpu_default(args.obs_dim, 7)),
         ("paper", SdpConfig::paper(args.obs_dim, 7)),
     ] {
+        if args.only.as_deref().is_some_and(|o| o != name) {
+            continue;
+        }
         let mut ck = bench_checkpoint(&net, &base);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
         let windows = Windows {
@@ -429,6 +435,7 @@ mod tests {
             seconds: 0.01,
             against_pytorch: None,
             pytorch_threads: 2,
+            only: None,
             json: true,
         };
         let out = bench_train(&args).expect("bench");

@@ -1,6 +1,6 @@
 //! Measures the trainer's product shapes (one gradient chunk of 128 samples, T = 3) with
-//! nalgebra/matrixmultiply, faer (sequential and 2 threads) and the spike-aware gather
-//! kernel of `train::layers::matmul`, printing GFLOP/s per shape (dense-equivalent flops,
+//! nalgebra/matrixmultiply, faer (sequential and 2 threads) the spike-aware gather
+//! kernel and the table-lookup kernel of `train::layers::{matmul, lut}`, printing GFLOP/s per shape (dense-equivalent flops,
 //! 2·m·k·n). A benchmark command, not a test: `cargo run --release -p train --example
 //! matmul_shapes [-- SECONDS_PER_CELL [SPIKE_RATE]]`. Not for end-to-end speed (see `lsdppo bench
 //! train`).
@@ -60,8 +60,8 @@ fn main() {
     );
     println!("GFLOP/s (2·m·k·n per call); spike operands at rate {rate_spk}");
     println!(
-        "{:<28} {:>5} {:>5} {:>5} | {:>8} {:>8} {:>8} {:>8} {:>8}",
-        "product", "m", "k", "n", "nalgebra", "faer-1", "faer-2", "spike-1", "chosen"
+        "{:<28} {:>5} {:>5} {:>5} | {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
+        "product", "m", "k", "n", "nalgebra", "faer-1", "faer-2", "spike-1", "lut-1", "chosen"
     );
     let pool2 = rayon::ThreadPoolBuilder::new()
         .num_threads(2)
@@ -106,10 +106,10 @@ fn main() {
             };
             let r_f1 = run(Backend::Dense, Par::Seq);
             let r_f2 = pool2.install(|| run(Backend::Dense, Par::rayon(2)));
-            let r_s1 = if kind == 0 || kind == 2 {
-                run(Backend::Spikes, Par::Seq)
+            let (r_s1, r_l1) = if kind == 0 || kind == 2 {
+                (run(Backend::Spikes, Par::Seq), run(Backend::Lut, Par::Seq))
             } else {
-                f64::NAN
+                (f64::NAN, f64::NAN)
             };
             let chosen = pool2.install(|| {
                 let mut f = || {
@@ -123,7 +123,7 @@ fn main() {
                 rate(secs, flops, &mut f)
             });
             println!(
-                "{name:<28} {m:>5} {k:>5} {n:>5} | {r_na:>8.1} {r_f1:>8.1} {r_f2:>8.1} {r_s1:>8.1} {chosen:>8.1}"
+                "{name:<28} {m:>5} {k:>5} {n:>5} | {r_na:>8.1} {r_f1:>8.1} {r_f2:>8.1} {r_s1:>8.1} {r_l1:>8.1} {chosen:>8.1}"
             );
         }
     }

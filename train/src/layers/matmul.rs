@@ -30,6 +30,8 @@ pub enum Backend {
     Dense,
     /// The gather kernel over the non-zero entries of the spike operand.
     Spikes,
+    /// The table-lookup kernel of [`super::lut`] (operand entries 0 ..= 3).
+    Lut,
 }
 
 /// Density (fraction of non-zero entries) below which a spike operand goes through the
@@ -83,6 +85,29 @@ pub fn nn(a: &Mat, b: &Mat, backend: Backend, par: Par) -> Mat {
             out
         }
         Backend::Spikes => gather(a, &Lists::of_columns(b), b.ncols()),
+        Backend::Lut => {
+            let mut out = Mat::zeros(a.nrows(), b.ncols());
+            lut_or_dense(&mut out, a, b, false);
+            out
+        }
+    }
+}
+
+/// `acc += a · b` (`transposed`: `a · bᵀ`) through the lookup kernel when `b` holds
+/// integers in 0 ..= 3, else through faer.
+fn lut_or_dense(acc: &mut Mat, a: &Mat, b: &Mat, transposed: bool) {
+    match (super::lut::Digits::of(b), transposed) {
+        (Some(d), false) => super::lut::add_nn(acc, a, b, d),
+        (Some(d), true) => super::lut::add_nt(acc, a, b, d),
+        (None, false) => matmul(view_mut(acc), Accum::Add, view(a), view(b), 1.0, Par::Seq),
+        (None, true) => matmul(
+            view_mut(acc),
+            Accum::Add,
+            view(a),
+            view(b).transpose(),
+            1.0,
+            Par::Seq,
+        ),
     }
 }
 
@@ -118,6 +143,11 @@ pub fn nt(a: &Mat, b: &Mat, backend: Backend, par: Par) -> Mat {
             out
         }
         Backend::Spikes => gather(a, &Lists::of_rows(b), b.nrows()),
+        Backend::Lut => {
+            let mut out = Mat::zeros(a.nrows(), b.nrows());
+            lut_or_dense(&mut out, a, b, true);
+            out
+        }
     }
 }
 
@@ -141,13 +171,26 @@ fn sparse_enough(m: &Mat) -> bool {
     nz < limit
 }
 
-fn spike_backend(x: &Mat, spiking: bool) -> Backend {
-    if spiking && sparse_enough(x) {
+/// The kernel of a product whose other operand has `rows` rows (output rows).
+fn spike_backend(x: &Mat, spiking: bool, rows: usize) -> Backend {
+    if !spiking {
+        Backend::Dense
+    } else if sparse_enough(x) {
         Backend::Spikes
+    } else if LUT_ON && rows >= LUT_MIN_ROWS && super::lut::Digits::of(x).is_some() {
+        Backend::Lut
     } else {
         Backend::Dense
     }
 }
+
+/// Whether spike operands denser than [`SPIKE_DENSITY_MAX`] go through the table-lookup
+/// kernel (`LSDPPO_NO_LUT` set at build time turns it off, for side-by-side benches).
+const LUT_ON: bool = option_env!("LSDPPO_NO_LUT").is_none();
+
+/// Products with fewer output rows stay dense: at H 256 the lookup kernel measured no
+/// faster than faer (docs/MATMUL.md), at H 2048 1.2–1.5× faster.
+const LUT_MIN_ROWS: usize = 1024;
 
 /// Products with fewer multiply-adds than this stay on nalgebra/matrixmultiply: in the
 /// trainer (two gradient chunks on two cores) faer's per-call setup made the H 256 net
@@ -158,8 +201,9 @@ pub const FAER_MIN_MACS: usize = 1 << 26;
 /// The forward product `W · X` of a linear layer; `spiking` says that X holds small
 /// non-negative integers (spikes), which may then go through the gather kernel.
 pub fn linear_forward_product(w: &Mat, x: &Mat, spiking: bool) -> Mat {
-    match spike_backend(x, spiking) {
+    match spike_backend(x, spiking, w.nrows()) {
         Backend::Spikes => nn(w, x, Backend::Spikes, Par::Seq),
+        Backend::Lut => nn(w, x, Backend::Lut, Par::Seq),
         Backend::Dense => w * x,
     }
 }
@@ -178,8 +222,9 @@ pub fn weight_grad_product(dy: &Mat, x: &Mat, spiking: bool) -> Mat {
 pub fn add_weight_grad(acc: &mut Mat, dy: &Mat, x: &Mat, spiking: bool) {
     assert_eq!(dy.ncols(), x.ncols(), "dY·Xᵀ: inner dimensions");
     assert_eq!(acc.shape(), (dy.nrows(), x.nrows()), "dY·Xᵀ: output shape");
-    match spike_backend(x, spiking) {
+    match spike_backend(x, spiking, dy.nrows()) {
         Backend::Spikes => *acc += nt(dy, x, Backend::Spikes, Par::Seq),
+        Backend::Lut => lut_or_dense(acc, dy, x, true),
         Backend::Dense => matmul(
             view_mut(acc),
             Accum::Add,
@@ -441,6 +486,29 @@ mod tests {
             let dense = nn(&w, &s, Backend::Dense, Par::Seq);
             assert!((dense - reference(&w, &s)).abs().max() < 1e-4);
         }
+    }
+
+    #[test]
+    fn wide_spike_products_take_the_lookup_kernel_and_match_the_dense_product() {
+        let (h, n) = (LUT_MIN_ROWS, 40);
+        for (residual, seed) in [(false, 31u64), (true, 32)] {
+            let x = spikes(300, n, 0.25, residual, seed);
+            assert_eq!(spike_backend(&x, true, h), Backend::Lut);
+            assert_eq!(spike_backend(&x, true, h - 1), Backend::Dense);
+            assert_eq!(spike_backend(&x, false, h), Backend::Dense);
+            let w = mat(h, 300, seed + 1);
+            let fwd = linear_forward_product(&w, &x, true);
+            assert!((&fwd - &w * &x).abs().max() < 1e-4, "forward");
+            let dy = mat(h, n, seed + 2);
+            let start = mat(h, 300, seed + 3);
+            let mut acc = start.clone();
+            add_weight_grad(&mut acc, &dy, &x, true);
+            let want = start + &dy * x.transpose();
+            assert!((acc - want).abs().max() < 1e-4, "weight gradient");
+        }
+        // Entries above 3 have no table encoding: dense.
+        let big = Mat::from_element(300, n, 4.0);
+        assert_eq!(spike_backend(&big, true, h), Backend::Dense);
     }
 
     #[test]

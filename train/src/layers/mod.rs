@@ -8,6 +8,7 @@ use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
 pub mod lif;
+pub mod lut;
 pub mod matmul;
 pub mod norm;
 
