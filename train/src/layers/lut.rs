@@ -195,24 +195,18 @@ fn run_in(scratch: &mut Scratch, acc: &mut Mat, a: &Mat, codes: &Codes) {
     } = scratch;
     let packed = aligned(a_store, blocks * q * RB);
     pulp::Arch::new().dispatch(Pack {
-        src: a.as_slice(),
         m,
-        q,
-        dst: packed,
+        cols: q,
+        blocked: Blocked::To(a.as_slice(), packed),
     });
     let (src, block_step, col_step) = (&*packed, q * RB, RB);
-    // The output in row blocks: block b of column c at (b * p + c) * RB.
+    // The output in the same blocked layout (block b of column c at (b * p + c) * RB).
     let out = aligned(out_store, blocks * p * RB);
-    let src_c = acc.as_slice();
-    for c0 in (0..p).step_by(64) {
-        let c1 = (c0 + 64).min(p);
-        for b in 0..blocks {
-            let (i0, rows) = (b * RB, RB.min(m - b * RB));
-            for c in c0..c1 {
-                out[(b * p + c) * RB..][..rows].copy_from_slice(&src_c[c * m + i0..][..rows]);
-            }
-        }
-    }
+    pulp::Arch::new().dispatch(Pack {
+        m,
+        cols: p,
+        blocked: Blocked::To(acc.as_slice(), out),
+    });
     let tables = aligned(table_store, GB * 16 * RB);
     pulp::Arch::new().dispatch(Lookup {
         src,
@@ -223,23 +217,29 @@ fn run_in(scratch: &mut Scratch, acc: &mut Mat, a: &Mat, codes: &Codes) {
         out,
         tables,
     });
-    let dst = acc.as_mut_slice();
-    for b in 0..blocks {
-        let (i0, rows) = (b * RB, RB.min(m - b * RB));
-        for c in 0..p {
-            dst[c * m + i0..][..rows].copy_from_slice(&out[(b * p + c) * RB..][..rows]);
-        }
-    }
+    pulp::Arch::new().dispatch(Pack {
+        m,
+        cols: p,
+        blocked: Blocked::From(out, acc.as_mut_slice()),
+    });
 }
 
-/// The blocked copy of A (see [`run`]): in squares of 64 columns × every row block, so
-/// the 64 columns' pages stay in the TLB while each block's part is written contiguously;
-/// fixed-size pieces, so every copy is a few vector moves.
+/// A copy between a column-major m × cols matrix and its blocked layout (column j of row
+/// block b at (b · cols + j) · RB): `To(matrix, blocked)` or `From(blocked, matrix)`.
+enum Blocked<'a> {
+    To(&'a [f32], &'a mut [f32]),
+    From(&'a [f32], &'a mut [f32]),
+}
+
+/// The blocked copy (see [`Blocked`]), in squares of 64 columns × every row block, so the
+/// 64 columns' pages stay in the TLB while each block's part is contiguous; fixed-size
+/// pieces, so every copy is a few vector moves (a `copy_from_slice` per 128-byte piece
+/// spent more in memmove calls than in copying). Rows past m in the last block are left
+/// as they are: they only ever meet output rows past m.
 struct Pack<'a> {
-    src: &'a [f32],
     m: usize,
-    q: usize,
-    dst: &'a mut [f32],
+    cols: usize,
+    blocked: Blocked<'a>,
 }
 
 impl pulp::WithSimd for Pack<'_> {
@@ -247,27 +247,47 @@ impl pulp::WithSimd for Pack<'_> {
 
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _simd: S) {
-        let Pack { src, m, q, dst } = self;
+        let Pack { m, cols, blocked } = self;
         let full = m / RB;
-        for j0 in (0..q).step_by(64) {
-            let j1 = (j0 + 64).min(q);
-            for b in 0..full {
-                for j in j0..j1 {
-                    let (from, to) = (j * m + b * RB, (b * q + j) * RB);
-                    if let (Ok(d), Ok(s)) = (
-                        <&mut [f32; RB]>::try_from(&mut dst[to..to + RB]),
-                        <&[f32; RB]>::try_from(&src[from..from + RB]),
-                    ) {
-                        *d = *s;
+        let piece = |b: usize, j: usize| (j * m + b * RB, (b * cols + j) * RB);
+        match blocked {
+            Blocked::To(src, dst) => {
+                for j0 in (0..cols).step_by(64) {
+                    for b in 0..full {
+                        for j in j0..(j0 + 64).min(cols) {
+                            let (mat, blk) = piece(b, j);
+                            if let (Ok(d), Ok(s)) = (
+                                <&mut [f32; RB]>::try_from(&mut dst[blk..blk + RB]),
+                                <&[f32; RB]>::try_from(&src[mat..mat + RB]),
+                            ) {
+                                *d = *s;
+                            }
+                        }
                     }
                 }
+                for j in (full * RB < m).then_some(0..cols).into_iter().flatten() {
+                    let (mat, blk) = piece(full, j);
+                    dst[blk..blk + m - full * RB].copy_from_slice(&src[mat..(j + 1) * m]);
+                }
             }
-        }
-        if full * RB < m {
-            let rows = m - full * RB;
-            for j in 0..q {
-                let to = (full * q + j) * RB;
-                dst[to..to + rows].copy_from_slice(&src[j * m + full * RB..(j + 1) * m]);
+            Blocked::From(src, dst) => {
+                for j0 in (0..cols).step_by(64) {
+                    for b in 0..full {
+                        for j in j0..(j0 + 64).min(cols) {
+                            let (mat, blk) = piece(b, j);
+                            if let (Ok(d), Ok(s)) = (
+                                <&mut [f32; RB]>::try_from(&mut dst[mat..mat + RB]),
+                                <&[f32; RB]>::try_from(&src[blk..blk + RB]),
+                            ) {
+                                *d = *s;
+                            }
+                        }
+                    }
+                }
+                for j in (full * RB < m).then_some(0..cols).into_iter().flatten() {
+                    let (mat, blk) = piece(full, j);
+                    dst[mat..(j + 1) * m].copy_from_slice(&src[blk..blk + m - full * RB]);
+                }
             }
         }
     }
