@@ -8,8 +8,8 @@ use std::path::Path;
 
 use infer_core::synthetic::SyntheticSource;
 use infer_core::{
-    ActError, ActOptions, I16F16, Model, ModelSpec, NoiseMode, OpCounts, SdliParams, Workspace,
-    blob_len, write_blob,
+    ActError, ActOptions, I8F24, I16F16, Model, ModelSpec, NoiseMode, OpCounts, SdliParams,
+    Workspace, blob_len, write_blob,
 };
 
 use rand::Rng;
@@ -502,7 +502,7 @@ fn exercise_blob(input: &[u8]) -> Outcome {
                     }
                 })
                 .collect();
-            let (mut v, mut s) = (vec![I16F16::ZERO; size.values], vec![0u8; size.spikes]);
+            let (mut v, mut s) = (vec![I8F24::ZERO; size.values], vec![0u8; size.spikes]);
             let mut out = vec![I16F16::ZERO; spec.chunk_len()];
             let r = infer_core::act(
                 &model,

@@ -13,16 +13,17 @@
 //! block synapses do.
 //!
 //! Fixed point: the row sum of raw weights is exact in i64 (|Σ| ≤ fan-in · T(M+1) · 2¹⁵ <
-//! 2³⁴); `Σ · 2¹⁶ / (T · 2^frac)` is rounded once (half up, as `shr_round` rounds) and the
-//! Q16.16 bias added with saturation. This differs from a dense product on `z̄` rounded to
-//! Q16.16 (the read-out before) only by that rounding of `z̄`, which is now avoided.
+//! 2³⁴); `Σ · 2²⁴ / (T · 2^frac_o)` (frac_o: the row's fractional bits) is rounded once
+//! (half up, as `shr_round` rounds) and the Q8.24 bias added with saturation. This differs
+//! from a dense product on `z̄` rounded to Q8.24 only by that rounding of `z̄`, which is
+//! avoided.
 
-use fixed::types::I16F16;
+use fixed::types::I8F24;
 
 use crate::counts::LayerCounts;
-use crate::fixed_math::sat32;
+use crate::fixed_math::{FRAC, sat32};
 use crate::format::LayerView;
-use crate::kernels::{W8, W16, WeightBytes, f32s, i32s};
+use crate::kernels::{W8, W16, WeightBytes, f32s, i32s, row_frac};
 
 /// Adds the input spike total to the counters of the decoder and counts its call.
 fn count(l: &LayerView<'_>, hsum: &[u8], c: &mut LayerCounts) {
@@ -62,16 +63,17 @@ fn spike_decoder_q_impl<W: WeightBytes>(
     l: &LayerView<'_>,
     t: usize,
     hsum: &[u8],
-    out: &mut [I16F16],
+    out: &mut [I8F24],
 ) {
     let n = l.geom.fan_in;
-    // T ≤ 16 and frac ≤ 24: the divisor is below 2^29.
-    let den = (t.max(1) as i64) << l.w_frac;
-    for ((o, row), b) in out
+    for (r, ((o, row), b)) in out
         .iter_mut()
         .zip(l.w_q.chunks_exact(W::SIZE * n))
         .zip(i32s(l.b_q))
+        .enumerate()
     {
+        // T ≤ 16 and frac ≤ 24: the divisor is below 2^29.
+        let den = (t.max(1) as i64) << row_frac(l, r);
         let mut acc = 0i64;
         for (&s, w) in hsum.iter().zip(row.chunks_exact(W::SIZE)) {
             let w = i64::from(W::get(w));
@@ -79,9 +81,9 @@ fn spike_decoder_q_impl<W: WeightBytes>(
                 acc += w;
             }
         }
-        // |acc| < 2^34, so acc · 2^16 < 2^50.
-        let q = ((acc << 16) + den / 2).div_euclid(den);
-        *o = I16F16::from_bits(sat32(q + i64::from(b)));
+        // |acc| < 2^34, so acc · 2^24 < 2^58.
+        let q = ((acc << FRAC) + den / 2).div_euclid(den);
+        *o = I8F24::from_bits(sat32(q + i64::from(b)));
     }
 }
 
@@ -91,7 +93,7 @@ pub(crate) fn spike_decoder_q(
     bits8: bool,
     t: usize,
     hsum: &[u8],
-    out: &mut [I16F16],
+    out: &mut [I8F24],
     c: &mut LayerCounts,
 ) {
     if bits8 {

@@ -21,7 +21,7 @@ use crate::spec::{MAX_LAYERS, ModelKind, ModelSpec};
 /// Sizes of the caller-owned memory `act` needs, known from the model before running.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct WorkspaceSize {
-    /// Values (f32 or `I16F16`, 4 bytes each).
+    /// Values (f32 or `I8F24`, 4 bytes each).
     pub values: usize,
     /// Spike-count bytes.
     pub spikes: usize,
@@ -201,8 +201,7 @@ fn layer4_out<B: Backend>(
 ) {
     let h = m.spec().layer(4).fan_out;
     let es = p.es.chunks_exact(2 * h).nth(slot).unwrap_or(&[]);
-    B::combine(m, set + 4, p.stat, es, p.cur);
-    B::post(m, set + 4, p.cur, &mut c.layers[4]);
+    B::combine(m, set + 4, p.stat, es, p.cur, &mut c.layers[4]);
 }
 
 /// The weight set of denoising step `t`: the fine-tuned one (if any) runs the last K'
@@ -313,11 +312,11 @@ fn denoise<B: Backend>(
 /// The whole chain: normalise, draw x^K, K denoising steps, un-normalise into `out`.
 pub(crate) fn run<B: Backend>(
     m: &Model<'_>,
-    obs: &[B::V],
+    obs: &[B::Io],
     opts: ActOptions,
     ws: &mut Workspace<'_, B::V>,
     counts: &mut OpCounts,
-    out: &mut [B::V],
+    out: &mut [B::Io],
     probe: &mut dyn Probe<B::V>,
 ) -> Result<(), ActError> {
     let spec = m.spec();

@@ -6,10 +6,12 @@
 //! Slices passed in have the lengths the validated geometry implies; the kernels zip
 //! them, so a shorter slice would only shorten the loop, never index out of bounds.
 
-use fixed::types::I16F16;
+use fixed::types::I8F24;
 
 use crate::counts::LayerCounts;
-use crate::fixed_math::{ONE, isqrt, mish_q16, mul_q16, sat32, shr_round, sigmoid_q16};
+use crate::fixed_math::{
+    FRAC, LnEps, LnStats, ONE, WIDE, mish_q, mul_q, rescale, sat32, shr_round, sigmoid_q,
+};
 use crate::format::LayerView;
 
 #[inline]
@@ -229,17 +231,22 @@ impl WeightBytes for W16 {
     }
 }
 
-/// The raw i64 accumulator of every output row of `W[:, cols] x (+ b·2^frac)`, in
-/// Q(16+frac), handed to `emit(row, acc)`.
+/// Fractional bits of output row `o` of a layer (validated ≤ 24).
+#[inline]
+pub(crate) fn row_frac(l: &LayerView<'_>, o: usize) -> u32 {
+    u32::from(l.w_frac.get(o).copied().unwrap_or(0)).min(crate::format::MAX_WEIGHT_FRAC)
+}
+
+/// The raw i64 accumulator of every output row of `W[:, cols] x (+ b·2^frac_o)`, in
+/// Q(24 + frac_o), handed to `emit(row, acc)`.
 fn dense_q_acc<W: WeightBytes>(
     l: &LayerView<'_>,
     cols: Cols,
-    x: &[I16F16],
+    x: &[I8F24],
     c: &mut LayerCounts,
     mut emit: impl FnMut(usize, i64),
 ) {
     let n = l.geom.fan_in;
-    let frac = l.w_frac;
     let (c0, c1) = (W::SIZE * cols.start, W::SIZE * (cols.start + cols.len));
     for (o, (row, b)) in l.w_q.chunks_exact(W::SIZE * n).zip(i32s(l.b_q)).enumerate() {
         let row = row.get(c0..c1).unwrap_or(&[]);
@@ -258,22 +265,22 @@ fn dense_q_acc<W: WeightBytes>(
             acc += i64::from(xi.to_bits()) * i64::from(W::get(w));
         }
         if cols.bias {
-            acc += i64::from(b) << frac;
+            acc += i64::from(b) << row_frac(l, o);
         }
         emit(o, acc);
         c.macs += cols.len as u64;
     }
 }
 
-/// Splits an i64 into two I16F16 words (low, high) for storage in the workspace.
-fn store_i64(raw: &mut [I16F16], o: usize, v: i64) {
+/// Splits an i64 into two words (low, high) for storage in the workspace.
+fn store_i64(raw: &mut [I8F24], o: usize, v: i64) {
     if let Some(pair) = raw.get_mut(2 * o..2 * o + 2) {
-        pair[0] = I16F16::from_bits(v as i32);
-        pair[1] = I16F16::from_bits((v >> 32) as i32);
+        pair[0] = I8F24::from_bits(v as i32);
+        pair[1] = I8F24::from_bits((v >> 32) as i32);
     }
 }
 
-fn load_i64(raw: &[I16F16], o: usize) -> i64 {
+fn load_i64(raw: &[I8F24], o: usize) -> i64 {
     match raw.get(2 * o..2 * o + 2) {
         Some(pair) => (i64::from(pair[1].to_bits()) << 32) | i64::from(pair[0].to_bits() as u32),
         None => 0,
@@ -283,14 +290,13 @@ fn load_i64(raw: &[I16F16], o: usize) -> i64 {
 fn dense_q_impl<W: WeightBytes>(
     l: &LayerView<'_>,
     cols: Cols,
-    x: &[I16F16],
-    out: &mut [I16F16],
+    x: &[I8F24],
+    out: &mut [I8F24],
     c: &mut LayerCounts,
 ) {
-    let frac = l.w_frac;
     dense_q_acc::<W>(l, cols, x, c, |o, acc| {
         if let Some(v) = out.get_mut(o) {
-            *v = I16F16::from_bits(sat32(shr_round(acc, frac)));
+            *v = I8F24::from_bits(sat32(shr_round(acc, row_frac(l, o))));
         }
     });
 }
@@ -300,8 +306,8 @@ pub(crate) fn dense_static_q(
     l: &LayerView<'_>,
     bits8: bool,
     cols: Cols,
-    x: &[I16F16],
-    raw: &mut [I16F16],
+    x: &[I8F24],
+    raw: &mut [I8F24],
     c: &mut LayerCounts,
 ) {
     if bits8 {
@@ -311,13 +317,27 @@ pub(crate) fn dense_static_q(
     }
 }
 
-/// The two parts of a split product added in their raw accumulators and rounded once,
-/// exactly as the unsplit product would be (integer addition is associative): `out[o] =
-/// round((a[o] + b[o]) / 2^frac)`, no Mish/LayerNorm yet.
-pub(crate) fn combine_q(l: &LayerView<'_>, a: &[I16F16], b: &[I16F16], out: &mut [I16F16]) {
-    let frac = l.w_frac;
-    for (o, v) in out.iter_mut().enumerate() {
-        *v = I16F16::from_bits(sat32(shr_round(load_i64(a, o) + load_i64(b, o), frac)));
+/// The two parts of a split product added in their raw accumulators (integer addition
+/// is associative, so this is exactly the unsplit sum), then what follows the layer: a
+/// LayerNorm taken straight from the wide sums, or one rounding to Q8.24 and Mish.
+pub(crate) fn combine_q(
+    l: &LayerView<'_>,
+    eps: LnEps,
+    a: &[I8F24],
+    b: &[I8F24],
+    out: &mut [I8F24],
+    c: &mut LayerCounts,
+) {
+    let sum = |o: usize| load_i64(a, o).saturating_add(load_i64(b, o));
+    if l.geom.layer_norm {
+        let wide = |o: usize| rescale(sum(o), FRAC + row_frac(l, o), WIDE);
+        let n = out.len();
+        layer_norm_q(l, eps, n, wide, out, c);
+    } else {
+        for (o, v) in out.iter_mut().enumerate() {
+            *v = I8F24::from_bits(sat32(shr_round(sum(o), row_frac(l, o))));
+        }
+        finish_q(l, eps, out, c);
     }
 }
 
@@ -325,9 +345,9 @@ pub(crate) fn combine_q(l: &LayerView<'_>, a: &[I16F16], b: &[I16F16], out: &mut
 pub(crate) fn dense_q(
     l: &LayerView<'_>,
     bits8: bool,
-    eps_q32: u32,
-    x: &[I16F16],
-    out: &mut [I16F16],
+    eps: LnEps,
+    x: &[I8F24],
+    out: &mut [I8F24],
     c: &mut LayerCounts,
 ) {
     let cols = Cols::all(l.geom.fan_in);
@@ -336,47 +356,39 @@ pub(crate) fn dense_q(
     } else {
         dense_q_impl::<W16>(l, cols, x, out, c);
     }
-    finish_q(l, eps_q32, out, c);
+    finish_q(l, eps, out, c);
 }
 
 fn synaptic_q_impl<W: WeightBytes>(
     l: &LayerView<'_>,
     spikes: &[u8],
-    out: &mut [I16F16],
+    out: &mut [I8F24],
     c: &mut LayerCounts,
 ) {
     let n = l.geom.fan_out;
     // Accumulate raw weights in i32: fan-in ≤ 2^12 inputs with counts ≤ 5 and |w| < 2^15
-    // give |acc| < 6.8·10^8 < 2^31 (MAX_WIDTH, MAX_BLOCKS in `spec`).
-    out.fill(I16F16::ZERO);
+    // give |acc| < 6.8·10^8 < 2^30 (MAX_WIDTH, MAX_BLOCKS in `spec`).
+    out.fill(I8F24::ZERO);
     for (&s, row) in spikes.iter().zip(l.w_q.chunks_exact(W::SIZE * n)) {
         for _ in 0..s {
             for (o, w) in out.iter_mut().zip(row.chunks_exact(W::SIZE)) {
-                *o = I16F16::from_bits(o.to_bits().wrapping_add(W::get(w)));
+                *o = I8F24::from_bits(o.to_bits().wrapping_add(W::get(w)));
             }
             c.acs += n as u64;
         }
         c.spikes_in += u64::from(s);
     }
-    let frac = l.w_frac;
-    for (o, b) in out.iter_mut().zip(i32s(l.b_q)) {
-        let acc = i64::from(o.to_bits());
-        let q16 = if frac >= 16 {
-            shr_round(acc, frac - 16)
-        } else {
-            acc << (16 - frac)
-        };
-        *o = I16F16::from_bits(sat32(q16 + i64::from(b)));
-    }
 }
 
-/// `out = Σ_j spikes[j] · W[j, :] + b` (then LayerNorm), spike-driven, integer-only.
+/// `out = Σ_j spikes[j] · W[j, :] + b` (then LayerNorm), spike-driven, integer-only. The
+/// raw integer sums stay in `out` until the LayerNorm reads them as wide values
+/// (`acc · 2^(32 − frac_o) + b · 2^8`, exact) and overwrites each with its result.
 pub(crate) fn synaptic_q(
     l: &LayerView<'_>,
     bits8: bool,
-    eps_q32: u32,
+    eps: LnEps,
     spikes: &[u8],
-    out: &mut [I16F16],
+    out: &mut [I8F24],
     c: &mut LayerCounts,
 ) {
     if bits8 {
@@ -384,58 +396,104 @@ pub(crate) fn synaptic_q(
     } else {
         synaptic_q_impl::<W16>(l, spikes, out, c);
     }
-    finish_q(l, eps_q32, out, c);
-}
-
-/// The Mish or LayerNorm after a dense or synaptic layer, integer-only (called directly
-/// after a product computed in parts).
-pub(crate) fn finish_q(l: &LayerView<'_>, eps_q32: u32, out: &mut [I16F16], c: &mut LayerCounts) {
-    let mish = |v: I16F16| I16F16::from_bits(mish_q16(v.to_bits()));
-    finish(l, out, c, mish, |x| {
-        layer_norm_q(l.ln_q.0, l.ln_q.1, eps_q32, x)
-    });
-}
-
-/// Integer LayerNorm in place. Deviations are pre-shifted by `s` bits so their squares sum
-/// below 2^62; the variance is in Q(32−2s), its integer square root in Q(16−s), and the
-/// reciprocal 2^(32−s)/std lands in Q16.16.
-pub(crate) fn layer_norm_q(gain: &[u8], shift: &[u8], eps_q32: u32, x: &mut [I16F16]) {
-    let n = x.len().max(1) as i64;
-    let sum: i64 = x.iter().map(|v| i64::from(v.to_bits())).sum();
-    let mean = (sum + n / 2).div_euclid(n);
-    let max_dev = x
-        .iter()
-        .map(|v| (i64::from(v.to_bits()) - mean).unsigned_abs())
-        .max()
-        .unwrap_or(0);
-    let s = (64 - max_dev.leading_zeros()).saturating_sub(25);
-    let sq: u64 = x
-        .iter()
-        .map(|v| ((i64::from(v.to_bits()) - mean) >> s).unsigned_abs().pow(2))
-        .sum();
-    let var = sq / n as u64 + (u64::from(eps_q32) >> (2 * s));
-    let std = isqrt(var).max(1);
-    let rstd = ((1u64 << (32 - s)) / std) as i64; // ≤ 2^16 / √ε < 2^25
-    for ((v, g), b) in x.iter_mut().zip(i32s(gain)).zip(i32s(shift)) {
-        let norm = sat32(shr_round((i64::from(v.to_bits()) - mean) * rstd, 16));
-        *v = I16F16::from_bits(sat32(mul_q16(norm, g) + i64::from(b)));
+    let bias = |o: usize| i64::from(i32s(l.b_q).nth(o).unwrap_or(0));
+    if l.geom.layer_norm {
+        let n = out.len();
+        let raw: &[I8F24] = out;
+        // Copy-free: the statistics read the sums, the last pass replaces them in order.
+        let stats = LnStats::of(n, |o| wide_syn(l, o, raw, bias(o)), eps);
+        apply_ln(l, &stats, out, |o, acc| wide_syn_acc(l, o, acc, bias(o)));
+        finish_counts(l, out.len(), c);
+    } else {
+        for (o, (v, b)) in out.iter_mut().zip(i32s(l.b_q)).enumerate() {
+            let acc = i64::from(v.to_bits());
+            let q = rescale(acc, row_frac(l, o), FRAC);
+            *v = I8F24::from_bits(sat32(q + i64::from(b)));
+        }
+        finish_q(l, eps, out, c);
     }
+}
+
+/// The wide (Q32) value of output `o` of a synaptic layer from its raw sum in `raw`.
+fn wide_syn(l: &LayerView<'_>, o: usize, raw: &[I8F24], bias: i64) -> i64 {
+    let acc = raw.get(o).map_or(0, |v| v.to_bits());
+    wide_syn_acc(l, o, acc, bias)
+}
+
+/// |acc| < 2^30 shifted by at most 32: below 2^62, plus the bias below 2^39.
+fn wide_syn_acc(l: &LayerView<'_>, o: usize, acc: i32, bias: i64) -> i64 {
+    rescale(i64::from(acc), row_frac(l, o), WIDE) + (bias << (WIDE - FRAC))
+}
+
+/// The last LayerNorm pass: each `out[o]` replaced by the normalised value of
+/// `wide(o, out[o])` times the gain plus the shift.
+fn apply_ln(
+    l: &LayerView<'_>,
+    stats: &LnStats,
+    out: &mut [I8F24],
+    wide: impl Fn(usize, i32) -> i64,
+) {
+    for (o, ((v, g), b)) in out
+        .iter_mut()
+        .zip(i32s(l.ln_q.0))
+        .zip(i32s(l.ln_q.1))
+        .enumerate()
+    {
+        *v = I8F24::from_bits(stats.apply(wide(o, v.to_bits()), g, b));
+    }
+}
+
+/// LayerNorm of the `n` wide values `wide(o)` into `out` (which `wide` does not read).
+fn layer_norm_q(
+    l: &LayerView<'_>,
+    eps: LnEps,
+    n: usize,
+    wide: impl Fn(usize) -> i64,
+    out: &mut [I8F24],
+    c: &mut LayerCounts,
+) {
+    let stats = LnStats::of(n, &wide, eps);
+    apply_ln(l, &stats, out, |o, _| wide(o));
+    finish_counts(l, out.len(), c);
+}
+
+/// The counters of a layer whose LayerNorm ran from wide sums: the call, no Mish (a layer
+/// has one or the other), the normalised elements.
+fn finish_counts(l: &LayerView<'_>, n: usize, c: &mut LayerCounts) {
+    c.calls += 1;
+    if l.geom.layer_norm {
+        c.layernorm_elems += n as u64;
+    }
+}
+
+/// The Mish or LayerNorm after a dense or synaptic layer whose output is already rounded
+/// to Q8.24 (a LayerNorm here normalises those values, widened exactly).
+pub(crate) fn finish_q(l: &LayerView<'_>, eps: LnEps, out: &mut [I8F24], c: &mut LayerCounts) {
+    let mish = |v: I8F24| I8F24::from_bits(mish_q(v.to_bits()));
+    finish(l, out, c, mish, |x| {
+        let n = x.len();
+        let widen = |v: i32| i64::from(v) << (WIDE - FRAC);
+        let stats = LnStats::of(n, |o| x.get(o).map_or(0, |v| widen(v.to_bits())), eps);
+        for ((v, g), b) in x.iter_mut().zip(i32s(l.ln_q.0)).zip(i32s(l.ln_q.1)) {
+            *v = I8F24::from_bits(stats.apply(widen(v.to_bits()), g, b));
+        }
+    });
 }
 
 /// One integer LIF update (the membrane saturates instead of wrapping).
 pub(crate) fn lif_q(
     beta: i32,
     thr: i32,
-    u: &mut [I16F16],
-    input: &[I16F16],
+    u: &mut [I8F24],
+    input: &[I8F24],
     spikes: &mut [u8],
     c: &mut LayerCounts,
 ) {
     let mut fired = 0u64;
     for ((u, i), s) in u.iter_mut().zip(input).zip(spikes.iter_mut()) {
-        let v = sat32(mul_q16(beta, u.to_bits()) + i64::from(i.to_bits()));
+        let v = sat32(mul_q(beta, u.to_bits()) + i64::from(i.to_bits()));
         let spike = v >= thr;
-        *u = I16F16::from_bits(if spike { v - thr } else { v });
+        *u = I8F24::from_bits(if spike { v - thr } else { v });
         *s = u8::from(spike);
         fired += u64::from(spike);
     }
@@ -462,27 +520,28 @@ pub(crate) fn sdli_f32(p: &crate::spec::SdliParams, tau1: f32, s: &[f32], out: &
     }
 }
 
-/// The SDLI gate, integer-only (same formula; the sigmoid from its table).
+/// The SDLI gate, integer-only (same formula; the sigmoid from `fixed_math`).
 pub(crate) fn sdli_q(
     p: &crate::format::SdliFixed,
     inverted: bool,
     tau1: i32,
-    s: &[I16F16],
-    out: &mut [I16F16],
+    s: &[I8F24],
+    out: &mut [I8F24],
 ) {
     let lo = s.iter().map(|v| v.to_bits()).min().unwrap_or(0);
     let hi = s.iter().map(|v| v.to_bits()).max().unwrap_or(0);
     let range = (i64::from(hi) - i64::from(lo) + i64::from(p.eta)).max(1);
     for (o, v) in out.iter_mut().zip(s) {
-        let sbar = sat32(((i64::from(v.to_bits()) - i64::from(lo)) << 16) / range);
-        let delay = sat32(i64::from(p.t_min) + mul_q16(p.t_span, ONE - sbar));
+        // (v − lo) < 2^32, shifted by 24: below 2^56.
+        let sbar = sat32(((i64::from(v.to_bits()) - i64::from(lo)) << FRAC) / range);
+        let delay = sat32(i64::from(p.t_min) + mul_q(p.t_span, ONE - sbar));
         let diff = if inverted {
-            i64::from(delay) - (i64::from(tau1) << 16)
+            i64::from(delay) - (i64::from(tau1) << FRAC)
         } else {
-            (i64::from(tau1) << 16) - i64::from(delay)
+            (i64::from(tau1) << FRAC) - i64::from(delay)
         };
-        let arg = sat32(mul_q16(sat32(diff), p.inv_kappa));
-        let gate = sat32(i64::from(ONE - p.psi) + mul_q16(p.psi, sigmoid_q16(arg)));
-        *o = I16F16::from_bits(sat32(mul_q16(v.to_bits(), gate)));
+        let arg = sat32(mul_q(sat32(diff), p.inv_kappa));
+        let gate = sat32(i64::from(ONE - p.psi) + mul_q(p.psi, sigmoid_q(arg)));
+        *o = I8F24::from_bits(sat32(mul_q(v.to_bits(), gate)));
     }
 }

@@ -170,7 +170,6 @@
 #[cfg(test)]
 extern crate std;
 
-mod act_tables;
 mod backend;
 pub mod counts;
 pub mod crc;
@@ -193,7 +192,7 @@ mod tests;
 
 pub use counts::{EnergyModel, LayerCounts, OpCounts};
 pub use error::{ActError, ModelError, WriteError};
-pub use fixed::types::I16F16;
+pub use fixed::types::{I8F24, I16F16};
 pub use format::{F32Source, FORMAT_VERSION, MAGIC, Model, set_sdli_psi};
 pub use forward::{ActOptions, NoiseMode, Workspace, WorkspaceSize};
 pub use probe::{NoProbe, Probe};
@@ -208,16 +207,21 @@ impl Model<'_> {
 }
 
 /// A number type with an inference path: `f32` (the reference) or `I16F16` (fixed point).
+/// It is the type of observations and actions; [`Numeric::Work`] is the type of the
+/// workspace and of what a [`Probe`] sees inside the chain (`f32` and `I8F24`: the fixed
+/// path computes in Q8.24 and takes and returns raw-unit values in Q16.16).
 pub trait Numeric: Copy + Default + sealed::Sealed {
+    /// The element type inside the chain: workspace values, x^t and ε̂.
+    type Work: Copy + Default;
     #[doc(hidden)]
     fn run_chain(
         model: &Model<'_>,
         obs: &[Self],
         opts: ActOptions,
-        ws: &mut Workspace<'_, Self>,
+        ws: &mut Workspace<'_, Self::Work>,
         counts: &mut OpCounts,
         out: &mut [Self],
-        probe: &mut dyn Probe<Self>,
+        probe: &mut dyn Probe<Self::Work>,
     ) -> Result<(), ActError>;
 }
 
@@ -227,18 +231,20 @@ mod sealed {
     impl Sealed for fixed::types::I16F16 {}
 }
 
-/// Implements [`Numeric`] for a number type by naming the backend that runs it.
+/// Implements [`Numeric`] for a number type by naming its working type and the backend
+/// that runs it.
 macro_rules! numeric_path {
-    ($v:ty => $backend:ty) => {
+    ($v:ty, $w:ty => $backend:ty) => {
         impl Numeric for $v {
+            type Work = $w;
             fn run_chain(
                 model: &Model<'_>,
                 obs: &[$v],
                 opts: ActOptions,
-                ws: &mut Workspace<'_, $v>,
+                ws: &mut Workspace<'_, $w>,
                 counts: &mut OpCounts,
                 out: &mut [$v],
-                probe: &mut dyn Probe<$v>,
+                probe: &mut dyn Probe<$w>,
             ) -> Result<(), ActError> {
                 forward::run::<$backend>(model, obs, opts, ws, counts, out, probe)
             }
@@ -246,19 +252,20 @@ macro_rules! numeric_path {
     };
 }
 
-numeric_path!(f32 => backend::F32);
-numeric_path!(I16F16 => backend::Fixed);
+numeric_path!(f32, f32 => backend::F32);
+numeric_path!(I16F16, I8F24 => backend::Fixed);
 
 /// Runs the whole denoising chain for one observation and writes the un-normalised action
 /// chunk (`horizon × action_dim`, step-major) into `out`, adding every executed operation
-/// to `counts`. `V = f32` runs the reference path, `V = I16F16` the integer path. Errors
-/// only for wrong lengths, a non-finite observation, a short workspace, or the f32 path on
-/// a blob without f32 weights; it never panics on a validated model.
+/// to `counts`. `V = f32` runs the reference path, `V = I16F16` the integer path (its
+/// workspace holds `I8F24`). Errors only for wrong lengths, a non-finite observation, a
+/// short workspace, or the f32 path on a blob without f32 weights; it never panics on a
+/// validated model.
 pub fn act<V: Numeric>(
     model: &Model<'_>,
     obs: &[V],
     opts: ActOptions,
-    ws: &mut Workspace<'_, V>,
+    ws: &mut Workspace<'_, V::Work>,
     counts: &mut OpCounts,
     out: &mut [V],
 ) -> Result<(), ActError> {
@@ -272,10 +279,10 @@ pub fn act_probed<V: Numeric>(
     model: &Model<'_>,
     obs: &[V],
     opts: ActOptions,
-    ws: &mut Workspace<'_, V>,
+    ws: &mut Workspace<'_, V::Work>,
     counts: &mut OpCounts,
     out: &mut [V],
-    probe: &mut dyn Probe<V>,
+    probe: &mut dyn Probe<V::Work>,
 ) -> Result<(), ActError> {
     V::run_chain(model, obs, opts, ws, counts, out, probe)
 }

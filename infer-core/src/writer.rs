@@ -1,13 +1,15 @@
 //! The blob writer: serialises a spec and f32 tensors into a caller-provided `&mut [u8]`,
-//! quantizing weights, converting tables to Q16.16 and closing with the CRC. It lives
+//! quantizing weights row by row, converting tables to their fixed-point formats (Q8.24
+//! inside the network, Q16.16 for raw-unit bounds, scaled tables with their own
+//! fractional bits) and closing with the CRC. It lives
 //! beside the reader so the format has one owner. Not for choosing weights (trainers
 //! supply them through [`TensorSource`]) or for file I/O.
 
 use crate::crc::crc32;
 use crate::error::WriteError;
 use crate::format::{
-    DESCRIPTOR_LEN, DType, HEADER_LEN, MAX_WEIGHT_FRAC, SCHED_COLS, TensorKind, TensorList,
-    TensorSlot, layout, to_q16, write_header,
+    DESCRIPTOR_LEN, DType, HEADER_LEN, MAX_TABLE_FRAC, MAX_WEIGHT_FRAC, SCHED_COLS, TensorKind,
+    TensorList, TensorSlot, layout, to_q, write_header,
 };
 use crate::schedule;
 use crate::spec::ModelSpec;
@@ -47,8 +49,8 @@ pub fn blob_len(spec: &ModelSpec) -> Result<usize, WriteError> {
     Ok(layout(&TensorList::of(spec), |_, _| {}))
 }
 
-/// Fractional bits for weights of largest magnitude `max_abs` in `bits`-bit integers:
-/// the most bits for which `max_abs · 2^frac` still fits (0 ..= 24).
+/// Fractional bits for one output row of weights of largest magnitude `max_abs` in
+/// `bits`-bit integers: the most bits for which `max_abs · 2^frac` still fits (0 ..= 24).
 pub fn weight_frac_bits(max_abs: f32, bits: u8) -> u32 {
     let qmax = if bits == 8 { 127.0 } else { 32767.0 };
     let mut frac = MAX_WEIGHT_FRAC;
@@ -56,6 +58,37 @@ pub fn weight_frac_bits(max_abs: f32, bits: u8) -> u32 {
         frac -= 1;
     }
     frac
+}
+
+/// Fractional bits of a scaled table entry (or table) of largest magnitude `max_abs` in
+/// an i32: the most bits (0 ..= 30) for which its rounding still fits.
+pub fn table_frac_bits(max_abs: f64) -> u32 {
+    let mut frac = MAX_TABLE_FRAC;
+    while frac > 0 && libm::round(max_abs * f64::from(1u32 << frac)) > f64::from(i32::MAX) {
+        frac -= 1;
+    }
+    frac
+}
+
+/// Largest |value| (exclusive) of a bias, LayerNorm parameter or other value the fixed
+/// path holds in Q8.24.
+pub const VALUE_RANGE: f64 = 128.0;
+
+/// The largest |weight| of output `o` of layer `l` (PyTorch layout `[out][in]`).
+fn row_max(spec: &ModelSpec, src: &dyn TensorSource, l: usize, o: usize) -> f64 {
+    let n = spec.layer(l % crate::spec::MAX_LAYERS).fan_in;
+    (0..n).fold(0.0f64, |m, j| {
+        m.max(f64::from(src.get(SourceTensor::Weight(l), o * n + j)).abs())
+    })
+}
+
+/// The observation scale 2/(max − min + 10⁻⁶) of dimension `i`.
+fn obs_scale(src: &dyn TensorSource, i: usize) -> f64 {
+    let (lo, hi) = (
+        f64::from(src.get(SourceTensor::ObsMin, i)),
+        f64::from(src.get(SourceTensor::ObsMax, i)),
+    );
+    2.0 / (hi - lo + 1e-6)
 }
 
 /// Writes the blob of `spec` with tensors from `src` into `out` and returns its length.
@@ -75,9 +108,15 @@ pub fn write_blob(
     write_header(spec, list.as_slice().len(), needed, out);
     let mut result = Ok(());
     let mut idx = 0;
+    // Where the row fractional bits of the layer being written start: `WeightFracQ(l)`
+    // directly precedes `WeightQ(l)`, which reads them back.
+    let mut rows_at = 0;
     layout(&list, |off, slot| {
+        if matches!(slot.kind, TensorKind::WeightFracQ(_)) {
+            rows_at = off;
+        }
         if result.is_ok() {
-            result = write_tensor(spec, src, slot, off, idx, out);
+            result = write_tensor(spec, src, slot, (off, rows_at), idx, out);
         }
         idx += 1;
     });
@@ -98,13 +137,12 @@ fn value(spec: &ModelSpec, src: &dyn TensorSource, kind: TensorKind, i: usize) -
         TensorKind::ObsMax => g(SourceTensor::ObsMax),
         TensorKind::ActMin | TensorKind::ActMinQ => g(SourceTensor::ActMin),
         TensorKind::ActMax => g(SourceTensor::ActMax),
-        TensorKind::ObsScaleQ => {
-            let (lo, hi) = (
-                f64::from(src.get(SourceTensor::ObsMin, i)),
-                f64::from(src.get(SourceTensor::ObsMax, i)),
-            );
-            2.0 / (hi - lo + 1e-6)
-        }
+        TensorKind::ObsScaleQ => obs_scale(src, i),
+        TensorKind::ObsScaleFracQ => f64::from(table_frac_bits(obs_scale(src, i))),
+        TensorKind::WeightFracQ(l) => f64::from(weight_frac_bits(
+            row_max(spec, src, l as usize, i) as f32,
+            spec.weight_bits,
+        )),
         TensorKind::ActScaleQ => {
             let (lo, hi) = (
                 f64::from(src.get(SourceTensor::ActMin, i)),
@@ -144,7 +182,33 @@ fn group_name(kind: TensorKind) -> &'static str {
         }
         TensorKind::Weight(_) | TensorKind::WeightQ(_) => "layer weights",
         TensorKind::Bias(_) | TensorKind::BiasQ(_) => "layer bias",
+        TensorKind::WeightFracQ(_) => "layer weights",
         _ => "LayerNorm parameters or tables",
+    }
+}
+
+/// The output neuron of element `i` of layer tensor `kind` in its stored layout.
+fn output_of(spec: &ModelSpec, kind: TensorKind, i: usize) -> usize {
+    let l = match kind {
+        TensorKind::WeightQ(l) => l as usize,
+        _ => return i,
+    };
+    let g = spec.layer(l % crate::spec::MAX_LAYERS);
+    if g.synaptic {
+        i % g.fan_out.max(1)
+    } else {
+        i / g.fan_in.max(1)
+    }
+}
+
+/// Fractional bits the I32 tensor `kind` stores element `i` with (`table`: the tensor's
+/// own count, for the sampler rows).
+fn i32_frac(kind: TensorKind, src: &dyn TensorSource, i: usize, table: u32) -> u32 {
+    match kind {
+        TensorKind::ObsMinQ | TensorKind::ActMinQ | TensorKind::ActScaleQ => 16,
+        TensorKind::ObsScaleQ => table_frac_bits(obs_scale(src, i)),
+        TensorKind::SchedQ => table,
+        _ => crate::fixed_math::FRAC,
     }
 }
 
@@ -152,7 +216,7 @@ fn write_tensor(
     spec: &ModelSpec,
     src: &dyn TensorSource,
     slot: &TensorSlot,
-    off: usize,
+    (off, rows_at): (usize, usize),
     idx: usize,
     out: &mut [u8],
 ) -> Result<(), WriteError> {
@@ -174,10 +238,22 @@ fn write_tensor(
         if bounded && v.abs() > f64::from(crate::format::FIXED_RANGE) {
             return Err(WriteError::OutOfRange(group_name(slot.kind)));
         }
+        let q24 = matches!(
+            slot.kind,
+            TensorKind::Bias(_)
+                | TensorKind::LnGain(_)
+                | TensorKind::LnShift(_)
+                | TensorKind::BiasQ(_)
+                | TensorKind::LnGainQ(_)
+                | TensorKind::LnShiftQ(_)
+        );
+        if q24 && v.abs() >= VALUE_RANGE {
+            return Err(WriteError::OutOfRange(group_name(slot.kind)));
+        }
         max_abs = max_abs.max(v.abs());
     }
     let frac = match slot.kind {
-        TensorKind::WeightQ(_) => weight_frac_bits(max_abs as f32, spec.weight_bits),
+        TensorKind::SchedQ => table_frac_bits(max_abs),
         _ => 0,
     };
     let d = HEADER_LEN + idx * DESCRIPTOR_LEN;
@@ -187,18 +263,32 @@ fn write_tensor(
     out[d + 4..d + 8].copy_from_slice(&(slot.len as u32).to_le_bytes());
     out[d + 8..d + 12].copy_from_slice(&(off as u32).to_le_bytes());
     let size = slot.dtype.size();
-    let scale = f64::from(1u32 << frac);
+    let is_weight = matches!(slot.kind, TensorKind::WeightQ(_));
     for i in 0..slot.len {
         let v = value(spec, src, slot.kind, i);
         let at = off + i * size;
+        // A quantized weight takes the fractional bits of its output row, written just
+        // before this tensor.
+        let row_frac = || {
+            let f = out.get(rows_at + output_of(spec, slot.kind, i)).copied();
+            f64::from(1u32 << u32::from(f.unwrap_or(0)).min(MAX_WEIGHT_FRAC))
+        };
         match slot.dtype {
             DType::F32 => out[at..at + 4].copy_from_slice(&(v as f32).to_le_bytes()),
-            DType::I32 => out[at..at + 4].copy_from_slice(&to_q16(v).to_le_bytes()),
+            DType::I32 => {
+                let q = to_q(v, i32_frac(slot.kind, src, i, frac));
+                out[at..at + 4].copy_from_slice(&q.to_le_bytes());
+            }
             DType::I16 => {
-                let q = libm::round(v * scale).clamp(-32767.0, 32767.0) as i16;
+                let q = libm::round(v * row_frac()).clamp(-32767.0, 32767.0) as i16;
                 out[at..at + 2].copy_from_slice(&q.to_le_bytes());
             }
-            DType::I8 => out[at] = (libm::round(v * scale).clamp(-127.0, 127.0) as i8) as u8,
+            DType::I8 if is_weight => {
+                let q = libm::round(v * row_frac()).clamp(-127.0, 127.0) as i8;
+                out[at] = q as u8;
+            }
+            // The fractional-bit tensors: small non-negative integers.
+            DType::I8 => out[at] = v as u8,
         }
     }
     Ok(())

@@ -9,7 +9,7 @@
 //! (infer-core) or comparing against the trainer's float forward (`export`'s tests).
 
 use infer_core::{
-    ActOptions, I16F16, Model, ModelKind, NoiseMode, Numeric, OpCounts, Probe, Workspace,
+    ActOptions, I8F24, I16F16, Model, ModelKind, NoiseMode, Numeric, OpCounts, Probe, Workspace,
     act_probed,
 };
 use serde::Serialize;
@@ -169,11 +169,11 @@ impl Forced<'_> {
     }
 }
 
-impl Probe<I16F16> for Forced<'_> {
-    fn before_step(&mut self, t: usize, x: &mut [I16F16]) {
+impl Probe<I8F24> for Forced<'_> {
+    fn before_step(&mut self, t: usize, x: &mut [I8F24]) {
         if let Some(want) = self.rec.x.get(t) {
             for (v, &w) in x.iter_mut().zip(want) {
-                *v = I16F16::saturating_from_num(w);
+                *v = I8F24::saturating_from_num(w);
             }
         }
     }
@@ -206,14 +206,14 @@ impl Probe<I16F16> for Forced<'_> {
             }
         }
     }
-    fn eps(&mut self, _t: usize, _eps: &[I16F16]) {
+    fn eps(&mut self, _t: usize, _eps: &[I8F24]) {
         self.end_call();
     }
 }
 
 /// Caller-owned workspace and output of one path.
-struct Run<V> {
-    values: Vec<V>,
+struct Run<V: Numeric> {
+    values: Vec<V::Work>,
     spikes: Vec<u8>,
     out: Vec<V>,
 }
@@ -222,7 +222,7 @@ impl<V: Numeric> Run<V> {
     fn new(model: &Model<'_>) -> Self {
         let size = model.workspace_size();
         Self {
-            values: vec![V::default(); size.values],
+            values: vec![V::Work::default(); size.values],
             spikes: vec![0; size.spikes],
             out: vec![V::default(); model.spec().chunk_len()],
         }
@@ -234,7 +234,7 @@ impl<V: Numeric> Run<V> {
         obs: &[V],
         opts: ActOptions,
         counts: &mut OpCounts,
-        probe: &mut dyn Probe<V>,
+        probe: &mut dyn Probe<V::Work>,
     ) -> Result<()> {
         let mut ws = Workspace::new(&mut self.values, &mut self.spikes);
         act_probed(model, obs, opts, &mut ws, counts, &mut self.out, probe)
@@ -272,8 +272,11 @@ pub fn crosscheck(model: &Model<'_>, opts: Options) -> Result<Report> {
     let (mut err_sum, mut err_max, mut entries) = (0.0f64, 0.0f64, 0usize);
     for c in 0..opts.chunks {
         let seed = opts.seed.wrapping_add(c as u64);
-        let obs = observation(model, seed);
-        let obs_q = quantize(&obs);
+        // Both paths take the same observation: the fixed path's API takes it in Q16.16,
+        // so the f32 path gets that value too (exact in f32 below ±256). What is compared
+        // is then the arithmetic of the two paths, not the rounding of their input.
+        let obs_q = quantize(&observation(model, seed));
+        let obs: Vec<f32> = obs_q.iter().map(|v| v.to_num::<f32>()).collect();
         let act_opts = ActOptions {
             seed,
             noise: opts.noise,
@@ -419,10 +422,10 @@ mod tests {
             names: &names,
             call_mismatch: false,
         };
-        // The forced input is the recorded x^t in Q16.16.
-        let mut x = vec![I16F16::ZERO; spec.chunk_len()];
+        // The forced input is the recorded x^t in Q8.24.
+        let mut x = vec![I8F24::ZERO; spec.chunk_len()];
         forced.before_step(5, &mut x);
-        assert!(x.iter().all(|v| v.to_bits() == 1 << 14));
+        assert!(x.iter().all(|v| v.to_bits() == 1 << 22));
         // The same spikes agree; one flipped neuron (7) is a mismatch of that call only.
         forced.spikes(5, 1, 6, &pattern);
         forced.eps(5, &[]);
@@ -467,5 +470,71 @@ mod tests {
         let blob = synthetic_blob(&no_f32, 3).expect("blob");
         let model = Model::from_bytes(&blob).expect("model");
         assert!(crosscheck(&model, opts).is_err());
+    }
+
+    /// The synthetic tensors with every weight moved onto a grid of 2^−14, which the
+    /// 16-bit quantization of every layer of this shape holds exactly (each row keeps at
+    /// least 14 fractional bits): the two paths then run the same network, and whatever
+    /// still differs is the fixed path's arithmetic.
+    struct OnGrid(infer_core::synthetic::SyntheticSource);
+
+    impl infer_core::TensorSource for OnGrid {
+        fn get(&self, t: infer_core::SourceTensor, i: usize) -> f32 {
+            let v = self.0.get(t, i);
+            match t {
+                infer_core::SourceTensor::Weight(_) => (v * 16384.0).round() / 16384.0,
+                _ => v,
+            }
+        }
+    }
+
+    fn cpu_width() -> infer_core::ModelSpec {
+        let mut s = preset_spec(Preset::Cpu, ModelKind::Snn, 31);
+        s.k_steps = 10;
+        s
+    }
+
+    /// Issue 16's agreement floors on a random CPU-width blob: spikes differ on at most 2 %
+    /// of the denoiser calls. The action errors of a random network are dominated by the
+    /// rare chunk whose mean path ends in another mode after one flipped spike, so they
+    /// are asserted on the network both paths hold exactly (next test).
+    #[test]
+    fn spikes_agree_on_a_random_cpu_width_blob() {
+        let spec = cpu_width();
+        let blob = synthetic_blob(&spec, 0).expect("blob");
+        let model = Model::from_bytes(&blob).expect("model");
+        let opts = Options {
+            chunks: 30,
+            seed: 0,
+            noise: NoiseMode::MeanPath,
+        };
+        let r = crosscheck(&model, opts).expect("crosscheck");
+        let share = r.calls_with_spike_mismatch as f64 / r.calls as f64;
+        assert!(share <= 0.02, "{share} of {} calls mismatched", r.calls);
+    }
+
+    /// With weights both paths hold exactly, the fixed path (Q8.24 values, exact
+    /// LayerNorm statistics, exp-based Mish) agrees with f32 on every spike, and its
+    /// actions lie within the floors (mean ≤ 0.002, max ≤ 0.02) by orders of magnitude.
+    #[test]
+    fn arithmetic_agrees_when_the_weights_are_exact() {
+        let spec = cpu_width();
+        let src = OnGrid(infer_core::synthetic::SyntheticSource::new(spec, 0));
+        let mut blob = vec![0u8; infer_core::blob_len(&spec).expect("len")];
+        infer_core::write_blob(&spec, &src, &mut blob).expect("blob");
+        let model = Model::from_bytes(&blob).expect("model");
+        let opts = Options {
+            chunks: 30,
+            seed: 0,
+            noise: NoiseMode::MeanPath,
+        };
+        let r = crosscheck(&model, opts).expect("crosscheck");
+        assert_eq!(r.calls_with_spike_mismatch, 0, "{:?}", r.first_divergence);
+        assert!(
+            r.action_err_mean <= 1e-4 && r.action_err_max <= 1e-3,
+            "mean {} max {}",
+            r.action_err_mean,
+            r.action_err_max
+        );
     }
 }

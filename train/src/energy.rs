@@ -91,8 +91,8 @@ pub fn observation(model: &Model<'_>, seed: u64) -> Vec<f32> {
 
 /// Caller-owned buffers for `act` on one model.
 #[derive(Debug)]
-pub struct Buffers<V> {
-    values: Vec<V>,
+pub struct Buffers<V: Numeric> {
+    values: Vec<V::Work>,
     spikes: Vec<u8>,
     out: Vec<V>,
 }
@@ -102,7 +102,7 @@ impl<V: Numeric> Buffers<V> {
     pub fn new(model: &Model<'_>) -> Self {
         let size = model.workspace_size();
         Self {
-            values: vec![V::default(); size.values],
+            values: vec![V::Work::default(); size.values],
             spikes: vec![0; size.spikes],
             out: vec![V::default(); model.spec().chunk_len()],
         }

@@ -9,7 +9,7 @@ use core::ffi::c_char;
 use core::fmt::Write as _;
 use core::mem::size_of;
 
-use infer_core::{ActOptions, I16F16, Model, ModelKind, NoiseMode, Numeric, Workspace, act};
+use infer_core::{ActOptions, I8F24, I16F16, Model, ModelKind, NoiseMode, Numeric, Workspace, act};
 
 use crate::buffers::{Span, check_disjoint, slice_mut, slice_ref};
 use crate::handles::{
@@ -324,11 +324,12 @@ pub unsafe extern "C" fn lsdppo_act_fixed(
     out: *mut i32,
     out_len: usize,
 ) -> LsdppoStatus {
-    // `I16F16` is `#[repr(transparent)]` over `i32` and every i32 is a valid `I16F16`, so
-    // the element type changes, not the memory contract.
+    // `I16F16` and `I8F24` are `#[repr(transparent)]` over `i32` and every i32 is a valid
+    // value of either, so the element type changes, not the memory contract. The
+    // workspace holds the path's Q8.24 values; observations and actions are Q16.16.
     let (obs, values, out) = (
         obs.cast::<I16F16>(),
-        values.cast::<I16F16>(),
+        values.cast::<I8F24>(),
         out.cast::<I16F16>(),
     );
     // SAFETY: forwarded under this function's contract.
@@ -379,7 +380,7 @@ unsafe fn act_with<V: Numeric>(
     obs_len: usize,
     seed: u64,
     noise: u32,
-    values: *mut V,
+    values: *mut V::Work,
     values_len: usize,
     spikes: *mut u8,
     spikes_len: usize,
@@ -407,7 +408,7 @@ unsafe fn act_with<V: Numeric>(
         Span::of(out.cast_const(), out_len, true),
         Span::of(counter.cast_const(), 1, true),
     ])?;
-    debug_assert!(size_of::<V>() == 4);
+    debug_assert!(size_of::<V>() == 4 && size_of::<V::Work>() == 4);
     // SAFETY: each pointer and length under the caller's contract; the written ones are
     // disjoint from every other buffer of the call and from the blob (checked above).
     let (obs, values, spikes, out, counts) = unsafe {

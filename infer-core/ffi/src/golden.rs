@@ -123,7 +123,7 @@ pub struct Chunk<V> {
 /// seed, on path `V`.
 pub fn run<V: Numeric>(model: &Model<'_>, obs: &[V]) -> Result<Chunk<V>, ActError> {
     let size = model.workspace_size();
-    let mut values = vec![V::default(); size.values];
+    let mut values = vec![V::Work::default(); size.values];
     let mut spikes = vec![0u8; size.spikes];
     let mut ws = Workspace::new(&mut values, &mut spikes);
     let mut counts = OpCounts::default();

@@ -10,7 +10,7 @@
 use core::panic::PanicInfo;
 
 use infer_core::synthetic::SyntheticSource;
-use infer_core::{ActOptions, I16F16, Model, ModelSpec, NoiseMode, OpCounts, Workspace, act, write_blob};
+use infer_core::{ActOptions, I8F24, I16F16, Model, ModelSpec, NoiseMode, OpCounts, Workspace, act, write_blob};
 
 #[panic_handler]
 fn panic(_info: &PanicInfo<'_>) -> ! {
@@ -46,7 +46,7 @@ fn run() -> Option<i32> {
     let mut blob = [0u8; 16 * 1024];
     let n = write_blob(&spec(), &SyntheticSource::new(spec(), 1), &mut blob).ok()?;
     let model = Model::from_bytes(&blob[..n]).ok()?;
-    let mut values = [I16F16::ZERO; SIZE.values];
+    let mut values = [I8F24::ZERO; SIZE.values];
     let mut spikes = [0u8; SIZE.spikes];
     let mut ws = Workspace::new(&mut values, &mut spikes);
     let mut counts = OpCounts::default();

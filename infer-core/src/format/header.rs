@@ -4,14 +4,16 @@
 //! tensor table (see `layout`) or for the checks that need the whole blob (see `model`).
 
 use crate::error::ModelError;
+use crate::fixed_math::LnEps;
 use crate::spec::{ModelKind, ModelSpec, SdliParams};
 
 use super::{rd_f32, rd_u16, rd_u32};
 
 /// The first eight bytes of every blob.
 pub const MAGIC: [u8; 8] = *b"LSDPMODL";
-/// The format version this build writes and reads.
-pub const FORMAT_VERSION: u16 = 1;
+/// The format version this build writes and reads (2: Q8.24 values, per-row weight
+/// scales; a version-1 blob is refused with `ModelError::UnsupportedVersion(1)`).
+pub const FORMAT_VERSION: u16 = 2;
 /// Bytes of the fixed header.
 pub const HEADER_LEN: usize = 128;
 
@@ -26,7 +28,7 @@ pub(super) fn parse_header(b: &[u8]) -> Result<ModelSpec, ModelError> {
     if flags & !0b1111 != 0 {
         return Err(ModelError::BadHeader("unknown flag bits"));
     }
-    if b.get(116..128).is_none_or(|r| r.iter().any(|&x| x != 0)) {
+    if b.get(117..128).is_none_or(|r| r.iter().any(|&x| x != 0)) {
         return Err(ModelError::BadHeader("reserved header bytes are not zero"));
     }
     let sdli = if flags & 0b10 != 0 {
@@ -132,7 +134,7 @@ pub(crate) fn write_header(spec: &ModelSpec, tensor_count: usize, total: usize, 
         put(48 + 4 * i, &v.to_le_bytes());
     }
     let fx = FixedParams::of(spec);
-    let i32s = [fx.beta, fx.threshold, fx.ln_eps_q32 as i32];
+    let i32s = [fx.beta, fx.threshold, fx.ln_eps.mant as i32];
     for (i, v) in i32s.iter().enumerate() {
         put(84 + 4 * i, &v.to_le_bytes());
     }
@@ -145,10 +147,11 @@ pub(crate) fn write_header(spec: &ModelSpec, tensor_count: usize, total: usize, 
     for (i, v) in sdli_q.iter().enumerate() {
         put(96 + 4 * i, &v.to_le_bytes());
     }
-    put(116, &[0; 12]);
+    put(116, &[fx.ln_eps.frac as u8]);
+    put(117, &[0; 11]);
 }
 
-/// Header constants of the fixed path, in Q16.16 unless named otherwise. Stored in the
+/// Header constants of the fixed path, in Q8.24 unless named otherwise. Stored in the
 /// header beside their f32 originals so the fixed path never converts a float.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct FixedParams {
@@ -156,13 +159,13 @@ pub struct FixedParams {
     pub beta: i32,
     /// LIF threshold.
     pub threshold: i32,
-    /// LayerNorm ε in Q0.32 (ε · 2³²).
-    pub ln_eps_q32: u32,
+    /// LayerNorm ε as a 32-bit mantissa and its fractional bits.
+    pub ln_eps: LnEps,
     /// SDLI constants (zero without SDLI).
     pub sdli: SdliFixed,
 }
 
-/// SDLI constants in Q16.16.
+/// SDLI constants in Q8.24.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct SdliFixed {
     /// T_min.
@@ -177,9 +180,9 @@ pub struct SdliFixed {
     pub eta: i32,
 }
 
-/// Rounds `v · 2^16` to the nearest integer, saturating (the writer's conversion).
-pub fn to_q16(v: f64) -> i32 {
-    let r = libm::round(v * 65536.0);
+/// Rounds `v · 2^frac` to the nearest integer, saturating (the writer's conversion).
+pub fn to_q(v: f64, frac: u32) -> i32 {
+    let r = libm::round(v * libm::ldexp(1.0, frac.min(62) as i32));
     if r >= i32::MAX as f64 {
         i32::MAX
     } else if r <= i32::MIN as f64 {
@@ -189,22 +192,30 @@ pub fn to_q16(v: f64) -> i32 {
     }
 }
 
+/// `v` in Q16.16 (observation and action bounds, in raw units), saturating.
+pub fn to_q16(v: f64) -> i32 {
+    to_q(v, 16)
+}
+
+/// `v` in Q8.24 (every value inside the fixed path), saturating.
+pub fn to_q24(v: f64) -> i32 {
+    to_q(v, crate::fixed_math::FRAC)
+}
+
 impl FixedParams {
     /// The fixed-point constants of `spec` (computed by the writer, stored in the header).
     pub fn of(spec: &ModelSpec) -> Self {
         let sdli = spec.sdli.map_or(SdliFixed::default(), |s| SdliFixed {
-            t_min: to_q16(f64::from(s.t_min)),
-            t_span: to_q16(f64::from(s.t_max) - f64::from(s.t_min)),
-            psi: to_q16(f64::from(s.psi)),
-            inv_kappa: to_q16(1.0 / f64::from(s.kappa)),
-            eta: to_q16(f64::from(s.eta)).max(1),
+            t_min: to_q24(f64::from(s.t_min)),
+            t_span: to_q24(f64::from(s.t_max) - f64::from(s.t_min)),
+            psi: to_q24(f64::from(s.psi)),
+            inv_kappa: to_q24(1.0 / f64::from(s.kappa)),
+            eta: to_q24(f64::from(s.eta)).max(1),
         });
-        let eps = libm::round(f64::from(spec.ln_eps) * 4_294_967_296.0).clamp(1.0, u32::MAX as f64)
-            as u32;
         Self {
-            beta: to_q16(f64::from(spec.lif_beta)),
-            threshold: to_q16(f64::from(spec.lif_threshold)),
-            ln_eps_q32: eps,
+            beta: to_q24(f64::from(spec.lif_beta)),
+            threshold: to_q24(f64::from(spec.lif_threshold)),
+            ln_eps: LnEps::of(f64::from(spec.ln_eps)),
             sdli,
         }
     }
@@ -214,7 +225,10 @@ impl FixedParams {
         Some(Self {
             beta: i(84)?,
             threshold: i(88)?,
-            ln_eps_q32: rd_u32(b, 92)?,
+            ln_eps: LnEps {
+                mant: rd_u32(b, 92)?,
+                frac: u32::from(*b.get(116)?),
+            },
             sdli: SdliFixed {
                 t_min: i(96)?,
                 t_span: i(100)?,

@@ -12,8 +12,11 @@ use super::header::HEADER_LEN;
 pub const DESCRIPTOR_LEN: usize = 16;
 /// Alignment of every tensor's first byte (from the blob start).
 pub const TENSOR_ALIGN: usize = 16;
-/// Largest fractional-bit count of quantized weights.
+/// Largest fractional-bit count of one output row of quantized weights.
 pub const MAX_WEIGHT_FRAC: u32 = 24;
+/// Largest fractional-bit count of a per-tensor or per-element scaled table (the sampler
+/// rows, the observation scales).
+pub const MAX_TABLE_FRAC: u32 = 30;
 
 /// Element type of a stored tensor.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -24,7 +27,7 @@ pub enum DType {
     I8,
     /// Two's-complement 16-bit, little-endian.
     I16,
-    /// Two's-complement 32-bit, little-endian (Q16.16 unless stated).
+    /// Two's-complement 32-bit, little-endian (Q8.24 unless stated).
     I32,
 }
 
@@ -68,33 +71,40 @@ pub enum TensorKind {
     Beta,
     /// Sinusoidal embedding of k = 0..K−1, `[K][time_dim]` (f32).
     TimeEmb,
-    /// Observation minimum, Q16.16.
+    /// Observation minimum, Q16.16 (raw units, the format of the observations `act` takes).
     ObsMinQ,
-    /// 2 / (max − min + 1e-6) per observation dimension, Q16.16 (saturated).
+    /// 2 / (max − min + 1e-6) per observation dimension, with the fractional bits of
+    /// [`TensorKind::ObsScaleFracQ`] (per dimension).
     ObsScaleQ,
-    /// Action minimum, Q16.16.
+    /// Action minimum, Q16.16 (raw units, the format of the actions `act` returns).
     ActMinQ,
     /// (max − min + 1e-6) / 2 per action dimension, Q16.16.
     ActScaleQ,
-    /// [`TensorKind::Sched`] in Q16.16.
+    /// [`TensorKind::Sched`] with the descriptor's fractional bits (one count for the table).
     SchedQ,
-    /// [`TensorKind::TimeEmb`] in Q16.16.
+    /// [`TensorKind::TimeEmb`] in Q8.24.
     TimeEmbQ,
+    /// Fractional bits of each observation scale (i8, 0 ..= 30).
+    ObsScaleFracQ,
     /// Layer weights, f32, `[out][in]` (dense) or `[in][out]` (synaptic).
     Weight(u8),
     /// Layer bias, f32.
     Bias(u8),
-    /// Layer weights quantized (i8/i16, `frac` fractional bits), same layout as f32.
+    /// Fractional bits of each output row of the quantized weights (i8, 0 ..= 24, one per
+    /// output neuron).
+    WeightFracQ(u8),
+    /// Layer weights quantized (i8/i16; output o has the fractional bits of
+    /// [`TensorKind::WeightFracQ`] entry o), same layout as f32.
     WeightQ(u8),
-    /// Layer bias, Q16.16.
+    /// Layer bias, Q8.24.
     BiasQ(u8),
     /// LayerNorm gain after layer, f32.
     LnGain(u8),
     /// LayerNorm shift after layer, f32.
     LnShift(u8),
-    /// LayerNorm gain, Q16.16.
+    /// LayerNorm gain, Q8.24.
     LnGainQ(u8),
-    /// LayerNorm shift, Q16.16.
+    /// LayerNorm shift, Q8.24.
     LnShiftQ(u8),
 }
 
@@ -119,6 +129,7 @@ impl TensorKind {
             Self::ActScaleQ => 0x14,
             Self::SchedQ => 0x15,
             Self::TimeEmbQ => 0x18,
+            Self::ObsScaleFracQ => 0x19,
             Self::Weight(l) => layer(l, 0),
             Self::Bias(l) => layer(l, 1),
             Self::WeightQ(l) => layer(l, 2),
@@ -127,6 +138,7 @@ impl TensorKind {
             Self::LnShift(l) => layer(l, 5),
             Self::LnGainQ(l) => layer(l, 6),
             Self::LnShiftQ(l) => layer(l, 7),
+            Self::WeightFracQ(l) => layer(l, 8),
         }
     }
 }
@@ -145,8 +157,8 @@ pub struct TensorSlot {
     pub len: usize,
 }
 
-/// Most tensors a blob can hold: 14 tables + 8 per layer of two weight sets.
-pub const MAX_TENSORS: usize = 14 + 2 * 8 * MAX_LAYERS;
+/// Most tensors a blob can hold: 15 tables + 9 per layer of two weight sets.
+pub const MAX_TENSORS: usize = 15 + 2 * 9 * MAX_LAYERS;
 
 /// The tensors a spec implies, in blob order (fixed capacity, no allocation).
 #[derive(Debug, Clone, Copy)]
@@ -193,6 +205,7 @@ impl TensorList {
             (TensorKind::ActScaleQ, DType::I32, act),
             (TensorKind::SchedQ, DType::I32, k * SCHED_COLS),
             (TensorKind::TimeEmbQ, DType::I32, temb),
+            (TensorKind::ObsScaleFracQ, DType::I8, obs),
         ];
         for (kind, dtype, len) in tables {
             list.push(kind, dtype, len);
@@ -211,6 +224,7 @@ impl TensorList {
                     list.push(TensorKind::LnShift(l), DType::F32, g.fan_out);
                 }
             }
+            list.push(TensorKind::WeightFracQ(l), DType::I8, g.fan_out);
             list.push(TensorKind::WeightQ(l), wq, g.fan_in * g.fan_out);
             list.push(TensorKind::BiasQ(l), DType::I32, g.fan_out);
             if g.layer_norm {

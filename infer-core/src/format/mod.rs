@@ -14,17 +14,18 @@ mod model;
 mod rewrite;
 
 pub(crate) use header::write_header;
-pub use header::{FORMAT_VERSION, FixedParams, HEADER_LEN, MAGIC, SdliFixed, to_q16};
+pub use header::{FORMAT_VERSION, FixedParams, HEADER_LEN, MAGIC, SdliFixed, to_q, to_q16, to_q24};
 pub(crate) use layout::layout;
 pub use layout::{
-    DESCRIPTOR_LEN, DType, MAX_TENSORS, MAX_WEIGHT_FRAC, SCHED_COLS, TENSOR_ALIGN, TensorKind,
-    TensorList, TensorSlot, align_up,
+    DESCRIPTOR_LEN, DType, MAX_TABLE_FRAC, MAX_TENSORS, MAX_WEIGHT_FRAC, SCHED_COLS, TENSOR_ALIGN,
+    TensorKind, TensorList, TensorSlot, align_up,
 };
 pub use model::{LayerView, Model};
 pub use rewrite::{F32Source, set_sdli_psi};
 
-/// Fractional bits of every Q16.16 value (activations, biases, tables).
-pub const Q: u32 = 16;
+/// Fractional bits of every value inside the fixed path (Q8.24: activations, biases,
+/// LayerNorm parameters, the time embedding, header constants).
+pub const Q: u32 = crate::fixed_math::FRAC;
 
 /// Little-endian readers over a byte slice that return `None` past its end.
 pub(crate) fn rd_u16(b: &[u8], at: usize) -> Option<u16> {

@@ -10,7 +10,9 @@ use crate::spec::{LayerGeom, MAX_LAYERS, ModelSpec};
 
 use super::agree;
 use super::header::{FORMAT_VERSION, FixedParams, HEADER_LEN, MAGIC, parse_header};
-use super::layout::{DESCRIPTOR_LEN, MAX_WEIGHT_FRAC, TensorKind, TensorList, TensorSlot, layout};
+use super::layout::{
+    DESCRIPTOR_LEN, MAX_TABLE_FRAC, MAX_WEIGHT_FRAC, TensorKind, TensorList, TensorSlot, layout,
+};
 use super::{Q, rd_f32, rd_u16, rd_u32};
 
 /// The weights and parameters of one layer, borrowed from the blob.
@@ -26,11 +28,11 @@ pub struct LayerView<'a> {
     pub ln_f32: (&'a [u8], &'a [u8]),
     /// Quantized weights (i8 or i16 little-endian).
     pub w_q: &'a [u8],
-    /// Fractional bits of `w_q`.
-    pub w_frac: u32,
-    /// Q16.16 bias.
+    /// Fractional bits of each output row of `w_q` (one byte per output, 0 ..= 24).
+    pub w_frac: &'a [u8],
+    /// Q8.24 bias.
     pub b_q: &'a [u8],
-    /// LayerNorm gain and shift, Q16.16.
+    /// LayerNorm gain and shift, Q8.24.
     pub ln_q: (&'a [u8], &'a [u8]),
 }
 
@@ -57,15 +59,14 @@ pub(crate) struct Tables<'a> {
     pub(crate) temb: &'a [u8],
     pub(crate) obs_min_q: &'a [u8],
     pub(crate) obs_scale_q: &'a [u8],
+    pub(crate) obs_scale_frac: &'a [u8],
     pub(crate) act_min_q: &'a [u8],
     pub(crate) act_scale_q: &'a [u8],
     pub(crate) sched_q: &'a [u8],
+    /// Fractional bits of every entry of `sched_q`.
+    pub(crate) sched_frac: u32,
     pub(crate) temb_q: &'a [u8],
 }
-
-/// Largest |value| of a Q16.16 sampler coefficient the reader accepts (4096.0): keeps
-/// every sampler product inside i64 (see the crate docs).
-const SCHED_Q_LIMIT: i32 = 4096 << Q;
 
 impl<'a> Model<'a> {
     /// Validates `bytes` once — magic, version, lengths, checksum, header ranges, every
@@ -186,8 +187,8 @@ impl<'a> Model<'a> {
                 "reserved descriptor bytes are not zero",
             ));
         }
-        let is_weight_q = matches!(slot.kind, TensorKind::WeightQ(_));
-        if (is_weight_q && frac > MAX_WEIGHT_FRAC) || (!is_weight_q && frac != 0) {
+        let is_sched_q = matches!(slot.kind, TensorKind::SchedQ);
+        if (is_sched_q && frac > MAX_TABLE_FRAC) || (!is_sched_q && frac != 0) {
             return Err(ModelError::BadValue("fractional bits of a tensor"));
         }
         let data = b
@@ -197,6 +198,7 @@ impl<'a> Model<'a> {
         let (layers, layer): (&mut [LayerView<'a>; MAX_LAYERS], usize) = match slot.kind {
             TensorKind::Weight(l)
             | TensorKind::Bias(l)
+            | TensorKind::WeightFracQ(l)
             | TensorKind::WeightQ(l)
             | TensorKind::BiasQ(l)
             | TensorKind::LnGain(l)
@@ -225,14 +227,16 @@ impl<'a> Model<'a> {
             TensorKind::ObsScaleQ => t.obs_scale_q = data,
             TensorKind::ActMinQ => t.act_min_q = data,
             TensorKind::ActScaleQ => t.act_scale_q = data,
-            TensorKind::SchedQ => t.sched_q = data,
+            TensorKind::SchedQ => {
+                t.sched_q = data;
+                t.sched_frac = frac;
+            }
             TensorKind::TimeEmbQ => t.temb_q = data,
+            TensorKind::ObsScaleFracQ => t.obs_scale_frac = data,
             TensorKind::Weight(l) => layers[layer(l)].w_f32 = data,
             TensorKind::Bias(l) => layers[layer(l)].b_f32 = data,
-            TensorKind::WeightQ(l) => {
-                layers[layer(l)].w_q = data;
-                layers[layer(l)].w_frac = frac;
-            }
+            TensorKind::WeightFracQ(l) => layers[layer(l)].w_frac = data,
+            TensorKind::WeightQ(l) => layers[layer(l)].w_q = data,
             TensorKind::BiasQ(l) => layers[layer(l)].b_q = data,
             TensorKind::LnGain(l) => layers[layer(l)].ln_f32.0 = data,
             TensorKind::LnShift(l) => layers[layer(l)].ln_f32.1 = data,
@@ -242,8 +246,8 @@ impl<'a> Model<'a> {
         Ok(())
     }
 
-    /// Value ranges: floats finite, normalization ranges ordered, sampler coefficients
-    /// bounded (so the fixed path's products fit their accumulators).
+    /// Value ranges: floats finite, normalization ranges ordered, fractional-bit counts
+    /// in range (so every shift of the fixed path is defined), scales positive.
     fn check_values(&self) -> Result<(), ModelError> {
         let finite = |b: &[u8]| {
             b.chunks_exact(4)
@@ -278,8 +282,13 @@ impl<'a> Model<'a> {
             b.chunks_exact(4)
                 .all(|c| ok(i32::from_le_bytes([c[0], c[1], c[2], c[3]])))
         };
-        if !q_all(t.sched_q, |v| v.unsigned_abs() <= SCHED_Q_LIMIT as u32) {
-            return Err(ModelError::BadValue("sampler coefficient beyond ±4096"));
+        let fracs_in = |b: &[u8], max: u32| b.iter().all(|&f| u32::from(f) <= max);
+        let rows_ok = self.layers[..n]
+            .iter()
+            .chain(&self.layers_ft[..n])
+            .all(|l| fracs_in(l.w_frac, MAX_WEIGHT_FRAC));
+        if !rows_ok || !fracs_in(t.obs_scale_frac, MAX_TABLE_FRAC) {
+            return Err(ModelError::BadValue("fractional bits of a row or a scale"));
         }
         if !q_all(t.obs_scale_q, |v| v > 0) || !q_all(t.act_scale_q, |v| v >= 0) {
             return Err(ModelError::BadValue("normalization scale not positive"));

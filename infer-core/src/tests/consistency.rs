@@ -1,7 +1,7 @@
 //! Blobs that pass the checksum but describe two different networks, or hold values the
 //! fixed path cannot represent: every such edit is rejected when the blob is loaded,
 //! naming the check. Each case is a blob an earlier validator accepted (reserved header
-//! bytes 116–119 set, normalisation bounds of ±3·10³⁸ whose span overflows f32, tables
+//! bytes 117–120 set, normalisation bounds of ±3·10³⁸ whose span overflows f32, tables
 //! and weights edited in one copy only). And the f32 path returns an error rather than
 //! non-finite actions. Not for single-byte corruption in general (see `blob`).
 
@@ -37,9 +37,9 @@ fn f32_at(blob: &[u8], at: usize) -> f32 {
 }
 
 #[test]
-fn reserved_header_bytes_116_to_119_must_be_zero() {
+fn reserved_header_bytes_117_to_120_must_be_zero() {
     let blob = synthetic_blob(&small_spec(false), 4);
-    for at in 116..120 {
+    for at in 117..121 {
         assert_eq!(
             edited(&blob, at, &[1]),
             Some(ModelError::BadHeader("reserved header bytes are not zero")),
@@ -72,7 +72,7 @@ fn a_table_edited_in_one_copy_only_is_rejected() {
     let model = Model::from_bytes(&blob).expect("valid");
     let t = model.tables;
     let norm = Some(ModelError::BadValue(
-        "Q16.16 normalization table disagrees with its f32 copy",
+        "fixed-point normalization table disagrees with its f32 copy",
     ));
     let sched = Some(ModelError::BadValue(
         "sampler or time-embedding table disagrees with the header's schedule",
@@ -122,7 +122,8 @@ fn a_layer_edited_in_one_copy_only_is_rejected() {
             "{bits}-bit"
         );
         // The f32 weight moved by a few quantization steps, the quantized copy not.
-        let step = 4.0 / (1u32 << layer.w_frac) as f32;
+        // Element 0 belongs to output 0 (in either layout): its row's step.
+        let step = 4.0 / (1u32 << layer.w_frac[0]) as f32;
         let moved = f32_at(&blob, w) + step;
         assert!(
             edited(&blob, w, &moved.to_le_bytes()).is_some(),
@@ -135,13 +136,13 @@ fn a_layer_edited_in_one_copy_only_is_rejected() {
                 "f32 weight beyond ±32767 (the fixed path's range)"
             ))
         );
-        // The bias in Q16.16 one step off its f32 copy.
+        // The bias in Q8.24 one step off its f32 copy.
         let b = offset(&blob, layer.b_q);
         let bq = i32::from_le_bytes([blob[b], blob[b + 1], blob[b + 2], blob[b + 3]]);
         assert_eq!(
             edited(&blob, b, &(bq + 1).to_le_bytes()),
             Some(ModelError::BadValue(
-                "Q16.16 bias or LayerNorm parameter disagrees with its f32 copy"
+                "Q8.24 bias or LayerNorm parameter disagrees with its f32 copy"
             ))
         );
     }

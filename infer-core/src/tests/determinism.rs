@@ -64,5 +64,8 @@ fn fixed_path_golden_chunk() {
 /// decoder to accumulations over spike counts (its H × A MACs per step became 1,890 ACs
 /// per chunk): MACs 13,344 → 5,040, ACs 11,904 → 13,794. The bits did not change: the
 /// decoder now divides its exact integer sum by T once instead of rounding z̄ to Q16.16,
-/// and on this model that rounding never reached an output bit.
-const GOLDEN: (u32, u64, u64) = (2_177_351_269, 13_794, 5_040);
+/// and on this model that rounding never reached an output bit. Format 2 (Q8.24 values,
+/// per-row weight scales, exp-based Mish and sigmoid, LayerNorm from wide sums) changed
+/// the bits (CRC 2,177,351,269 → 4,097,591,594) and not the counts: no spike of this
+/// chunk moved.
+const GOLDEN: (u32, u64, u64) = (4_097_591_594, 13_794, 5_040);

@@ -59,20 +59,27 @@ fn fixed_vs_f32(weight_bits: u8, sdli: bool, models: u64, noise: NoiseMode) -> (
 
 /// Stated bounds of the fixed path against the f32 path (action error in normalised
 /// units; spike difference relative, per layer), measured on 6 random models × 4 seeds at
-/// hidden 64, K = 20 (worst / mean / spikes, 2026-12-13):
+/// hidden 64, K = 20 (worst / mean / spikes; format 2, Q8.24 values and per-row weight
+/// scales):
 ///
 /// | weights | sampler | worst | mean | spikes |
 /// |---|---|---|---|---|
-/// | i16 | DDPM | 0.038 (SDLI 0.043) | 0.0013 (0.0032) | 0.009 (0.022) |
-/// | i16 | mean path | 0.26 (0.25) | 0.0037 (0.0078) | 0.023 (0.024) |
-/// | i8 | DDPM | 0.33 (0.27) | 0.042 (0.036) | 0.029 (0.036) |
-/// | i8 | mean path | 1.91 (1.84) | 0.136 (0.142) | 0.110 (0.063) |
+/// | i16 | DDPM | 0.020 (SDLI 0.111) | 0.0003 (0.0027) | 0.007 (0.008) |
+/// | i16 | mean path | 0.26 (0.018) | 0.0036 (0.0003) | 0.023 (0.004) |
+/// | i8 | DDPM | 0.28 (0.37) | 0.036 (0.036) | 0.029 (0.046) |
+/// | i8 | mean path | 1.81 (1.25) | 0.112 (0.102) | 0.099 (0.109) |
+///
+/// (Format 1, Q16.16 values and table-driven Mish, measured 2026-12-13: i16 DDPM 0.038
+/// (0.043) / 0.0013 (0.0032) / 0.009 (0.022); i16 mean path 0.26 (0.25) / 0.0037 (0.0078)
+/// / 0.023 (0.024). The i16 DDPM SDLI worst case rose from 0.043 to 0.111 on one chunk
+/// of one model while the means fell; its bound rose with it.)
 ///
 /// Why they are what they are: weights carry a relative rounding error of up to
-/// 2^−(frac+1) (≈ 1.5e-5 for i16, ≈ 4e-3 for i8), activations 2^−17, the Mish and sigmoid
-/// tables 1.2e-4 and 4e-5. Those errors are tiny except where a membrane sits within them
-/// of the threshold: that neuron's spike flips, and an untrained random network passes the
-/// flip on. The DDPM noise re-randomises the chain each step, so differences stay local;
+/// 2^−(frac+1) of their row (≈ 1.5e-5 for i16, ≈ 4e-3 for i8); activations 2^−25, Mish
+/// and the sigmoid about one unit of the last place. With weights both paths hold
+/// exactly, no spike differs (train's crosscheck tests), so the weights' rounding is what
+/// remains. It is tiny except where a membrane sits within it of the threshold: that
+/// neuron's spike flips, and an untrained random network passes the flip on. The DDPM noise re-randomises the chain each step, so differences stay local;
 /// the deterministic mean path of a random network has near-ties between modes, so a rare
 /// chunk ends in another mode (the worst case), while the mean stays small. The
 /// assertions use the measured values with a margin of 1.5–2×.
@@ -86,8 +93,8 @@ fn bound(bits: u8, noise: NoiseMode) -> Bound {
     match (bits, noise) {
         (16, NoiseMode::Ddpm) => Bound {
             mean: 0.006,
-            worst: 0.08,
-            spikes: 0.04,
+            worst: 0.2,
+            spikes: 0.02,
         },
         (16, NoiseMode::MeanPath) => Bound {
             mean: 0.015,

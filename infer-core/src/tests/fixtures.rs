@@ -68,7 +68,7 @@ pub(super) struct Run<V> {
 /// One `act` call on a fresh workspace of the model's size.
 pub(super) fn run<V: Numeric>(model: &Model<'_>, obs: &[V], seed: u64, noise: NoiseMode) -> Run<V> {
     let size = model.workspace_size();
-    let mut values = vec![V::default(); size.values];
+    let mut values = vec![V::Work::default(); size.values];
     let mut spikes = vec![0u8; size.spikes];
     let mut ws = Workspace::new(&mut values, &mut spikes);
     let mut counts = OpCounts::default();

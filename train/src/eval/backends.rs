@@ -3,7 +3,7 @@
 //! counting the same observations alongside), and their evaluation. Not for the episode
 //! loop (see [`super::episode`]).
 
-use infer_core::{ActOptions, I16F16, Model, NoiseMode, OpCounts, Workspace};
+use infer_core::{ActOptions, I8F24, I16F16, Model, NoiseMode, OpCounts, Workspace};
 use rayon::prelude::*;
 use sim::{Env, Params};
 
@@ -87,7 +87,7 @@ fn run_episode(
     let size = model.workspace_size();
     let (mut vf, mut vq, mut sp) = (
         vec![0.0f32; size.values],
-        vec![I16F16::ZERO; size.values],
+        vec![I8F24::ZERO; size.values],
         vec![0u8; size.spikes],
     );
     let mut chunk_f = vec![0.0f32; spec.chunk_len()];
