@@ -36,8 +36,10 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 //!
-//! The same call with `I16F16` observations, workspace and output runs the fixed path
-//! (`act::<I16F16>`); it executes no floating-point instruction.
+//! The same call with `I16F16` observations and output and an `I8F24` workspace runs the
+//! fixed path (`act::<I16F16>`); it executes no floating-point instruction. Observations
+//! and actions are in raw units, which reach ±32767, hence Q16.16 at the API; everything
+//! inside the chain is Q8.24 ([`Numeric::Work`]), which is also what a [`Probe`] sees.
 //!
 //! # The network (docs/METHOD.md, "The spiking diffusion policy")
 //!
@@ -77,27 +79,36 @@
 //!
 //! # Fixed-point arithmetic
 //!
-//! Values are `I16F16` (Q16.16 in an i32); weights are i8 or i16 with a per-tensor
-//! power-of-two scale (`frac` fractional bits, chosen by the writer as the most that fit
-//! the largest weight, at most 24); biases, LayerNorm parameters and tables are Q16.16.
+//! Values inside the chain are `I8F24` (Q8.24 in an i32, range ±128): activations,
+//! membranes, x^t, ε̂, biases, LayerNorm gains and shifts, the time embedding, and the
+//! header's LIF and SDLI constants. Observations come in and actions go out as `I16F16`
+//! (Q16.16, raw units), with their minima and the action half-ranges in Q16.16. Weights
+//! are i8 or i16 with one power-of-two scale per output row (`frac_o` fractional bits,
+//! the most that fit the row's largest weight, at most 24). The sampler rows carry one
+//! fractional-bit count for the table and each observation scale its own (the most that
+//! fit, at most 30); LayerNorm's ε is a 32-bit mantissa with its own count.
 //!
 //! | operation | accumulator | overflow argument | on overflow |
 //! |---|---|---|---|
-//! | dense (MAC) row | i64 | \|x\| < 2³¹, \|w\| < 2¹⁵, fan-in ≤ 2¹² ⇒ \|Σ\| < 2⁵⁸; bias·2^frac < 2⁵⁵ | cannot; result rounded once, saturated to i32 |
-//! | SNN decoder row | i64 | Σ counts·w < fan-in · T(M+1) · 2¹⁵ < 2³⁴, ·2¹⁶ < 2⁵⁰ | cannot; divided by T·2^frac once, saturated |
-//! | synaptic (AC) row | i32 | counts ≤ M+1 ≤ 5, \|w\| < 2¹⁵, fan-in ≤ 2¹² ⇒ \|Σ\| < 6.8·10⁸ < 2³¹ | cannot; rescaled in i64, saturated |
-//! | LayerNorm | i64 / u64 | deviations pre-shifted so Σd² < 2⁶²; \|d·rstd\| < 2⁴⁰ | cannot; output saturated |
+//! | dense (MAC) row | i64 | \|x\| < 2³¹, \|w\| < 2¹⁵, fan-in ≤ 2¹² ⇒ \|Σ\| < 2⁵⁸; bias·2^frac_o < 2⁵⁵ | cannot; rounded once to Q8.24, saturated (or kept wide for LayerNorm) |
+//! | SNN decoder row | i64 | Σ counts·w < fan-in · T(M+1) · 2¹⁵ < 2³⁴, ·2²⁴ < 2⁵⁸ | cannot; divided by T·2^frac_o once, saturated |
+//! | synaptic (AC) row | i32 | counts ≤ M+1 ≤ 5, \|w\| < 2¹⁵, fan-in ≤ 2¹² ⇒ \|Σ\| < 6.8·10⁸ < 2³⁰ | cannot; widened exactly for LayerNorm |
+//! | LayerNorm | i64 / u64 | inputs are the wide sums in Q32, clamped to ±2⁵⁰ ⇒ Σ < 2⁶²; deviations rounded to 25 bits for Σd² < 2⁶², to 31 bits for d·rstd < 2⁶² | cannot; output saturated |
 //! | LIF membrane | i64 then i32 | β·u rounded once | saturates |
-//! | sampler | i64 | coefficients validated ≤ 4096 ⇒ products < 2⁶⁰ | saturates to i32 |
-//! | Mish, sigmoid | table + i64 lerp | indices clamped to the table | saturates |
+//! | sampler | i64 | coefficients and values are i32 ⇒ each product < 2⁶², x0 = c0·x − c1·ε̂ < 2⁶³ | x0 clipped to [−1, 1] before rounding; x saturates |
+//! | Mish, sigmoid | i64 | e^(−\|x\|) in Q2.30 (argument clamped to 32), products < 2⁶² | saturates |
+//! | observation normalisation | i64 | \|x − min\| < 2³² (Q16.16) times a scale < 2³¹ | saturates to ±128 |
 //! | spike counts | u8 | ≤ M+1 per timestep, ≤ T·(M+1) ≤ 80 summed | saturating add |
 //!
-//! Mish is a 769-entry table on [−16, 8] (step 1/32, linear interpolation, measured worst
-//! error 1.2e-4 over [−20, 12]); the sigmoid a 513-entry table on [0, 16] used
-//! symmetrically (worst error 4e-5). LayerNorm uses the integer square root
-//! ([`fixed_math::isqrt`]) and an integer reciprocal.
+//! Mish and the sigmoid are computed from w = e^(−\|x\|) (range reduction by ln 2, an
+//! 11-term Taylor series in Q2.30, [`fixed_math::exp_neg`]): Mish(x) = x·w(w+2)/(w(w+2)+2)
+//! for x ≤ 0 and x·(1+2w)/(1+2w+2w²) above, measured worst error 1.5 units of the last
+//! place of Q8.24 over [−40, 40]; the sigmoid within one unit. LayerNorm takes the layer's
+//! sums before any rounding (Q32 in i64), scales the variance up to at least 2⁶⁰ before
+//! its integer square root ([`fixed_math::isqrt`]) and uses a 31-bit reciprocal:
+//! within 2 units of the last place of an f64 LayerNorm (unit tests).
 //!
-//! # The model blob (format version 1)
+//! # The model blob (format version 2)
 //!
 //! All integers little-endian. A blob is a 128-byte header, a table of 16-byte tensor
 //! descriptors, the tensors (each starting at a 16-byte-aligned offset, zero padding
@@ -106,7 +117,7 @@
 //! | bytes | type | field |
 //! |---|---|---|
 //! | 0–7 | `[u8; 8]` | magic `LSDPMODL` |
-//! | 8–9 | u16 | format version (1) |
+//! | 8–9 | u16 | format version (2; other versions are refused with `ModelError::UnsupportedVersion`, naming the version) |
 //! | 10–11 | u16 | header length (128) |
 //! | 12–15 | u32 | total blob length, CRC included |
 //! | 16 | u8 | model kind: 1 SNN, 2 ANN |
@@ -116,48 +127,53 @@
 //! | 20–45 | 13 × u16 | obs_dim, action_dim, horizon, K, K', T, M (ANN: body layers), time_dim, time_hidden, time_out, cond_hidden, cond_out, hidden |
 //! | 46–47 | u16 | number of tensor descriptors |
 //! | 48–83 | 9 × f32 | LIF β, LIF threshold, LayerNorm ε, SDLI T_min, T_max, ψ, κ, η, sampler std floor |
-//! | 84–95 | i32, i32, u32 | β and threshold in Q16.16, ε in Q0.32 |
-//! | 96–115 | 5 × i32 | SDLI T_min, T_max − T_min, ψ, 1/κ, η in Q16.16 |
-//! | 116–127 | | zero |
+//! | 84–95 | i32, i32, u32 | β and threshold in Q8.24, ε's 32-bit mantissa (ε · 2^e) |
+//! | 96–115 | 5 × i32 | SDLI T_min, T_max − T_min, ψ, 1/κ, η in Q8.24 |
+//! | 116 | u8 | e, the fractional bits of ε's mantissa (the most ≤ 62 that fit) |
+//! | 117–127 | | zero |
 //!
 //! The network a blob describes spikes iff `u ≥ threshold` (H(0) = 1; see "The
 //! network"). SDLI fields are zero when flag bit 1 is clear. The fixed-point header constants must
 //! equal what [`format::FixedParams::of`] computes from the f32 fields.
 //! The reader also requires the blob's two numeric copies to describe one network: every
-//! Q16.16 table, bias and LayerNorm parameter and every quantized weight (and its
-//! fractional bits) must be exactly what the writer derives from the f32 copy, the
-//! schedule and time-embedding tables what K, the std floor and the widths imply, and
-//! every normalisation bound and f32 weight must lie within ±32767 (the fixed path's
-//! range).
+//! fixed-point table, bias and LayerNorm parameter, every row's fractional bits and every
+//! quantized weight must be exactly what the writer derives from the f32 copy, the
+//! schedule and time-embedding tables what K, the std floor and the widths imply, every
+//! normalisation bound and f32 weight must lie within ±32767 and every f32 bias and
+//! LayerNorm parameter within ±128 (the fixed path's ranges; the writer refuses others
+//! with `WriteError::OutOfRange`).
 //!
 //! Descriptor (16 bytes): u16 tensor id, u8 dtype (0 f32, 1 i8, 2 i16, 3 i32), u8
-//! fractional bits (weights only, ≤ 24; else 0), u32 element count, u32 byte offset from
-//! the blob start, u32 zero. The descriptors appear in exactly the order
+//! fractional bits (the fixed-point sampler rows only, ≤ 30; else 0), u32 element count,
+//! u32 byte offset from the blob start, u32 zero. The descriptors appear in exactly the order
 //! [`format::TensorList::of`] gives, at exactly the offsets it implies:
 //!
 //! 1. tables: observation min and max (f32, obs_dim), action min and max (f32,
 //!    action_dim), sampler rows `[K][5]` = (√(1/ᾱ_t), √(1/ᾱ_t − 1), μ-coefficient of x0,
 //!    μ-coefficient of x_t, σ_t) (f32), ᾱ_t and β_t (f32, K), the sinusoidal time
-//!    embedding `[K][time_dim]` (f32); then in Q16.16 (i32): observation min, observation
-//!    scale 2/(max − min + 10⁻⁶), action min, action half-range (max − min + 10⁻⁶)/2,
-//!    sampler rows, time embedding;
+//!    embedding `[K][time_dim]` (f32); then (i32) observation min (Q16.16), observation
+//!    scale 2/(max − min + 10⁻⁶) (each with its own fractional bits, see below), action
+//!    min and half-range (max − min + 10⁻⁶)/2 (Q16.16), sampler rows (the descriptor's
+//!    fractional bits), time embedding (Q8.24); then (i8) the fractional bits of each
+//!    observation scale;
 //! 2. per weighted layer in execution order (time.fc1, time.fc2, cond.fc1, cond.fc2,
 //!    input_proj, block m fc1/fc2 …, decoder; ANN: body.fc1 … instead of input_proj and
 //!    blocks): if flag bit 0, f32 weights, f32 bias and (layers followed by LayerNorm) f32
-//!    gain and shift; then quantized weights (i8/i16), Q16.16 bias and Q16.16 gain and
-//!    shift. Dense weights are `[out][in]`; synaptic (block) weights are `[in][out]` so a
+//!    gain and shift; then (i8) the fractional bits of each output row, the quantized
+//!    weights (i8/i16), the Q8.24 bias and the Q8.24 gain and shift. Dense weights are `[out][in]`; synaptic (block) weights are `[in][out]` so a
 //!    spike reads one contiguous row;
 //! 3. if flag bit 3: the same layer tensors again for the fine-tuned weight set, with
 //!    layer indices l + 16 in their ids. The sampler runs it for the last K' steps
 //!    (t < K') and the first set for the others — DPPO's trainable copy and frozen base.
 //!
-//! Tensor ids: tables 0x01–0x08 (f32) and 0x11–0x15, 0x18 (Q16.16) in the order above;
-//! layer l, item j: `0x1000 | l << 4 | j` with j = 0 weight, 1 bias, 2 quantized weight,
-//! 3 Q16 bias, 4 LN gain, 5 LN shift, 6 Q16 LN gain, 7 Q16 LN shift.
+//! Tensor ids: tables 0x01–0x08 (f32), 0x11–0x15, 0x18 (fixed point) and 0x19 (the
+//! observation scales' fractional bits) in the order above; layer l, item j: `0x1000 | l
+//! << 4 | j` with j = 0 weight, 1 bias, 2 quantized weight, 3 Q8.24 bias, 4 LN gain, 5 LN
+//! shift, 6 Q8.24 LN gain, 7 Q8.24 LN shift, 8 row fractional bits.
 //!
 //! [`Model::from_bytes`] checks the magic, version, lengths, CRC, every header range, the
 //! whole descriptor table against the header's shape, and the stored values (finite
-//! floats, ordered normalisation ranges, positive scales, bounded sampler coefficients),
+//! floats, ordered normalisation ranges, positive scales, fractional-bit counts in range),
 //! then borrows every tensor in place; bytes past the stated length are ignored.
 #![no_std]
 #![forbid(unsafe_code)]
