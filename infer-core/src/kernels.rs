@@ -396,7 +396,10 @@ pub(crate) fn synaptic_q(
     } else {
         synaptic_q_impl::<W16>(l, spikes, out, c);
     }
-    let bias = |o: usize| i64::from(i32s(l.b_q).nth(o).unwrap_or(0));
+    let bias = |o: usize| {
+        let at = 4 * o;
+        l.b_q.get(at..at + 4).map_or(0, |c| i64::from(i32_at(c)))
+    };
     if l.geom.layer_norm {
         let n = out.len();
         let raw: &[I8F24] = out;
