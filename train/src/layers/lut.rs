@@ -7,7 +7,7 @@
 //! `Σ_b digit_b · A[rows, j₀ + b]`; every output column then adds the one table entry its
 //! four (two) operand entries select. One vector add does the work of four (two)
 //! multiply-adds, whatever the spike rate, while the accumulators stay in registers and the
-//! tables of [`GB`] groups stay in L1 (docs/MATMUL.md has the measured shapes).
+//! tables of [`GB`] groups stay in cache (docs/MATMUL.md has the measurements).
 //!
 //! Rounding: each output element is `C + T₁ + T₂ + …` over the groups in ascending order,
 //! each table entry itself a rounded sum of its digits' columns in ascending order — a
@@ -22,8 +22,10 @@ use super::Mat;
 /// Rows of A per table (two AVX-512 registers of accumulators per output column).
 pub const RB: usize = 32;
 
-/// Groups whose tables are built together and then read by every output column before
-/// the next ones: 12 tables of 16 × [`RB`] floats are 24 KiB, within a 32 KiB L1.
+/// Groups whose tables are built together and then read by every output column of a row
+/// block before the next ones: 96 tables of 16 × [`RB`] floats are 192 KiB, in L2. (12,
+/// which fit L1, measured slower: the output block then streams through L1 once per 12
+/// groups; docs/MATMUL.md.)
 pub const GB: usize = 96;
 
 /// Output columns read together (independent accumulator chains).

@@ -3,7 +3,8 @@
 //! storage) for the large transposed products where it measured faster, and spike-aware ones for
 //! operands whose entries are small non-negative integers (the spike and residual spike
 //! streams of the SNN body) through a gather kernel that only touches the non-zero
-//! entries. Not for anything but `f32` products of [`Mat`]s.
+//! entries (very sparse operands) or the table-lookup kernel of [`super::lut`] (wide
+//! layers at training's spike rates). Not for anything but `f32` products of [`Mat`]s.
 //!
 //! Reduction orders, which fix the bits:
 //! - dense ([`Backend::Dense`]): faer's blocked order. faer splits a threaded product
