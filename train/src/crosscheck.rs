@@ -342,17 +342,22 @@ mod tests {
         s
     }
 
+    /// The cross-check of `blob` over `chunks` mean-path chunks from base seed `seed`.
+    fn mean_path(blob: &[u8], chunks: usize, seed: u64) -> Report {
+        let model = Model::from_bytes(blob).expect("model");
+        let opts = Options {
+            chunks,
+            seed,
+            noise: NoiseMode::MeanPath,
+        };
+        crosscheck(&model, opts).expect("crosscheck")
+    }
+
     #[test]
     fn report_shape_and_invariants_on_a_synthetic_model() {
         let spec = small();
         let blob = synthetic_blob(&spec, 3).expect("blob");
-        let model = Model::from_bytes(&blob).expect("model");
-        let opts = Options {
-            chunks: 4,
-            seed: 1,
-            noise: NoiseMode::MeanPath,
-        };
-        let r = crosscheck(&model, opts).expect("crosscheck");
+        let r = mean_path(&blob, 4, 1);
         assert_eq!((r.chunks, r.calls), (4, 4 * usize::from(spec.k_steps)));
         assert_eq!(r.layers.len(), 1 + 2 * usize::from(spec.blocks));
         assert_eq!(r.layers[0].name, "input_proj");
@@ -453,13 +458,7 @@ mod tests {
     fn an_ann_has_no_spike_layers_and_a_blob_without_f32_is_an_error() {
         let spec = small().ann_equivalent();
         let blob = synthetic_blob(&spec, 3).expect("blob");
-        let model = Model::from_bytes(&blob).expect("model");
-        let opts = Options {
-            chunks: 2,
-            seed: 0,
-            noise: NoiseMode::MeanPath,
-        };
-        let r = crosscheck(&model, opts).expect("ann");
+        let r = mean_path(&blob, 2, 0);
         assert!(r.layers.is_empty() && r.first_divergence.is_none());
         assert_eq!(
             (r.acs_f32, r.acs_fixed, r.calls_with_spike_mismatch),
@@ -469,6 +468,11 @@ mod tests {
         no_f32.has_f32 = false;
         let blob = synthetic_blob(&no_f32, 3).expect("blob");
         let model = Model::from_bytes(&blob).expect("model");
+        let opts = Options {
+            chunks: 2,
+            seed: 0,
+            noise: NoiseMode::MeanPath,
+        };
         assert!(crosscheck(&model, opts).is_err());
     }
 
@@ -502,13 +506,7 @@ mod tests {
     fn spikes_agree_on_a_random_cpu_width_blob() {
         let spec = cpu_width();
         let blob = synthetic_blob(&spec, 0).expect("blob");
-        let model = Model::from_bytes(&blob).expect("model");
-        let opts = Options {
-            chunks: 30,
-            seed: 0,
-            noise: NoiseMode::MeanPath,
-        };
-        let r = crosscheck(&model, opts).expect("crosscheck");
+        let r = mean_path(&blob, 30, 0);
         let share = r.calls_with_spike_mismatch as f64 / r.calls as f64;
         assert!(share <= 0.02, "{share} of {} calls mismatched", r.calls);
     }
@@ -522,13 +520,7 @@ mod tests {
         let src = OnGrid(infer_core::synthetic::SyntheticSource::new(spec, 0));
         let mut blob = vec![0u8; infer_core::blob_len(&spec).expect("len")];
         infer_core::write_blob(&spec, &src, &mut blob).expect("blob");
-        let model = Model::from_bytes(&blob).expect("model");
-        let opts = Options {
-            chunks: 30,
-            seed: 0,
-            noise: NoiseMode::MeanPath,
-        };
-        let r = crosscheck(&model, opts).expect("crosscheck");
+        let r = mean_path(&blob, 30, 0);
         assert_eq!(r.calls_with_spike_mismatch, 0, "{:?}", r.first_divergence);
         assert!(
             r.action_err_mean <= 1e-4 && r.action_err_max <= 1e-3,

@@ -199,7 +199,9 @@ fn run_in(scratch: &mut Scratch, acc: &mut Mat, a: &Mat, codes: &Codes) {
     pulp::Arch::new().dispatch(Pack {
         m,
         cols: q,
-        blocked: Blocked::To(a.as_slice(), packed),
+        src: a.as_slice(),
+        dst: packed,
+        to_blocked: true,
     });
     let (src, block_step, col_step) = (&*packed, q * RB, RB);
     // The output in the same blocked layout (block b of column c at (b * p + c) * RB).
@@ -207,7 +209,9 @@ fn run_in(scratch: &mut Scratch, acc: &mut Mat, a: &Mat, codes: &Codes) {
     pulp::Arch::new().dispatch(Pack {
         m,
         cols: p,
-        blocked: Blocked::To(acc.as_slice(), out),
+        src: acc.as_slice(),
+        dst: out,
+        to_blocked: true,
     });
     let tables = aligned(table_store, GB * 16 * RB);
     pulp::Arch::new().dispatch(Lookup {
@@ -222,26 +226,25 @@ fn run_in(scratch: &mut Scratch, acc: &mut Mat, a: &Mat, codes: &Codes) {
     pulp::Arch::new().dispatch(Pack {
         m,
         cols: p,
-        blocked: Blocked::From(out, acc.as_mut_slice()),
+        src: out,
+        dst: acc.as_mut_slice(),
+        to_blocked: false,
     });
 }
 
-/// A copy between a column-major m × cols matrix and its blocked layout (column j of row
-/// block b at (b · cols + j) · RB): `To(matrix, blocked)` or `From(blocked, matrix)`.
-enum Blocked<'a> {
-    To(&'a [f32], &'a mut [f32]),
-    From(&'a [f32], &'a mut [f32]),
-}
-
-/// The blocked copy (see [`Blocked`]), in squares of 64 columns × every row block, so the
-/// 64 columns' pages stay in the TLB while each block's part is contiguous; fixed-size
-/// pieces, so every copy is a few vector moves (a `copy_from_slice` per 128-byte piece
-/// spent more in memmove calls than in copying). Rows past m in the last block are left
-/// as they are: they only ever meet output rows past m.
+/// The blocked copy between a column-major m × cols matrix and its blocked layout (column
+/// j of row block b at (b · cols + j) · RB), `to_blocked` or back, in squares of 64
+/// columns × every row block, so the 64 columns' pages stay in the TLB while each block's
+/// part is contiguous; fixed-size pieces, so every copy is a few vector moves (a
+/// `copy_from_slice` per 128-byte piece spent more in memmove calls than in copying).
+/// Rows past m in the last block are left as they are: they only ever meet output rows
+/// past m.
 struct Pack<'a> {
     m: usize,
     cols: usize,
-    blocked: Blocked<'a>,
+    src: &'a [f32],
+    dst: &'a mut [f32],
+    to_blocked: bool,
 }
 
 impl pulp::WithSimd for Pack<'_> {
@@ -249,47 +252,37 @@ impl pulp::WithSimd for Pack<'_> {
 
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _simd: S) {
-        let Pack { m, cols, blocked } = self;
+        let Pack {
+            m,
+            cols,
+            src,
+            dst,
+            to_blocked,
+        } = self;
         let full = m / RB;
-        let piece = |b: usize, j: usize| (j * m + b * RB, (b * cols + j) * RB);
-        match blocked {
-            Blocked::To(src, dst) => {
-                for j0 in (0..cols).step_by(64) {
-                    for b in 0..full {
-                        for j in j0..(j0 + 64).min(cols) {
-                            let (mat, blk) = piece(b, j);
-                            if let (Ok(d), Ok(s)) = (
-                                <&mut [f32; RB]>::try_from(&mut dst[blk..blk + RB]),
-                                <&[f32; RB]>::try_from(&src[mat..mat + RB]),
-                            ) {
-                                *d = *s;
-                            }
-                        }
+        // (source, destination) offsets of piece (b, j).
+        let piece = |b: usize, j: usize| {
+            let (mat, blk) = (j * m + b * RB, (b * cols + j) * RB);
+            if to_blocked { (mat, blk) } else { (blk, mat) }
+        };
+        for j0 in (0..cols).step_by(64) {
+            for b in 0..full {
+                for j in j0..(j0 + 64).min(cols) {
+                    let (from, to) = piece(b, j);
+                    if let (Ok(d), Ok(s)) = (
+                        <&mut [f32; RB]>::try_from(&mut dst[to..to + RB]),
+                        <&[f32; RB]>::try_from(&src[from..from + RB]),
+                    ) {
+                        *d = *s;
                     }
-                }
-                for j in (full * RB < m).then_some(0..cols).into_iter().flatten() {
-                    let (mat, blk) = piece(full, j);
-                    dst[blk..blk + m - full * RB].copy_from_slice(&src[mat..(j + 1) * m]);
                 }
             }
-            Blocked::From(src, dst) => {
-                for j0 in (0..cols).step_by(64) {
-                    for b in 0..full {
-                        for j in j0..(j0 + 64).min(cols) {
-                            let (mat, blk) = piece(b, j);
-                            if let (Ok(d), Ok(s)) = (
-                                <&mut [f32; RB]>::try_from(&mut dst[mat..mat + RB]),
-                                <&[f32; RB]>::try_from(&src[blk..blk + RB]),
-                            ) {
-                                *d = *s;
-                            }
-                        }
-                    }
-                }
-                for j in (full * RB < m).then_some(0..cols).into_iter().flatten() {
-                    let (mat, blk) = piece(full, j);
-                    dst[mat..(j + 1) * m].copy_from_slice(&src[blk..blk + m - full * RB]);
-                }
+        }
+        let rows = m - full * RB;
+        if rows > 0 {
+            for j in 0..cols {
+                let (from, to) = piece(full, j);
+                dst[to..to + rows].copy_from_slice(&src[from..from + rows]);
             }
         }
     }
