@@ -107,7 +107,13 @@ fn main() {
             let r_f1 = run(Backend::Dense, Par::Seq);
             let r_f2 = pool2.install(|| run(Backend::Dense, Par::rayon(2)));
             let (r_s1, r_l1) = if kind == 0 || kind == 2 {
-                (run(Backend::Spikes, Par::Seq), run(Backend::Lut, Par::Seq))
+                {
+                    let d = train::layers::lut::Digits::of(&b).expect("a spike operand");
+                    (
+                        run(Backend::Spikes, Par::Seq),
+                        run(Backend::Lut(d), Par::Seq),
+                    )
+                }
             } else {
                 (f64::NAN, f64::NAN)
             };

@@ -72,7 +72,7 @@ fn fixed_vs_f32(weight_bits: u8, sdli: bool, models: u64, noise: NoiseMode) -> (
 /// (Format 1, Q16.16 values and table-driven Mish, measured 2026-12-13: i16 DDPM 0.038
 /// (0.043) / 0.0013 (0.0032) / 0.009 (0.022); i16 mean path 0.26 (0.25) / 0.0037 (0.0078)
 /// / 0.023 (0.024). The i16 DDPM SDLI worst case rose from 0.043 to 0.111 on one chunk
-/// of one model while the means fell; its bound rose with it.)
+/// of one model while the means fell; its bound rose with it, and only for SDLI.)
 ///
 /// Why they are what they are: weights carry a relative rounding error of up to
 /// 2^−(frac+1) of their row (≈ 1.5e-5 for i16, ≈ 4e-3 for i8); activations 2^−25, Mish
@@ -89,11 +89,15 @@ struct Bound {
     spikes: f64,
 }
 
-fn bound(bits: u8, noise: NoiseMode) -> Bound {
+fn bound(bits: u8, sdli: bool, noise: NoiseMode) -> Bound {
     match (bits, noise) {
+        // Format 2 moved one chunk of one SDLI model (a spike flip at step 9, after which
+        // the noisy chains differ) from 0.043 to 0.111; that cell alone got a wider worst
+        // bound, and the one without SDLI (measured 0.020) a tighter one than format 1's
+        // 0.08 for both.
         (16, NoiseMode::Ddpm) => Bound {
             mean: 0.006,
-            worst: 0.2,
+            worst: if sdli { 0.2 } else { 0.04 },
             spikes: 0.02,
         },
         (16, NoiseMode::MeanPath) => Bound {
@@ -120,7 +124,7 @@ fn fixed_path_agrees_with_f32_within_stated_bounds() {
         for sdli in [false, true] {
             for noise in [NoiseMode::Ddpm, NoiseMode::MeanPath] {
                 let (worst, mean, spikes) = fixed_vs_f32(bits, sdli, 6, noise);
-                let b = bound(bits, noise);
+                let b = bound(bits, sdli, noise);
                 let what = std::format!(
                     "i{bits} sdli {sdli} {noise:?}: worst {worst:.4} mean {mean:.4} spikes {spikes:.4}"
                 );

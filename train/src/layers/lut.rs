@@ -23,9 +23,8 @@ use super::Mat;
 pub const RB: usize = 32;
 
 /// Groups whose tables are built together and then read by every output column of a row
-/// block before the next ones: 96 tables of 16 × [`RB`] floats are 192 KiB, in L2. (12,
-/// which fit L1, measured slower: the output block then streams through L1 once per 12
-/// groups; docs/MATMUL.md.)
+/// block before the next ones: 96 tables of 16 × [`RB`] floats are 192 KiB, in L2. 12
+/// (24 KiB, in L1) measured within noise of it on the corrected kernel (docs/MATMUL.md).
 pub const GB: usize = 96;
 
 /// Output columns read together (independent accumulator chains).
@@ -187,9 +186,9 @@ fn run_in(scratch: &mut Scratch, acc: &mut Mat, a: &Mat, codes: &Codes) {
         return;
     }
     let blocks = m.div_ceil(RB);
-    // A copied block by block, padded with zero rows past m (column j of block b at
-    // (b * q + j) * RB), so that a table build reads contiguous memory: read in place, the
-    // builds missed the cache on every 128-byte piece of A (35 % of the kernel, profiled).
+    // A copied block by block (column j of block b at (b * q + j) * RB), so that a table
+    // build reads contiguous memory: read in place, the builds missed the cache on every
+    // 128-byte piece of A (35 % of the kernel, profiled).
     let Scratch {
         a: a_store,
         out: out_store,
@@ -203,7 +202,6 @@ fn run_in(scratch: &mut Scratch, acc: &mut Mat, a: &Mat, codes: &Codes) {
         dst: packed,
         to_blocked: true,
     });
-    let (src, block_step, col_step) = (&*packed, q * RB, RB);
     // The output in the same blocked layout (block b of column c at (b * p + c) * RB).
     let out = aligned(out_store, blocks * p * RB);
     pulp::Arch::new().dispatch(Pack {
@@ -215,9 +213,7 @@ fn run_in(scratch: &mut Scratch, acc: &mut Mat, a: &Mat, codes: &Codes) {
     });
     let tables = aligned(table_store, GB * 16 * RB);
     pulp::Arch::new().dispatch(Lookup {
-        src,
-        block_step,
-        col_step,
+        packed,
         q,
         codes,
         out,
@@ -289,9 +285,7 @@ impl pulp::WithSimd for Pack<'_> {
 }
 
 struct Lookup<'a> {
-    src: &'a [f32],
-    block_step: usize,
-    col_step: usize,
+    packed: &'a [f32],
     q: usize,
     codes: &'a Codes,
     out: &'a mut [f32],
@@ -309,17 +303,20 @@ fn add_block(d: &mut [f32], x: &[f32]) {
 }
 
 impl Lookup<'_> {
-    /// Builds the table of group `g` for row block `b` into `t`.
+    /// Builds the table of group `g` from the packed row block `blk` (q columns of RB)
+    /// into `t`.
     #[inline(always)]
-    fn build(&self, b: usize, g: usize, t: &mut [f32]) {
-        let (q, digits) = (self.q, self.codes.digits);
+    fn build(blk: &[f32], q: usize, digits: Digits, g: usize, t: &mut [f32]) {
         let per = digits.per_group();
         let zero = [0.0f32; RB];
         // Inner indices past q (the last group's padding) read as zero columns.
         let column = |bit: usize| -> &[f32] {
             let j = g * per + bit;
-            let at = b * self.block_step + j * self.col_step;
-            if j < q { &self.src[at..at + RB] } else { &zero }
+            if j < q {
+                &blk[j * RB..(j + 1) * RB]
+            } else {
+                &zero
+            }
         };
         t[..RB].fill(0.0);
         match digits {
@@ -347,20 +344,28 @@ impl Lookup<'_> {
     }
 
     #[inline(always)]
-    fn run(mut self) {
-        let out = core::mem::take(&mut self.out);
-        let tables = core::mem::take(&mut self.tables);
-        let this = &self;
-        let codes = this.codes;
+    fn run(self) {
+        let Lookup {
+            packed,
+            q,
+            codes,
+            out,
+            tables,
+        } = self;
         let groups = codes.groups;
         let p = codes.columns();
-        for (b, out_blk) in out.chunks_exact_mut(p * RB).enumerate() {
+        for (out_blk, blk) in out
+            .chunks_exact_mut(p * RB)
+            .zip(packed.chunks_exact(q * RB))
+        {
             for g0 in (0..groups).step_by(GB) {
                 let gn = GB.min(groups - g0);
                 for (k, t) in tables.chunks_exact_mut(16 * RB).take(gn).enumerate() {
-                    this.build(b, g0 + k, t);
+                    Self::build(blk, q, codes.digits, g0 + k, t);
                 }
-                let tables = &tables[..gn * 16 * RB];
+                // Tables typed as [group][16 entries][RB]: a 4-bit code indexes without
+                // a bounds check.
+                let (groups_t, _) = tables[..gn * 16 * RB].as_chunks::<RB>().0.as_chunks::<16>();
                 // Four output columns at a time: eight independent accumulator chains hide
                 // the add latency (each column still sums its groups in ascending order).
                 let mut quads = out_blk.chunks_exact_mut(CB * RB);
@@ -382,9 +387,6 @@ impl Lookup<'_> {
                         &codes.codes[c * groups + g0..c * groups + g0 + gn]
                     };
                     let (r0, r1, r2, r3) = (row(0), row(1), row(2), row(3));
-                    // Tables typed as [group][16 entries][RB]: a 4-bit code indexes
-                    // without a bounds check.
-                    let (groups_t, _) = tables.as_chunks::<RB>().0.as_chunks::<16>();
                     let codes4 = r0.iter().zip(r1).zip(r2.iter().zip(r3));
                     for (t, ((&c0, &c1), (&c2, &c3))) in groups_t.iter().zip(codes4) {
                         let (t0, t1, t2, t3) = (
@@ -410,11 +412,8 @@ impl Lookup<'_> {
                     };
                     let mut acc = *dst;
                     let row = &codes.codes[c * groups + g0..c * groups + g0 + gn];
-                    for (k, &code) in row.iter().enumerate() {
-                        let at = (k * 16 + usize::from(code)) * RB;
-                        let Ok(t) = <&[f32; RB]>::try_from(&tables[at..at + RB]) else {
-                            continue; // unreachable: the slice has RB entries
-                        };
+                    for (t, &code) in groups_t.iter().zip(row) {
+                        let t = &t[usize::from(code & 15)];
                         for r in 0..RB {
                             acc[r] += t[r];
                         }
@@ -437,34 +436,13 @@ impl pulp::WithSimd for Lookup<'_> {
 
 #[cfg(test)]
 mod tests {
+    use super::super::gradcheck::{bits, mat, spikes};
     use super::*;
 
-    /// Deterministic integer entries in 0 ..= max at about `rate` non-zero.
-    fn ints(r: usize, c: usize, rate: f64, max: u32, seed: u64) -> Mat {
-        let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-        Mat::from_fn(r, c, |_, _| {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            let u = (s >> 11) as f64 / (1u64 << 53) as f64;
-            if u < rate {
-                (1 + (s % u64::from(max)) as u32) as f32
-            } else {
-                0.0
-            }
-        })
-    }
-
-    /// Dyadic values k / 256 with |k| ≤ 512: every sum of a few thousand of them is exact
+    /// Dyadic values k / 256 with |k| ≤ 256: every sum of a few thousand of them is exact
     /// in f32, whatever the order.
     fn dyadic(r: usize, c: usize, seed: u64) -> Mat {
-        let mut s = seed.wrapping_mul(0xD1B5_4A32_D192_ED03) | 1;
-        Mat::from_fn(r, c, |_, _| {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            ((s % 1025) as f32 - 512.0) / 256.0
-        })
+        mat(r, c, seed).map(|v| (v * 256.0).round() / 256.0)
     }
 
     fn naive(a: &Mat, b: &Mat) -> Mat {
@@ -475,21 +453,17 @@ mod tests {
         })
     }
 
-    fn bits(m: &Mat) -> Vec<u32> {
-        m.iter().map(|v| v.to_bits()).collect()
-    }
-
     #[test]
     fn exact_sums_give_the_dense_bits_for_both_encodings_and_ragged_shapes() {
         // Rows not a multiple of RB, inner not a multiple of the group, several group blocks.
-        for (m, q, p, max, digits) in [
-            (70, 61, 9, 1, Digits::Binary),
-            (33, 203, 17, 1, Digits::Binary),
-            (65, 58, 5, 3, Digits::TwoBit),
-            (32, 4, 1, 1, Digits::Binary),
+        for (m, q, p, residual, digits) in [
+            (70, 61, 9, false, Digits::Binary),
+            (33, 203, 17, false, Digits::Binary),
+            (65, 58, 5, true, Digits::TwoBit),
+            (32, 4, 1, false, Digits::Binary),
         ] {
             let a = dyadic(m, q, 1);
-            let b = ints(q, p, 0.3, max, 2);
+            let b = spikes(q, p, 0.3, residual, 2);
             assert_eq!(Digits::of(&b), Some(digits));
             let mut got = Mat::zeros(m, p);
             add_nn(&mut got, &a, &b, digits);
@@ -504,8 +478,8 @@ mod tests {
 
     #[test]
     fn random_floats_agree_with_the_dense_product_to_rounding() {
-        let a = Mat::from_fn(96, 300, |i, j| ((i * 31 + j * 17) % 97) as f32 / 97.0 - 0.5);
-        let b = ints(300, 40, 0.25, 1, 5);
+        let a = mat(96, 300, 4);
+        let b = spikes(300, 40, 0.25, false, 5);
         let mut got = Mat::zeros(96, 40);
         add_nn(&mut got, &a, &b, Digits::Binary);
         let err = (got - naive(&a, &b)).abs().max();
@@ -514,8 +488,14 @@ mod tests {
 
     #[test]
     fn the_encoding_check_refuses_what_it_cannot_hold() {
-        assert_eq!(Digits::of(&ints(5, 5, 0.5, 1, 1)), Some(Digits::Binary));
-        assert_eq!(Digits::of(&ints(5, 5, 0.9, 3, 1)), Some(Digits::TwoBit));
+        assert_eq!(
+            Digits::of(&spikes(5, 5, 0.5, false, 1)),
+            Some(Digits::Binary)
+        );
+        assert_eq!(
+            Digits::of(&spikes(9, 9, 0.9, true, 1)),
+            Some(Digits::TwoBit)
+        );
         assert_eq!(Digits::of(&Mat::from_element(2, 2, 4.0)), None);
         assert_eq!(Digits::of(&Mat::from_element(2, 2, 0.5)), None);
         assert_eq!(Digits::of(&Mat::from_element(2, 2, -1.0)), None);

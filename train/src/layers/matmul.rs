@@ -23,6 +23,7 @@ use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
 
 use super::Mat;
+use super::lut::{self, Digits};
 
 /// Which kernel computes a product.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -31,8 +32,9 @@ pub enum Backend {
     Dense,
     /// The gather kernel over the non-zero entries of the spike operand.
     Spikes,
-    /// The table-lookup kernel of [`super::lut`] (operand entries 0 ..= 3).
-    Lut,
+    /// The table-lookup kernel of [`super::lut`], with the encoding of the operand's
+    /// entries (0 ..= 3).
+    Lut(Digits),
 }
 
 /// Density (fraction of non-zero entries) below which a spike operand goes through the
@@ -86,29 +88,11 @@ pub fn nn(a: &Mat, b: &Mat, backend: Backend, par: Par) -> Mat {
             out
         }
         Backend::Spikes => gather(a, &Lists::of_columns(b), b.ncols()),
-        Backend::Lut => {
+        Backend::Lut(d) => {
             let mut out = Mat::zeros(a.nrows(), b.ncols());
-            lut_or_dense(&mut out, a, b, false);
+            lut::add_nn(&mut out, a, b, d);
             out
         }
-    }
-}
-
-/// `acc += a · b` (`transposed`: `a · bᵀ`) through the lookup kernel when `b` holds
-/// integers in 0 ..= 3, else through faer.
-fn lut_or_dense(acc: &mut Mat, a: &Mat, b: &Mat, transposed: bool) {
-    match (super::lut::Digits::of(b), transposed) {
-        (Some(d), false) => super::lut::add_nn(acc, a, b, d),
-        (Some(d), true) => super::lut::add_nt(acc, a, b, d),
-        (None, false) => matmul(view_mut(acc), Accum::Add, view(a), view(b), 1.0, Par::Seq),
-        (None, true) => matmul(
-            view_mut(acc),
-            Accum::Add,
-            view(a),
-            view(b).transpose(),
-            1.0,
-            Par::Seq,
-        ),
     }
 }
 
@@ -144,9 +128,9 @@ pub fn nt(a: &Mat, b: &Mat, backend: Backend, par: Par) -> Mat {
             out
         }
         Backend::Spikes => gather(a, &Lists::of_rows(b), b.nrows()),
-        Backend::Lut => {
+        Backend::Lut(d) => {
             let mut out = Mat::zeros(a.nrows(), b.nrows());
-            lut_or_dense(&mut out, a, b, true);
+            lut::add_nt(&mut out, a, b, d);
             out
         }
     }
@@ -178,8 +162,8 @@ fn spike_backend(x: &Mat, spiking: bool, rows: usize) -> Backend {
         Backend::Dense
     } else if sparse_enough(x) {
         Backend::Spikes
-    } else if LUT_ON && rows >= LUT_MIN_ROWS && super::lut::Digits::of(x).is_some() {
-        Backend::Lut
+    } else if LUT_ON && rows >= LUT_MIN_ROWS {
+        Digits::of(x).map_or(Backend::Dense, Backend::Lut)
     } else {
         Backend::Dense
     }
@@ -189,8 +173,9 @@ fn spike_backend(x: &Mat, spiking: bool, rows: usize) -> Backend {
 /// kernel (`LSDPPO_NO_LUT` set at build time turns it off, for side-by-side benches).
 const LUT_ON: bool = option_env!("LSDPPO_NO_LUT").is_none();
 
-/// Products with fewer output rows stay dense: at H 256 the lookup kernel measured no
-/// faster than faer (docs/MATMUL.md), at H 2048 1.2–1.5× faster.
+/// Products with fewer output rows stay dense: at H 256 the lookup kernel is faster in
+/// isolation but showed no gain end to end (pretraining and fine-tuning) and slowed the
+/// rollout's narrow products; at H 2048 it bought 1.18× end to end (docs/MATMUL.md).
 const LUT_MIN_ROWS: usize = 1024;
 
 /// Products with fewer multiply-adds than this stay on nalgebra/matrixmultiply: in the
@@ -203,8 +188,7 @@ pub const FAER_MIN_MACS: usize = 1 << 26;
 /// non-negative integers (spikes), which may then go through the gather kernel.
 pub fn linear_forward_product(w: &Mat, x: &Mat, spiking: bool) -> Mat {
     match spike_backend(x, spiking, w.nrows()) {
-        Backend::Spikes => nn(w, x, Backend::Spikes, Par::Seq),
-        Backend::Lut => nn(w, x, Backend::Lut, Par::Seq),
+        b @ (Backend::Spikes | Backend::Lut(_)) => nn(w, x, b, Par::Seq),
         Backend::Dense => w * x,
     }
 }
@@ -225,7 +209,7 @@ pub fn add_weight_grad(acc: &mut Mat, dy: &Mat, x: &Mat, spiking: bool) {
     assert_eq!(acc.shape(), (dy.nrows(), x.nrows()), "dY·Xᵀ: output shape");
     match spike_backend(x, spiking, dy.nrows()) {
         Backend::Spikes => *acc += nt(dy, x, Backend::Spikes, Par::Seq),
-        Backend::Lut => lut_or_dense(acc, dy, x, true),
+        Backend::Lut(d) => lut::add_nt(acc, dy, x, d),
         Backend::Dense => matmul(
             view_mut(acc),
             Accum::Add,
@@ -451,25 +435,8 @@ impl pulp::WithSimd for Gather<'_> {
 
 #[cfg(test)]
 mod tests {
-    use super::super::gradcheck::mat;
+    use super::super::gradcheck::{bits, mat, spikes};
     use super::*;
-
-    /// Spikes at about `rate`, plus a few 2s and 3s where `residual` (the residual stream).
-    fn spikes(r: usize, c: usize, rate: f32, residual: bool, seed: u64) -> Mat {
-        let u = mat(r, c, seed);
-        Mat::from_fn(r, c, |i, j| {
-            let x = (u[(i, j)] + 1.0) / 2.0;
-            if residual && x < rate / 4.0 {
-                2.0 + f32::from(u8::from(x < rate / 16.0))
-            } else {
-                f32::from(u8::from(x < rate))
-            }
-        })
-    }
-
-    fn bits(m: &Mat) -> Vec<u32> {
-        m.iter().map(|v| v.to_bits()).collect()
-    }
 
     #[test]
     fn gather_kernel_equals_the_sequential_dense_product_bitwise() {
@@ -494,7 +461,12 @@ mod tests {
         let (h, n) = (LUT_MIN_ROWS, 40);
         for (residual, seed) in [(false, 31u64), (true, 32)] {
             let x = spikes(300, n, 0.25, residual, seed);
-            assert_eq!(spike_backend(&x, true, h), Backend::Lut);
+            let digits = if residual {
+                Digits::TwoBit
+            } else {
+                Digits::Binary
+            };
+            assert_eq!(spike_backend(&x, true, h), Backend::Lut(digits));
             assert_eq!(spike_backend(&x, true, h - 1), Backend::Dense);
             assert_eq!(spike_backend(&x, false, h), Backend::Dense);
             let w = mat(h, 300, seed + 1);

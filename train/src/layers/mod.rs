@@ -211,6 +211,23 @@ pub(crate) mod gradcheck {
         })
     }
 
+    /// Spikes at about `rate`, plus a few 2s and 3s where `residual` (the residual stream).
+    pub(crate) fn spikes(r: usize, c: usize, rate: f32, residual: bool, seed: u64) -> Mat {
+        let u = mat(r, c, seed);
+        Mat::from_fn(r, c, |i, j| {
+            let x = (u[(i, j)] + 1.0) / 2.0;
+            if residual && x < rate / 4.0 {
+                2.0 + f32::from(u8::from(x < rate / 16.0))
+            } else {
+                f32::from(u8::from(x < rate))
+            }
+        })
+    }
+
+    pub(crate) fn bits(m: &Mat) -> Vec<u32> {
+        m.iter().map(|v| v.to_bits()).collect()
+    }
+
     /// Weighted sum of outputs: a scalar loss with a known gradient `w`.
     pub(crate) fn dot(y: &Mat, w: &Mat) -> f64 {
         y.iter()
