@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::layers::{Mat, ParamSet};
+use crate::layers::{Mat, ParamSet, Wide};
 
 /// AdamW state.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -45,30 +45,33 @@ impl AdamW {
         let (b1, b2, eps) = (self.beta1, self.beta2, self.eps);
         let decay = 1.0 - lr * self.weight_decay;
         let (s1, s2) = (lr / bc1, 1.0 / bc2);
-        // Compiled for the widest SIMD level the CPU has (pulp's runtime dispatch): the
-        // loops are elementwise or per-column sums, so every level gives the same bits.
-        pulp::Arch::new().dispatch(|| {
-            for (((p, g), m), v) in ps
-                .tensors
-                .iter_mut()
-                .zip(grads)
-                .zip(&mut self.m)
-                .zip(&mut self.v)
-            {
-                let it = p
-                    .as_mut_slice()
+        // Compiled for the widest SIMD level the CPU has ([`Wide`]): the loops are
+        // elementwise or per-column sums, so every level gives the same bits.
+        pulp::Arch::new().dispatch(Wide(
+            #[inline(always)]
+            || {
+                for (((p, g), m), v) in ps
+                    .tensors
                     .iter_mut()
-                    .zip(g.as_slice())
-                    .zip(m.as_mut_slice())
-                    .zip(v.as_mut_slice());
-                for (((p, &g), m), v) in it {
-                    *m = b1 * *m + (1.0 - b1) * g;
-                    *v = b2 * *v + (1.0 - b2) * g * g;
-                    // Decoupled decay, then the bias-corrected Adam step.
-                    *p = *p * decay - s1 * *m / ((*v * s2).sqrt() + eps);
+                    .zip(grads)
+                    .zip(&mut self.m)
+                    .zip(&mut self.v)
+                {
+                    let it = p
+                        .as_mut_slice()
+                        .iter_mut()
+                        .zip(g.as_slice())
+                        .zip(m.as_mut_slice())
+                        .zip(v.as_mut_slice());
+                    for (((p, &g), m), v) in it {
+                        *m = b1 * *m + (1.0 - b1) * g;
+                        *v = b2 * *v + (1.0 - b2) * g * g;
+                        // Decoupled decay, then the bias-corrected Adam step.
+                        *p = *p * decay - s1 * *m / ((*v * s2).sqrt() + eps);
+                    }
                 }
-            }
-        });
+            },
+        ));
     }
 }
 

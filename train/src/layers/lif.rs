@@ -11,7 +11,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::Mat;
+use super::{Mat, Wide};
 
 /// The spike nonlinearity of the forward pass.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -43,6 +43,7 @@ pub struct LifCache {
 }
 
 impl Lif {
+    #[inline(always)]
     fn spike(&self, u: f32) -> f32 {
         let x = u - self.threshold;
         match self.spike {
@@ -51,6 +52,7 @@ impl Lif {
         }
     }
 
+    #[inline(always)]
     fn surrogate_grad(&self, u: f32) -> f32 {
         let d = 1.0 + self.surrogate * (u - self.threshold).abs();
         1.0 / (d * d)
@@ -85,50 +87,53 @@ impl Lif {
         let mut v = vec![0.0f32; n * b];
         let xs = x.as_slice();
         let (beta, thr) = (self.beta, self.threshold);
-        // Compiled for the widest SIMD level the CPU has (pulp's runtime dispatch): the
-        // loops are elementwise or per-column sums, so every level gives the same bits.
-        pulp::Arch::new().dispatch(|| {
-            for tau in 0..t {
-                let at = if stacked { tau * b * n } else { 0 };
-                let span = tau * b * n..(tau + 1) * b * n;
-                let (xc, uc, sc) = (&xs[at..at + b * n], &mut u[span.clone()], &mut s[span]);
-                let cols = xc
-                    .chunks_exact(n.max(1))
-                    .zip(uc.chunks_exact_mut(n.max(1)))
-                    .zip(sc.chunks_exact_mut(n.max(1)))
-                    .zip(v.chunks_exact_mut(n.max(1)));
-                for (((xcol, ucol), scol), vcol) in cols {
-                    let lanes = xcol
-                        .iter()
-                        .zip(gain)
-                        .zip(shift)
-                        .zip(ucol.iter_mut())
-                        .zip(scol.iter_mut())
-                        .zip(vcol.iter_mut());
-                    match self.spike {
-                        // The hot loop: a branch-free compare the compiler vectorises.
-                        SpikeFn::Heaviside => {
-                            for (((((xi, g), sh), ui), si), vi) in lanes {
-                                let uu = beta * *vi + (xi * g + sh);
-                                let sp = f32::from(u8::from(uu - thr >= 0.0));
-                                *ui = uu;
-                                *si = sp;
-                                *vi = uu - thr * sp;
+        // Compiled for the widest SIMD level the CPU has ([`Wide`]): the loops are
+        // elementwise or per-column sums, so every level gives the same bits.
+        pulp::Arch::new().dispatch(Wide(
+            #[inline(always)]
+            || {
+                for tau in 0..t {
+                    let at = if stacked { tau * b * n } else { 0 };
+                    let span = tau * b * n..(tau + 1) * b * n;
+                    let (xc, uc, sc) = (&xs[at..at + b * n], &mut u[span.clone()], &mut s[span]);
+                    let cols = xc
+                        .chunks_exact(n.max(1))
+                        .zip(uc.chunks_exact_mut(n.max(1)))
+                        .zip(sc.chunks_exact_mut(n.max(1)))
+                        .zip(v.chunks_exact_mut(n.max(1)));
+                    for (((xcol, ucol), scol), vcol) in cols {
+                        let lanes = xcol
+                            .iter()
+                            .zip(gain)
+                            .zip(shift)
+                            .zip(ucol.iter_mut())
+                            .zip(scol.iter_mut())
+                            .zip(vcol.iter_mut());
+                        match self.spike {
+                            // The hot loop: a branch-free compare the compiler vectorises.
+                            SpikeFn::Heaviside => {
+                                for (((((xi, g), sh), ui), si), vi) in lanes {
+                                    let uu = beta * *vi + (xi * g + sh);
+                                    let sp = f32::from(u8::from(uu - thr >= 0.0));
+                                    *ui = uu;
+                                    *si = sp;
+                                    *vi = uu - thr * sp;
+                                }
                             }
-                        }
-                        SpikeFn::Smooth => {
-                            for (((((xi, g), sh), ui), si), vi) in lanes {
-                                let uu = beta * *vi + (xi * g + sh);
-                                let sp = self.spike(uu);
-                                *ui = uu;
-                                *si = sp;
-                                *vi = uu - thr * sp;
+                            SpikeFn::Smooth => {
+                                for (((((xi, g), sh), ui), si), vi) in lanes {
+                                    let uu = beta * *vi + (xi * g + sh);
+                                    let sp = self.spike(uu);
+                                    *ui = uu;
+                                    *si = sp;
+                                    *vi = uu - thr * sp;
+                                }
                             }
                         }
                     }
                 }
-            }
-        });
+            },
+        ));
         (
             Mat::from_vec(n, t * b, s),
             LifCache {
@@ -149,20 +154,23 @@ impl Lif {
         // g_v: gradient of the post-reset membrane v_τ, flowing from step τ+1.
         let mut g_v = vec![0.0f32; n * b];
         let (dss, us) = (ds.as_mut_slice(), cache.u.as_slice());
-        // Compiled for the widest SIMD level the CPU has (pulp's runtime dispatch): the
-        // loops are elementwise or per-column sums, so every level gives the same bits.
-        pulp::Arch::new().dispatch(|| {
-            for tau in (0..t).rev() {
-                let span = tau * b * n..(tau + 1) * b * n;
-                let (dc, uc) = (&mut dss[span.clone()], &us[span]);
-                for ((gv, d), u) in g_v.iter_mut().zip(dc).zip(uc) {
-                    let sg = self.surrogate_grad(*u);
-                    let g_u = *d * sg + *gv * (1.0 - self.threshold * sg);
-                    *d = g_u;
-                    *gv = self.beta * g_u;
+        // Compiled for the widest SIMD level the CPU has ([`Wide`]): the loops are
+        // elementwise or per-column sums, so every level gives the same bits.
+        pulp::Arch::new().dispatch(Wide(
+            #[inline(always)]
+            || {
+                for tau in (0..t).rev() {
+                    let span = tau * b * n..(tau + 1) * b * n;
+                    let (dc, uc) = (&mut dss[span.clone()], &us[span]);
+                    for ((gv, d), u) in g_v.iter_mut().zip(dc).zip(uc) {
+                        let sg = self.surrogate_grad(*u);
+                        let g_u = *d * sg + *gv * (1.0 - self.threshold * sg);
+                        *d = g_u;
+                        *gv = self.beta * g_u;
+                    }
                 }
-            }
-        });
+            },
+        ));
         ds
     }
 }

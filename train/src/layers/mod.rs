@@ -12,6 +12,25 @@ pub mod lut;
 pub mod matmul;
 pub mod norm;
 
+/// Runs a loop compiled for the widest SIMD level the CPU has, through pulp's runtime
+/// dispatch: `pulp::Arch::new().dispatch(Wide(#[inline(always)] || { … }))`. Both pieces
+/// are needed. Handed to `dispatch` as a plain closure, the body was called through its
+/// `FnOnce::call_once` shim, which LLVM kept out of line and compiled for baseline x86-64
+/// (SSE2) under every level; LayerNorm, LIF and AdamW ran on SSE2 lanes that way
+/// (profiled). Here the body is called through `FnMut::call_mut`, which for a closure that
+/// mutates what it captures is the body itself, and `#[inline(always)]` pulls it into
+/// pulp's `#[target_feature]` function.
+pub(crate) struct Wide<F>(pub(crate) F);
+
+impl<R, F: FnMut() -> R> pulp::WithSimd for Wide<F> {
+    type Output = R;
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(mut self, _simd: S) -> R {
+        (self.0)()
+    }
+}
+
 /// A dense f32 matrix, column-major; vectors are `n × 1`.
 pub type Mat = DMatrix<f32>;
 

@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{Mat, ParamSet};
+use super::{Mat, ParamSet, Wide};
 
 /// LayerNorm with gain γ (init 1) and shift β (init 0).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -65,27 +65,30 @@ impl LayerNorm {
         let mut rstd = vec![0.0f32; cols];
         let xs = x.as_mut_slice();
         let mut mean = [0.0f32; LANES];
-        // Compiled for the widest SIMD level the CPU has (pulp's runtime dispatch): the
-        // loops are elementwise or per-column sums, so every level gives the same bits.
-        pulp::Arch::new().dispatch(|| {
-            for c0 in (0..cols).step_by(LANES) {
-                let w = LANES.min(cols - c0);
-                column_sums(xs, n, c0, w, &mut mean, |v, _| v);
-                for m in &mut mean[..w] {
-                    *m /= nf;
-                }
-                let mut var = [0.0f32; LANES];
-                column_sums(xs, n, c0, w, &mut var, |v, q| (v - mean[q]) * (v - mean[q]));
-                for q in 0..w {
-                    let r = 1.0 / (var[q] / nf + self.eps).sqrt();
-                    rstd[c0 + q] = r;
-                    let c = c0 + q;
-                    for v in &mut xs[c * n..(c + 1) * n] {
-                        *v = (*v - mean[q]) * r;
+        // Compiled for the widest SIMD level the CPU has ([`Wide`]): the loops are
+        // elementwise or per-column sums, so every level gives the same bits.
+        pulp::Arch::new().dispatch(Wide(
+            #[inline(always)]
+            || {
+                for c0 in (0..cols).step_by(LANES) {
+                    let w = LANES.min(cols - c0);
+                    column_sums(xs, n, c0, w, &mut mean, |v, _| v);
+                    for m in &mut mean[..w] {
+                        *m /= nf;
+                    }
+                    let mut var = [0.0f32; LANES];
+                    column_sums(xs, n, c0, w, &mut var, |v, q| (v - mean[q]) * (v - mean[q]));
+                    for q in 0..w {
+                        let r = 1.0 / (var[q] / nf + self.eps).sqrt();
+                        rstd[c0 + q] = r;
+                        let c = c0 + q;
+                        for v in &mut xs[c * n..(c + 1) * n] {
+                            *v = (*v - mean[q]) * r;
+                        }
                     }
                 }
-            }
-        });
+            },
+        ));
         NormCache { xhat: x, rstd }
     }
 
@@ -112,39 +115,42 @@ impl LayerNorm {
         let nf = n.max(1) as f32;
         let (mut dg, mut db) = (vec![0.0f32; n], vec![0.0f32; n]);
         let xhs = cache.xhat.as_slice();
-        // Compiled for the widest SIMD level the CPU has (pulp's runtime dispatch): the
-        // loops are elementwise or per-column sums, so every level gives the same bits.
-        pulp::Arch::new().dispatch(|| {
-            for (c, dyc) in dy
-                .as_mut_slice()
-                .chunks_exact_mut(n.max(1))
-                .enumerate()
-                .take(cols)
-            {
-                let xh = &xhs[c * n..(c + 1) * n];
-                for i in 0..n {
-                    dg[i] += dyc[i] * xh[i];
-                    db[i] += dyc[i];
-                }
-                // Two sums in LANES partial sums each (vectorisable); their order is fixed.
-                let (mut sd, mut sdx) = ([0.0f32; LANES], [0.0f32; LANES]);
-                for ((dch, xch), gch) in
-                    dyc.chunks(LANES).zip(xh.chunks(LANES)).zip(g.chunks(LANES))
+        // Compiled for the widest SIMD level the CPU has ([`Wide`]): the loops are
+        // elementwise or per-column sums, so every level gives the same bits.
+        pulp::Arch::new().dispatch(Wide(
+            #[inline(always)]
+            || {
+                for (c, dyc) in dy
+                    .as_mut_slice()
+                    .chunks_exact_mut(n.max(1))
+                    .enumerate()
+                    .take(cols)
                 {
-                    for q in 0..dch.len() {
-                        let d = dch[q] * gch[q];
-                        sd[q] += d;
-                        sdx[q] += d * xch[q];
+                    let xh = &xhs[c * n..(c + 1) * n];
+                    for i in 0..n {
+                        dg[i] += dyc[i] * xh[i];
+                        db[i] += dyc[i];
+                    }
+                    // Two sums in LANES partial sums each (vectorisable); their order is fixed.
+                    let (mut sd, mut sdx) = ([0.0f32; LANES], [0.0f32; LANES]);
+                    for ((dch, xch), gch) in
+                        dyc.chunks(LANES).zip(xh.chunks(LANES)).zip(g.chunks(LANES))
+                    {
+                        for q in 0..dch.len() {
+                            let d = dch[q] * gch[q];
+                            sd[q] += d;
+                            sdx[q] += d * xch[q];
+                        }
+                    }
+                    let (sum_d, sum_dx) = (sd.iter().sum::<f32>(), sdx.iter().sum::<f32>());
+                    let r = cache.rstd[c] / nf;
+                    for i in 0..n {
+                        let d = dyc[i] * g[i];
+                        dyc[i] = r * (nf * d - sum_d - xh[i] * sum_dx);
                     }
                 }
-                let (sum_d, sum_dx) = (sd.iter().sum::<f32>(), sdx.iter().sum::<f32>());
-                let r = cache.rstd[c] / nf;
-                for i in 0..n {
-                    let d = dyc[i] * g[i];
-                    dyc[i] = r * (nf * d - sum_d - xh[i] * sum_dx);
-                }
-            }
-        });
+            },
+        ));
         grads[self.gain] += Mat::from_vec(n, 1, dg);
         grads[self.shift] += Mat::from_vec(n, 1, db);
         dy
@@ -157,7 +163,7 @@ const LANES: usize = 16;
 
 /// `out[q] = Σ_i f(x[i, c0 + q], q)` for the `w` columns from `c0`, each sum sequential in
 /// row order starting from 0 (the columns' sums interleaved, not reassociated).
-#[inline]
+#[inline(always)]
 fn column_sums(
     xs: &[f32],
     n: usize,
