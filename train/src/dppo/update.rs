@@ -112,6 +112,14 @@ impl Finetuner {
             let mut gain_sum = 0.0f64;
             let (mut omega_sum, mut omega_n) = (0.0f64, 0usize);
             for mb in pairs.chunks(cfg.minibatch.max(1)) {
+                // The minibatch's pairs in state order: the gradient is a sum over its
+                // pairs, so the order only decides which chunk computes which pair, and
+                // with a state's pairs side by side each chunk runs the condition MLP for
+                // about a quarter as many distinct states (10,000 of 24,000 pairs, 10 per
+                // state: ≈ 4 pairs per state and minibatch).
+                let mut mb = mb.to_vec();
+                mb.sort_unstable();
+                let mb = mb.as_slice();
                 let b = mb.len();
                 let t: Vec<usize> = mb.iter().map(|&(_, i)| kf - 1 - i).collect();
                 let x = Mat::from_fn(a, b, |r, c| recs[mb[c].0].chain[mb[c].1][r]);
