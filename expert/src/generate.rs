@@ -53,6 +53,9 @@ pub struct GenConfig {
     pub params: Params,
     /// Episode length override (`None`: the task's default).
     pub max_episode_steps: Option<usize>,
+    /// The expert modes drawn at reset (empty: every mode, the default); see
+    /// [`Expert::restrict_modes`](crate::policy::Expert::restrict_modes).
+    pub modes: Vec<String>,
 }
 
 impl GenConfig {
@@ -70,8 +73,18 @@ impl GenConfig {
             tail: 10,
             params: Params::default(),
             max_episode_steps: None,
+            modes: Vec::new(),
         }
     }
+}
+
+/// The expert of `cfg`'s task, restricted to `cfg.modes` if any are named.
+fn expert_of(cfg: &GenConfig) -> Result<Box<dyn crate::policy::Expert>> {
+    let mut expert = make_expert(&cfg.task)?;
+    if !cfg.modes.is_empty() {
+        expert.restrict_modes(&cfg.modes)?;
+    }
+    Ok(expert)
 }
 
 /// How one attempt ended.
@@ -183,7 +196,7 @@ fn run_seeded(
     }
     let mut obs = env.reset(seed);
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0e11_0e11_0e11_0e11);
-    let mut expert = make_expert(&cfg.task)?;
+    let mut expert = expert_of(cfg)?;
     expert.reset(&env, &obs, &mut rng);
     let mut episode = Episode::start(&env, &obs);
     let mut ret = 0.0;
@@ -298,7 +311,7 @@ pub fn generate(cfg: &GenConfig, progress: Progress<'_>) -> Result<Generated> {
         Some(s) => s.range(),
         None => 0..cfg.episodes,
     };
-    make_expert(&cfg.task)?;
+    expert_of(cfg)?;
     let start = Instant::now();
     let batch = 4 * rayon::current_num_threads().max(1);
     let mut slots: Vec<Option<Attempt>> = vec![None; range.len()];

@@ -27,6 +27,14 @@ pub enum ExpertError {
     /// A configuration value is out of range, or clarabel refused the problem data.
     #[error("expert configuration: {0}")]
     Config(&'static str),
+    /// A mode name the task's expert does not have.
+    #[error("unknown expert mode {mode:?}; this task's expert has: {known}")]
+    UnknownMode {
+        /// The name asked for.
+        mode: String,
+        /// The expert's modes, comma-separated.
+        known: String,
+    },
     /// Reading or writing a file failed (the message names the file).
     #[error("{0}")]
     Io(String),

@@ -38,6 +38,17 @@ pub trait Expert: Send + std::fmt::Debug {
     /// Name of the mode drawn at reset (for diversity statistics).
     fn mode(&self) -> &'static str;
 
+    /// The names of every mode the expert can draw at reset.
+    fn mode_names(&self) -> &'static [&'static str];
+
+    /// Draws only the named modes at the following resets (a dataset of fewer modes).
+    /// Unrestricted, an expert draws each of its modes with equal probability.
+    ///
+    /// # Errors
+    /// [`ExpertError::UnknownMode`](crate::ExpertError::UnknownMode) for a name the expert
+    /// does not have, `Config` for an empty list.
+    fn restrict_modes(&mut self, names: &[String]) -> Result<()>;
+
     /// Timing and status counts of the QP solves so far.
     fn qp_stats(&self) -> &SolveStats;
 }

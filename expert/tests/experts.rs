@@ -95,6 +95,43 @@ fn modes_differ_across_seeds() {
 }
 
 #[test]
+fn a_mode_restriction_draws_only_the_named_modes_and_refuses_unknown_names() {
+    for task in sim::TASK_NAMES {
+        let names = expert::make_expert(task).expect("expert").mode_names();
+        // The last mode alone, then the first and last together.
+        for keep in [vec![names[names.len() - 1]], vec![names[0], names[names.len() - 1]]] {
+            let drawn: BTreeSet<&str> = (0..12)
+                .map(|i| {
+                    let mut env = sim::Env::new(task, sim::Params::default()).expect("env");
+                    let obs = env.reset(i);
+                    let mut rng =
+                        <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(i);
+                    let mut ex = expert::make_expert(task).expect("expert");
+                    let owned: Vec<String> = keep.iter().map(|m| (*m).to_owned()).collect();
+                    ex.restrict_modes(&owned).expect("known modes");
+                    ex.reset(&env, &obs, &mut rng);
+                    ex.mode()
+                })
+                .collect();
+            let want: BTreeSet<&str> = keep.iter().copied().collect();
+            assert_eq!(drawn, want, "{task}: modes drawn under {keep:?}");
+        }
+        let mut ex = expert::make_expert(task).expect("expert");
+        let err = ex
+            .restrict_modes(&["sideways".to_owned()])
+            .expect_err("unknown mode refused");
+        let msg = err.to_string();
+        assert!(msg.contains("sideways") && msg.contains(names[0]), "{msg}");
+        assert!(ex.restrict_modes(&[]).is_err(), "{task}: empty list refused");
+    }
+    // Through generation: an unknown name fails before any attempt runs.
+    let mut cfg = GenConfig::new("cap");
+    cfg.episodes = 1;
+    cfg.modes = vec!["nowhere".to_owned()];
+    assert!(expert::generate(&cfg, &|_, _| {}).is_err());
+}
+
+#[test]
 fn same_seed_gives_identical_actions() {
     for task in ["hatch", "cap"] {
         let mut cfg = GenConfig::new(task);

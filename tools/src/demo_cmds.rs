@@ -41,6 +41,10 @@ pub struct DemosArgs {
     /// unsharded run writes.
     #[arg(long, value_name = "I/N")]
     pub shard: Option<String>,
+    /// Record only these expert modes, comma-separated (default: every mode, each drawn
+    /// with equal probability; the names are in the `modes` of `--json`, e.g. `front/near`).
+    #[arg(long, value_delimiter = ',', value_name = "MODE,...")]
+    pub modes: Vec<String>,
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
@@ -77,6 +81,7 @@ pub fn demos(args: &DemosArgs) -> Result<()> {
     cfg.max_attempts = args.max_attempts;
     cfg.retries = args.retries;
     cfg.shard = shard;
+    cfg.modes = args.modes.clone();
     let bar = ProgressBar::new(wanted as u64);
     bar.set_style(
         ProgressStyle::with_template(

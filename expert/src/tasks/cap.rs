@@ -240,6 +240,14 @@ impl Expert for Cap {
         self.carrier.base.mode_name()
     }
 
+    fn mode_names(&self) -> &'static [&'static str] {
+        self.carrier.base.mode_names()
+    }
+
+    fn restrict_modes(&mut self, names: &[String]) -> Result<()> {
+        self.carrier.base.restrict_modes(names)
+    }
+
     fn qp_stats(&self) -> &SolveStats {
         self.carrier.base.stats()
     }

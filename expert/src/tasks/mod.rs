@@ -266,6 +266,8 @@ pub(crate) struct Base {
     modes: &'static [&'static str],
     /// Index of the mode drawn at reset.
     pub(crate) mode: usize,
+    /// The modes reset draws from, ascending (all of them unless restricted).
+    allowed: Vec<usize>,
     /// Orientation of the hand at reset.
     pub(crate) home: Rotation,
 }
@@ -277,6 +279,7 @@ impl Base {
             motion: Motion::new()?,
             modes,
             mode: 0,
+            allowed: (0..modes.len()).collect(),
             home: Rotation::IDENTITY,
         })
     }
@@ -284,7 +287,8 @@ impl Base {
     /// Starts an episode: draws the mode (the one draw from `rng`), takes the hand's
     /// orientation in `obs` as home and forgets the motion layer's history.
     pub(crate) fn reset(&mut self, obs: &[f32], rng: &mut ChaCha8Rng) {
-        self.mode = rng.random_range(0..self.modes.len());
+        // With every mode allowed this is the unrestricted draw, value for value.
+        self.mode = self.allowed[rng.random_range(0..self.allowed.len())];
         self.home = Robot::read(obs).rot;
         self.motion.reset();
     }
@@ -298,6 +302,33 @@ impl Base {
     /// Name of the mode drawn at reset.
     pub(crate) fn mode_name(&self) -> &'static str {
         self.modes[self.mode]
+    }
+
+    /// Every mode's name.
+    pub(crate) fn mode_names(&self) -> &'static [&'static str] {
+        self.modes
+    }
+
+    /// Draws only the modes named in `names` from the next reset on (each named once or
+    /// more, in any order); an empty list or a name the expert does not have is refused.
+    pub(crate) fn restrict_modes(&mut self, names: &[String]) -> Result<()> {
+        let mut keep = Vec::with_capacity(names.len());
+        for name in names {
+            let Some(i) = self.modes.iter().position(|m| m == name) else {
+                return Err(ExpertError::UnknownMode {
+                    mode: name.clone(),
+                    known: self.modes.join(", "),
+                });
+            };
+            keep.push(i);
+        }
+        if keep.is_empty() {
+            return Err(ExpertError::Config("a mode restriction needs at least one mode"));
+        }
+        keep.sort_unstable();
+        keep.dedup();
+        self.allowed = keep;
+        Ok(())
     }
 
     /// Solve statistics so far.

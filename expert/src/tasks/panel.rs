@@ -165,6 +165,14 @@ impl Expert for Panel {
         self.base.mode_name()
     }
 
+    fn mode_names(&self) -> &'static [&'static str] {
+        self.base.mode_names()
+    }
+
+    fn restrict_modes(&mut self, names: &[String]) -> Result<()> {
+        self.base.restrict_modes(names)
+    }
+
     fn qp_stats(&self) -> &SolveStats {
         self.base.stats()
     }
