@@ -4,18 +4,20 @@
 # it with i16 weights and evaluates it for 100 episodes (seed 1) on the fixed-point path.
 # Resumable: a pilot whose eval.json exists is skipped, a pilot with a checkpoint resumes.
 # Results: runs/bc-pilots/<name>/{pretrain,eval,train_time}.json;
-# `python3 scripts/study-table.py runs/bc-pilots` prints them as a table.
+# `python3 scripts/pilot-table.py` prints them as a table.
 #
 # Usage: scripts/bc-pilots.sh NAME [NAME ...]   (pilots below; default: all)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-# name | task | pretrain flags (after --demos/--out)
+# name | task | dataset (made with the flags that follow if missing) | `lsdppo demos` flags | pretrain flags
 pilots=(
-  "cap-e150|cap|--config configs/fast.toml --epochs 150"
-  "cap-e600|cap|--config configs/fast.toml --epochs 600"
-  "stow-e600|stow|--config configs/fast.toml --epochs 600"
-  "drawer-e600|drawer|--config configs/fast.toml --epochs 600"
+  "cap-e150|cap|data/cap.demos||--config configs/fast.toml --epochs 150"
+  "cap-e600|cap|data/cap.demos||--config configs/fast.toml --epochs 600"
+  "cap-1mode-e150|cap|data/cap-front-near.demos|--modes front/near|--config configs/fast.toml --epochs 150"
+  "stow-1mode-e150|stow|data/stow-front-low.demos|--modes front/low|--config configs/fast.toml --epochs 150"
+  "stow-e600|stow|data/stow.demos||--config configs/fast.toml --epochs 600"
+  "drawer-e600|drawer|data/drawer.demos||--config configs/fast.toml --epochs 600"
 )
 
 want=("$@")
@@ -24,16 +26,17 @@ bin=target/release/lsdppo
 out=runs/bc-pilots
 mkdir -p "$out" data
 for p in "${pilots[@]}"; do
-  IFS='|' read -r name task flags <<<"$p"
+  IFS='|' read -r name task demos demo_flags flags <<<"$p"
   if [ ${#want[@]} -gt 0 ] && [[ ! " ${want[*]} " == *" $name "* ]]; then continue; fi
   d="$out/$name"
   if [ -f "$d/eval.json" ]; then echo "$name: done ($d/eval.json)"; continue; fi
   mkdir -p "$d"
-  [ -f "data/$task.demos" ] || $bin demos --task "$task" --episodes 200 --seed 0 --out "data/$task.demos" --json | tail -1 > "$d/demos.json"
+  # shellcheck disable=SC2086
+  [ -f "$demos" ] || $bin demos --task "$task" --episodes 200 --seed 0 $demo_flags --out "$demos" --json | tail -1 > "$d/demos.json"
   if [ -f "$d/pretrain.ckpt" ]; then resume=--resume; else resume=; fi
   start=$(date +%s)
   # shellcheck disable=SC2086
-  $bin pretrain --demos "data/$task.demos" --out "$d" $flags $resume --json | tail -1 > "$d/pretrain.json"
+  $bin pretrain --demos "$demos" --out "$d" $flags $resume --json | tail -1 > "$d/pretrain.json"
   echo "{\"train_seconds\": $(( $(date +%s) - start ))}" > "$d/train_time.json"
   $bin export --ckpt "$d/pretrain.ckpt" --out "$d/$task.sdp" --force --json | tail -1 > "$d/export.json"
   $bin eval --model "$d/$task.sdp" --task "$task" --episodes 100 --seed 1 --backend fixed --json | tail -1 > "$d/eval.json.tmp"
