@@ -492,7 +492,8 @@ pub fn eval_json(r: &EvalResult) -> serde_json::Value {
                .map(|(k, v)| (k.to_string(), json!(v))).collect::<serde_json::Map<_, _>>(),
            "energy_uj_per_episode": finite(r.energy_uj_per_episode),
            "energy_uj_per_episode_by_preset": r.energy_uj_per_episode_by_preset.iter()
-               .map(|(k, v)| (k.to_string(), json!(v))).collect::<serde_json::Map<_, _>>()})
+               .map(|(k, v)| (k.to_string(), json!(v))).collect::<serde_json::Map<_, _>>(),
+           "failed_by_stage": r.failed_by_stage})
 }
 
 #[cfg(test)]

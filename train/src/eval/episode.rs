@@ -15,6 +15,8 @@ pub(super) struct EpisodeOut {
     pub(super) ret: f64,
     pub(super) len: usize,
     pub(super) counts: OpCounts,
+    /// The highest task stage any step reached (`sim::StepInfo::stage`).
+    pub(super) max_stage: u32,
 }
 
 /// A policy as evaluation drives it: (raw observation, chunk seed, op counter) → chunk.
@@ -37,6 +39,7 @@ pub(super) fn run_policy_episode(
     let mut episode = sim::Episode::start(&env, &obs);
     let mut counts = OpCounts::default();
     let (mut ret, mut len, mut success) = (0.0f64, 0usize, false);
+    let mut max_stage = 0u32;
     'episode: for c in 0.. {
         let seed = sim::seed::derive(ep_seed, c as u64 + 1);
         let actions = act(&obs, seed, &mut counts)?;
@@ -52,6 +55,7 @@ pub(super) fn run_policy_episode(
             ret += f64::from(step.reward);
             len += 1;
             success |= step.success;
+            max_stage = max_stage.max(step.info.stage);
             obs = step.obs;
             if step.truncated || (cfg.end_on_success && step.success) {
                 break 'episode;
@@ -64,5 +68,6 @@ pub(super) fn run_policy_episode(
         ret,
         len,
         counts,
+        max_stage,
     })
 }

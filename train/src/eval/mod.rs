@@ -112,6 +112,9 @@ pub struct EvalResult {
     pub energy_uj_per_episode: f64,
     /// Counted energy per episode under every preset.
     pub energy_uj_per_episode_by_preset: Vec<(&'static str, f64)>,
+    /// Failed episodes by the highest task stage they reached (index = stage, see the
+    /// task docs): where the failures stall.
+    pub failed_by_stage: Vec<usize>,
     /// The recorded successful episode of lowest index (poses for trajectory plots).
     #[serde(skip)]
     pub first_success: Option<sim::Episode>,
@@ -186,8 +189,22 @@ fn summarize(
             .iter()
             .map(|p| (p.name, per_episode(p)))
             .collect(),
+        failed_by_stage: failed_by_stage(&outs_ok),
         first_success: outs_ok.into_iter().find(|o| o.success).map(|o| o.episode),
     })
+}
+
+/// The histogram of [`EvalResult::failed_by_stage`].
+fn failed_by_stage(outs: &[EpisodeOut]) -> Vec<usize> {
+    let mut hist = Vec::new();
+    for o in outs.iter().filter(|o| !o.success) {
+        let s = o.max_stage as usize;
+        if hist.len() <= s {
+            hist.resize(s + 1, 0);
+        }
+        hist[s] += 1;
+    }
+    hist
 }
 
 #[cfg(test)]
@@ -204,6 +221,23 @@ mod tests {
         );
         let [lo, hi] = wilson95(0, 20);
         assert!(lo.abs() < 1e-12 && (hi - 0.1611).abs() < 1e-3, "{hi}");
+    }
+
+    #[test]
+    fn failures_are_counted_by_the_highest_stage_they_reached() {
+        let mut env = sim::Env::new("hatch", sim::Params::default()).expect("env");
+        let obs = env.reset(0);
+        let out = |success, max_stage| EpisodeOut {
+            episode: sim::Episode::start(&env, &obs),
+            success,
+            ret: 0.0,
+            len: 0,
+            counts: OpCounts::default(),
+            max_stage,
+        };
+        let outs = [out(false, 2), out(true, 3), out(false, 0), out(false, 2)];
+        assert_eq!(failed_by_stage(&outs), vec![1, 0, 2]);
+        assert!(failed_by_stage(&[out(true, 1)]).is_empty());
     }
 
     /// Counts that cannot run are refused before anything is allocated (`--episodes
