@@ -343,6 +343,7 @@ fn evaluate_ppo(
         backend: Backend::F32,
         max_episode_steps: None,
         end_on_success: false,
+        mean_path: false,
     };
     let r = train::gauss_ppo::evaluate(ppo, &cfg, s.act.mode())?;
     finish_eval(&r, out, name, s.eval_seed, json)
@@ -433,6 +434,7 @@ fn evaluate(ck: &GbcCheckpoint, args: &GbcArgs) -> Result<train::eval::EvalResul
         backend: Backend::F32,
         max_episode_steps: None,
         end_on_success: false,
+        mean_path: false,
     };
     let mode = args.act.mode();
     eprintln!(

@@ -312,6 +312,7 @@ fn validate(
         backend: train::eval::Backend::Fixed,
         max_episode_steps: run.s.max_episode_steps,
         end_on_success: false,
+        mean_path: false,
     };
     let r = train::eval::evaluate_blob(&bytes, None, &cfg)?;
     let line = json!({"iteration": ft.iteration, "val_success_rate": r.success_rate,

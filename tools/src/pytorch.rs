@@ -473,6 +473,7 @@ mod tests {
                 backend: train::eval::Backend::F32,
                 max_episode_steps: Some(8),
                 end_on_success: false,
+                mean_path: false,
             };
             let r = train::eval::evaluate_blob(&bytes, None, &eval).expect("eval");
             assert_eq!(r.episodes, 1);

@@ -177,6 +177,7 @@ pub fn quickstart(args: &QuickstartArgs) -> Result<()> {
         backend,
         max_episode_steps: None,
         end_on_success: false,
+        mean_path: false,
     };
     println!(
         "[3/5] evaluating the trainer's policy ({} episodes)…",

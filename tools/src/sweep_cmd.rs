@@ -213,6 +213,7 @@ pub fn run(args: &SweepArgs, progress: bool) -> Result<SweepOutcome> {
         backend: Backend::Fixed,
         max_episode_steps: args.max_episode_steps,
         end_on_success: false,
+        mean_path: false,
     };
     cfg.check().context("--episodes / --max-episode-steps")?;
     if args.threads == Some(0) {

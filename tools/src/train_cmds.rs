@@ -360,6 +360,10 @@ pub struct EvalArgs {
     /// End each episode at its first success.
     #[arg(long)]
     pub end_on_success: bool,
+    /// Sample each chunk along the mean path of the reverse chain (no per-step DDPM
+    /// noise; the f32 and fixed backends): how much the sampling noise costs.
+    #[arg(long)]
+    pub mean_path: bool,
     /// Save the successful episode of lowest index as a one-episode dataset (poses for
     /// `lsdppo plot-episode` and `lsdppo report`); nothing is written if none succeeded.
     #[arg(long)]
@@ -396,6 +400,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
         backend,
         max_episode_steps: args.max_episode_steps,
         end_on_success: args.end_on_success,
+        mean_path: args.mean_path,
     };
 
     let checkpoint = is_checkpoint(&args.model)?;

@@ -58,6 +58,7 @@ fn eval_prepares_the_save_success_folder_before_evaluating() {
         backend: BackendArg::Trainer,
         max_episode_steps: Some(4),
         end_on_success: false,
+        mean_path: false,
         save_success: Some(target.clone()),
         json: false,
     })

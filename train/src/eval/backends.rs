@@ -44,6 +44,11 @@ pub fn evaluate_blob(blob: &[u8], ck: Option<&Checkpoint>, cfg: &EvalConfig) -> 
             cfg.task
         )));
     }
+    if cfg.mean_path && cfg.backend == Backend::Trainer {
+        return Err(Error::Config(
+            "mean-path sampling runs on the f32 and fixed backends, not the trainer's",
+        ));
+    }
     let trainer = match (cfg.backend, ck) {
         (Backend::Trainer, None) => {
             return Err(Error::Config(
@@ -96,7 +101,11 @@ fn run_episode(
     let mut act = |obs: &[f32], seed: u64, counts: &mut OpCounts| -> Result<Vec<f32>> {
         let opts = ActOptions {
             seed,
-            noise: NoiseMode::Ddpm,
+            noise: if cfg.mean_path {
+                NoiseMode::MeanPath
+            } else {
+                NoiseMode::Ddpm
+            },
         };
         Ok(match cfg.backend {
             Backend::Fixed => {

@@ -36,6 +36,7 @@ fn tiny_model_trains_exports_and_runs_on_every_backend() {
             backend,
             max_episode_steps: Some(8),
             end_on_success: false,
+            mean_path: false,
         };
         let r = evaluate(&ck, &cfg).expect("eval");
         assert_eq!(r.episodes, 2);
@@ -68,6 +69,7 @@ fn tiny_model_trains_exports_and_runs_on_every_backend() {
         backend: Backend::Trainer,
         max_episode_steps: Some(4),
         end_on_success: false,
+        mean_path: false,
     };
     assert!(evaluate_blob(&blob, None, &cfg).is_err());
     cfg.task = "panel".into();
@@ -141,6 +143,7 @@ fn dp_and_dppo_train_export_and_run_end_to_end() {
                 backend: Backend::Fixed,
                 max_episode_steps: Some(8),
                 end_on_success: false,
+                mean_path: false,
             },
         )
         .expect("eval");

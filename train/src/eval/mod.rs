@@ -59,6 +59,9 @@ pub struct EvalConfig {
     pub max_episode_steps: Option<usize>,
     /// Stop an episode at its first success (faster; returns are then shorter sums).
     pub end_on_success: bool,
+    /// Sample along the mean path of the reverse chain (no per-step noise); the f32 and
+    /// fixed backends only.
+    pub mean_path: bool,
 }
 
 /// Most episodes one evaluation runs: it keeps every episode's record until the summary
@@ -252,6 +255,7 @@ mod tests {
             backend: Backend::Fixed,
             max_episode_steps,
             end_on_success: false,
+            mean_path: false,
         };
         let never = |_: &[f32], _: u64, _: &mut OpCounts| -> Result<Vec<f32>> {
             unreachable!("no episode may start")

@@ -1,0 +1,80 @@
+//! Where a pretrained policy's placing episodes go wrong: runs episodes of an exported blob
+//! on infer-core's f32 path (the seeds `lsdppo eval --seed 1` uses) and prints, per
+//! episode, what happened from the first step the object was in place (task stage 3) to
+//! the end: steps spent in place, how often the gripper was commanded open, the widest
+//! finger opening, whether the grasp was still held at the end, and the final hand-to-object
+//! distance. A diagnostic, not a test:
+//! `cargo run --release -p train --example release_probe -- BLOB TASK [EPISODES]`
+//! (cap or stow: the robot part of the observation is ee position 3, quaternion 4,
+//! fingers 2, then the object's motion 13, then the hand-to-grasp-point vector 3).
+
+use infer_core::{ActOptions, Model, NoiseMode, OpCounts, Workspace};
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().collect();
+    if args.len() < 3 {
+        return Err("usage: release_probe BLOB TASK [EPISODES]".into());
+    }
+    let blob = std::fs::read(&args[1])?;
+    let task = args[2].as_str();
+    let episodes: usize = args.get(3).map_or(Ok(20), |s| s.parse())?;
+    let model = Model::from_bytes(&blob).map_err(|e| e.to_string())?;
+    let size = model.workspace_size();
+    let (mut vf, mut sp) = (vec![0.0f32; size.values], vec![0u8; size.spikes]);
+    let mut chunk = vec![0.0f32; model.spec().chunk_len()];
+    let ad = usize::from(model.spec().action_dim);
+    println!("episode success first_placed steps_placed open_cmd_frac max_finger held_at_end final_hand_obj_m");
+    let mut totals = (0usize, 0usize);
+    for e in 0..episodes {
+        let mut env = sim::Env::new(task, sim::Params::default())?;
+        let ep_seed = sim::seed::derive(1, e as u64 + 1);
+        let mut obs = env.reset(ep_seed);
+        let (mut t, mut success, mut first_placed) = (0usize, false, None);
+        let (mut placed, mut open_cmd, mut max_finger) = (0usize, 0usize, 0.0f32);
+        let (mut held, mut hand_obj) = (false, 0.0f32);
+        'episode: for c in 0u64.. {
+            let seed = sim::seed::derive(ep_seed, c + 1);
+            infer_core::act(
+                &model,
+                &obs,
+                ActOptions {
+                    seed,
+                    noise: NoiseMode::Ddpm,
+                },
+                &mut Workspace::new(&mut vf, &mut sp),
+                &mut OpCounts::default(),
+                &mut chunk,
+            )
+            .map_err(|e| e.to_string())?;
+            for a in chunk.chunks(ad) {
+                let step = env.step(a)?;
+                success |= step.success;
+                if step.info.stage >= 3 && first_placed.is_none() {
+                    first_placed = Some(t);
+                }
+                if first_placed.is_some() {
+                    placed += usize::from(step.info.stage >= 3);
+                    open_cmd += usize::from(a[ad - 1] < 0.0);
+                    max_finger = max_finger.max(step.obs[7].min(step.obs[8]));
+                }
+                held = step.info.grasp_assist;
+                hand_obj = (step.obs[22..25].iter().map(|v| v * v).sum::<f32>()).sqrt();
+                obs = step.obs;
+                t += 1;
+                if step.truncated {
+                    break 'episode;
+                }
+            }
+        }
+        let after = first_placed.map_or(0, |f| t - f);
+        totals.0 += usize::from(success);
+        totals.1 += 1;
+        println!(
+            "{e} {success} {} {placed} {:.2} {max_finger:.4} {held} {hand_obj:.3}",
+            first_placed.map_or("-".to_string(), |f| f.to_string()),
+            open_cmd as f64 / after.max(1) as f64,
+        );
+    }
+    println!("success {} of {}", totals.0, totals.1);
+    Ok(())
+}
