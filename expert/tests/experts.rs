@@ -99,13 +99,15 @@ fn a_mode_restriction_draws_only_the_named_modes_and_refuses_unknown_names() {
     for task in sim::TASK_NAMES {
         let names = expert::make_expert(task).expect("expert").mode_names();
         // The last mode alone, then the first and last together.
-        for keep in [vec![names[names.len() - 1]], vec![names[0], names[names.len() - 1]]] {
+        for keep in [
+            vec![names[names.len() - 1]],
+            vec![names[0], names[names.len() - 1]],
+        ] {
             let drawn: BTreeSet<&str> = (0..12)
                 .map(|i| {
                     let mut env = sim::Env::new(task, sim::Params::default()).expect("env");
                     let obs = env.reset(i);
-                    let mut rng =
-                        <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(i);
+                    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(i);
                     let mut ex = expert::make_expert(task).expect("expert");
                     let owned: Vec<String> = keep.iter().map(|m| (*m).to_owned()).collect();
                     ex.restrict_modes(&owned).expect("known modes");
@@ -122,7 +124,10 @@ fn a_mode_restriction_draws_only_the_named_modes_and_refuses_unknown_names() {
             .expect_err("unknown mode refused");
         let msg = err.to_string();
         assert!(msg.contains("sideways") && msg.contains(names[0]), "{msg}");
-        assert!(ex.restrict_modes(&[]).is_err(), "{task}: empty list refused");
+        assert!(
+            ex.restrict_modes(&[]).is_err(),
+            "{task}: empty list refused"
+        );
     }
     // Through generation: an unknown name fails before any attempt runs.
     let mut cfg = GenConfig::new("cap");

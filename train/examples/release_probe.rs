@@ -23,7 +23,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (mut vf, mut sp) = (vec![0.0f32; size.values], vec![0u8; size.spikes]);
     let mut chunk = vec![0.0f32; model.spec().chunk_len()];
     let ad = usize::from(model.spec().action_dim);
-    println!("episode success first_placed steps_placed open_cmd_frac max_finger held_at_end final_hand_obj_m");
+    println!(
+        "episode success first_placed steps_placed open_cmd_frac max_finger held_at_end final_hand_obj_m"
+    );
     let mut totals = (0usize, 0usize);
     for e in 0..episodes {
         let mut env = sim::Env::new(task, sim::Params::default())?;

@@ -323,7 +323,9 @@ impl Base {
             keep.push(i);
         }
         if keep.is_empty() {
-            return Err(ExpertError::Config("a mode restriction needs at least one mode"));
+            return Err(ExpertError::Config(
+                "a mode restriction needs at least one mode",
+            ));
         }
         keep.sort_unstable();
         keep.dedup();
