@@ -15,6 +15,7 @@ pilots=(
   "cap-e150|cap|data/cap.demos||--config configs/fast.toml --epochs 150"
   "cap-e600|cap|data/cap.demos||--config configs/fast.toml --epochs 600"
   "cap-1mode-e150|cap|data/cap-front-near.demos|--modes front/near|--config configs/fast.toml --epochs 150"
+  "cap-relnoise-e150|cap|data/cap-relnoise.demos|--release-noise 0.03|--config configs/fast.toml --epochs 150"
   "stow-1mode-e150|stow|data/stow-front-low.demos|--modes front/low|--config configs/fast.toml --epochs 150"
   "stow-e600|stow|data/stow.demos||--config configs/fast.toml --epochs 600"
   "drawer-e600|drawer|data/drawer.demos||--config configs/fast.toml --epochs 600"

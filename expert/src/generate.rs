@@ -7,8 +7,9 @@
 //! same seed, and a loop in which the executed action is the expert's clean action plus
 //! Gaussian noise of std `noise` on the six motion entries (clipped to [−1, 1]; the
 //! gripper entry is executed clean) while the recorded action is the clean label (Laskey
-//! et al., DART, 2017). No noise is injected while the expert reports a delicate phase
-//! ([`crate::Expert::delicate`]: settling and releasing a free object on its seat). The
+//! et al., DART, 2017). While the expert reports a delicate phase ([`crate::Expert::delicate`]:
+//! settling and releasing a free object on its seat) the std is `release_noise`, 0 by
+//! default (the clean action). The
 //! episode is kept to `tail` steps after the success predicate first holds. Failed
 //! attempts are discarded and counted, by reason, and the episode is tried again with its
 //! next seed. Because an episode's tries depend on the base seed and its index alone, the
@@ -39,6 +40,9 @@ pub struct GenConfig {
     pub seed: u64,
     /// Std of the DART noise on the motion entries of executed actions (0 = none).
     pub noise: f32,
+    /// Std of the noise while the expert reports a delicate phase (settling or releasing
+    /// a free object; 0, the default, executes the clean action there).
+    pub release_noise: f32,
     /// Fail once this many attempts ran (a bound on the work, never a change of which
     /// episodes are kept).
     pub max_attempts: usize,
@@ -67,6 +71,7 @@ impl GenConfig {
             episodes: 200,
             seed: 0,
             noise: 0.1,
+            release_noise: 0.0,
             max_attempts: 1000,
             retries: 10,
             shard: None,
@@ -212,9 +217,16 @@ fn run_seeded(
             Err(e) => return Err(e),
         };
         let mut exec = clean;
-        if cfg.noise > 0.0 && !expert.delicate() {
+        // No draws at all where the std is 0, so a run without release noise draws
+        // exactly what it drew before the option existed.
+        let std = if expert.delicate() {
+            cfg.release_noise
+        } else {
+            cfg.noise
+        };
+        if std > 0.0 {
             for v in exec.iter_mut().take(6) {
-                *v = (*v + cfg.noise * gaussian(&mut rng)).clamp(-1.0, 1.0);
+                *v = (*v + std * gaussian(&mut rng)).clamp(-1.0, 1.0);
             }
         }
         let step = env.step(&exec)?;
@@ -301,6 +313,9 @@ pub fn generate(cfg: &GenConfig, progress: Progress<'_>) -> Result<Generated> {
     }
     if !(cfg.noise.is_finite() && (0.0..=1.0).contains(&cfg.noise)) {
         return Err(ExpertError::Config("noise must be in [0, 1]"));
+    }
+    if !(cfg.release_noise.is_finite() && (0.0..=1.0).contains(&cfg.release_noise)) {
+        return Err(ExpertError::Config("release noise must be in [0, 1]"));
     }
     let range = match cfg.shard {
         Some(s) if s.episodes != cfg.episodes || s.count == 0 || s.index >= s.count => {

@@ -137,6 +137,17 @@ fn a_mode_restriction_draws_only_the_named_modes_and_refuses_unknown_names() {
 }
 
 #[test]
+fn a_release_noise_outside_zero_to_one_is_refused_by_name() {
+    for bad in [f32::NAN, -0.1, 1.5] {
+        let mut cfg = GenConfig::new("cap");
+        cfg.episodes = 1;
+        cfg.release_noise = bad;
+        let err = expert::generate(&cfg, &|_, _| {}).expect_err("refused");
+        assert!(err.to_string().contains("release noise"), "{bad}: {err}");
+    }
+}
+
+#[test]
 fn same_seed_gives_identical_actions() {
     for task in ["hatch", "cap"] {
         let mut cfg = GenConfig::new(task);

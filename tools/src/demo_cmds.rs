@@ -29,6 +29,10 @@ pub struct DemosArgs {
     /// Std of the DART noise added to executed motion actions (labels stay clean).
     #[arg(long, default_value_t = 0.1)]
     pub noise: f32,
+    /// Std of the noise while the expert settles or releases a free object (default 0:
+    /// the clean action there, since `--noise`-sized pushes kick the object away).
+    #[arg(long, default_value_t = 0.0)]
+    pub release_noise: f32,
     /// Fail once this many attempts ran (a bound on the work; it never changes which
     /// episodes are recorded).
     #[arg(long, default_value_t = 2000)]
@@ -78,6 +82,7 @@ pub fn demos(args: &DemosArgs) -> Result<()> {
     cfg.episodes = args.episodes;
     cfg.seed = args.seed;
     cfg.noise = args.noise;
+    cfg.release_noise = args.release_noise;
     cfg.max_attempts = args.max_attempts;
     cfg.retries = args.retries;
     cfg.shard = shard;
