@@ -24,6 +24,8 @@ pilots=(
 want=("$@")
 cargo build --release -p tools --quiet
 bin=target/release/lsdppo
+# shellcheck source=scripts/pretrain-run.sh
+source scripts/pretrain-run.sh
 out=runs/bc-pilots
 mkdir -p "$out" data
 for p in "${pilots[@]}"; do
@@ -34,13 +36,7 @@ for p in "${pilots[@]}"; do
   mkdir -p "$d"
   # shellcheck disable=SC2086
   [ -f "$demos" ] || $bin demos --task "$task" --episodes 200 --seed 0 $demo_flags --out "$demos" --json | tail -1 > "$d/demos.json"
-  if [ -f "$d/pretrain.ckpt" ]; then resume=--resume; else resume=; fi
-  start=$(date +%s)
   # shellcheck disable=SC2086
-  $bin pretrain --demos "$demos" --out "$d" $flags $resume --json | tail -1 > "$d/pretrain.json"
-  echo "{\"train_seconds\": $(( $(date +%s) - start ))}" > "$d/train_time.json"
-  $bin export --ckpt "$d/pretrain.ckpt" --out "$d/$task.sdp" --force --json | tail -1 > "$d/export.json"
-  $bin eval --model "$d/$task.sdp" --task "$task" --episodes 100 --seed 1 --backend fixed --json | tail -1 > "$d/eval.json.tmp"
-  mv "$d/eval.json.tmp" "$d/eval.json"
+  pretrain_export_eval "$d" "$task" "$demos" $flags
   echo "$name: $(cat "$d/eval.json")"
 done
