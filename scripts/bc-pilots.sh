@@ -14,6 +14,7 @@ cd "$(dirname "$0")/.."
 pilots=(
   "hatch-e150|hatch|data/hatch.demos||--config configs/fast.toml --epochs 150"
   "panel-e150|panel|data/panel.demos||--config configs/fast.toml --epochs 150"
+  "drawer-e150|drawer|data/drawer.demos||--config configs/fast.toml --epochs 150"
   "cap-e150|cap|data/cap.demos||--config configs/fast.toml --epochs 150"
   "cap-e600|cap|data/cap.demos||--config configs/fast.toml --epochs 600"
   "cap-1mode-e150|cap|data/cap-front-near.demos|--modes front/near|--config configs/fast.toml --epochs 150"
