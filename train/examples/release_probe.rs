@@ -6,7 +6,8 @@
 //! distance. A diagnostic, not a test:
 //! `cargo run --release -p train --example release_probe -- BLOB TASK [EPISODES]`
 //! (cap or stow: the robot part of the observation is ee position 3, quaternion 4,
-//! fingers 2, then the object's motion 13, then the hand-to-grasp-point vector 3).
+//! fingers 2, then the object's motion 13, then the hand-to-object vector 3: to the knob on
+//! cap, to the cube's centre on stow).
 
 use infer_core::{ActOptions, Model, NoiseMode, OpCounts, Workspace};
 
