@@ -4,7 +4,9 @@
 # it with i16 weights and evaluates it for 100 episodes (seed 1) on the fixed-point path.
 # Resumable: a pilot whose eval.json exists is skipped, a pilot with a checkpoint resumes.
 # Results: runs/bc-pilots/<name>/{pretrain,eval,train_time}.json;
-# `python3 scripts/pilot-table.py` prints them as a table.
+# `python3 scripts/pilot-table.py` prints them as a table. A dataset is made only if its file
+# is missing: the datasets of the earlier pilots came from the experts of their day (the cap
+# and stow releases changed since), so regenerating them gives other demonstrations.
 #
 # Usage: scripts/bc-pilots.sh NAME [NAME ...]   (pilots below; default: all)
 set -euo pipefail
@@ -22,6 +24,11 @@ pilots=(
   "stow-1mode-e150|stow|data/stow-front-low.demos|--modes front/low|--config configs/fast.toml --epochs 150"
   "stow-e600|stow|data/stow.demos||--config configs/fast.toml --epochs 600"
   "drawer-e600|drawer|data/drawer.demos||--config configs/fast.toml --epochs 600"
+  # After the cap expert's release follows the lid (closed loop) instead of holding still:
+  "cap-servo-e150|cap|data/cap-servo.demos||--config configs/fast.toml --epochs 150"
+  "cap-servo-relnoise-e150|cap|data/cap-servo-relnoise.demos|--release-noise 0.03|--config configs/fast.toml --epochs 150"
+  # After the stow expert pushes the cube onto the container's back wall to settle and release it:
+  "stow-wall-relnoise-e150|stow|data/stow-wall-relnoise.demos|--release-noise 0.03|--config configs/fast.toml --epochs 150"
 )
 
 want=("$@")

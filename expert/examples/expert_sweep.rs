@@ -6,7 +6,8 @@
 //! `... -- gen <task>` times the generation of 200 demonstrations;
 //! `... -- seeds <task|all> [attempts] [noise] [first_seed] [last_seed]` runs `attempts`
 //! attempts under each base seed (default 100 attempts, noise 0.1, seeds 0–9) and prints
-//! the per-seed success table with the phases the failures ended in.
+//! the per-seed success table with the phases the failures ended in. `RELEASE_NOISE=S` in
+//! the environment sets the std of the noise in the delicate phases (default 0).
 
 use expert::generate::{GenConfig, Outcome, attempt_seed, run_attempt, run_attempt_traced};
 use rayon::prelude::*;
@@ -15,6 +16,7 @@ fn trace(task: &str, index: usize, noise: f32, base: u64) {
     let mut cfg = GenConfig::new(task);
     cfg.seed = base;
     cfg.noise = noise;
+    cfg.release_noise = release_noise();
     let mut last = "";
     let all = std::env::var("ALL").is_ok();
     let round = |v: &[f32], s: f32| v.iter().map(|x| (x * s).round() / s).collect::<Vec<_>>();
@@ -43,6 +45,15 @@ fn trace(task: &str, index: usize, noise: f32, base: u64) {
     );
 }
 
+/// The std of the noise in the expert's delicate phases: `RELEASE_NOISE` in the
+/// environment, 0 (the generator's default) without it.
+fn release_noise() -> f32 {
+    std::env::var("RELEASE_NOISE")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0.0)
+}
+
 fn rayon_threads() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
@@ -56,6 +67,7 @@ fn seeds(task: &str, attempts: usize, noise: f32, seeds: std::ops::RangeInclusiv
         let mut cfg = GenConfig::new(task);
         cfg.seed = base;
         cfg.noise = noise;
+        cfg.release_noise = release_noise();
         let results: Vec<_> = (0..attempts)
             .into_par_iter()
             .map(|i| run_attempt(&cfg, i).expect("attempt"))
@@ -166,6 +178,7 @@ fn main() {
         cfg.episodes = attempts;
         cfg.max_attempts = attempts;
         cfg.noise = noise;
+        cfg.release_noise = release_noise();
         let g = expert::generate(&cfg, &|_, _| {}).expect("generate");
         println!(
             "{task}: noise {noise} success {}/{} ({:.1} %), timeouts {}, qp failures {}, mean length {:.1}, qp median {:.1} us p99 {:.1} us, {:.1} s, modes {:?}",

@@ -19,6 +19,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let blob = std::fs::read(&args[1])?;
     let task = args[2].as_str();
     let episodes: usize = args.get(3).map_or(Ok(20), |s| s.parse())?;
+    // Optional: an episode to trace step by step from the first step in place.
+    let trace: Option<usize> = args.get(4).map(|s| s.parse()).transpose()?;
     let model = Model::from_bytes(&blob).map_err(|e| e.to_string())?;
     let size = model.workspace_size();
     let (mut vf, mut sp) = (vec![0.0f32; size.values], vec![0u8; size.spikes]);
@@ -59,6 +61,27 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     placed += usize::from(step.info.stage >= 3);
                     open_cmd += usize::from(a[ad - 1] < 0.0);
                     max_finger = max_finger.max(step.obs[7].min(step.obs[8]));
+                }
+                if trace == Some(e) && first_placed.is_some() {
+                    let o = &step.obs;
+                    println!(
+                        "  t {t} stage {} act [{:+.2} {:+.2} {:+.2} | {:+.2}] fingers {:.4} {:.4} \
+                         obj_vel [{:+.4} {:+.4} {:+.4}] obj-target [{:+.4} {:+.4} {:+.4}] assist {}",
+                        step.info.stage,
+                        a[0],
+                        a[1],
+                        a[2],
+                        a[ad - 1],
+                        o[7],
+                        o[8],
+                        o[16],
+                        o[17],
+                        o[18],
+                        o[25],
+                        o[26],
+                        o[27],
+                        step.info.grasp_assist
+                    );
                 }
                 held = step.info.grasp_assist;
                 hand_obj = (step.obs[22..25].iter().map(|v| v * v).sum::<f32>()).sqrt();

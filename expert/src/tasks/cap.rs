@@ -201,9 +201,19 @@ impl Expert for Cap {
                 if robot.open() && self.timer.tick(2) {
                     self.enter(Phase::Retreat);
                 }
-                // Hold still while the fingers open: pushing on drags the opening pads
-                // over the knob.
-                (Goal::at(robot.ee, robot.rot), FINE, -1.0)
+                // Keep the lid at the eased-off height while the fingers open: the pads
+                // still touch the knob for a few steps and drag the lid with the hand, so
+                // the hand follows the lid's position (closed loop) rather than holding
+                // its own. Holding its own pose was as good without noise (60 of 62
+                // attempts over 60 demonstrations) but let a jittering hand kick the lid
+                // off the rim: under 0.03 release noise 60 of 112 attempts succeeded that
+                // way and 60 of 68 this way (0.06: 60 of 130 vs 60 of 85), and a learned
+                // policy's actions jitter by about that much.
+                (
+                    Goal::at(carry(&robot, lid, seat + axis * RELAX), align).turning(0.05),
+                    FINE,
+                    -1.0,
+                )
             }
             Phase::Retreat => {
                 if !seated && self.timer.tick(12) {

@@ -3,7 +3,8 @@
 //!
 //! What it is for: the phase machine over the observation (layout in `sim::tasks::stow`):
 //! catch → carry (cube to a point in front of the opening) → insert (slowly, to the
-//! placement spot) → settle (until the cube is nearly at rest) → release → retreat. A lost
+//! placement spot, 1 cm short of the back wall) → settle (pushing it onto the wall until it
+//! is nearly at rest) → release (still pushing) → retreat. A lost
 //! grasp during the carry goes back to the catch; a cube that ends up outside after the
 //! release is caught again. Modes: the approach side of the catch (front, from above,
 //! from below) times the placement height inside the container (low, middle, high).
@@ -23,8 +24,17 @@ use crate::policy::Expert;
 /// Placement heights inside the container (z offset from the opening's centre), m.
 const PLACES: [f32; 3] = [-0.025, 0.0, 0.025];
 const MODES: [&str; 9] = catch_modes!("low", "mid", "high");
-/// Depth of the placement spot behind the opening, m.
-const DEPTH: f32 = 0.045;
+/// Depth of the placement spot behind the opening, m: 1 cm short of the back wall (the
+/// interior is 0.10 m deep, the cube 4 cm), so that the settle and the release can push
+/// the cube onto the wall ([`PUSH`]).
+const DEPTH: f32 = 0.07;
+/// How far past the placement spot the settle and the release aim, m. In zero g a cube let
+/// go in mid-container keeps whatever speed the hand gave it; one pushed onto the back
+/// wall is stopped there. Measured with `expert_sweep seeds stow 60 0.1 0 0` and
+/// `RELEASE_NOISE=0.03` (a learned policy's action jitter): 41 of 60 attempts succeeded
+/// with the spot at 4.5 cm and no push, 50 of 60 this way; 60 of 60 either way without the
+/// release noise.
+const PUSH: f32 = 0.005;
 /// Control steps after the release before a cube that is not at rest is caught again.
 const RETRY: u32 = 16;
 /// Cube speed counted as at rest, m/s (the task's threshold is 0.01).
@@ -84,6 +94,7 @@ impl Expert for Stow {
         let lift = Vector::new(0.0, 0.0, PLACES[self.carrier.variant()]);
         let front = opening + Vector::new(FRONT, 0.0, 0.0) + lift;
         let place = opening - Vector::new(DEPTH, 0.0, 0.0) + lift;
+        let pushed = place - Vector::new(PUSH, 0.0, 0.0);
         let home = self.carrier.base.home;
         if matches!(self.phase, Phase::Carry | Phase::Insert | Phase::Settle)
             && !self.carrier.holding(&robot, &obj)
@@ -115,14 +126,15 @@ impl Expert for Stow {
                 if vel.length() < 0.003 || self.timer.tick(30) {
                     self.enter(Phase::Release);
                 }
-                (Goal::at(carry(&robot, cube, place), home), FINE, 1.0)
+                (Goal::at(carry(&robot, cube, pushed), home), FINE, 1.0)
             }
             Phase::Release => {
-                // Open with the hand held still (one step, then back out).
-                if self.timer.tick(0) {
+                // Open while the hand keeps pushing the cube onto the wall (closed loop on
+                // the cube's position), then back out once the fingers are open.
+                if robot.open() || self.timer.tick(6) {
                     self.enter(Phase::Retreat);
                 }
-                (Goal::at(robot.ee, home), TRANSIT, -1.0)
+                (Goal::at(carry(&robot, cube, pushed), home), FINE, -1.0)
             }
             Phase::Retreat => {
                 // A cube that did not stay inside, or does not come to rest there, is
