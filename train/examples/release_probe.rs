@@ -27,7 +27,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut chunk = vec![0.0f32; model.spec().chunk_len()];
     let ad = usize::from(model.spec().action_dim);
     println!(
-        "episode success first_placed steps_placed open_cmd_frac max_finger held_at_end final_hand_obj_m"
+        "episode success first_placed steps_placed open_cmd_frac max_finger held_at_end final_hand_obj_m stages"
     );
     let mut totals = (0usize, 0usize);
     for e in 0..episodes {
@@ -37,6 +37,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let (mut t, mut success, mut first_placed) = (0usize, false, None);
         let (mut placed, mut open_cmd, mut max_finger) = (0usize, 0usize, 0.0f32);
         let (mut held, mut hand_obj) = (false, 0.0f32);
+        // The task stages the episode went through, run-length encoded ("stage×steps").
+        let mut stages: Vec<(u32, usize)> = Vec::new();
         'episode: for c in 0u64.. {
             let seed = sim::seed::derive(ep_seed, c + 1);
             infer_core::act(
@@ -62,7 +64,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     open_cmd += usize::from(a[ad - 1] < 0.0);
                     max_finger = max_finger.max(step.obs[7].min(step.obs[8]));
                 }
-                if trace == Some(e) && first_placed.is_some() {
+                match stages.last_mut() {
+                    Some((s, n)) if *s == step.info.stage => *n += 1,
+                    _ => stages.push((step.info.stage, 1)),
+                }
+                if trace == Some(e) && task == "drawer" && t % 8 == 0 {
+                    let o = &step.obs;
+                    let d = (o[19] * o[19] + o[20] * o[20] + o[21] * o[21]).sqrt();
+                    println!(
+                        "  t {t} stage {} act [{:+.2} {:+.2} {:+.2} | {:+.2}] fingers {:.4} {:.4} \
+                         eef-cube {d:.3} cube-interior [{:+.3} {:+.3} {:+.3}] cube_vel [{:+.3} {:+.3} {:+.3}] opening {:.3} assist {}",
+                        step.info.stage, a[0], a[1], a[2], a[ad - 1], o[7], o[8],
+                        o[22], o[23], o[24], o[25], o[26], o[27], o[9], step.info.grasp_assist
+                    );
+                }
+                if trace == Some(e) && task != "drawer" && first_placed.is_some() {
                     let o = &step.obs;
                     println!(
                         "  t {t} stage {} act [{:+.2} {:+.2} {:+.2} | {:+.2}] fingers {:.4} {:.4} \
@@ -95,10 +111,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let after = first_placed.map_or(0, |f| t - f);
         totals.0 += usize::from(success);
         totals.1 += 1;
+        let rle: Vec<String> = stages.iter().map(|(s, n)| format!("{s}x{n}")).collect();
         println!(
-            "{e} {success} {} {placed} {:.2} {max_finger:.4} {held} {hand_obj:.3}",
+            "{e} {success} {} {placed} {:.2} {max_finger:.4} {held} {hand_obj:.3} {}",
             first_placed.map_or("-".to_string(), |f| f.to_string()),
             open_cmd as f64 / after.max(1) as f64,
+            rle.join(","),
         );
     }
     println!("success {} of {}", totals.0, totals.1);
