@@ -3,8 +3,8 @@
 //!
 //! What it is for: the phase machine over the observation (layout in `sim::tasks::stow`):
 //! catch → carry (cube to a point in front of the opening) → insert (slowly, to the
-//! placement spot, 1 cm short of the back wall) → settle (pushing it onto the wall until it
-//! is nearly at rest) → release (still pushing) → retreat. A lost
+//! placement spot, deeper than the hand can reach) → settle (the hand pressed against the
+//! container's front until the cube is nearly at rest) → release (still pressed) → retreat. A lost
 //! grasp during the carry goes back to the catch; a cube that ends up outside after the
 //! release is caught again. Modes: the approach side of the catch (front, from above,
 //! from below) times the placement height inside the container (low, middle, high).
@@ -24,15 +24,17 @@ use crate::policy::Expert;
 /// Placement heights inside the container (z offset from the opening's centre), m.
 const PLACES: [f32; 3] = [-0.025, 0.0, 0.025];
 const MODES: [&str; 9] = catch_modes!("low", "mid", "high");
-/// Depth of the placement spot behind the opening, m: 1 cm short of the back wall (the
-/// interior is 0.10 m deep, the cube 4 cm), so that the settle and the release can push
-/// the cube onto the wall ([`PUSH`]).
+/// Depth of the placement spot behind the opening, m. The hand cannot take the cube
+/// there: with the cube in the pads the hand stops about 4 cm inside the opening (the
+/// cube's centre at ≈ 4.8 cm; medians over the 209 releases of 200 demonstrations), held
+/// back by the container's front. Aiming deeper than it can go keeps the hand pressed
+/// against that stop while the cube settles and the fingers open ([`PUSH`]).
 const DEPTH: f32 = 0.07;
 /// How far past the placement spot the settle and the release aim, m. In zero g a cube let
-/// go in mid-container keeps whatever speed the hand gave it; one pushed onto the back
-/// wall is stopped there. Measured with `expert_sweep seeds stow 60 0.1 0 0` and
-/// `RELEASE_NOISE=0.03` (a learned policy's action jitter): 41 of 60 attempts succeeded
-/// with the spot at 4.5 cm and no push, 50 of 60 this way; 60 of 60 either way without the
+/// go by a moving hand keeps the hand's speed; a hand pressed against the container does
+/// not move. Measured with `expert_sweep seeds stow 60 0.1 0 0` and `RELEASE_NOISE=0.03`
+/// (a learned policy's action jitter): 41 of 60 attempts succeeded with the spot at 4.5 cm
+/// (reachable) and the hand held still, 50 of 60 this way; 60 of 60 either way without the
 /// release noise.
 const PUSH: f32 = 0.005;
 /// Control steps after the release before a cube that is not at rest is caught again.
@@ -129,8 +131,8 @@ impl Expert for Stow {
                 (Goal::at(carry(&robot, cube, pushed), home), FINE, 1.0)
             }
             Phase::Release => {
-                // Open while the hand keeps pushing the cube onto the wall (closed loop on
-                // the cube's position), then back out once the fingers are open.
+                // Open while the hand stays pressed against the container's front (the goal
+                // is still beyond where it can go), then back out once the fingers are open.
                 if robot.open() || self.timer.tick(6) {
                     self.enter(Phase::Retreat);
                 }
