@@ -39,6 +39,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let (mut held, mut hand_obj) = (false, 0.0f32);
         // The task stages the episode went through, run-length encoded ("stage×steps").
         let mut stages: Vec<(u32, usize)> = Vec::new();
+        // drawer: fastest cube speed and smallest drawer opening while in stage 1.
+        let (mut max_speed, mut min_open) = (0.0f32, f32::INFINITY);
         'episode: for c in 0u64.. {
             let seed = sim::seed::derive(ep_seed, c + 1);
             infer_core::act(
@@ -63,6 +65,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     placed += usize::from(step.info.stage >= 3);
                     open_cmd += usize::from(a[ad - 1] < 0.0);
                     max_finger = max_finger.max(step.obs[7].min(step.obs[8]));
+                }
+                if task == "drawer" && step.info.stage == 1 {
+                    let o = &step.obs;
+                    if std::env::var("PUSHES").is_ok() && obs[9] - o[9] > 0.002 {
+                        println!(
+                            "  push t {t}: opening {:.3} -> {:.3}, eef - handle [{:+.3} {:+.3} {:+.3}], eef - cube [{:+.3} {:+.3} {:+.3}]",
+                            obs[9], o[9], o[13], o[14], o[15], o[19], o[20], o[21]
+                        );
+                    }
+                    max_speed = max_speed.max((o[25] * o[25] + o[26] * o[26] + o[27] * o[27]).sqrt());
+                    min_open = min_open.min(o[9]);
                 }
                 match stages.last_mut() {
                     Some((s, n)) if *s == step.info.stage => *n += 1,
@@ -118,6 +131,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             open_cmd as f64 / after.max(1) as f64,
             rle.join(","),
         );
+        if task == "drawer" {
+            println!("  drawer stage 1: fastest cube {max_speed:.3} m/s, smallest opening {min_open:.3} m");
+        }
     }
     println!("success {} of {}", totals.0, totals.1);
     Ok(())

@@ -24,11 +24,17 @@ use crate::policy::Expert;
 
 /// Drop spots (offsets from the drawer's interior centre, m): toward the far end, high,
 /// far and high. Not toward the handle end (the 18 cm palm would sit on the handle) and
-/// not low (out of the arm's reach with the gripper pointing at the wall).
+/// not low (out of the arm's reach with the gripper pointing at the wall). All 3 cm
+/// further from the handle than the expert itself needs: a pretrained policy pushed the
+/// drawer shut with its palm on the handle bar in 8 of its 16 failures over 30 episodes
+/// (`PUSHES=1 release_probe BLOB drawer 30`: the eef 7–10 cm from the handle along y while
+/// carrying the cube, where [`PALM_CLEAR`] allows 10.5 cm), so the demonstrations keep a
+/// wider margin than the expert's own 5 mm; [`OPEN_TO`] grew by as much so the far spots
+/// stay as far from the cabinet's cover.
 const SPOTS: [Vector; 3] = [
-    Vector::new(0.0, -0.03, 0.0),
-    Vector::new(0.0, 0.0, 0.03),
+    Vector::new(0.0, -0.06, 0.0),
     Vector::new(0.0, -0.03, 0.03),
+    Vector::new(0.0, -0.06, 0.03),
 ];
 const MODES: [&str; 9] = catch_modes!("far", "high", "far-high");
 /// Where the handle bar is gripped, in front of its centre (near its top), m.
@@ -40,8 +46,8 @@ const HANDLE_FRONT: Vector = Vector::new(0.06, 0.0, 0.0);
 const SHOVE_AT: Vector = Vector::new(0.01, 0.025, 0.0);
 /// How far past the handle face the shove aims each step, m.
 const SHOVE_STEP: f32 = 0.03;
-/// Opening at which the pull stops, m (the task latches "opened" at 0.15).
-const OPEN_TO: f32 = 0.2;
+/// Opening at which the pull stops, m (the task latches "opened" at 0.15; travel 0.25).
+const OPEN_TO: f32 = 0.23;
 /// Opening below which a cube that escaped needs the drawer opened again, m.
 const REOPEN: f32 = 0.15;
 /// Height of the drop point above the drawer's interior centre, m.
