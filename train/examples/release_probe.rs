@@ -74,7 +74,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                             obs[9], o[9], o[13], o[14], o[15], o[19], o[20], o[21]
                         );
                     }
-                    max_speed = max_speed.max((o[25] * o[25] + o[26] * o[26] + o[27] * o[27]).sqrt());
+                    max_speed =
+                        max_speed.max((o[25] * o[25] + o[26] * o[26] + o[27] * o[27]).sqrt());
                     min_open = min_open.min(o[9]);
                 }
                 match stages.last_mut() {
@@ -87,8 +88,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     println!(
                         "  t {t} stage {} act [{:+.2} {:+.2} {:+.2} | {:+.2}] fingers {:.4} {:.4} \
                          eef-cube {d:.3} cube-interior [{:+.3} {:+.3} {:+.3}] cube_vel [{:+.3} {:+.3} {:+.3}] opening {:.3} assist {}",
-                        step.info.stage, a[0], a[1], a[2], a[ad - 1], o[7], o[8],
-                        o[22], o[23], o[24], o[25], o[26], o[27], o[9], step.info.grasp_assist
+                        step.info.stage,
+                        a[0],
+                        a[1],
+                        a[2],
+                        a[ad - 1],
+                        o[7],
+                        o[8],
+                        o[22],
+                        o[23],
+                        o[24],
+                        o[25],
+                        o[26],
+                        o[27],
+                        o[9],
+                        step.info.grasp_assist
                     );
                 }
                 if trace == Some(e) && task != "drawer" && first_placed.is_some() {
@@ -132,7 +146,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             rle.join(","),
         );
         if task == "drawer" {
-            println!("  drawer stage 1: fastest cube {max_speed:.3} m/s, smallest opening {min_open:.3} m");
+            println!(
+                "  drawer stage 1: fastest cube {max_speed:.3} m/s, smallest opening {min_open:.3} m"
+            );
         }
     }
     println!("success {} of {}", totals.0, totals.1);
