@@ -32,6 +32,7 @@ pilots=(
   "stow-wall-e150|stow|data/stow-wall.demos||--config configs/fast.toml --epochs 150"
   # After the drawer expert keeps 3 cm more between its palm and the handle:
   "drawer-clear-e150|drawer|data/drawer-clear.demos||--config configs/fast.toml --epochs 150"
+  "drawer-clear-e400|drawer|data/drawer-clear.demos||--config configs/fast.toml --epochs 400"
   # The two changed experts with a longer budget (still under 30 min per task):
   "stow-wall-e500|stow|data/stow-wall.demos||--config configs/fast.toml --epochs 500"
   "cap-servo-relnoise-e400|cap|data/cap-servo-relnoise.demos|--release-noise 0.03|--config configs/fast.toml --epochs 400"
