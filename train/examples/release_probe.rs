@@ -82,12 +82,31 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     Some((s, n)) if *s == step.info.stage => *n += 1,
                     _ => stages.push((step.info.stage, 1)),
                 }
-                if trace == Some(e) && task == "drawer" && t % 8 == 0 {
+                let drawer = task == "drawer";
+                if trace == Some(e)
+                    && (if drawer {
+                        t % 8 == 0
+                    } else {
+                        first_placed.is_some()
+                    })
+                {
                     let o = &step.obs;
-                    let d = (o[19] * o[19] + o[20] * o[20] + o[21] * o[21]).sqrt();
+                    let v3 = |i: usize| format!("[{:+.4} {:+.4} {:+.4}]", o[i], o[i + 1], o[i + 2]);
+                    // drawer: eef − cube distance, cube − interior, cube velocity, opening;
+                    // cap and stow: object velocity, object − target.
+                    let what = if drawer {
+                        let d = (o[19] * o[19] + o[20] * o[20] + o[21] * o[21]).sqrt();
+                        format!(
+                            "eef-cube {d:.3} cube-interior {} cube_vel {} opening {:.3}",
+                            v3(22),
+                            v3(25),
+                            o[9]
+                        )
+                    } else {
+                        format!("obj_vel {} obj-target {}", v3(16), v3(25))
+                    };
                     println!(
-                        "  t {t} stage {} act [{:+.2} {:+.2} {:+.2} | {:+.2}] fingers {:.4} {:.4} \
-                         eef-cube {d:.3} cube-interior [{:+.3} {:+.3} {:+.3}] cube_vel [{:+.3} {:+.3} {:+.3}] opening {:.3} assist {}",
+                        "  t {t} stage {} act [{:+.2} {:+.2} {:+.2} | {:+.2}] fingers {:.4} {:.4} {what} assist {}",
                         step.info.stage,
                         a[0],
                         a[1],
@@ -95,34 +114,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         a[ad - 1],
                         o[7],
                         o[8],
-                        o[22],
-                        o[23],
-                        o[24],
-                        o[25],
-                        o[26],
-                        o[27],
-                        o[9],
-                        step.info.grasp_assist
-                    );
-                }
-                if trace == Some(e) && task != "drawer" && first_placed.is_some() {
-                    let o = &step.obs;
-                    println!(
-                        "  t {t} stage {} act [{:+.2} {:+.2} {:+.2} | {:+.2}] fingers {:.4} {:.4} \
-                         obj_vel [{:+.4} {:+.4} {:+.4}] obj-target [{:+.4} {:+.4} {:+.4}] assist {}",
-                        step.info.stage,
-                        a[0],
-                        a[1],
-                        a[2],
-                        a[ad - 1],
-                        o[7],
-                        o[8],
-                        o[16],
-                        o[17],
-                        o[18],
-                        o[25],
-                        o[26],
-                        o[27],
                         step.info.grasp_assist
                     );
                 }
