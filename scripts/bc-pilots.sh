@@ -27,7 +27,8 @@ pilots=(
   # After the cap expert's release follows the lid (closed loop) instead of holding still:
   "cap-servo-e150|cap|data/cap-servo.demos||--config configs/fast.toml --epochs 150"
   "cap-servo-relnoise-e150|cap|data/cap-servo-relnoise.demos|--release-noise 0.03|--config configs/fast.toml --epochs 150"
-  # After the stow expert pushes the cube onto the container's back wall to settle and release it:
+  # After the stow expert keeps the hand braced against the container while it settles and lets go
+  # ("wall" in the names: the first intent, a push onto the back wall, which the cube never reaches):
   "stow-wall-relnoise-e150|stow|data/stow-wall-relnoise.demos|--release-noise 0.03|--config configs/fast.toml --epochs 150"
   "stow-wall-e150|stow|data/stow-wall.demos||--config configs/fast.toml --epochs 150"
   # After the drawer expert keeps 3 cm more between its palm and the handle:

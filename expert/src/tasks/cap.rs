@@ -204,11 +204,10 @@ impl Expert for Cap {
                 // Keep the lid at the eased-off height while the fingers open: the pads
                 // still touch the knob for a few steps and drag the lid with the hand, so
                 // the hand follows the lid's position (closed loop) rather than holding
-                // its own. Holding its own pose was as good without noise (60 of 62
-                // attempts over 60 demonstrations) but let a jittering hand kick the lid
-                // off the rim: under 0.03 release noise 60 of 112 attempts succeeded that
-                // way and 60 of 68 this way (0.06: 60 of 130 vs 60 of 85), and a learned
-                // policy's actions jitter by about that much.
+                // its own. Both succeed without noise; with noise of std 0.03 in these
+                // phases (a stand-in for a learned policy's wobble) holding its own pose
+                // kept 39 of 60 attempts and this 58 of 60, at 0.06 31 and 52
+                // (`RELEASE_NOISE=… expert_sweep seeds cap 60 0.1 0 0`, side by side).
                 (
                     Goal::at(carry(&robot, lid, seat + axis * RELAX), align).turning(0.05),
                     FINE,

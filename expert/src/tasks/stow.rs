@@ -4,8 +4,8 @@
 //! What it is for: the phase machine over the observation (layout in `sim::tasks::stow`):
 //! catch → carry (cube to a point in front of the opening) → insert (slowly, to the
 //! placement spot, deeper than the hand can reach) → settle (the hand pressed against the
-//! container's front until the cube is nearly at rest) → release (still pressed) → retreat. A lost
-//! grasp during the carry goes back to the catch; a cube that ends up outside after the
+//! container's front until the cube is nearly at rest) → release (still pressed) →
+//! retreat. A lost grasp during the carry goes back to the catch; a cube that ends up outside after the
 //! release is caught again. Modes: the approach side of the catch (front, from above,
 //! from below) times the placement height inside the container (low, middle, high).
 //! What it is not for: catching and carrying (the shared [`super::carry`] core), motion
@@ -32,10 +32,10 @@ const MODES: [&str; 9] = catch_modes!("low", "mid", "high");
 const DEPTH: f32 = 0.07;
 /// How far past the placement spot the settle and the release aim, m. In zero g a cube let
 /// go by a moving hand keeps the hand's speed; a hand pressed against the container does
-/// not move. Measured with `expert_sweep seeds stow 60 0.1 0 0` and `RELEASE_NOISE=0.03`
-/// (a learned policy's action jitter): 41 of 60 attempts succeeded with the spot at 4.5 cm
-/// (reachable) and the hand held still, 50 of 60 this way; 60 of 60 either way without the
-/// release noise.
+/// not move. With noise of std 0.03 in these phases (a stand-in for a learned policy's
+/// wobble) the earlier expert (spot at a reachable 4.5 cm, hand held still while opening)
+/// kept 39 of 60 attempts and this one 50 of 60; at 0.06 both about 35; 60 of 60 either
+/// way without it (`RELEASE_NOISE=… expert_sweep seeds stow 60 0.1 0 0`, side by side).
 const PUSH: f32 = 0.005;
 /// Control steps after the release before a cube that is not at rest is caught again.
 const RETRY: u32 = 16;
