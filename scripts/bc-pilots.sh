@@ -37,6 +37,11 @@ pilots=(
   # The two changed experts with a longer budget (still under 30 min per task):
   "stow-wall-e500|stow|data/stow-wall.demos||--config configs/fast.toml --epochs 500"
   "cap-servo-relnoise-e400|cap|data/cap-servo-relnoise.demos|--release-noise 0.03|--config configs/fast.toml --epochs 400"
+  # The three changed experts with one expert mode each (the mode is drawn at random, not from
+  # the observation, so a one-step observation cannot tell the learner which mode it is in):
+  "cap-servo-relnoise-1mode-e150|cap|data/cap-servo-relnoise-front-near.demos|--modes front/near --release-noise 0.03|--config configs/fast.toml --epochs 150"
+  "stow-wall-1mode-e150|stow|data/stow-wall-front-low.demos|--modes front/low|--config configs/fast.toml --epochs 150"
+  "drawer-clear-1mode-e150|drawer|data/drawer-clear-front-far.demos|--modes front/far|--config configs/fast.toml --epochs 150"
 )
 
 want=("$@")

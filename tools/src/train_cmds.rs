@@ -44,6 +44,13 @@ pub struct PretrainArgs {
     /// same widths, two Mish layers); applied to the preset or the config's `[net]`.
     #[arg(long, value_enum, default_value_t = KindArg::Snn)]
     pub kind: KindArg,
+    /// Width of the hidden layers (overrides the preset's or the config's `hidden`).
+    #[arg(long, value_name = "H")]
+    pub hidden: Option<usize>,
+    /// Number of residual blocks M (SNN) or Mish layers (ANN); overrides the preset's or
+    /// the config's `blocks`.
+    #[arg(long, value_name = "M")]
+    pub blocks: Option<usize>,
     /// Epochs (overrides the config).
     #[arg(long)]
     pub epochs: Option<usize>,
@@ -144,6 +151,11 @@ pub fn pretrain(args: &PretrainArgs) -> Result<()> {
                 ck.config.spike_penalty
             );
         }
+        if args.hidden.is_some() || args.blocks.is_some() {
+            bail!(
+                "--hidden and --blocks are for new runs; a resumed run keeps the network in its checkpoint"
+            );
+        }
         if let Some(p) = &args.config {
             bail!(
                 "--config {} is for new runs; a resumed run keeps the settings in its checkpoint",
@@ -170,8 +182,21 @@ pub fn pretrain(args: &PretrainArgs) -> Result<()> {
             NetPreset::Cpu => SdpConfig::cpu_default(od, ad),
             NetPreset::Paper => SdpConfig::paper(od, ad),
         });
+        if let Some(h) = args.hidden {
+            net.hidden = h;
+        }
         if args.kind == KindArg::Ann {
             net = net.ann_of();
+        }
+        if let Some(m) = args.blocks {
+            net.blocks = m;
+        }
+        if net.hidden == 0 || net.blocks == 0 {
+            bail!(
+                "the network needs hidden ≥ 1 and blocks ≥ 1 (got hidden {}, blocks {})",
+                net.hidden,
+                net.blocks
+            );
         }
         let mut cfg = file.train.unwrap_or_default();
         if let Some(e) = args.epochs {

@@ -85,6 +85,8 @@ fn pretrain_resume_trims_metrics_and_refuses_a_new_epoch_count() {
         preset: NetPreset::Cpu,
         config: None,
         kind: KindArg::Snn,
+        hidden: None,
+        blocks: None,
         epochs,
         seed: None,
         spike_penalty: None,
@@ -101,6 +103,12 @@ fn pretrain_resume_trims_metrics_and_refuses_a_new_epoch_count() {
     })
     .expect_err("--spike-penalty on resume");
     assert!(e.to_string().contains("spike penalty 0"), "{e}");
+    let e = pretrain(&PretrainArgs {
+        hidden: Some(64),
+        ..args(None, true)
+    })
+    .expect_err("--hidden on resume");
+    assert!(e.to_string().contains("--hidden and --blocks"), "{e}");
     let m = out.join("metrics.jsonl");
     let mut text = std::fs::read_to_string(&m).expect("metrics");
     text.push_str("{\"epoch\":7,\"loss\":0.5,\"lr\":0.001,\"samples_per_s\":1.0}\n");
@@ -118,4 +126,44 @@ fn pretrain_resume_trims_metrics_and_refuses_a_new_epoch_count() {
         })
         .collect();
     assert_eq!(epochs, [1, 2]);
+}
+
+/// `--hidden` and `--blocks` size the network of a fresh run (for the ANN too, after its
+/// own block count), and a width of 0 is refused before anything is written.
+#[test]
+fn pretrain_hidden_and_blocks_size_the_network() {
+    let dir = std::env::temp_dir().join(format!("lsdppo-pretrain-size-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("mkdir");
+    let demos = dir.join("hatch.demos");
+    crate::test_support::random_hatch_dataset(8)
+        .write(&demos)
+        .expect("demos");
+    let args = |out: &str, kind: KindArg, hidden: usize, blocks: usize| PretrainArgs {
+        demos: demos.clone(),
+        out: dir.join(out),
+        preset: NetPreset::Cpu,
+        config: None,
+        kind,
+        hidden: Some(hidden),
+        blocks: Some(blocks),
+        epochs: Some(1),
+        seed: None,
+        spike_penalty: None,
+        resume: false,
+        json: false,
+    };
+    for (out, kind) in [("snn", KindArg::Snn), ("ann", KindArg::Ann)] {
+        pretrain(&args(out, kind, 24, 3)).expect("fresh run");
+        let ck = Checkpoint::load(&dir.join(out).join("pretrain.ckpt")).expect("load");
+        assert_eq!(
+            (ck.net.config.hidden, ck.net.config.blocks),
+            (24, 3),
+            "{out}"
+        );
+    }
+    let e = pretrain(&args("zero", KindArg::Snn, 0, 1)).expect_err("hidden 0");
+    assert!(e.to_string().contains("hidden ≥ 1"), "{e}");
+    assert!(!dir.join("zero").join("pretrain.ckpt").exists());
+    let _ = std::fs::remove_dir_all(&dir);
 }
