@@ -7,7 +7,7 @@
 # are kept. The table: `lsdppo report --runs runs/ablation`.
 # The fine-tuning settings are the README's, committed as configs/ablation-sdppo.toml and
 # configs/ablation-l-sdppo.toml: decoder scope, actor lr 1e-4, the paper's clip schedule and
-# batch (10,000), 32 envs, the BC term of Eq. 23 with c_b = 0.5 on data/<task>.demos,
+# batch (10,000), 32 envs, the BC term of Eq. 23 with c_b = 0.5 on the task's recipe dataset (scripts/recipe.sh),
 # validation every 8 iterations on seeds apart from the test seeds, at most 150 iterations
 # or 20 minutes. L-SDPPO first adapts the pretrained network to the SDLI gate at ψ_max (20
 # epochs of the pretraining loss on the demonstrations, every layer) and then runs at ψ_max.
@@ -29,6 +29,8 @@ if [ -n "${ENVS:-}" ]; then flags+=(--envs "$ENVS"); fi
 if [ -n "${BC:-}" ]; then flags+=(--bc-coef "$BC"); fi
 read -r -a extra <<< "${EXTRA:-}"
 cargo build --release -p tools --quiet
+# shellcheck source=scripts/recipe.sh
+source scripts/recipe.sh
 out=${OUT:-runs/ablation}
 mkdir -p "$out"
 # A private copy, so rebuilding the workspace meanwhile does not touch the running study.
@@ -38,6 +40,7 @@ mv "$bin.tmp.$$" "$bin"
 for t in "${tasks[@]}"; do
   src=runs/study/$t
   [ -f "$src/pretrain.ckpt" ] || { echo "$t: no $src/pretrain.ckpt; run scripts/pretrain-study.sh $t first" >&2; exit 1; }
+  make_recipe_demos "$t"
   pids=()
   for m in sdppo l-sdppo; do
     d=$out/$t/$m
@@ -51,7 +54,7 @@ for t in "${tasks[@]}"; do
       else cfg=configs/ablation-sdppo.toml; sdli=(--method l-sdppo); fi
     fi
     $bin finetune --config "$cfg" --ckpt "$src/pretrain.ckpt" --out "$d" \
-      --demos "data/$t.demos" ${flags[@]+"${flags[@]}"} ${sdli[@]+"${sdli[@]}"} \
+      --demos "$recipe_demos" ${flags[@]+"${flags[@]}"} ${sdli[@]+"${sdli[@]}"} \
       ${extra[@]+"${extra[@]}"} $resume --json > "$d/finetune.log" 2>&1 &
     pids+=($!)
   done

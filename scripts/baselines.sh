@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # The baselines of Table II at CPU scale, into runs/ablation/<task>/<method>/ beside the
 # SDP / SDPPO / L-SDPPO runs of scripts/ablation.sh, so `lsdppo report` reads them all.
-#   gbc   Gaussian behaviour cloning on data/<task>.demos (100 epochs), acting with the mean
+#   gbc   Gaussian behaviour cloning on the task's recipe dataset (scripts/recipe.sh, 100
+#         epochs), acting with the mean
 #   gbc-sample  the same checkpoint evaluated with seeded draws from its Gaussian
-#   dp    the ANN diffusion MLP pretrained like the SDP (configs/fast.toml, same epochs as
-#         the study: 300 for hatch/panel, 150 otherwise), exported, fixed-point eval
+#   dp    the ANN diffusion MLP pretrained like the SDP (the same recipe: dataset, width,
+#         epochs; scripts/recipe.sh), exported, fixed-point eval
 #   ppo   Gaussian PPO from scratch            (configs/ppo.toml: 20 minutes per task)
 #   gppo  PPO from the gbc checkpoint          (configs/gppo.toml: actor lr 3e-5)
 #   ppo-sample, gppo-sample  those states evaluated with seeded draws (as they act in training)
@@ -21,6 +22,8 @@ read -r -a tasks <<< "${TASKS:-hatch stow cap panel drawer}"
 minutes=()
 if [ -n "${MINUTES:-}" ]; then minutes=(--max-minutes "$MINUTES"); fi
 cargo build --release -p tools --quiet
+# shellcheck source=scripts/recipe.sh
+source scripts/recipe.sh
 out=runs/ablation
 mkdir -p "$out"
 bin=$out/.lsdppo-baselines
@@ -28,13 +31,14 @@ bin=$out/.lsdppo-baselines
 cp target/release/lsdppo "$bin.tmp.$$"
 mv "$bin.tmp.$$" "$bin"
 for t in "${tasks[@]}"; do
-  [ -f "data/$t.demos" ] || { echo "$t: no data/$t.demos; run scripts/pretrain-study.sh $t first" >&2; exit 1; }
+  make_recipe_demos "$t"
+  demos=$recipe_demos
   for m in "${methods[@]}"; do
     d=$out/$t/$m
     [ -f "$d/eval.json" ] && { echo "$t/$m: done"; continue; }
     mkdir -p "$d"
     case $m in
-      gbc) $bin baseline gbc --demos "data/$t.demos" --out "$d" --force --json | tail -1 > "$d/run.json" ;;
+      gbc) $bin baseline gbc --demos "$demos" --out "$d" --force --json | tail -1 > "$d/run.json" ;;
       gbc-sample)
         [ -f "$out/$t/gbc/gbc.ckpt" ] || { echo "$t: run the gbc baseline first" >&2; exit 1; }
         cp "$out/$t/gbc/gbc.ckpt" "$d/gbc.ckpt"
@@ -42,10 +46,9 @@ for t in "${tasks[@]}"; do
       dp)
         p=runs/study-dp/$t
         mkdir -p "$p"
-        case $t in hatch|panel) epochs=300 ;; *) epochs=150 ;; esac
-        if [ -f "$p/pretrain.ckpt" ]; then resume=--resume; else resume=; fi
-        $bin pretrain --demos "data/$t.demos" --out "$p" --kind ann --config configs/fast.toml \
-          --epochs $epochs $resume --json | tail -1 > "$p/pretrain.json"
+        flags=(--kind ann "${recipe_pretrain_flags[@]}")
+        if [ -f "$p/pretrain.ckpt" ]; then flags=(--resume); fi
+        $bin pretrain --demos "$demos" --out "$p" "${flags[@]}" --json | tail -1 > "$p/pretrain.json"
         $bin export --ckpt "$p/pretrain.ckpt" --out "$d/model.sdp" --force --json | tail -1 > "$d/export.json"
         $bin eval --model "$d/model.sdp" --task "$t" --episodes 100 --seed 1 --backend fixed \
           --save-success "$d/episode.demos" --json | tail -1 > "$d/eval.json.tmp"
@@ -65,7 +68,7 @@ for t in "${tasks[@]}"; do
         [ -f "runs/study-dp/$t/pretrain.ckpt" ] || { echo "$t: run the dp baseline first" >&2; exit 1; }
         if [ -f "$d/finetune.state" ]; then resume=--resume; else resume=; fi
         $bin finetune --config configs/dppo.toml --ckpt "runs/study-dp/$t/pretrain.ckpt" \
-          --out "$d" --demos "data/$t.demos" ${minutes[@]+"${minutes[@]}"} \
+          --out "$d" --demos "$demos" ${minutes[@]+"${minutes[@]}"} \
           $resume --json > "$d/finetune.log" 2>&1
         tail -1 "$d/finetune.log" > "$d/finetune.json"
         $bin eval --model "$d/finetuned.sdp" --task "$t" --episodes 100 --seed 1 --backend fixed \

@@ -42,6 +42,10 @@ pilots=(
   "cap-servo-relnoise-1mode-e150|cap|data/cap-servo-relnoise-front-near.demos|--modes front/near --release-noise 0.03|--config configs/fast.toml --epochs 150"
   "stow-wall-1mode-e150|stow|data/stow-wall-front-low.demos|--modes front/low|--config configs/fast.toml --epochs 150"
   "drawer-clear-1mode-e150|drawer|data/drawer-clear-front-far.demos|--modes front/far|--config configs/fast.toml --epochs 150"
+  # The network twice as wide (H 512, M 2; `lsdppo pretrain --hidden 512`):
+  "cap-servo-relnoise-h512-e150|cap|data/cap-servo-relnoise.demos|--release-noise 0.03|--config configs/fast.toml --epochs 150 --hidden 512"
+  "drawer-clear-h512-e150|drawer|data/drawer-clear.demos||--config configs/fast.toml --epochs 150 --hidden 512"
+  "stow-wall-h512-e150|stow|data/stow-wall.demos||--config configs/fast.toml --epochs 150 --hidden 512"
 )
 
 want=("$@")

@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
-# The pretraining study of docs/RESULTS.md: for each task, 200 expert demonstrations, the
-# CPU-default SDP pretrained with configs/fast.toml, exported, and evaluated for 100
-# episodes on the fixed-point path. Resumable: a task whose eval.json exists is skipped.
-# Usage: [EPOCHS=N] scripts/pretrain-study.sh [task ...]   (default: all five tasks, 300 epochs)
+# The pretraining study of docs/RESULTS.md: for each task, 200 expert demonstrations and the
+# SDP pretrained with the task's recipe (scripts/recipe.sh: dataset flags, width, epochs),
+# exported with i16 weights, and evaluated for 100 episodes (seed 1) on the fixed-point
+# path. Resumable: a task whose eval.json exists is skipped, a started one resumes.
+# Usage: [EPOCHS=N] scripts/pretrain-study.sh [task ...]   (default: all five tasks;
+# EPOCHS overrides the recipe's epoch count)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 tasks=("$@")
@@ -11,15 +13,19 @@ cargo build --release -p tools --quiet
 bin=target/release/lsdppo
 # shellcheck source=scripts/pretrain-run.sh
 source scripts/pretrain-run.sh
+# shellcheck source=scripts/recipe.sh
+source scripts/recipe.sh
 out=runs/study
-mkdir -p "$out" data
+mkdir -p "$out"
 for t in "${tasks[@]}"; do
   d="$out/$t"
   if [ -f "$d/eval.json" ]; then echo "$t: done ($d/eval.json)"; continue; fi
   mkdir -p "$d"
-  [ -f "data/$t.demos" ] || $bin demos --task "$t" --episodes 200 --seed 0 --out "data/$t.demos" --json | tail -1 > "$d/demos.json"
-  epochs=${EPOCHS:+--epochs $EPOCHS}
-  # shellcheck disable=SC2086
-  pretrain_export_eval "$d" "$t" "data/$t.demos" --config configs/fast.toml $epochs
+  make_recipe_demos "$t" "$d/demos.json"
+  flags=("${recipe_pretrain_flags[@]}")
+  if [ -n "${EPOCHS:-}" ]; then
+    for i in "${!flags[@]}"; do [ "${flags[$i]}" = --epochs ] && flags[i+1]=$EPOCHS; done
+  fi
+  pretrain_export_eval "$d" "$t" "$recipe_demos" "${flags[@]}"
   echo "$t: $(cat "$d/eval.json")"
 done
