@@ -66,18 +66,24 @@ fn eval_prepares_the_save_success_folder_before_evaluating() {
     assert!(target.parent().expect("parent").is_dir());
 }
 
-/// A resumed pretraining drops metrics lines past its checkpoint (written before a
-/// crash; they used to be kept, so epochs appeared twice) and refuses settings that
-/// would change its schedule instead of ignoring them.
-#[test]
-fn pretrain_resume_trims_metrics_and_refuses_a_new_epoch_count() {
-    let dir = std::env::temp_dir().join(format!("lsdppo-ptresume-{}", std::process::id()));
+/// A fresh scratch folder holding a small random hatch dataset (`hatch.demos`).
+fn scratch_demos(name: &str) -> (std::path::PathBuf, std::path::PathBuf) {
+    let dir = std::env::temp_dir().join(format!("lsdppo-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).expect("mkdir");
     let demos = dir.join("hatch.demos");
     crate::test_support::random_hatch_dataset(8)
         .write(&demos)
         .expect("demos");
+    (dir, demos)
+}
+
+/// A resumed pretraining drops metrics lines past its checkpoint (written before a
+/// crash; they used to be kept, so epochs appeared twice) and refuses settings that
+/// would change its schedule instead of ignoring them.
+#[test]
+fn pretrain_resume_trims_metrics_and_refuses_a_new_epoch_count() {
+    let (dir, demos) = scratch_demos("ptresume");
     let out = dir.join("run");
     let args = |epochs: Option<usize>, resume: bool| PretrainArgs {
         demos: demos.clone(),
@@ -132,13 +138,7 @@ fn pretrain_resume_trims_metrics_and_refuses_a_new_epoch_count() {
 /// own block count), and a width of 0 is refused before anything is written.
 #[test]
 fn pretrain_hidden_and_blocks_size_the_network() {
-    let dir = std::env::temp_dir().join(format!("lsdppo-pretrain-size-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("mkdir");
-    let demos = dir.join("hatch.demos");
-    crate::test_support::random_hatch_dataset(8)
-        .write(&demos)
-        .expect("demos");
+    let (dir, demos) = scratch_demos("pretrain-size");
     let args = |out: &str, kind: KindArg, hidden: usize, blocks: usize| PretrainArgs {
         demos: demos.clone(),
         out: dir.join(out),
