@@ -83,6 +83,10 @@ pub struct FinetuneArgs {
     /// Weight c_e of the entropy term (paper Eq. 24) [default: 0].
     #[arg(long)]
     pub ent_coef: Option<f32>,
+    /// Floor of the sampling std of the fine-tuned denoising steps during training, in
+    /// (0, 1] (DPPO's 0.1); evaluation does not use it [default: 0.1].
+    #[arg(long)]
+    pub min_std: Option<f32>,
     /// SDLI warm-up N_w in PPO iterations (default: a quarter of --iterations; 0: ψ_max
     /// from the first iteration).
     #[arg(long)]
@@ -203,6 +207,14 @@ fn resume_state(run: &FinetuneRun, dir: &RunDir) -> Result<Finetuner> {
             path.display(),
             ft.n_envs(),
             run.s.envs
+        );
+    }
+    if ft.config.min_std.to_bits() != run.s.min_std.to_bits() {
+        bail!(
+            "{} was run with --min-std {}, not {}",
+            path.display(),
+            ft.config.min_std,
+            run.s.min_std
         );
     }
     if ft.use_sdli != (run.method == Method::LSdppo) {

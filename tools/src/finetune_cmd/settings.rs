@@ -126,6 +126,8 @@ pub struct FinetuneSettings {
     pub critic_warmup: u32,
     /// Weight c_e of the entropy term.
     pub ent_coef: f32,
+    /// Std floor of the fine-tuned denoising steps while training.
+    pub min_std: f32,
     /// SDLI warm-up in iterations (none: a quarter of the iterations).
     pub psi_warmup: Option<u32>,
     /// SDLI final gate strength.
@@ -169,6 +171,7 @@ impl Default for FinetuneSettings {
             minibatch: 500,
             critic_warmup: 2,
             ent_coef: 0.0,
+            min_std: train::dppo::MIN_STD,
             psi_warmup: None,
             psi_max: 0.2,
             sdli_inverted: false,
@@ -209,7 +212,7 @@ impl FinetuneSettings {
         let mut s: Self = config_or_default(args.config.as_deref())?;
         lay_flags!(s, args;
             iterations, envs, seed, bc_coef, clip_scale, actor_lr, critic_lr, update_epochs,
-            minibatch, critic_warmup, ent_coef, psi_max, sdli_adapt_epochs, sdli_adapt_lr,
+            minibatch, critic_warmup, ent_coef, min_std, psi_max, sdli_adapt_epochs, sdli_adapt_lr,
             train_scope, reward, eval_every, eval_episodes, eval_seed;
             ckpt, method, out, max_episode_steps, demos, psi_warmup, max_minutes);
         s.sdli_inverted |= args.sdli_inverted;
@@ -271,6 +274,7 @@ impl FinetuneSettings {
             seed: self.seed,
             bc_coef: self.bc_coef,
             ent_coef: self.ent_coef,
+            min_std: self.min_std,
             clip_scale: self.clip_scale,
             actor_lr: self.actor_lr,
             critic_lr: self.critic_lr,

@@ -74,6 +74,13 @@ fn finetune_resumes_keeps_metrics_consistent_and_refuses_mismatches() {
     let mut c = args(&ckpt, &out, Method::LSdppo, 3);
     c.resume = true;
     assert!(format!("{:#}", finetune(&c).expect_err("method")).contains("sdppo"));
+    let mut f = args(&ckpt, &out, Method::Sdppo, 3);
+    (f.resume, f.min_std) = (true, Some(0.05));
+    let err = finetune(&f).expect_err("min std");
+    assert!(
+        format!("{err:#}").contains("--min-std 0.1, not 0.05"),
+        "{err:#}"
+    );
     // SDLI adaptation: L-SDPPO only, with demonstrations; it logs every epoch and saves
     // the adapted state before the first iteration.
     let demos = dir.join("hatch.demos");

@@ -121,7 +121,7 @@ impl Finetuner {
                 eps.columns_mut(r.start, r.len()).copy_from(e);
             }
             let [c0, c1, m0, m1, sd] = sched.rows[t];
-            let std = train_std(sd);
+            let std = train_std(sd, self.config.min_std);
             for j in 0..b {
                 let mu: Vec<f32> = (0..a)
                     .map(|i| {

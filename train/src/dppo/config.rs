@@ -55,6 +55,10 @@ pub struct FinetuneConfig {
     /// The reward PPO maximises (see [`RewardMode`]).
     #[serde(default)]
     pub reward: RewardMode,
+    /// Floor of the sampling std of every fine-tuned denoising step while training, in
+    /// rollouts and log-probs alike (DPPO: 0.1, [`MIN_STD`](super::MIN_STD)); evaluation
+    /// and the exported blob do not use it.
+    pub min_std: f32,
     /// Seed.
     pub seed: u64,
 }
@@ -93,6 +97,7 @@ impl Default for FinetuneConfig {
             ent_coef: 0.0,
             scope: TrainScope::All,
             reward: RewardMode::Env,
+            min_std: super::MIN_STD,
             seed: 0,
         }
     }
@@ -119,6 +124,9 @@ impl FinetuneConfig {
         }
         if !non_negative(self.bc_coef) {
             return Err(Error::Config("bc_coef must be a non-negative number"));
+        }
+        if !(self.min_std.is_finite() && self.min_std > 0.0 && self.min_std <= 1.0) {
+            return Err(Error::Config("min_std must be in (0, 1]"));
         }
         if self.update_epochs == 0 || self.minibatch == 0 {
             return Err(Error::Config(
@@ -169,6 +177,20 @@ mod tests {
                 "bc_coef",
                 FinetuneConfig {
                     bc_coef: f32::INFINITY,
+                    ..Default::default()
+                },
+            ),
+            (
+                "min_std",
+                FinetuneConfig {
+                    min_std: 0.0,
+                    ..Default::default()
+                },
+            ),
+            (
+                "min_std",
+                FinetuneConfig {
+                    min_std: f32::NAN,
                     ..Default::default()
                 },
             ),

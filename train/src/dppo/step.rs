@@ -4,15 +4,17 @@
 //! chain, and the SDLI warm-up ψ(n). Not the rollout loop or the update (see the sibling
 //! modules).
 
-/// Std floor of the fine-tuned denoising steps for sampling and log-probs.
+/// Default std floor of the fine-tuned denoising steps for sampling and log-probs (DPPO's
+/// `min_sampling_denoising_std`); [`FinetuneConfig::min_std`](super::FinetuneConfig::min_std)
+/// sets a run's own.
 pub const MIN_STD: f32 = 0.1;
 /// Clamp range of per-element log-probabilities.
 pub const LOGPROB_CLAMP: (f32, f32) = (-5.0, 2.0);
 
-/// The std of fine-tuned step `t` during training: max(σ_t, 0.1), the floor applying to
-/// the last step too (it keeps the final action stochastic for exploration).
-pub fn train_std(posterior_std: f32) -> f32 {
-    posterior_std.max(MIN_STD)
+/// The std of fine-tuned step `t` during training: max(σ_t, `floor`), the floor applying
+/// to the last step too (it keeps the final action stochastic for exploration).
+pub fn train_std(posterior_std: f32, floor: f32) -> f32 {
+    posterior_std.max(floor)
 }
 
 /// Mean over the chunk of the clamped per-element Gaussian log-density of `x` under
@@ -104,7 +106,9 @@ mod tests {
                 g[i]
             );
         }
-        assert!((train_std(0.01) - 0.1).abs() < 1e-9 && (train_std(0.3) - 0.3).abs() < 1e-9);
+        assert!((train_std(0.01, MIN_STD) - 0.1).abs() < 1e-9);
+        assert!((train_std(0.3, MIN_STD) - 0.3).abs() < 1e-9);
+        assert!((train_std(0.01, 0.03) - 0.03).abs() < 1e-9);
     }
 
     #[test]

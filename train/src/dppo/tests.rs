@@ -87,7 +87,7 @@ fn the_update_recomputes_the_rollout_log_probs_exactly() {
             let mu: Vec<f32> = (0..8)
                 .map(|r| m0 * (c0 * x[(r, c)] - c1 * eps[(r, c)]).clamp(-1.0, 1.0) + m1 * x[(r, c)])
                 .collect();
-            let lp = gaussian_logprob(&chains[j][i + 1], &mu, train_std(sd));
+            let lp = gaussian_logprob(&chains[j][i + 1], &mu, train_std(sd, ft.config.min_std));
             assert!(
                 (lp - logps[j][i]).abs() < 1e-4,
                 "sdli {sdli}, env {j}, step {i}: {lp} vs {}",
@@ -386,4 +386,28 @@ fn the_update_and_the_sdli_adaptation_give_the_same_bits_for_one_and_two_threads
         with_threads(1, adapt) == with_threads(2, adapt),
         "SDLI adaptation"
     );
+}
+
+/// A state file of the format before `min_std` is refused by name (decoding it with the
+/// new config would misread every field after the reward mode), and one of this format
+/// loads back with the floor it was saved with.
+#[test]
+fn a_state_of_the_earlier_format_is_refused_and_min_std_survives_a_round_trip() {
+    let dir = std::env::temp_dir().join(format!("lsdppo-ftfmt-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("mkdir");
+    let old = dir.join("old.state");
+    let mut bytes = b"LSDPFTU2".to_vec();
+    bytes.extend_from_slice(&[0u8; 64]);
+    std::fs::write(&old, &bytes).expect("write");
+    let e = Finetuner::load(&old).expect_err("old format");
+    assert!(e.to_string().contains("earlier format"), "{e}");
+    let ft = reach_finetuner(FinetuneConfig {
+        min_std: 0.04,
+        ..reach_config(1e-3, TrainScope::All)
+    });
+    let new = dir.join("new.state");
+    ft.save(&new).expect("save");
+    let loaded = Finetuner::load(&new).expect("load").config.min_std;
+    assert_eq!(loaded.to_bits(), 0.04f32.to_bits());
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -196,8 +196,11 @@ impl Finetuner {
     }
 }
 
-/// Magic of fine-tuning state files.
-const FT_MAGIC: &[u8; 8] = b"LSDPFTU2";
+/// Magic of fine-tuning state files (format 3: the config holds `min_std`).
+const FT_MAGIC: &[u8; 8] = b"LSDPFTU3";
+/// Magic of the previous format, refused by name (postcard is not self-describing, so its
+/// config cannot be read with the new field).
+const FT_MAGIC_2: &[u8; 8] = b"LSDPFTU2";
 
 impl Finetuner {
     /// Writes the whole fine-tuning state (atomically, with a CRC).
@@ -207,6 +210,18 @@ impl Finetuner {
 
     /// Reads a state written by [`Finetuner::save`].
     pub fn load(path: &std::path::Path) -> Result<Self> {
+        let mut head = [0u8; 8];
+        if let Ok(mut f) = std::fs::File::open(path) {
+            use std::io::Read;
+            if f.read_exact(&mut head).is_ok() && &head == FT_MAGIC_2 {
+                return Err(crate::Error::BadFile {
+                    path: path.to_owned(),
+                    reason: "a fine-tuning state of an earlier format (LSDPFTU2, before \
+                             min_std); start the run again"
+                        .to_owned(),
+                });
+            }
+        }
         crate::files::load(path, FT_MAGIC, "fine-tuning state")
     }
 }

@@ -188,7 +188,7 @@ impl Finetuner {
                     let mut cols = Vec::with_capacity(r.len());
                     for (q, c) in r.clone().enumerate() {
                         let (j, i) = mb[c];
-                        let stdv = train_std(sched.rows[t[c]][4]);
+                        let stdv = train_std(sched.rows[t[c]][4], cfg.min_std);
                         let target = &recs[j].chain[i + 1];
                         let new = gaussian_logprob(target, &mus[q], stdv);
                         let ratio = (new - recs[j].logp[i]).exp();

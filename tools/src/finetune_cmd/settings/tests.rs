@@ -60,6 +60,7 @@ fn without_flags_or_file_the_defaults_are_the_documented_ones() {
     assert_eq!((s.psi_max, s.sdli_adapt_lr), (0.2, 1e-4));
     assert_eq!((s.eval_every, s.eval_episodes, s.eval_seed), (0, 50, 1000));
     assert_eq!((s.train_scope, s.reward), (Scope::All, RewardArg::Env));
+    assert_eq!(s.min_std.to_bits(), 0.1f32.to_bits());
     assert!(s.max_minutes.is_none() && s.psi_warmup.is_none() && s.demos.is_none());
     // The trainer's own defaults fill what the command does not set.
     let c = s.finetune_config(25);
@@ -95,6 +96,8 @@ fn a_config_file_gives_the_run_its_flags_give_and_a_flag_overrides_it() {
         "40",
         "--seed",
         "3",
+        "--min-std",
+        "0.05",
     ]);
     let file = temp_file(
         "same.toml",
@@ -118,6 +121,7 @@ sdli_inverted = true
 reward = "success"
 max_episode_steps = 40
 seed = 3
+min_std = 0.05
 "#,
     );
     let by_flags = FinetuneSettings::of_args(&parse(&flags)).expect("flags");
@@ -131,6 +135,7 @@ seed = 3
     assert_eq!(a, b);
     assert_eq!(a.s.finetune_config(13), b.s.finetune_config(13));
     assert_eq!(a.s.sdli_config(), b.s.sdli_config());
+    assert_eq!(a.s.finetune_config(13).min_std.to_bits(), 0.05f32.to_bits());
     // A flag given on the command line wins over the file; the rest stays the file's.
     let over = FinetuneSettings::of_args(&parse(&[
         "--config",
@@ -184,6 +189,8 @@ fn an_unknown_key_is_refused_by_name_and_required_settings_are_asked_for() {
     refused(|t| t.envs = 0, "--envs must be between");
     refused(|t| t.iterations = 0, "--iterations");
     refused(|t| t.max_episode_steps = Some(0), "--max-episode-steps");
+    refused(|t| t.min_std = 0.0, "min_std must be in (0, 1]");
+    refused(|t| t.min_std = 1.5, "min_std must be in (0, 1]");
     refused(
         |t| (t.eval_every, t.eval_episodes) = (4, 0),
         "--eval-episodes",
