@@ -13,7 +13,7 @@ use train::export::write_atomic;
 use crate::runs::{
     Entry, blob_of, collect, curves, display, methods_of, paper_width_energies, tasks_of,
 };
-use crate::tables::{Table, table2, table3};
+use crate::tables::{Comparison, Table, comparisons, significance, table2, table3};
 use crate::{Error, Result, plot};
 
 /// What [`write_report`] produced.
@@ -25,6 +25,11 @@ pub struct Report {
     pub table2: Table,
     /// Table III (the ablation).
     pub table3: Table,
+    /// The significance of every improvement the tables can claim (see
+    /// [`crate::tables::COMPARISONS`]), as a table and as rows.
+    pub significance: Table,
+    /// The rows of `significance`.
+    pub comparisons: Vec<Comparison>,
     /// Every file written, in writing order.
     pub files: Vec<PathBuf>,
     /// (task, method) of each trajectory plot: the method whose successful episode it shows.
@@ -44,7 +49,7 @@ pub fn write_report(runs: &Path, out: &Path, paper_widths: bool) -> Result<Repor
             }
         }
     }
-    let (t2, t3) = (table2(&entries), table3(&entries));
+    let (t2, t3, sig) = (table2(&entries), table3(&entries), significance(&entries));
     let mut files = Vec::new();
     let mut write = |name: String, text: &str| -> Result<()> {
         let p = out.join(name);
@@ -57,6 +62,8 @@ pub fn write_report(runs: &Path, out: &Path, paper_widths: bool) -> Result<Repor
         ("table2.csv", &t2.csv),
         ("table3.md", &t3.markdown),
         ("table3.csv", &t3.csv),
+        ("significance.md", &sig.markdown),
+        ("significance.csv", &sig.csv),
     ] {
         write(name.to_string(), text)?;
     }
@@ -129,10 +136,13 @@ pub fn write_report(runs: &Path, out: &Path, paper_widths: bool) -> Result<Repor
             }
         }
     }
+    let comparisons = comparisons(&entries);
     Ok(Report {
         entries,
         table2: t2,
         table3: t3,
+        significance: sig,
+        comparisons,
         files,
         trajectories,
     })

@@ -20,9 +20,10 @@ mod error;
 pub mod folder;
 pub mod plot;
 pub mod runs;
+pub mod stats;
 pub mod tables;
 
 pub use error::{Error, Result};
 pub use folder::{Report, write_report};
 pub use runs::{Entry, collect, read_entry};
-pub use tables::{Table, table2, table3};
+pub use tables::{Comparison, Table, comparisons, significance, table2, table3};

@@ -9,6 +9,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
 use crate::runs::{ABLATION, Entry, display, methods_of, tasks_of};
+use crate::stats::{ZTest, one_sided_two_proportion, successes};
 
 fn sr_cell(e: &Entry) -> String {
     format!("{:.2} [{:.2}, {:.2}]", e.sr, e.ci[0], e.ci[1])
@@ -174,6 +175,120 @@ pub fn table3(entries: &[Entry]) -> Table {
     }
 }
 
+/// The comparisons of the significance table, (new, base): each fine-tuned policy against
+/// the pretrained one it started from, L-SDPPO against SDPPO (does SDLI add to DPPO) and
+/// against DPPO (the paper's Table II claim).
+pub const COMPARISONS: [(&str, &str); 7] = [
+    ("sdppo", "sdp"),
+    ("l-sdppo", "sdp"),
+    ("sdppo-best", "sdp"),
+    ("l-sdppo-best", "sdp"),
+    ("l-sdppo", "sdppo"),
+    ("dppo", "dp"),
+    ("l-sdppo", "dppo"),
+];
+
+/// One row of the significance table: a comparison on one task, or pooled over the tasks
+/// that have both methods (`task` = "pooled").
+#[derive(Debug, Clone, PartialEq)]
+pub struct Comparison {
+    /// Task name, or "pooled".
+    pub task: String,
+    /// Method folder of the policy claimed better.
+    pub new: String,
+    /// Method folder of the policy it is compared with.
+    pub base: String,
+    /// (successes, episodes) of `new`.
+    pub new_counts: (u64, u64),
+    /// (successes, episodes) of `base`.
+    pub base_counts: (u64, u64),
+    /// The test; `None` where it is undefined (both all successes or all failures).
+    pub test: Option<ZTest>,
+}
+
+/// Every comparison of [`COMPARISONS`] that the entries allow, per task in task order and
+/// pooled over the tasks (when more than one task has both methods).
+pub fn comparisons(entries: &[Entry]) -> Vec<Comparison> {
+    let (tasks, map) = (tasks_of(entries), lookup(entries));
+    let counts = |e: &Entry| (successes(e.sr, e.episodes), e.episodes);
+    let row = |task: &str, new: &str, base: &str, n: (u64, u64), b: (u64, u64)| Comparison {
+        task: task.to_string(),
+        new: new.to_string(),
+        base: base.to_string(),
+        new_counts: n,
+        base_counts: b,
+        test: one_sided_two_proportion(b.0, b.1, n.0, n.1),
+    };
+    let mut rows = Vec::new();
+    for (new, base) in COMPARISONS {
+        let (mut pooled_n, mut pooled_b, mut tasks_both) = ((0, 0), (0, 0), 0);
+        for t in &tasks {
+            let (Some(en), Some(eb)) = (map.get(&(t.as_str(), new)), map.get(&(t.as_str(), base)))
+            else {
+                continue;
+            };
+            let (n, b) = (counts(en), counts(eb));
+            (pooled_n.0, pooled_n.1) = (pooled_n.0 + n.0, pooled_n.1 + n.1);
+            (pooled_b.0, pooled_b.1) = (pooled_b.0 + b.0, pooled_b.1 + b.1);
+            tasks_both += 1;
+            rows.push(row(t, new, base, n, b));
+        }
+        if tasks_both > 1 {
+            rows.push(row("pooled", new, base, pooled_n, pooled_b));
+        }
+    }
+    rows
+}
+
+fn p_cell(p: f64) -> String {
+    if p >= 0.001 {
+        format!("{p:.3}")
+    } else {
+        format!("{p:.1e}")
+    }
+}
+
+/// The significance table: Markdown and CSV, one row per [`comparisons`] row.
+pub fn significance(entries: &[Entry]) -> Table {
+    let rows = comparisons(entries);
+    let mut md = String::from(
+        "### Significance — one-sided two-proportion z-test (pooled variance) of \"the first \
+         policy succeeds more often than the second\"; no correction for multiple comparisons\n\n",
+    );
+    let mut csv = String::from("task,new,base,k_new,n_new,k_base,n_base,delta_sr,z,p\n");
+    if rows.is_empty() {
+        md += "No task has both methods of any comparison.\n\n";
+    } else {
+        md += "| Task | Comparison | Successes | Δ SR | z | p |\n|---|---|---|---|---|---|\n";
+    }
+    for r in &rows {
+        let ((kn, nn), (kb, nb)) = (r.new_counts, r.base_counts);
+        let delta = kn as f64 / nn as f64 - kb as f64 / nb as f64;
+        let (z, p) = r.test.map_or(("—".into(), "—".into()), |t| {
+            (format!("{:.2}", t.z), p_cell(t.p))
+        });
+        let _ = writeln!(
+            md,
+            "| {} | {} > {} | {kn}/{nn} vs {kb}/{nb} | {delta:+.2} | {z} | {p} |",
+            r.task,
+            display(&r.new),
+            display(&r.base)
+        );
+        let (zc, pc) = r.test.map_or((String::new(), String::new()), |t| {
+            (format!("{:.4}", t.z), format!("{:.6}", t.p))
+        });
+        let _ = writeln!(
+            csv,
+            "{},{},{},{kn},{nn},{kb},{nb},{delta:.4},{zc},{pc}",
+            r.task,
+            display(&r.new),
+            display(&r.base)
+        );
+    }
+    md.push('\n');
+    Table { markdown: md, csv }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -234,5 +349,52 @@ mod tests {
             .find(|l| l.starts_with("| L-SDPPO |"))
             .expect("row");
         assert!(l.contains("(1/2 tasks)"), "{l}");
+    }
+
+    #[test]
+    fn significance_rows_follow_the_fixture_counts() {
+        let entries = collect(&fixture()).expect("fixture reads");
+        let rows = comparisons(&entries);
+        // The fixture: stow SDP 49/100, SDPPO 61/100; hatch SDP 100/100, SDPPO 98/100,
+        // L-SDPPO 100/100. Python's math.erfc gives p = 0.04404 for stow.
+        let stow = rows
+            .iter()
+            .find(|r| r.task == "stow" && r.new == "sdppo" && r.base == "sdp")
+            .expect("stow row");
+        assert_eq!((stow.new_counts, stow.base_counts), ((61, 100), (49, 100)));
+        let p = stow.test.expect("defined").p;
+        assert!((p - 0.044_040_755_831_095_18).abs() < 1e-9, "{p}");
+        let hatch_l = rows
+            .iter()
+            .find(|r| r.task == "hatch" && r.new == "l-sdppo" && r.base == "sdp")
+            .expect("hatch L-SDPPO row");
+        assert_eq!(
+            hatch_l.test, None,
+            "100/100 against 100/100 has no variation"
+        );
+        let pooled = rows
+            .iter()
+            .find(|r| r.task == "pooled" && r.new == "sdppo")
+            .expect("pooled row");
+        assert_eq!(
+            (pooled.new_counts, pooled.base_counts),
+            ((159, 200), (149, 200))
+        );
+        // L-SDPPO ran on hatch only: no pooled row, and no DPPO rows at all.
+        assert!(
+            !rows
+                .iter()
+                .any(|r| r.task == "pooled" && r.new == "l-sdppo")
+        );
+        assert!(!rows.iter().any(|r| r.new == "dppo" || r.base == "dppo"));
+        let md = significance(&entries).markdown;
+        assert!(
+            md.contains("| stow | SDPPO > SDP | 61/100 vs 49/100 | +0.12 | 1.71 | 0.044 |"),
+            "{md}"
+        );
+        assert!(
+            md.contains("| hatch | L-SDPPO > SDP | 100/100 vs 100/100 | +0.00 | — | — |"),
+            "{md}"
+        );
     }
 }

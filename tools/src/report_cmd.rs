@@ -8,7 +8,8 @@
 //! folder may also hold `metrics.jsonl` (fine-tuning curves, one `IterStats` per line),
 //! `episode.demos` (a successful episode saved by `lsdppo eval --save-success`) and the
 //! evaluated blob (`finetuned.sdp` or `model.sdp`). From those the report writes Table II
-//! (SR, EC, AR of every method), Table III (SDP, SDPPO, L-SDPPO) as Markdown and CSV,
+//! (SR, EC, AR of every method), Table III (SDP, SDPPO, L-SDPPO) and the significance of
+//! every improvement they can claim (one-sided two-proportion z-test) as Markdown and CSV,
 //! learning curves per task and one trajectory plot per task.
 
 use std::path::PathBuf;
@@ -49,7 +50,10 @@ pub fn report(args: &ReportArgs) -> Result<()> {
             display(method)
         );
     }
-    print!("{}{}", r.table2.markdown, r.table3.markdown);
+    print!(
+        "{}{}{}",
+        r.table2.markdown, r.table3.markdown, r.significance.markdown
+    );
     println!("wrote {} files to {}", r.files.len(), out.display());
     if args.json {
         let rows: Vec<Value> = r
@@ -62,9 +66,19 @@ pub fn report(args: &ReportArgs) -> Result<()> {
                        "energy_uj_per_chunk_paper_widths_paper_accounting": e.ec_paper_all_steps})
             })
             .collect();
+        let sig: Vec<Value> = r
+            .comparisons
+            .iter()
+            .map(|c| {
+                json!({"task": c.task, "new": c.new, "base": c.base,
+                       "k_new": c.new_counts.0, "n_new": c.new_counts.1,
+                       "k_base": c.base_counts.0, "n_base": c.base_counts.1,
+                       "z": c.test.map(|t| t.z), "p": c.test.map(|t| t.p)})
+            })
+            .collect();
         println!(
             "{}",
-            json!({"out": out.display().to_string(), "entries": rows,
+            json!({"out": out.display().to_string(), "entries": rows, "significance": sig,
                    "files": r.files.iter().map(|p| p.display().to_string()).collect::<Vec<_>>()})
         );
     }
@@ -87,7 +101,14 @@ mod tests {
             json: true,
         })
         .expect("report");
-        for name in ["table2.md", "table2.csv", "table3.md", "table3.csv"] {
+        for name in [
+            "table2.md",
+            "table2.csv",
+            "table3.md",
+            "table3.csv",
+            "significance.md",
+            "significance.csv",
+        ] {
             let got = std::fs::read_to_string(out.join(name)).expect("written");
             let want = std::fs::read_to_string(runs.join("expected").join(name))
                 .expect("golden")
