@@ -1,37 +1,68 @@
 #!/usr/bin/env bash
 # The SDP / SDPPO / L-SDPPO ablation of the README (paper Table III) at CPU scale.
 # For each task: the pretrained SDP of runs/study/<task> (see scripts/pretrain-study.sh) is
-# fine-tuned with SDPPO and with L-SDPPO, the two runs side by side (one core each); then
-# the three blobs are evaluated for 100 episodes with seed 1 on the fixed-point path.
+# fine-tuned with SDPPO and then with L-SDPPO, one run after the other on both cores
+# (PARALLEL=1: side by side, one core each); then the blobs are evaluated for EPISODES
+# (default 200) test episodes with seed 1 on the fixed-point path. The test episodes'
+# resets derive from (1, episode index) by a 64-bit hash; the rollouts derive from
+# (training seed, iteration, env) and the validation from 1000, so no training or
+# validation episode is a test episode.
 # Resumable: an interrupted fine-tuning continues from its state, finished evaluations
 # are kept. The table: `lsdppo report --runs runs/ablation`.
-# The fine-tuning settings are the README's, committed as configs/ablation-sdppo.toml and
+# The fine-tuning settings are committed as configs/ablation-sdppo.toml and
 # configs/ablation-l-sdppo.toml: decoder scope, actor lr 1e-4, the paper's clip schedule and
-# batch (10,000), 32 envs, the BC term of Eq. 23 with c_b = 0.5 on the task's recipe dataset (scripts/recipe.sh),
-# validation every 8 iterations on seeds apart from the test seeds, at most 150 iterations
-# or 20 minutes. L-SDPPO first adapts the pretrained network to the SDLI gate at ψ_max (20
-# epochs of the pretraining loss on the demonstrations, every layer) and then runs at ψ_max.
-# The variables override the configs only when set: ITERS, MINUTES, ENVS, BC (c_b), ADAPT
-# (adaptation epochs; ADAPT=0 skips it and ramps ψ over a quarter of the iterations
-# instead, as the paper's warm-up) and EXTRA (further finetune flags, given after the
-# config, so they override its keys). Besides the final blob (<method>/) the
-# best-validation blob is evaluated too (<method>-best/).
-# Usage: [ITERS=150] [MINUTES=20] [ENVS=32] [BC=0.5] [ADAPT=20] [EXTRA="..."] [OUT=runs/ablation]
-#        scripts/ablation.sh [task ...]
+# batch (10,000), 32 envs, sampling-std floor 0.03 on the fine-tuned steps, the BC term of
+# Eq. 23 with c_b = 0.5 on the task's recipe dataset (scripts/recipe.sh), validation every
+# 8 iterations on seeds apart from the test seeds, 75 iterations (≈ 30 min on both cores;
+# a guard stops a run at 45 min, and --resume continues it).
+# L-SDPPO first adapts the pretrained network to the SDLI gate at ψ_max (20 epochs of the
+# pretraining loss on the demonstrations, every layer) and then runs at ψ_max.
+# The variables override the configs only when set: ITERS, MINUTES, ENVS, BC (c_b), SEED
+# (the fine-tuning seed; use another OUT per seed), ADAPT (adaptation epochs; ADAPT=0 skips
+# it and ramps ψ over a quarter of the iterations instead, as the paper's warm-up) and EXTRA
+# (further finetune flags, given after the config, so they override its keys). Besides
+# the final blob (<method>/) the best-validation blob is evaluated too (<method>-best/).
+# The time estimate of what is left is printed first; --dry-run prints only that.
+# Usage: [ITERS=75] [MINUTES=45] [ENVS=32] [BC=0.5] [ADAPT=20] [SEED=0] [EPISODES=200]
+#        [PARALLEL=0] [EXTRA="..."] [OUT=runs/ablation] scripts/ablation.sh [--dry-run] [task ...]
 set -euo pipefail
 cd "$(dirname "$0")/.."
+dry=0
+if [ "${1:-}" = "--dry-run" ]; then dry=1; shift; fi
 tasks=("$@")
 [ ${#tasks[@]} -gt 0 ] || tasks=(hatch stow cap panel drawer)
+out=${OUT:-runs/ablation}
+episodes=${EPISODES:-200}
+parallel=${PARALLEL:-0}
+minutes=${MINUTES:-30}
+# The estimate: a fine-tuning run takes its time limit (the configs' 30 minutes unless
+# MINUTES is set; side by side the two runs share it), SDLI adaptation ≈ 2 min at H 512,
+# one evaluation of 200 episodes ≈ 2 min on both cores (measured 2026-12-22: 100
+# episodes of an H 512 SDP in ≈ 1 min).
+est=0
+for t in "${tasks[@]}"; do
+  left=0
+  for m in sdppo l-sdppo; do
+    [ -f "$out/$t/$m/eval.json" ] || left=$((left + 1))
+  done
+  if [ "$parallel" = 1 ] && [ $left -gt 0 ]; then est=$((est + ${minutes%.*} + 2))
+  else est=$((est + left * ${minutes%.*} + 2 * (left > 0 ? 1 : 0))); fi
+  for m in sdp sdppo l-sdppo sdppo-best l-sdppo-best; do
+    [ -f "$out/$t/$m/eval.json" ] || est=$((est + 2 * episodes / 200))
+  done
+done
+echo "ablation of ${tasks[*]} in $out: about $est minutes left on 2 cores"
+[ $dry = 1 ] && exit 0
 flags=()
 if [ -n "${ITERS:-}" ]; then flags+=(--iterations "$ITERS"); fi
 if [ -n "${MINUTES:-}" ]; then flags+=(--max-minutes "$MINUTES"); fi
 if [ -n "${ENVS:-}" ]; then flags+=(--envs "$ENVS"); fi
 if [ -n "${BC:-}" ]; then flags+=(--bc-coef "$BC"); fi
+if [ -n "${SEED:-}" ]; then flags+=(--seed "$SEED"); fi
 read -r -a extra <<< "${EXTRA:-}"
 cargo build --release -p tools --quiet
 # shellcheck source=scripts/recipe.sh
 source scripts/recipe.sh
-out=${OUT:-runs/ablation}
 mkdir -p "$out"
 # A private copy, so rebuilding the workspace meanwhile does not touch the running study.
 bin=$out/.lsdppo
@@ -45,6 +76,8 @@ for t in "${tasks[@]}"; do
   for m in sdppo l-sdppo; do
     d=$out/$t/$m
     [ -f "$d/eval.json" ] && continue
+    # A finished run (its blob written after the last iteration) is not resumed again.
+    [ -f "$d/finetune.json" ] && continue
     mkdir -p "$d"
     if [ -f "$d/finetune.state" ]; then resume=--resume; else resume=; fi
     cfg=configs/ablation-$m.toml
@@ -53,12 +86,24 @@ for t in "${tasks[@]}"; do
       if [ "$ADAPT" -gt 0 ]; then sdli=(--sdli-adapt-epochs "$ADAPT")
       else cfg=configs/ablation-sdppo.toml; sdli=(--method l-sdppo); fi
     fi
-    $bin finetune --config "$cfg" --ckpt "$src/pretrain.ckpt" --out "$d" \
-      --demos "$recipe_demos" ${flags[@]+"${flags[@]}"} ${sdli[@]+"${sdli[@]}"} \
-      ${extra[@]+"${extra[@]}"} $resume --json > "$d/finetune.log" 2>&1 &
-    pids+=($!)
+    echo "$t/$m: fine-tuning (log: $d/finetune.log)"
+    if [ "$parallel" = 1 ]; then
+      $bin finetune --config "$cfg" --ckpt "$src/pretrain.ckpt" --out "$d" \
+        --demos "$recipe_demos" ${flags[@]+"${flags[@]}"} ${sdli[@]+"${sdli[@]}"} \
+        ${extra[@]+"${extra[@]}"} $resume --json >> "$d/finetune.log" 2>&1 &
+      pids+=($!)
+    else
+      $bin finetune --config "$cfg" --ckpt "$src/pretrain.ckpt" --out "$d" \
+        --demos "$recipe_demos" ${flags[@]+"${flags[@]}"} ${sdli[@]+"${sdli[@]}"} \
+        ${extra[@]+"${extra[@]}"} $resume --json >> "$d/finetune.log" 2>&1
+      tail -1 "$d/finetune.log" > "$d/finetune.json"
+    fi
   done
-  for p in "${pids[@]}"; do wait "$p"; done
+  for p in "${pids[@]+"${pids[@]}"}"; do wait "$p"; done
+  for m in sdppo l-sdppo; do
+    d=$out/$t/$m
+    [ -f "$d/finetune.json" ] || [ -f "$d/eval.json" ] || tail -1 "$d/finetune.log" > "$d/finetune.json"
+  done
   for m in sdp sdppo l-sdppo sdppo-best l-sdppo-best; do
     d=$out/$t/$m
     [ -f "$d/eval.json" ] && continue
@@ -68,9 +113,9 @@ for t in "${tasks[@]}"; do
       *-best) [ -f "$out/$t/${m%-best}/best.sdp" ] || continue
               model=$d/model.sdp; cp "$out/$t/${m%-best}/best.sdp" "$model"
               cp "$out/$t/${m%-best}/best.json" "$d/best.json" ;;
-      *) model=$d/finetuned.sdp; tail -1 "$d/finetune.log" > "$d/finetune.json" ;;
+      *) model=$d/finetuned.sdp ;;
     esac
-    $bin eval --model "$model" --task "$t" --episodes 100 --seed 1 --backend fixed \
+    $bin eval --model "$model" --task "$t" --episodes "$episodes" --seed 1 --backend fixed \
       --save-success "$d/episode.demos" --json | tail -1 > "$d/eval.json.tmp"
     mv "$d/eval.json.tmp" "$d/eval.json"
     echo "$t/$m: $(cat "$d/eval.json")"
