@@ -20,6 +20,7 @@
 
 mod chain;
 pub mod config;
+mod migrate;
 mod sdli;
 pub mod step;
 mod terms;

@@ -388,23 +388,39 @@ fn the_update_and_the_sdli_adaptation_give_the_same_bits_for_one_and_two_threads
     );
 }
 
-/// A state file of the format before `min_std` is refused by name (decoding it with the
-/// new config would misread every field after the reward mode), and one of this format
-/// loads back with the floor it was saved with.
+/// A state file of the format before `min_std` (LSDPFTU2) loads as the same state with
+/// DPPO's floor of 0.1, a damaged one is refused with the format named, and one of this
+/// format loads back with the floor it was saved with.
 #[test]
-fn a_state_of_the_earlier_format_is_refused_and_min_std_survives_a_round_trip() {
+fn a_state_of_the_earlier_format_migrates_and_min_std_survives_a_round_trip() {
     let dir = std::env::temp_dir().join(format!("lsdppo-ftfmt-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("mkdir");
-    let old = dir.join("old.state");
-    let mut bytes = b"LSDPFTU2".to_vec();
-    bytes.extend_from_slice(&[0u8; 64]);
-    std::fs::write(&old, &bytes).expect("write");
-    let e = Finetuner::load(&old).expect_err("old format");
-    assert!(e.to_string().contains("earlier format"), "{e}");
     let ft = reach_finetuner(FinetuneConfig {
         min_std: 0.04,
         ..reach_config(1e-3, TrainScope::All)
     });
+    let old = dir.join("old.state");
+    crate::files::save(
+        &old,
+        super::trainer::FT_MAGIC_2,
+        &super::migrate::to_v2(&ft),
+    )
+    .expect("write format 2");
+    let migrated = Finetuner::load(&old).expect("format 2 loads");
+    assert_eq!(migrated.config.min_std.to_bits(), super::MIN_STD.to_bits());
+    let mut want = ft.clone();
+    want.config.min_std = super::MIN_STD;
+    assert!(
+        postcard::to_stdvec(&migrated).expect("encode")
+            == postcard::to_stdvec(&want).expect("encode"),
+        "every other field survives the migration"
+    );
+    let mut bytes = std::fs::read(&old).expect("read");
+    let last = bytes.len() - 1;
+    bytes[last] ^= 0x5a;
+    std::fs::write(&old, &bytes).expect("write");
+    let e = Finetuner::load(&old).expect_err("damaged format 2");
+    assert!(e.to_string().contains("format 2"), "{e}");
     let new = dir.join("new.state");
     ft.save(&new).expect("save");
     let loaded = Finetuner::load(&new).expect("load").config.min_std;

@@ -198,9 +198,9 @@ impl Finetuner {
 
 /// Magic of fine-tuning state files (format 3: the config holds `min_std`).
 const FT_MAGIC: &[u8; 8] = b"LSDPFTU3";
-/// Magic of the previous format, refused by name (postcard is not self-describing, so its
-/// config cannot be read with the new field).
-const FT_MAGIC_2: &[u8; 8] = b"LSDPFTU2";
+/// Magic of the previous format, read through [`super::migrate`] (its config has no
+/// `min_std`; those runs all used DPPO's 0.1).
+pub(super) const FT_MAGIC_2: &[u8; 8] = b"LSDPFTU2";
 
 impl Finetuner {
     /// Writes the whole fine-tuning state (atomically, with a CRC).
@@ -208,18 +208,16 @@ impl Finetuner {
         crate::files::save(path, FT_MAGIC, self)
     }
 
-    /// Reads a state written by [`Finetuner::save`].
+    /// Reads a state written by [`Finetuner::save`], or one of the previous format
+    /// (LSDPFTU2, before `min_std`), whose floor is then DPPO's 0.1, the value it ran with.
     pub fn load(path: &std::path::Path) -> Result<Self> {
         let mut head = [0u8; 8];
         if let Ok(mut f) = std::fs::File::open(path) {
             use std::io::Read;
             if f.read_exact(&mut head).is_ok() && &head == FT_MAGIC_2 {
-                return Err(crate::Error::BadFile {
-                    path: path.to_owned(),
-                    reason: "a fine-tuning state of an earlier format (LSDPFTU2, before \
-                             min_std); start the run again"
-                        .to_owned(),
-                });
+                let old: super::migrate::FinetunerV2 =
+                    crate::files::load(path, FT_MAGIC_2, "fine-tuning state (format 2)")?;
+                return Ok(old.into());
             }
         }
         crate::files::load(path, FT_MAGIC, "fine-tuning state")
