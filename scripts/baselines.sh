@@ -12,7 +12,9 @@
 #   dppo  DPPO on the dp checkpoint (configs/dppo.toml: the same code and settings as the
 #         SDPPO runs of scripts/ablation.sh)
 # MINUTES, when set, overrides the configs' time limit of the RL baselines (ppo, gppo, dppo).
-# Every evaluation: 100 episodes, seed 1. Resumable: finished evaluations are kept.
+# Evaluations: seed 1; 200 episodes for dp and dppo (as the ablation's, which the
+# significance table compares them with; EPISODES overrides), 100 for the others.
+# Resumable: finished evaluations are kept.
 # Usage: [TASKS="stow cap"] [MINUTES=20] scripts/baselines.sh [method ...]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -50,7 +52,7 @@ for t in "${tasks[@]}"; do
         if [ -f "$p/pretrain.ckpt" ]; then flags=(--resume); fi
         $bin pretrain --demos "$demos" --out "$p" "${flags[@]}" --json | tail -1 > "$p/pretrain.json"
         $bin export --ckpt "$p/pretrain.ckpt" --out "$d/model.sdp" --force --json | tail -1 > "$d/export.json"
-        $bin eval --model "$d/model.sdp" --task "$t" --episodes 100 --seed 1 --backend fixed \
+        $bin eval --model "$d/model.sdp" --task "$t" --episodes "${EPISODES:-200}" --seed 1 --backend fixed \
           --save-success "$d/episode.demos" --json | tail -1 > "$d/eval.json.tmp"
         mv "$d/eval.json.tmp" "$d/eval.json" ;;
       ppo|gppo)
@@ -71,7 +73,7 @@ for t in "${tasks[@]}"; do
           --out "$d" --demos "$demos" ${minutes[@]+"${minutes[@]}"} \
           $resume --json > "$d/finetune.log" 2>&1
         tail -1 "$d/finetune.log" > "$d/finetune.json"
-        $bin eval --model "$d/finetuned.sdp" --task "$t" --episodes 100 --seed 1 --backend fixed \
+        $bin eval --model "$d/finetuned.sdp" --task "$t" --episodes "${EPISODES:-200}" --seed 1 --backend fixed \
           --save-success "$d/episode.demos" --json | tail -1 > "$d/eval.json.tmp"
         mv "$d/eval.json.tmp" "$d/eval.json" ;;
       *) echo "unknown method $m (gbc gbc-sample dp ppo ppo-sample gppo gppo-sample dppo)" >&2; exit 1 ;;
