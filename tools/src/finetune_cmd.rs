@@ -44,10 +44,10 @@ pub struct FinetuneArgs {
     /// required, here or in --config).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// PPO iterations [default: 20].
+    /// PPO iterations [default: 75].
     #[arg(long)]
     pub iterations: Option<u32>,
-    /// Parallel environments [default: 8].
+    /// Parallel environments [default: 32].
     #[arg(long)]
     pub envs: Option<usize>,
     /// Episode length override (control steps); one iteration runs one episode per env.
@@ -56,7 +56,8 @@ pub struct FinetuneArgs {
     /// Seed [default: 0].
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Weight c_b of the behaviour-cloning term (paper Eq. 23); needs --demos [default: 0].
+    /// Weight c_b of the behaviour-cloning term (paper Eq. 23); needs --demos [default: 0.5
+    /// with --demos, 0 without].
     #[arg(long)]
     pub bc_coef: Option<f32>,
     /// Demonstrations for the BC term (normalised with the checkpoint's statistics).
@@ -74,7 +75,7 @@ pub struct FinetuneArgs {
     /// Update epochs per iteration [default: 10].
     #[arg(long)]
     pub update_epochs: Option<usize>,
-    /// Minibatch size in (chunk step, denoising step) samples [default: 500].
+    /// Minibatch size in (chunk step, denoising step) samples [default: 10000, the paper's].
     #[arg(long)]
     pub minibatch: Option<usize>,
     /// Iterations that train only the critic before the actor moves [default: 2].
@@ -84,11 +85,11 @@ pub struct FinetuneArgs {
     #[arg(long)]
     pub ent_coef: Option<f32>,
     /// Floor of the sampling std of the fine-tuned denoising steps during training, in
-    /// (0, 1] (DPPO's 0.1); evaluation does not use it [default: 0.1].
+    /// (0, 1] (DPPO's is 0.1); evaluation does not use it [default: 0.03].
     #[arg(long)]
     pub min_std: Option<f32>,
-    /// SDLI warm-up N_w in PPO iterations (default: a quarter of --iterations; 0: ψ_max
-    /// from the first iteration).
+    /// SDLI warm-up N_w in PPO iterations (default: 0 after an SDLI adaptation, else a
+    /// quarter of --iterations; 0: ψ_max from the first iteration).
     #[arg(long)]
     pub psi_warmup: Option<u32>,
     /// SDLI final gate strength ψ_max [default: 0.2].
@@ -101,14 +102,15 @@ pub struct FinetuneArgs {
     /// of the pretraining ε-MSE on the demonstrations with the gate at ψ_max, every layer,
     /// then both network copies start from the adapted weights (see
     /// train::dppo::Finetuner::adapt_sdli). 0: none. Ignored with --resume: the saved
-    /// state already holds the adapted weights [default: 0].
+    /// state already holds the adapted weights [default: 20 for l-sdppo with --demos,
+    /// else 0].
     #[arg(long)]
     pub sdli_adapt_epochs: Option<usize>,
     /// Learning rate of the SDLI adaptation (AdamW, constant) [default: 1e-4].
     #[arg(long)]
     pub sdli_adapt_lr: Option<f32>,
     /// Which actor weights PPO moves: all (the paper) or decoder (the read-out of the
-    /// spike rates only; exact gradients, see train::dppo::TrainScope) [default: all].
+    /// spike rates only; exact gradients, see train::dppo::TrainScope) [default: decoder].
     #[arg(long, value_enum)]
     pub train_scope: Option<Scope>,
     /// The reward PPO maximises: env (the task's staged reward) or success (1 per step in
@@ -117,7 +119,7 @@ pub struct FinetuneArgs {
     pub reward: Option<RewardArg>,
     /// Every N iterations (0: never), evaluate the current policy on the fixed-point path
     /// over validation seeds and keep the best one as best.sdp (validation.jsonl,
-    /// best.json) [default: 0].
+    /// best.json) [default: 8].
     #[arg(long)]
     pub eval_every: Option<u32>,
     /// Validation episodes [default: 50].
@@ -154,7 +156,7 @@ pub fn finetune(args: &FinetuneArgs) -> Result<()> {
         new_state(&run, &ck, episode_steps)?
     };
     attach_demos(&run, &ck, &mut ft)?;
-    if run.s.sdli_adapt_epochs > 0 && !args.resume {
+    if run.s.adapt_epochs() > 0 && !args.resume {
         adapt_sdli(&run, &ck, &dir, &mut ft)?;
     }
     let done = train(&run, &ck, &dir, &mut ft, &mut envs, args.resume)?;
@@ -278,7 +280,7 @@ fn adapt_sdli(run: &FinetuneRun, ck: &Checkpoint, dir: &RunDir, ft: &mut Finetun
     if run.s.demos.is_none() {
         bail!("--sdli-adapt-epochs needs --demos (the adaptation trains on them)");
     }
-    let epochs = run.s.sdli_adapt_epochs;
+    let epochs = run.s.adapt_epochs();
     let pb = crate::train_cmds::bar(epochs as u64, &format!("SDLI adaptation {}", ck.task));
     let mut log = String::new();
     ft.adapt_sdli(epochs, run.s.sdli_adapt_lr, 256, &mut |e, loss| {

@@ -39,6 +39,15 @@ macro_rules! lay_flags {
 }
 pub(crate) use lay_flags;
 
+/// Default std floor of the fine-tuned steps while training: 0.03, not DPPO's 0.1
+/// ([`train::dppo::MIN_STD`], `configs/paper-finetune.toml`), at which the rollouts of the
+/// H 512 cap SDP succeeded in 0.13–0.34 instead of 0.50–0.81 (docs/RESULTS.md).
+pub(crate) const DEFAULT_MIN_STD: f32 = 0.03;
+/// Default c_b of the BC term when demonstrations are given.
+pub(crate) const DEFAULT_BC_COEF: f32 = 0.5;
+/// Default SDLI adaptation epochs of an l-sdppo run with demonstrations.
+pub(crate) const DEFAULT_ADAPT_EPOCHS: usize = 20;
+
 /// Most parallel environments a fine-tuning run may ask for.
 pub(crate) const MAX_ENVS: usize = 1024;
 
@@ -108,8 +117,9 @@ pub struct FinetuneSettings {
     pub max_episode_steps: Option<usize>,
     /// Seed.
     pub seed: u64,
-    /// Weight c_b of the BC term.
-    pub bc_coef: f32,
+    /// Weight c_b of the BC term (none: 0.5 with `demos`, 0 without; see
+    /// [`FinetuneSettings::bc`]).
+    pub bc_coef: Option<f32>,
     /// Demonstrations for the BC term and the SDLI adaptation.
     pub demos: Option<PathBuf>,
     /// Multiplier of the clip schedule.
@@ -128,14 +138,16 @@ pub struct FinetuneSettings {
     pub ent_coef: f32,
     /// Std floor of the fine-tuned denoising steps while training.
     pub min_std: f32,
-    /// SDLI warm-up in iterations (none: a quarter of the iterations).
+    /// SDLI warm-up in iterations (none: 0 after an SDLI adaptation, else a quarter of the
+    /// iterations).
     pub psi_warmup: Option<u32>,
     /// SDLI final gate strength.
     pub psi_max: f32,
     /// Inverted SDLI gate.
     pub sdli_inverted: bool,
-    /// SDLI adaptation epochs before PPO.
-    pub sdli_adapt_epochs: usize,
+    /// SDLI adaptation epochs before PPO (none: 20 for l-sdppo with `demos`, else 0; see
+    /// [`FinetuneSettings::adapt_epochs`]).
+    pub sdli_adapt_epochs: Option<usize>,
     /// SDLI adaptation learning rate.
     pub sdli_adapt_lr: f32,
     /// Which actor weights PPO moves.
@@ -158,28 +170,28 @@ impl Default for FinetuneSettings {
             ckpt: None,
             method: None,
             out: None,
-            iterations: 20,
-            envs: 8,
+            iterations: 75,
+            envs: 32,
             max_episode_steps: None,
             seed: 0,
-            bc_coef: 0.0,
+            bc_coef: None,
             demos: None,
             clip_scale: 1.0,
             actor_lr: 1e-4,
             critic_lr: 1e-3,
             update_epochs: 10,
-            minibatch: 500,
+            minibatch: 10_000,
             critic_warmup: 2,
             ent_coef: 0.0,
-            min_std: train::dppo::MIN_STD,
+            min_std: DEFAULT_MIN_STD,
             psi_warmup: None,
             psi_max: 0.2,
             sdli_inverted: false,
-            sdli_adapt_epochs: 0,
+            sdli_adapt_epochs: None,
             sdli_adapt_lr: 1e-4,
-            train_scope: Scope::All,
+            train_scope: Scope::Decoder,
             reward: RewardArg::Env,
-            eval_every: 0,
+            eval_every: 8,
             eval_episodes: 50,
             eval_seed: 1000,
             max_minutes: None,
@@ -211,10 +223,11 @@ impl FinetuneSettings {
     pub fn of_args(args: &FinetuneArgs) -> Result<Self> {
         let mut s: Self = config_or_default(args.config.as_deref())?;
         lay_flags!(s, args;
-            iterations, envs, seed, bc_coef, clip_scale, actor_lr, critic_lr, update_epochs,
-            minibatch, critic_warmup, ent_coef, min_std, psi_max, sdli_adapt_epochs, sdli_adapt_lr,
+            iterations, envs, seed, clip_scale, actor_lr, critic_lr, update_epochs,
+            minibatch, critic_warmup, ent_coef, min_std, psi_max, sdli_adapt_lr,
             train_scope, reward, eval_every, eval_episodes, eval_seed;
-            ckpt, method, out, max_episode_steps, demos, psi_warmup, max_minutes);
+            ckpt, method, out, max_episode_steps, demos, psi_warmup, max_minutes, bc_coef,
+            sdli_adapt_epochs);
         s.sdli_inverted |= args.sdli_inverted;
         Ok(s)
     }
@@ -241,7 +254,7 @@ impl FinetuneSettings {
         if !(1..=MAX_ENVS).contains(&self.envs) {
             bail!("--envs must be between 1 and {MAX_ENVS}");
         }
-        if self.iterations == 0 && self.sdli_adapt_epochs == 0 {
+        if self.iterations == 0 && self.adapt_epochs() == 0 {
             bail!(
                 "--iterations must be at least 1 (0 only with --sdli-adapt-epochs: adapt, save the state, stop)"
             );
@@ -257,7 +270,7 @@ impl FinetuneSettings {
                 train::eval::MAX_EVAL_EPISODES
             );
         }
-        if self.bc_coef != 0.0 && self.demos.is_none() {
+        if self.bc() != 0.0 && self.demos.is_none() {
             bail!("--bc-coef needs --demos (the BC term trains on them)");
         }
         self.finetune_config(1).validate()?;
@@ -266,13 +279,36 @@ impl FinetuneSettings {
         Ok(())
     }
 
+    /// Weight c_b of the BC term: as set, else 0.5 when demonstrations are given (the
+    /// setting of the fine-tuning that lifted success, docs/RESULTS.md) and 0 without.
+    pub fn bc(&self) -> f32 {
+        self.bc_coef.unwrap_or(if self.demos.is_some() {
+            DEFAULT_BC_COEF
+        } else {
+            0.0
+        })
+    }
+
+    /// SDLI adaptation epochs: as set, else 20 for l-sdppo with demonstrations (without it
+    /// the pretrained SDPs lost most of their success under the gate, docs/RESULTS.md) and
+    /// 0 otherwise.
+    pub fn adapt_epochs(&self) -> usize {
+        self.sdli_adapt_epochs.unwrap_or(
+            if self.method == Some(Method::LSdppo) && self.demos.is_some() {
+                DEFAULT_ADAPT_EPOCHS
+            } else {
+                0
+            },
+        )
+    }
+
     /// The trainer's configuration for `steps_per_iter` chunk steps per iteration.
     pub fn finetune_config(&self, steps_per_iter: usize) -> FinetuneConfig {
         FinetuneConfig {
             iterations: self.iterations,
             steps_per_iter,
             seed: self.seed,
-            bc_coef: self.bc_coef,
+            bc_coef: self.bc(),
             ent_coef: self.ent_coef,
             min_std: self.min_std,
             clip_scale: self.clip_scale,
@@ -296,7 +332,11 @@ impl FinetuneSettings {
     /// The SDLI configuration of an L-SDPPO run.
     pub fn sdli_config(&self) -> SdliConfig {
         SdliConfig {
-            warmup_iters: self.psi_warmup.unwrap_or((self.iterations / 4).max(1)),
+            warmup_iters: self.psi_warmup.unwrap_or(if self.adapt_epochs() > 0 {
+                0
+            } else {
+                (self.iterations / 4).max(1)
+            }),
             psi_max: self.psi_max,
             inverted: self.sdli_inverted,
             ..Default::default()

@@ -78,7 +78,7 @@ fn finetune_resumes_keeps_metrics_consistent_and_refuses_mismatches() {
     (f.resume, f.min_std) = (true, Some(0.05));
     let err = finetune(&f).expect_err("min std");
     assert!(
-        format!("{err:#}").contains("--min-std 0.1, not 0.05"),
+        format!("{err:#}").contains("--min-std 0.03, not 0.05"),
         "{err:#}"
     );
     // SDLI adaptation: L-SDPPO only, with demonstrations; it logs every epoch and saves

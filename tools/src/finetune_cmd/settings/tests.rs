@@ -21,15 +21,15 @@ fn temp_file(name: &str, text: &str) -> PathBuf {
     p
 }
 
-/// The fine-tuning flags the ablation script passed before the committed configs (with
-/// its defaults ITERS=150, MINUTES=20, ENVS=32, BC=0.5).
+/// The fine-tuning flags of the ablation's committed configs (scripts/ablation.sh), as
+/// flags; the std floor (0.03) comes on top where a test needs it.
 const ABLATION_FLAGS: [&str; 18] = [
     "--iterations",
-    "150",
+    "75",
     "--envs",
     "32",
     "--max-minutes",
-    "20",
+    "45",
     "--train-scope",
     "decoder",
     "--actor-lr",
@@ -55,12 +55,14 @@ fn without_flags_or_file_the_defaults_are_the_documented_ones() {
         s.minibatch,
         s.critic_warmup,
     );
-    assert_eq!((i, e, u, m, w), (20, 8, 10, 500, 2));
+    assert_eq!((i, e, u, m, w), (75, 32, 10, 10_000, 2));
     assert_eq!((s.actor_lr, s.critic_lr, s.clip_scale), (1e-4, 1e-3, 1.0));
     assert_eq!((s.psi_max, s.sdli_adapt_lr), (0.2, 1e-4));
-    assert_eq!((s.eval_every, s.eval_episodes, s.eval_seed), (0, 50, 1000));
-    assert_eq!((s.train_scope, s.reward), (Scope::All, RewardArg::Env));
-    assert_eq!(s.min_std.to_bits(), 0.1f32.to_bits());
+    assert_eq!((s.eval_every, s.eval_episodes, s.eval_seed), (8, 50, 1000));
+    assert_eq!((s.train_scope, s.reward), (Scope::Decoder, RewardArg::Env));
+    assert_eq!(s.min_std.to_bits(), 0.03f32.to_bits());
+    // Without demonstrations there is no BC term and no SDLI adaptation.
+    assert_eq!((s.bc().to_bits(), s.adapt_epochs()), (0f32.to_bits(), 0));
     assert!(s.max_minutes.is_none() && s.psi_warmup.is_none() && s.demos.is_none());
     // The trainer's own defaults fill what the command does not set.
     let c = s.finetune_config(25);
@@ -105,9 +107,9 @@ fn a_config_file_gives_the_run_its_flags_give_and_a_flag_overrides_it() {
 ckpt = "a/pretrain.ckpt"
 method = "l-sdppo"
 out = "runs/x"
-iterations = 150
+iterations = 75
 envs = 32
-max_minutes = 20
+max_minutes = 45
 train_scope = "decoder"
 actor_lr = 1e-4
 clip_scale = 1
@@ -147,8 +149,58 @@ min_std = 0.05
     ]))
     .expect("override");
     assert_eq!((over.actor_lr, over.method), (3e-4, Some(Method::Sdppo)));
-    assert_eq!((over.iterations, over.minibatch), (150, 10000));
+    assert_eq!((over.iterations, over.minibatch), (75, 10000));
     let _ = std::fs::remove_file(&file);
+}
+
+/// With demonstrations and no flags, a run gets the settings that lifted success: the BC
+/// term at 0.5 and, for l-sdppo, 20 epochs of SDLI adaptation with ψ_max from the first
+/// iteration; a flag given explicitly (even 0) wins.
+#[test]
+fn demonstrations_bring_the_bc_term_and_the_sdli_adaptation_unless_flags_say_otherwise() {
+    let base = [
+        "--ckpt",
+        "a/pretrain.ckpt",
+        "--out",
+        "runs/x",
+        "--demos",
+        "data/cap.demos",
+    ];
+    let with = |extra: &[&str]| {
+        let mut f = base.to_vec();
+        f.extend(extra);
+        FinetuneSettings::of_args(&parse(&f)).expect("settings")
+    };
+    let l = with(&["--method", "l-sdppo"]);
+    assert_eq!((l.bc().to_bits(), l.adapt_epochs()), (0.5f32.to_bits(), 20));
+    assert_eq!(l.sdli_config().warmup_iters, 0);
+    assert_eq!(l.finetune_config(3).bc_coef.to_bits(), 0.5f32.to_bits());
+    let sd = with(&["--method", "sdppo"]);
+    assert_eq!(
+        (sd.bc().to_bits(), sd.adapt_epochs()),
+        (0.5f32.to_bits(), 0)
+    );
+    let off = with(&[
+        "--method",
+        "l-sdppo",
+        "--bc-coef",
+        "0",
+        "--sdli-adapt-epochs",
+        "0",
+    ]);
+    assert_eq!(
+        (off.bc().to_bits(), off.adapt_epochs()),
+        (0f32.to_bits(), 0)
+    );
+    assert_eq!(off.sdli_config().warmup_iters, 75 / 4);
+    // The paper's settings stay one file away, and its zeros hold with demonstrations.
+    let paper = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/paper-finetune.toml");
+    let cfg = paper.display().to_string();
+    let p = with(&["--method", "l-sdppo", "--config", &cfg]);
+    assert_eq!((p.bc().to_bits(), p.adapt_epochs()), (0f32.to_bits(), 0));
+    assert_eq!((p.train_scope, p.envs, p.iterations), (Scope::All, 50, 101));
+    assert_eq!(p.min_std.to_bits(), train::dppo::MIN_STD.to_bits());
+    assert_eq!(p.sdli_config().warmup_iters, 12);
 }
 
 #[test]
@@ -172,11 +224,13 @@ fn an_unknown_key_is_refused_by_name_and_required_settings_are_asked_for() {
     (s.clip_scale, s.psi_max) = (1.0, 1.5);
     let err = s.clone().into_run().expect_err("psi");
     assert!(format!("{err:#}").contains("psi_max"), "{err:#}");
-    (s.psi_max, s.bc_coef) = (0.2, 0.5);
+    (s.psi_max, s.bc_coef) = (0.2, Some(0.5));
     let err = s.clone().into_run().expect_err("bc without demos");
     assert!(format!("{err:#}").contains("--demos"), "{err:#}");
-    s.bc_coef = 0.0;
-    s.clone().into_run().expect("valid again");
+    s.bc_coef = None;
+    s.clone()
+        .into_run()
+        .expect("valid again: no BC term without demonstrations");
     // Counts that used to be accepted silently (iterations 0, episode length 0,
     // validation with 0 episodes ran 1) or to abort the process (100,000 envs).
     let refused = |edit: fn(&mut FinetuneSettings), want: &str| {
@@ -247,21 +301,28 @@ fn every_committed_config_parses() {
     assert!(seen >= 6, "only {seen} configs found in {}", dir.display());
 }
 
-/// The committed run configs give the settings of the flag lists the scripts passed before
-/// (scripts/ablation.sh and scripts/baselines.sh with their defaults).
+/// The committed run configs give the settings of the equivalent flag lists (the ablation's
+/// and, for the PPO baselines, the list scripts/baselines.sh passed before its configs).
 #[test]
 fn the_committed_run_configs_match_the_scripts_former_flag_lists() {
     let configs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
     let paths = ["--ckpt", "c.ckpt", "--out", "o", "--demos", "data/t.demos"];
     let common: Vec<&str> = paths.iter().chain(&ABLATION_FLAGS).copied().collect();
     for (file, method, extra) in [
-        ("ablation-sdppo.toml", "sdppo", &[][..]),
+        ("ablation-sdppo.toml", "sdppo", &["--min-std", "0.03"][..]),
         (
             "ablation-l-sdppo.toml",
             "l-sdppo",
-            &["--sdli-adapt-epochs", "20", "--psi-warmup", "0"][..],
+            &[
+                "--sdli-adapt-epochs",
+                "20",
+                "--psi-warmup",
+                "0",
+                "--min-std",
+                "0.03",
+            ][..],
         ),
-        ("dppo.toml", "dppo", &[][..]),
+        ("dppo.toml", "dppo", &["--min-std", "0.03"][..]),
     ] {
         let mut old = common.clone();
         old.extend(["--method", method]);
