@@ -17,6 +17,34 @@ use crate::optim::AdamW;
 use crate::rl::{Critic, RewardScaler};
 use crate::sdp::Sdp;
 
+/// A config of one layout built from one of the other: the fields both have, by name, then
+/// `extra` (the fields only the target has).
+macro_rules! shared_fields {
+    ($c:ident, $target:ident { $($extra:tt)* }) => {
+        $target {
+            iterations: $c.iterations,
+            steps_per_iter: $c.steps_per_iter,
+            update_epochs: $c.update_epochs,
+            minibatch: $c.minibatch,
+            actor_lr: $c.actor_lr,
+            critic_lr: $c.critic_lr,
+            gamma: $c.gamma,
+            lambda: $c.lambda,
+            vf_coef: $c.vf_coef,
+            target_kl: $c.target_kl,
+            critic_warmup_iters: $c.critic_warmup_iters,
+            clip_scale: $c.clip_scale,
+            bc_coef: $c.bc_coef,
+            bc_batch: $c.bc_batch,
+            ent_coef: $c.ent_coef,
+            scope: $c.scope,
+            reward: $c.reward,
+            seed: $c.seed,
+            $($extra)*
+        }
+    };
+}
+
 /// The config as LSDPFTU2 wrote it: today's fields in today's order, without `min_std`.
 #[derive(Serialize, Deserialize)]
 pub(super) struct ConfigV2 {
@@ -72,27 +100,7 @@ impl From<FinetunerV2> for Finetuner {
             scaler: v.scaler,
             obs_range: v.obs_range,
             act_range: v.act_range,
-            config: FinetuneConfig {
-                iterations: c.iterations,
-                steps_per_iter: c.steps_per_iter,
-                update_epochs: c.update_epochs,
-                minibatch: c.minibatch,
-                actor_lr: c.actor_lr,
-                critic_lr: c.critic_lr,
-                gamma: c.gamma,
-                lambda: c.lambda,
-                vf_coef: c.vf_coef,
-                target_kl: c.target_kl,
-                critic_warmup_iters: c.critic_warmup_iters,
-                clip_scale: c.clip_scale,
-                bc_coef: c.bc_coef,
-                bc_batch: c.bc_batch,
-                ent_coef: c.ent_coef,
-                scope: c.scope,
-                reward: c.reward,
-                min_std: MIN_STD,
-                seed: c.seed,
-            },
+            config: shared_fields!(c, FinetuneConfig { min_std: MIN_STD }),
             iteration: v.iteration,
             use_sdli: v.use_sdli,
             bc_data: None,
@@ -115,26 +123,7 @@ pub(super) fn to_v2(ft: &Finetuner) -> FinetunerV2 {
         scaler: ft.scaler.clone(),
         obs_range: ft.obs_range.clone(),
         act_range: ft.act_range.clone(),
-        config: ConfigV2 {
-            iterations: c.iterations,
-            steps_per_iter: c.steps_per_iter,
-            update_epochs: c.update_epochs,
-            minibatch: c.minibatch,
-            actor_lr: c.actor_lr,
-            critic_lr: c.critic_lr,
-            gamma: c.gamma,
-            lambda: c.lambda,
-            vf_coef: c.vf_coef,
-            target_kl: c.target_kl,
-            critic_warmup_iters: c.critic_warmup_iters,
-            clip_scale: c.clip_scale,
-            bc_coef: c.bc_coef,
-            bc_batch: c.bc_batch,
-            ent_coef: c.ent_coef,
-            scope: c.scope,
-            reward: c.reward,
-            seed: c.seed,
-        },
+        config: shared_fields!(c, ConfigV2 {}),
         iteration: ft.iteration,
         use_sdli: ft.use_sdli,
     }
