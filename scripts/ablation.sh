@@ -13,8 +13,8 @@
 # configs/ablation-l-sdppo.toml: decoder scope, actor lr 1e-4, the paper's clip schedule and
 # batch (10,000), 32 envs, sampling-std floor 0.03 on the fine-tuned steps, the BC term of
 # Eq. 23 with c_b = 0.5 on the task's recipe dataset (scripts/recipe.sh), validation every
-# 8 iterations on seeds apart from the test seeds, 75 iterations (≈ 30 min on both cores;
-# a guard stops a run at 45 min, and --resume continues it).
+# 8 iterations on seeds apart from the test seeds, 75 iterations (a guard stops a run at
+# 90 min, and --resume continues it).
 # L-SDPPO first adapts the pretrained network to the SDLI gate at ψ_max (20 epochs of the
 # pretraining loss on the demonstrations, every layer) and then runs at ψ_max.
 # The variables override the configs only when set: ITERS, MINUTES, ENVS, BC (c_b), SEED
@@ -23,7 +23,7 @@
 # (further finetune flags, given after the config, so they override its keys). Besides
 # the final blob (<method>/) the best-validation blob is evaluated too (<method>-best/).
 # The time estimate of what is left is printed first; --dry-run prints only that.
-# Usage: [ITERS=75] [MINUTES=45] [ENVS=32] [BC=0.5] [ADAPT=20] [SEED=0] [EPISODES=200]
+# Usage: [ITERS=75] [MINUTES=90] [ENVS=32] [BC=0.5] [ADAPT=20] [SEED=0] [EPISODES=200]
 #        [PARALLEL=0] [EXTRA="..."] [OUT=runs/ablation] scripts/ablation.sh [--dry-run] [task ...]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -34,21 +34,25 @@ tasks=("$@")
 out=${OUT:-runs/ablation}
 episodes=${EPISODES:-200}
 parallel=${PARALLEL:-0}
-minutes=${MINUTES:-30}
-# The estimate: a fine-tuning run takes its time limit (the configs' 30 minutes unless
-# MINUTES is set; side by side the two runs share it), SDLI adaptation ≈ 2 min at H 512,
-# one evaluation of 200 episodes ≈ 2 min on both cores (measured 2026-12-22: 100
-# episodes of an H 512 SDP in ≈ 1 min).
+# The estimate, from runs of 2026-12-22 on this 2-core machine (H 512 SDPs, 32 envs, alone
+# on the cores): one iteration of 75 ≈ 20 s on cap (13 s rollout), ≈ 42 s on drawer (30 s
+# rollout, its episodes are longer), the others guessed from their episode lengths;
+# SDLI adaptation ≈ 3 min; one evaluation of 200 episodes ≈ 3 min on cap, ≈ 6 on drawer.
+# Side by side (PARALLEL=1) the two runs take about as long together as one after the other.
+# ITERS scales it.
+run_min() { case $1 in cap) echo 26 ;; drawer) echo 55 ;; stow) echo 40 ;; *) echo 20 ;; esac; }
+eval_min() { case $1 in drawer|stow) echo 6 ;; *) echo 3 ;; esac; }
+iters=${ITERS:-75}
 est=0
 for t in "${tasks[@]}"; do
-  left=0
   for m in sdppo l-sdppo; do
-    [ -f "$out/$t/$m/eval.json" ] || left=$((left + 1))
+    if [ ! -f "$out/$t/$m/finetune.json" ] && [ ! -f "$out/$t/$m/eval.json" ]; then
+      est=$((est + $(run_min "$t") * iters / 75))
+      [ "$m" = l-sdppo ] && est=$((est + 3))
+    fi
   done
-  if [ "$parallel" = 1 ] && [ $left -gt 0 ]; then est=$((est + ${minutes%.*} + 2))
-  else est=$((est + left * ${minutes%.*} + 2 * (left > 0 ? 1 : 0))); fi
   for m in sdp sdppo l-sdppo sdppo-best l-sdppo-best; do
-    [ -f "$out/$t/$m/eval.json" ] || est=$((est + 2 * episodes / 200))
+    [ -f "$out/$t/$m/eval.json" ] || est=$((est + $(eval_min "$t") * episodes / 200))
   done
 done
 echo "ablation of ${tasks[*]} in $out: about $est minutes left on 2 cores"

@@ -29,7 +29,7 @@ const ABLATION_FLAGS: [&str; 18] = [
     "--envs",
     "32",
     "--max-minutes",
-    "45",
+    "90",
     "--train-scope",
     "decoder",
     "--actor-lr",
@@ -109,7 +109,7 @@ method = "l-sdppo"
 out = "runs/x"
 iterations = 75
 envs = 32
-max_minutes = 45
+max_minutes = 90
 train_scope = "decoder"
 actor_lr = 1e-4
 clip_scale = 1
