@@ -11,15 +11,17 @@ weak=(stow cap drawer)
 strong=(hatch panel)
 # Durations measured on the 2-core reference machine (README): pretraining with the
 # recipe (scripts/recipe.sh) 4–5 min per strong task and 10–18 min per weak one (H 512),
-# demonstrations < 1 min, fine-tuning 2 × 30 min per weak task (SDPPO, then L-SDPPO, 75
-# iterations each on both cores) and 2 × 5 min per strong one (12 iterations), 2 min of
-# SDLI adaptation, five evaluations of 200 episodes ≈ 10 min per task; baselines ≈ 30 min per task (DP pretraining 4–8 min,
+# demonstrations < 1 min, the ablation as scripts/ablation.sh --dry-run estimates it
+# (SDPPO, then L-SDPPO, 75 iterations each on both cores for the weak tasks, 12 for the
+# strong ones, five evaluations of 200 episodes per task); baselines ≈ 30 min per task (DP pretraining 4–8 min,
 # PPO, GPPO and DPPO 5 min each, their evaluations).
 todo_min=0
 for t in "${weak[@]}"; do [ -f "runs/study/$t/eval.json" ] || todo_min=$((todo_min + 20)); done
 for t in "${strong[@]}"; do [ -f "runs/study/$t/eval.json" ] || todo_min=$((todo_min + 7)); done
-for t in "${weak[@]}"; do [ -f "runs/ablation/$t/l-sdppo-best/eval.json" ] || todo_min=$((todo_min + 72)); done
-for t in "${strong[@]}"; do [ -f "runs/ablation/$t/l-sdppo-best/eval.json" ] || todo_min=$((todo_min + 22)); done
+# The ablation estimates its own part (per task, from measured iteration times).
+minutes_of() { grep -o 'about [0-9]*' | grep -o '[0-9]*'; }
+todo_min=$((todo_min + $(scripts/ablation.sh --dry-run "${weak[@]}" | minutes_of)))
+todo_min=$((todo_min + $(ITERS=12 scripts/ablation.sh --dry-run "${strong[@]}" | minutes_of)))
 for t in "${weak[@]}" "${strong[@]}"; do [ -f "runs/ablation/$t/dppo/eval.json" ] || todo_min=$((todo_min + 30)); done
 echo "estimated time left: about $todo_min minutes on 2 cores"
 [ "${1:-}" = "--dry-run" ] && exit 0
