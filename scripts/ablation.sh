@@ -100,7 +100,6 @@ for t in "${tasks[@]}"; do
       $bin finetune --config "$cfg" --ckpt "$src/pretrain.ckpt" --out "$d" \
         --demos "$recipe_demos" ${flags[@]+"${flags[@]}"} ${sdli[@]+"${sdli[@]}"} \
         ${extra[@]+"${extra[@]}"} $resume --json >> "$d/finetune.log" 2>&1
-      tail -1 "$d/finetune.log" > "$d/finetune.json"
     fi
   done
   for p in "${pids[@]+"${pids[@]}"}"; do wait "$p"; done

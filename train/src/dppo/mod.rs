@@ -4,7 +4,8 @@
 //! network), GAE over environment chunk steps, and clipped PPO updates per denoising step
 //! with the value loss of a critic.
 //!
-//! Sampling during training uses std max(σ_t, 0.1) at every step (the floor keeps the
+//! Sampling during training uses std max(σ_t, σ_min) at every step, σ_min =
+//! [`FinetuneConfig::min_std`] (DPPO's 0.1 by default here; `lsdppo finetune` uses 0.03; the floor keeps the
 //! final step stochastic for exploration); evaluation uses the exported blob's own σ_t
 //! (floor 1e-3, no noise after the last step). Advantages are normalised per minibatch
 //! and weighted by 0.99^(K'−i−1) for denoising index i; the clip range is ε_i. An update
