@@ -27,7 +27,17 @@ pub(crate) trait Backend {
     /// network); the fixed path saturates and is always finite.
     fn check_out(out: &[Self::Io]) -> Result<(), ActError>;
     fn dense(m: &Model<'_>, l: usize, x: &[Self::V], out: &mut [Self::V], c: &mut LayerCounts);
-    fn synaptic(m: &Model<'_>, l: usize, s: &[u8], out: &mut [Self::V], c: &mut LayerCounts);
+    /// The spike-driven layer `l` for several SNN timesteps at once: `s` holds one vector
+    /// of fan-in counts per timestep and `out` one of fan-out values, τ-major; `acs[τ]`
+    /// grows by the ACs of timestep τ (one entry per timestep).
+    fn synaptic(
+        m: &Model<'_>,
+        l: usize,
+        s: &[u8],
+        out: &mut [Self::V],
+        c: &mut LayerCounts,
+        acs: &mut [u64],
+    );
     /// The static columns of a split product into `stat` (2·fan_out values of room).
     fn dense_static(
         m: &Model<'_>,
@@ -98,8 +108,15 @@ impl Backend for F32 {
     fn dense(m: &Model<'_>, l: usize, x: &[f32], out: &mut [f32], c: &mut LayerCounts) {
         kernels::dense_f32(m.layer_view(l), m.spec().ln_eps, x, out, c);
     }
-    fn synaptic(m: &Model<'_>, l: usize, s: &[u8], out: &mut [f32], c: &mut LayerCounts) {
-        kernels::synaptic_f32(m.layer_view(l), m.spec().ln_eps, s, out, c);
+    fn synaptic(
+        m: &Model<'_>,
+        l: usize,
+        s: &[u8],
+        out: &mut [f32],
+        c: &mut LayerCounts,
+        acs: &mut [u64],
+    ) {
+        kernels::synaptic_f32(m.layer_view(l), m.spec().ln_eps, s, out, c, acs);
     }
     fn dense_static(
         m: &Model<'_>,
@@ -223,7 +240,14 @@ impl Backend for Fixed {
             c,
         );
     }
-    fn synaptic(m: &Model<'_>, l: usize, s: &[u8], out: &mut [I8F24], c: &mut LayerCounts) {
+    fn synaptic(
+        m: &Model<'_>,
+        l: usize,
+        s: &[u8],
+        out: &mut [I8F24],
+        c: &mut LayerCounts,
+        acs: &mut [u64],
+    ) {
         kernels::synaptic_q(
             m.layer_view(l),
             m.spec().weight_bits == 8,
@@ -231,6 +255,7 @@ impl Backend for Fixed {
             s,
             out,
             c,
+            acs,
         );
     }
     fn dense_static(

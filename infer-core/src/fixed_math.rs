@@ -188,12 +188,21 @@ impl LnStats {
     pub fn of(n: usize, v: impl Fn(usize) -> i64, eps: LnEps) -> Self {
         let at = |i: usize| v(i).clamp(-WIDE_LIMIT, WIDE_LIMIT);
         let count = n.max(1) as i64;
-        let sum: i64 = (0..n).map(at).sum();
+        // One pass for the sum and the range: the largest |v − mean| is at the smallest or
+        // the largest v.
+        let (mut sum, mut lo, mut hi) = (0i64, i64::MAX, i64::MIN);
+        for i in 0..n {
+            let v = at(i);
+            sum += v;
+            lo = lo.min(v);
+            hi = hi.max(v);
+        }
         let mean = (sum + count / 2).div_euclid(count);
-        let max_dev = (0..n)
-            .map(|i| (at(i) - mean).unsigned_abs())
-            .max()
-            .unwrap_or(0);
+        let max_dev = if n == 0 {
+            0
+        } else {
+            (hi - mean).unsigned_abs().max((mean - lo).unsigned_abs())
+        };
         let bits = 64 - max_dev.leading_zeros();
         let s2 = bits.saturating_sub(25);
         let sq: u64 = (0..n)

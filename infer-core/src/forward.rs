@@ -16,7 +16,7 @@ use crate::format::Model;
 use crate::kernels::Cols;
 use crate::probe::Probe;
 use crate::rng::SplitMix64;
-use crate::spec::{MAX_LAYERS, ModelKind, ModelSpec};
+use crate::spec::{MAX_LAYERS, MAX_T, ModelKind, ModelSpec};
 
 /// Sizes of the caller-owned memory `act` needs, known from the model before running.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -50,14 +50,20 @@ impl WorkspaceSize {
             + spec.z_in_len()
             + 2 * obs
             + spec.cond_hidden as usize
-            + 4 * h
+            + (3 + timesteps(spec)) * h
             + 2 * h * cache_slots(spec)
             + membranes;
         Self {
             values,
-            spikes: 3 * h,
+            spikes: (2 * timesteps(spec) + 1) * h,
         }
     }
+}
+
+/// SNN timesteps of a spike-driven layer held at once (layer-major order): T for an SNN,
+/// 1 for an ANN (whose `snn_t` is 1).
+const fn timesteps(spec: &ModelSpec) -> usize {
+    spec.snn_t as usize
 }
 
 /// Slots of the e_s cache: the observation's contribution to the input projection is
@@ -130,11 +136,11 @@ fn carve<'a, V>(spec: &ModelSpec, ws: &'a mut Workspace<'_, V>) -> Option<Parts<
         ch: take(&mut v, spec.cond_hidden as usize),
         cur: take(&mut v, h),
         stat: take(&mut v, 2 * h),
-        tmp: take(&mut v, h),
+        tmp: take(&mut v, h * timesteps(spec)),
         es: take(&mut v, 2 * h * cache_slots(spec)),
         mem: v,
-        h: take(&mut b, h),
-        s: take(&mut b, h),
+        h: take(&mut b, h * timesteps(spec)),
+        s: take(&mut b, h * timesteps(spec)),
         hsum: b,
     })
 }
@@ -264,39 +270,54 @@ fn denoise<B: Backend>(
             }
             p.mem.fill(B::V::default());
             p.hsum.fill(0);
-            for tau in 0..spec.snn_t as usize {
-                let acs_before = c.acs();
+            let t_snn = spec.snn_t as usize;
+            // Layer-major: each layer runs all T timesteps before the next layer starts.
+            // A layer's timestep τ needs only the previous layer's spikes at τ and its own
+            // membranes after τ − 1, so this is the same computation as the timestep-major
+            // loop, and each spike-driven product loads an active weight row once for all
+            // the timesteps it is active in (see `kernels::synaptic_q`).
+            for tau in 0..t_snn {
                 if sdli {
                     // SDLI: the gated state differs per timestep (not per step).
                     layer4_out::<B>(m, set, tau, p, c);
                 }
-                let (enc, mut blocks) = p.mem.split_at_mut(h);
-                B::lif(m, enc, p.cur, p.h, &mut c.layers[4]);
-                probe.spikes(t, tau, 4, p.h);
-                for b in 0..spec.blocks as usize {
-                    let (l1, l2) = (5 + 2 * b, 6 + 2 * b);
-                    let (u1, rest) = core::mem::take(&mut blocks).split_at_mut(h);
-                    let (u2, rest) = rest.split_at_mut(h);
-                    blocks = rest;
-                    B::synaptic(m, set + l1, p.h, p.tmp, &mut c.layers[l1]);
-                    B::lif(m, u1, p.tmp, p.s, &mut c.layers[l1]);
-                    probe.spikes(t, tau, l1, p.s);
-                    B::synaptic(m, set + l2, p.s, p.tmp, &mut c.layers[l2]);
-                    B::lif(m, u2, p.tmp, p.s, &mut c.layers[l2]);
-                    probe.spikes(t, tau, l2, p.s);
-                    for (hv, &sv) in p.h.iter_mut().zip(p.s.iter()) {
-                        *hv = hv.saturating_add(sv); // identity residual: multi-level spikes
-                    }
+                let hv = p.h.get_mut(tau * h..(tau + 1) * h).unwrap_or(&mut []);
+                let enc = p.mem.get_mut(..h).unwrap_or(&mut []);
+                B::lif(m, enc, p.cur, hv, &mut c.layers[4]);
+                probe.spikes(t, tau, 4, hv);
+            }
+            let mut blocks = p.mem.get_mut(h..).unwrap_or(&mut []);
+            let mut acs = [0u64; MAX_T];
+            let acs = acs.get_mut(..t_snn).unwrap_or(&mut []);
+            for b in 0..spec.blocks as usize {
+                let (l1, l2) = (5 + 2 * b, 6 + 2 * b);
+                let (u1, rest) = core::mem::take(&mut blocks).split_at_mut(h);
+                let (u2, rest) = rest.split_at_mut(h);
+                blocks = rest;
+                B::synaptic(m, set + l1, p.h, p.tmp, &mut c.layers[l1], acs);
+                let per_tau = p.tmp.chunks_exact(h).zip(p.s.chunks_exact_mut(h));
+                for (tau, (i, sv)) in per_tau.enumerate() {
+                    B::lif(m, u1, i, sv, &mut c.layers[l1]);
+                    probe.spikes(t, tau, l1, sv);
                 }
-                for (acc, &hv) in p.hsum.iter_mut().zip(p.h.iter()) {
-                    *acc = acc.saturating_add(hv);
+                B::synaptic(m, set + l2, p.s, p.tmp, &mut c.layers[l2], acs);
+                let per_tau = p.tmp.chunks_exact(h).zip(p.s.chunks_exact_mut(h));
+                for (tau, (i, sv)) in per_tau.enumerate() {
+                    B::lif(m, u2, i, sv, &mut c.layers[l2]);
+                    probe.spikes(t, tau, l2, sv);
                 }
-                let acs_tau = c.acs() - acs_before;
-                if let Some(slot) = c.timestep_acs.get_mut(tau) {
-                    *slot += acs_tau;
+                for (hv, &sv) in p.h.iter_mut().zip(p.s.iter()) {
+                    *hv = hv.saturating_add(sv); // identity residual: multi-level spikes
                 }
             }
-            let t_snn = spec.snn_t as usize;
+            for hv in p.h.chunks_exact(h) {
+                for (acc, &v) in p.hsum.iter_mut().zip(hv) {
+                    *acc = acc.saturating_add(v);
+                }
+            }
+            for (slot, &a) in c.timestep_acs.iter_mut().zip(acs.iter()) {
+                *slot += a;
+            }
             B::spike_decoder(
                 m,
                 set + decoder,

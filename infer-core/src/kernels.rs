@@ -13,6 +13,7 @@ use crate::fixed_math::{
     FRAC, LnEps, LnStats, ONE, WIDE, mish_q, mul_q, rescale, sat32, shr_round, sigmoid_q,
 };
 use crate::format::LayerView;
+use crate::spec::MAX_T;
 
 #[inline]
 fn f32_at(c: &[u8]) -> f32 {
@@ -118,30 +119,176 @@ pub(crate) fn dense_part_f32(
     }
 }
 
-/// `out = Σ_j spikes[j] · W[j, :] + b` (then LayerNorm), spike-driven, f32. A spike count
-/// c adds the row c times: c · fan_out accumulates.
+/// Adds the spike total of `spikes` times `fan_out` to the counters and returns the ACs
+/// it added: a count c on an input adds that input's row c times, c · fan_out accumulates.
+fn count_synaptic(spikes: &[u8], fan_out: usize, c: &mut LayerCounts) -> u64 {
+    let total: u64 = spikes.iter().map(|&s| u64::from(s)).sum();
+    let acs = total * fan_out as u64;
+    c.acs += acs;
+    c.spikes_in += total;
+    acs
+}
+
+/// Active rows waiting to be added, per SNN timestep, as input indices (fan-in ≤ 2^12 fits
+/// a u16; 128 bytes of stack where slices would take 512 on a 32-bit target): the
+/// spike-driven products add them four at a time (four weight streams in flight, a quarter
+/// of the accumulator loads and stores), and the layer-major order lets one loaded row
+/// serve every timestep it is active in while it is still in the nearest cache.
+struct Pending {
+    rows: [[u16; 4]; MAX_T],
+    len: [u8; MAX_T],
+}
+
+impl Pending {
+    /// Queues input `j` for timestep `tau`; returns the four queued inputs when that makes
+    /// four.
+    #[inline(always)]
+    fn push(&mut self, tau: usize, j: u16) -> Option<[u16; 4]> {
+        let (Some(q), Some(n)) = (self.rows.get_mut(tau), self.len.get_mut(tau)) else {
+            return None;
+        };
+        if let Some(slot) = q.get_mut(usize::from(*n)) {
+            *slot = j;
+        }
+        *n += 1;
+        if *n == 4 {
+            *n = 0;
+            Some(*q)
+        } else {
+            None
+        }
+    }
+
+    /// The inputs still queued for timestep `tau`, in order.
+    fn rest(&self, tau: usize) -> &[u16] {
+        match (self.rows.get(tau), self.len.get(tau)) {
+            (Some(q), Some(&n)) => q.get(..usize::from(n)).unwrap_or(&[]),
+            _ => &[],
+        }
+    }
+}
+
+/// Visits the active rows of a spike-driven product over `t` timesteps in layer-major
+/// order: for every input j (ascending) and every timestep τ (ascending) row j of `w`
+/// (`row_len` bytes each) is queued c times, c = `spikes[τ·fan_in + j]`; `add(τ, rows)`
+/// adds a group of four rows to timestep τ's output, and at the end the fewer that are
+/// left. Each output of each timestep therefore receives its inputs in ascending order, as
+/// a one-timestep loop would.
+#[inline(always)]
+fn for_active_rows<'a>(
+    w: &'a [u8],
+    row_len: usize,
+    spikes: &[u8],
+    fan_in: usize,
+    t: usize,
+    mut add: impl FnMut(usize, &[&'a [u8]]),
+) {
+    let row = |j: u16| {
+        let at = usize::from(j) * row_len;
+        w.get(at..at + row_len).unwrap_or(&[])
+    };
+    let mut pend = Pending {
+        rows: [[0; 4]; MAX_T],
+        len: [0; MAX_T],
+    };
+    let fan_in = fan_in
+        .min(w.len() / row_len.max(1))
+        .min(usize::from(u16::MAX));
+    for j in 0..fan_in as u16 {
+        for tau in 0..t {
+            let s = spikes
+                .get(tau * fan_in + usize::from(j))
+                .copied()
+                .unwrap_or(0);
+            for _ in 0..s {
+                if let Some(four) = pend.push(tau, j) {
+                    add(tau, &four.map(row));
+                }
+            }
+        }
+    }
+    for tau in 0..t {
+        let rest = pend.rest(tau);
+        let mut rows: [&[u8]; 3] = [&[]; 3];
+        for (r, &j) in rows.iter_mut().zip(rest) {
+            *r = row(j);
+        }
+        add(tau, rows.get(..rest.len()).unwrap_or(&[]));
+    }
+}
+
+/// Timestep `tau`'s output of `n` values in `out`, empty past its end.
+fn timestep<V>(out: &mut [V], tau: usize, n: usize) -> &mut [V] {
+    out.get_mut(tau * n..(tau + 1) * n).unwrap_or(&mut [])
+}
+
+/// Counts the product of every timestep and runs `finish` on its output; `acs[τ]` grows by
+/// the ACs of timestep τ.
+fn finish_timesteps<V>(
+    spikes: &[u8],
+    fan_in: usize,
+    out: &mut [V],
+    fan_out: usize,
+    c: &mut LayerCounts,
+    acs: &mut [u64],
+    mut finish: impl FnMut(&mut [V], &mut LayerCounts),
+) {
+    let per_tau = spikes
+        .chunks_exact(fan_in)
+        .zip(out.chunks_exact_mut(fan_out));
+    for ((s, o), a) in per_tau.zip(acs.iter_mut()) {
+        *a += count_synaptic(s, fan_out, c);
+        finish(o, c);
+    }
+}
+
+/// `out_τ = Σ_j spikes_τ[j] · W[j, :] + b` (then LayerNorm) for every SNN timestep τ of
+/// `spikes` (`t` vectors of fan-in counts, τ-major) into `out` (`t` vectors of fan-out),
+/// spike-driven, f32. A spike count c adds the row c times: c · fan_out accumulates. Every
+/// output's sum runs over the inputs in ascending order, then the bias is added, as a
+/// plain loop per timestep would do it: the grouping changes no bit. `acs[τ]` grows by the
+/// ACs of timestep τ.
 pub(crate) fn synaptic_f32(
     l: &LayerView<'_>,
     eps: f32,
     spikes: &[u8],
     out: &mut [f32],
     c: &mut LayerCounts,
+    acs: &mut [u64],
 ) {
-    let n = l.geom.fan_out;
+    let (fi, n) = (l.geom.fan_in, l.geom.fan_out);
+    let t = acs.len().min(out.len() / n.max(1)).min(MAX_T);
     out.fill(0.0);
-    for (&s, row) in spikes.iter().zip(l.w_f32.chunks_exact(4 * n)) {
-        for _ in 0..s {
-            for (o, w) in out.iter_mut().zip(row.chunks_exact(4)) {
-                *o += f32_at(w);
-            }
-            c.acs += n as u64;
+    crate::simd::widest(
+        #[inline(always)]
+        || {
+            for_active_rows(l.w_f32, 4 * n, spikes, fi, t, |tau, r| {
+                let o = timestep(out, tau, n);
+                if let [a, b, c, d] = r {
+                    let z = a
+                        .chunks_exact(4)
+                        .zip(b.chunks_exact(4))
+                        .zip(c.chunks_exact(4).zip(d.chunks_exact(4)));
+                    // ((((o + a) + b) + c) + d): the sequential order.
+                    for (o, ((a, b), (c, d))) in o.iter_mut().zip(z) {
+                        *o = *o + f32_at(a) + f32_at(b) + f32_at(c) + f32_at(d);
+                    }
+                } else {
+                    for row in r {
+                        for (o, w) in o.iter_mut().zip(row.chunks_exact(4)) {
+                            *o += f32_at(w);
+                        }
+                    }
+                }
+            });
+        },
+    );
+    finish_timesteps(spikes, fi, out, n, c, acs, |o, c| {
+        for (o, b) in o.iter_mut().zip(f32s(l.b_f32)) {
+            *o += b;
         }
-        c.spikes_in += u64::from(s);
-    }
-    for (o, b) in out.iter_mut().zip(f32s(l.b_f32)) {
-        *o += b;
-    }
-    finish_f32(l, eps, out, c);
+        finish_f32(l, eps, o, c);
+    });
 }
 
 /// What follows every weighted layer on either path: the call is counted, then Mish
@@ -359,28 +506,44 @@ pub(crate) fn dense_q(
     finish_q(l, eps, out, c);
 }
 
-fn synaptic_q_impl<W: WeightBytes>(
-    l: &LayerView<'_>,
-    spikes: &[u8],
-    out: &mut [I8F24],
-    c: &mut LayerCounts,
-) {
-    let n = l.geom.fan_out;
+/// The raw sums of a spike-driven product over the timesteps of `spikes` (see
+/// [`synaptic_f32`] for the layout), wrapping i32 additions of `W::SIZE`-byte weights.
+fn synaptic_q_impl<W: WeightBytes>(l: &LayerView<'_>, spikes: &[u8], t: usize, out: &mut [I8F24]) {
+    let (fi, n) = (l.geom.fan_in, l.geom.fan_out);
     // Accumulate raw weights in i32: fan-in ≤ 2^12 inputs with counts ≤ 5 and |w| < 2^15
-    // give |acc| < 6.8·10^8 < 2^30 (MAX_WIDTH, MAX_BLOCKS in `spec`).
+    // give |acc| < 6.8·10^8 < 2^30 (MAX_WIDTH, MAX_BLOCKS in `spec`). Integer addition is
+    // associative, so the grouping of the rows cannot change a sum.
     out.fill(I8F24::ZERO);
-    for (&s, row) in spikes.iter().zip(l.w_q.chunks_exact(W::SIZE * n)) {
-        for _ in 0..s {
-            for (o, w) in out.iter_mut().zip(row.chunks_exact(W::SIZE)) {
-                *o = I8F24::from_bits(o.to_bits().wrapping_add(W::get(w)));
-            }
-            c.acs += n as u64;
-        }
-        c.spikes_in += u64::from(s);
-    }
+    crate::simd::widest(
+        #[inline(always)]
+        || {
+            for_active_rows(l.w_q, W::SIZE * n, spikes, fi, t, |tau, r| {
+                let o = timestep(out, tau, n);
+                let add =
+                    |o: &mut I8F24, v: i32| *o = I8F24::from_bits(o.to_bits().wrapping_add(v));
+                if let [a, b, c, d] = r {
+                    let z = a
+                        .chunks_exact(W::SIZE)
+                        .zip(b.chunks_exact(W::SIZE))
+                        .zip(c.chunks_exact(W::SIZE).zip(d.chunks_exact(W::SIZE)));
+                    for (o, ((a, b), (c, d))) in o.iter_mut().zip(z) {
+                        let ab = W::get(a).wrapping_add(W::get(b));
+                        add(o, ab.wrapping_add(W::get(c).wrapping_add(W::get(d))));
+                    }
+                } else {
+                    for row in r {
+                        for (o, w) in o.iter_mut().zip(row.chunks_exact(W::SIZE)) {
+                            add(o, W::get(w));
+                        }
+                    }
+                }
+            });
+        },
+    );
 }
 
-/// `out = Σ_j spikes[j] · W[j, :] + b` (then LayerNorm), spike-driven, integer-only. The
+/// `out_τ = Σ_j spikes_τ[j] · W[j, :] + b` (then LayerNorm) for every SNN timestep τ of
+/// `spikes`, spike-driven, integer-only (layout and counting as in [`synaptic_f32`]). The
 /// raw integer sums stay in `out` until the LayerNorm reads them as wide values
 /// (`acc · 2^(32 − frac_o) + b · 2^8`, exact) and overwrites each with its result.
 pub(crate) fn synaptic_q(
@@ -390,12 +553,28 @@ pub(crate) fn synaptic_q(
     spikes: &[u8],
     out: &mut [I8F24],
     c: &mut LayerCounts,
+    acs: &mut [u64],
 ) {
+    let (fi, n) = (l.geom.fan_in, l.geom.fan_out);
+    let t = acs.len().min(out.len() / n.max(1)).min(MAX_T);
     if bits8 {
-        synaptic_q_impl::<W8>(l, spikes, out, c);
+        synaptic_q_impl::<W8>(l, spikes, t, out);
     } else {
-        synaptic_q_impl::<W16>(l, spikes, out, c);
+        synaptic_q_impl::<W16>(l, spikes, t, out);
     }
+    finish_timesteps(spikes, fi, out, n, c, acs, |out, c| {
+        finish_synaptic_q(l, eps, out, c)
+    });
+}
+
+/// What follows the raw sums of one timestep of a spike-driven product in `out`: the
+/// bias and the LayerNorm read from the wide sums, or the bias, rounding and Mish.
+pub(crate) fn finish_synaptic_q(
+    l: &LayerView<'_>,
+    eps: LnEps,
+    out: &mut [I8F24],
+    c: &mut LayerCounts,
+) {
     let bias = |o: usize| {
         let at = 4 * o;
         l.b_q.get(at..at + 4).map_or(0, |c| i64::from(i32_at(c)))
@@ -423,9 +602,11 @@ fn wide_syn(l: &LayerView<'_>, o: usize, raw: &[I8F24], bias: i64) -> i64 {
     wide_syn_acc(l, o, acc, bias)
 }
 
-/// |acc| < 2^30 shifted by at most 32: below 2^62, plus the bias below 2^39.
+/// |acc| < 2^30 shifted left by 32 − frac_o ≤ 32 (exact, below 2^62; what `rescale`
+/// gives, without its saturation test), plus the bias below 2^39.
+#[inline]
 fn wide_syn_acc(l: &LayerView<'_>, o: usize, acc: i32, bias: i64) -> i64 {
-    rescale(i64::from(acc), row_frac(l, o), WIDE) + (bias << (WIDE - FRAC))
+    (i64::from(acc) << (WIDE - row_frac(l, o))) + (bias << (WIDE - FRAC))
 }
 
 /// The last LayerNorm pass: each `out[o]` replaced by the normalised value of

@@ -199,6 +199,7 @@ mod kernels;
 pub mod probe;
 pub mod rng;
 pub mod schedule;
+pub mod simd;
 pub mod spec;
 pub mod synthetic;
 pub mod writer;

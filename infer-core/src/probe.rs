@@ -13,7 +13,8 @@ pub trait Probe<V> {
         let _ = (t, x);
     }
     /// After the LIF neurons of weighted layer `layer` ran at SNN timestep `tau` of step
-    /// `t`, with their spikes (0 or 1 per neuron).
+    /// `t`, with their spikes (0 or 1 per neuron). Within a step the calls come layer by
+    /// layer, each layer's timesteps in order (the chain runs an SNN layer-major).
     fn spikes(&mut self, t: usize, tau: usize, layer: usize, spikes: &[u8]) {
         let _ = (t, tau, layer, spikes);
     }

@@ -17,7 +17,9 @@ use serde::Serialize;
 use crate::energy::{observation, quantize};
 use crate::{Error, Result};
 
-/// The first spike that differed, in execution order (step K − 1 first).
+/// The first spike that differed, in execution order: step K − 1 first; within a step the
+/// layers in order, each layer's SNN timesteps in order (infer-core runs an SNN
+/// layer-major).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 pub struct Divergence {
     /// Denoising step index t (K − 1 … 0).
