@@ -5,8 +5,7 @@
 //! against the sum over timesteps: the weight rows a layer-major order would load.
 use infer_core::synthetic::SyntheticSource;
 use infer_core::{
-    ActOptions, I16F16, Model, ModelKind, ModelSpec, NoiseMode, OpCounts, Workspace, act, blob_len,
-    write_blob,
+    ActOptions, I16F16, Model, ModelSpec, NoiseMode, OpCounts, Workspace, act, blob_len, write_blob,
 };
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -18,7 +17,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         _ => ModelSpec::cpu_default(obs, act_dim),
     };
     if arg(1, "snn") == "ann" {
-        spec.kind = ModelKind::Ann;
+        spec = spec.ann_equivalent();
     }
     let n: usize = arg(3, "20").parse()?;
     spec.weight_bits = arg(4, "16").parse()?;

@@ -91,32 +91,44 @@ pub(crate) fn dense_part_f32(
 ) {
     let n = l.geom.fan_in;
     let (c0, c1) = (4 * cols.start, 4 * (cols.start + cols.len));
-    for ((o, row), b) in out
-        .iter_mut()
-        .zip(l.w_f32.chunks_exact(4 * n))
-        .zip(f32s(l.b_f32))
-    {
-        let row = row.get(c0..c1).unwrap_or(&[]);
-        // Eight partial sums let the compiler vectorise without reassociating one sum.
-        let mut acc = [0.0f32; 8];
-        let mut wc = row.chunks_exact(32);
-        let mut xc = x.chunks_exact(8);
-        for (w8, x8) in (&mut wc).zip(&mut xc) {
-            for ((a, w), xi) in acc.iter_mut().zip(w8.chunks_exact(4)).zip(x8) {
-                *a += f32_at(w) * xi;
+    let rows = crate::simd::widest(
+        #[inline(always)]
+        || {
+            let mut rows = 0;
+            let z = out
+                .iter_mut()
+                .zip(l.w_f32.chunks_exact(4 * n))
+                .zip(f32s(l.b_f32));
+            for ((o, row), b) in z {
+                let row = row.get(c0..c1).unwrap_or(&[]);
+                let bias = if cols.bias { b } else { 0.0 };
+                *o = dot8_f32(row, x) + bias;
+                rows += 1;
             }
+            rows
+        },
+    );
+    c.macs += (rows * cols.len) as u64;
+}
+
+/// The dot product of a little-endian f32 row and `x` in eight partial sums (lane i takes
+/// the terms i, i + 8, …), so it vectorises at any width without reassociating a sum, and
+/// a fixed tree of the lanes plus the tail.
+#[inline(always)]
+fn dot8_f32(row: &[u8], x: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let mut wc = row.chunks_exact(32);
+    let mut xc = x.chunks_exact(8);
+    for (w8, x8) in (&mut wc).zip(&mut xc) {
+        for ((a, w), xi) in acc.iter_mut().zip(w8.chunks_exact(4)).zip(x8) {
+            *a += f32_at(w) * xi;
         }
-        let mut tail = 0.0f32;
-        for (w, xi) in wc.remainder().chunks_exact(4).zip(xc.remainder()) {
-            tail += f32_at(w) * xi;
-        }
-        let bias = if cols.bias { b } else { 0.0 };
-        *o = ((acc[0] + acc[4]) + (acc[1] + acc[5]))
-            + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
-            + tail
-            + bias;
-        c.macs += cols.len as u64;
     }
+    let mut tail = 0.0f32;
+    for (w, xi) in wc.remainder().chunks_exact(4).zip(xc.remainder()) {
+        tail += f32_at(w) * xi;
+    }
+    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
 }
 
 /// Adds the spike total of `spikes` times `fan_out` to the counters and returns the ACs
@@ -395,6 +407,27 @@ fn dense_q_acc<W: WeightBytes>(
 ) {
     let n = l.geom.fan_in;
     let (c0, c1) = (W::SIZE * cols.start, W::SIZE * (cols.start + cols.len));
+    // Compiled per SIMD level: the baseline x86-64 (SSE2) has no signed 32 × 32 → 64-bit
+    // vector multiply, AVX2 has (four lanes).
+    let rows = crate::simd::widest(
+        #[inline(always)]
+        || dense_q_rows::<W>(l, n, c0, c1, cols, x, &mut emit),
+    );
+    c.macs += (rows * cols.len) as u64;
+}
+
+/// The rows of [`dense_q_acc`]; returns how many ran.
+#[inline(always)]
+fn dense_q_rows<W: WeightBytes>(
+    l: &LayerView<'_>,
+    n: usize,
+    c0: usize,
+    c1: usize,
+    cols: Cols,
+    x: &[I8F24],
+    emit: &mut impl FnMut(usize, i64),
+) -> usize {
+    let mut rows = 0;
     for (o, (row, b)) in l.w_q.chunks_exact(W::SIZE * n).zip(i32s(l.b_q)).enumerate() {
         let row = row.get(c0..c1).unwrap_or(&[]);
         // |x| < 2^31, |w| < 2^15, fan-in ≤ 2^12: |acc| < 2^58, plus the bias < 2^55.
@@ -415,8 +448,9 @@ fn dense_q_acc<W: WeightBytes>(
             acc += i64::from(b) << row_frac(l, o);
         }
         emit(o, acc);
-        c.macs += cols.len as u64;
+        rows += 1;
     }
+    rows
 }
 
 /// Splits an i64 into two words (low, high) for storage in the workspace.
