@@ -185,6 +185,7 @@ impl LnStats {
     /// wide values `v(0) … v(n−1)` (Q32, each clamped to ±[`WIDE_LIMIT`]) with ε = `eps`. The variance is summed over deviations rounded to 25 significant bits
     /// (so 2¹² squares stay below 2⁶²), scaled up by a power of four before its integer
     /// square root so the root carries 30 or more bits, and the reciprocal carries 31.
+    #[inline(always)]
     pub fn of(n: usize, v: impl Fn(usize) -> i64, eps: LnEps) -> Self {
         let at = |i: usize| v(i).clamp(-WIDE_LIMIT, WIDE_LIMIT);
         let count = n.max(1) as i64;
@@ -230,6 +231,7 @@ impl LnStats {
 
     /// The normalised value of wide `v` times gain `g` plus shift `b` (both Q8.24), in
     /// Q8.24, saturated.
+    #[inline(always)]
     pub fn apply(&self, v: i64, g: i32, b: i32) -> i32 {
         let d = shr_round(v.clamp(-WIDE_LIMIT, WIDE_LIMIT) - self.mean, self.pre);
         // |d| ≤ 2^31 (by the choice of `pre`) and rstd ≤ 2^31: the product is below 2^62.

@@ -133,6 +133,7 @@ fn dot8_f32(row: &[u8], x: &[f32]) -> f32 {
 
 /// Adds the spike total of `spikes` times `fan_out` to the counters and returns the ACs
 /// it added: a count c on an input adds that input's row c times, c · fan_out accumulates.
+#[inline(always)]
 fn count_synaptic(spikes: &[u8], fan_out: usize, c: &mut LayerCounts) -> u64 {
     let total: u64 = spikes.iter().map(|&s| u64::from(s)).sum();
     let acs = total * fan_out as u64;
@@ -236,6 +237,7 @@ fn timestep<V>(out: &mut [V], tau: usize, n: usize) -> &mut [V] {
 
 /// Counts the product of every timestep and runs `finish` on its output; `acs[τ]` grows by
 /// the ACs of timestep τ.
+#[inline(always)]
 fn finish_timesteps<V>(
     spikes: &[u8],
     fan_in: usize,
@@ -596,13 +598,26 @@ pub(crate) fn synaptic_q(
     } else {
         synaptic_q_impl::<W16>(l, spikes, t, out);
     }
-    finish_timesteps(spikes, fi, out, n, c, acs, |out, c| {
-        finish_synaptic_q(l, eps, out, c)
-    });
+    crate::simd::widest(
+        #[inline(always)]
+        || {
+            finish_timesteps(
+                spikes,
+                fi,
+                out,
+                n,
+                c,
+                acs,
+                #[inline(always)]
+                |o, c| finish_synaptic_q(l, eps, o, c),
+            )
+        },
+    );
 }
 
 /// What follows the raw sums of one timestep of a spike-driven product in `out`: the
 /// bias and the LayerNorm read from the wide sums, or the bias, rounding and Mish.
+#[inline(always)]
 pub(crate) fn finish_synaptic_q(
     l: &LayerView<'_>,
     eps: LnEps,
@@ -631,6 +646,7 @@ pub(crate) fn finish_synaptic_q(
 }
 
 /// The wide (Q32) value of output `o` of a synaptic layer from its raw sum in `raw`.
+#[inline(always)]
 fn wide_syn(l: &LayerView<'_>, o: usize, raw: &[I8F24], bias: i64) -> i64 {
     let acc = raw.get(o).map_or(0, |v| v.to_bits());
     wide_syn_acc(l, o, acc, bias)
@@ -638,13 +654,14 @@ fn wide_syn(l: &LayerView<'_>, o: usize, raw: &[I8F24], bias: i64) -> i64 {
 
 /// |acc| < 2^30 shifted left by 32 − frac_o ≤ 32 (exact, below 2^62; what `rescale`
 /// gives, without its saturation test), plus the bias below 2^39.
-#[inline]
+#[inline(always)]
 fn wide_syn_acc(l: &LayerView<'_>, o: usize, acc: i32, bias: i64) -> i64 {
     (i64::from(acc) << (WIDE - row_frac(l, o))) + (bias << (WIDE - FRAC))
 }
 
 /// The last LayerNorm pass: each `out[o]` replaced by the normalised value of
 /// `wide(o, out[o])` times the gain plus the shift.
+#[inline(always)]
 fn apply_ln(
     l: &LayerView<'_>,
     stats: &LnStats,
@@ -707,14 +724,20 @@ pub(crate) fn lif_q(
     spikes: &mut [u8],
     c: &mut LayerCounts,
 ) {
-    let mut fired = 0u64;
-    for ((u, i), s) in u.iter_mut().zip(input).zip(spikes.iter_mut()) {
-        let v = sat32(mul_q(beta, u.to_bits()) + i64::from(i.to_bits()));
-        let spike = v >= thr;
-        *u = I8F24::from_bits(if spike { v - thr } else { v });
-        *s = u8::from(spike);
-        fired += u64::from(spike);
-    }
+    let fired = crate::simd::widest(
+        #[inline(always)]
+        || {
+            let mut fired = 0u64;
+            for ((u, i), s) in u.iter_mut().zip(input).zip(spikes.iter_mut()) {
+                let v = sat32(mul_q(beta, u.to_bits()) + i64::from(i.to_bits()));
+                let spike = v >= thr;
+                *u = I8F24::from_bits(if spike { v - thr } else { v });
+                *s = u8::from(spike);
+                fired += u64::from(spike);
+            }
+            fired
+        },
+    );
     c.neuron_updates += u.len() as u64;
     c.spikes_out += fired;
 }
