@@ -182,11 +182,12 @@ impl Pending {
 }
 
 /// Visits the active rows of a spike-driven product over `t` timesteps in layer-major
-/// order: for every input j (ascending) and every timestep τ (ascending) row j of `w`
-/// (`row_len` bytes each) is queued c times, c = `spikes[τ·fan_in + j]`; `add(τ, rows)`
-/// adds a group of four rows to timestep τ's output, and at the end the fewer that are
-/// left. Each output of each timestep therefore receives its inputs in ascending order, as
-/// a one-timestep loop would.
+/// order: for every block of 64 inputs (ascending), every timestep τ (ascending) and every
+/// input j of the block (ascending), row j of `w` (`row_len` bytes each) is queued c
+/// times, c = `spikes[τ·fan_in + j]`; `add(τ, rows)` adds a group of four rows to
+/// timestep τ's output, and at the end the fewer that are left. Each output of each
+/// timestep therefore receives its inputs in ascending order, as a one-timestep loop
+/// would.
 #[inline(always)]
 fn for_active_rows<'a>(
     w: &'a [u8],
@@ -204,21 +205,35 @@ fn for_active_rows<'a>(
         rows: [[0; 4]; MAX_T],
         len: [0; MAX_T],
     };
-    let fan_in = fan_in
+    // The stride of `spikes` is `fan_in`; the rows visited stop at the weights' end.
+    let rows_n = fan_in
         .min(w.len() / row_len.max(1))
         .min(usize::from(u16::MAX));
-    for j in 0..fan_in as u16 {
+    // Blocks of 64 inputs: per timestep a bit mask of the active ones (built without a
+    // branch on the random spike data), then its set bits in ascending order. The rows of
+    // one block serve every timestep while they are in the nearest cache.
+    let mut base = 0;
+    while base < rows_n {
+        let len = (rows_n - base).min(64);
         for tau in 0..t {
-            let s = spikes
-                .get(tau * fan_in + usize::from(j))
-                .copied()
-                .unwrap_or(0);
-            for _ in 0..s {
-                if let Some(four) = pend.push(tau, j) {
-                    add(tau, &four.map(row));
+            let at = tau * fan_in + base;
+            let s = spikes.get(at..at + len).unwrap_or(&[]);
+            let mut mask = 0u64;
+            for (i, &c) in s.iter().enumerate() {
+                mask |= u64::from(c != 0) << i;
+            }
+            while mask != 0 {
+                let i = mask.trailing_zeros() as usize;
+                mask &= mask - 1;
+                let j = (base + i) as u16;
+                for _ in 0..s.get(i).copied().unwrap_or(0) {
+                    if let Some(four) = pend.push(tau, j) {
+                        add(tau, &four.map(row));
+                    }
                 }
             }
         }
+        base += len;
     }
     for tau in 0..t {
         let rest = pend.rest(tau);
