@@ -187,17 +187,25 @@ impl LnStats {
     /// square root so the root carries 30 or more bits, and the reciprocal carries 31.
     #[inline(always)]
     pub fn of(n: usize, v: impl Fn(usize) -> i64, eps: LnEps) -> Self {
-        let at = |i: usize| v(i).clamp(-WIDE_LIMIT, WIDE_LIMIT);
-        let count = n.max(1) as i64;
-        // One pass for the sum and the range: the largest |v − mean| is at the smallest or
-        // the largest v.
-        let (mut sum, mut lo, mut hi) = (0i64, i64::MAX, i64::MIN);
-        for i in 0..n {
-            let v = at(i);
+        Self::of_values((0..n).map(&v), eps)
+    }
+
+    /// [`Self::of`] over the values an iterator yields (walked twice, through clones), so
+    /// that a caller can hand in zipped slices the compiler vectorises without bounds
+    /// checks.
+    #[inline(always)]
+    pub fn of_values(values: impl Iterator<Item = i64> + Clone, eps: LnEps) -> Self {
+        let vals = || values.clone().map(|v| v.clamp(-WIDE_LIMIT, WIDE_LIMIT));
+        // One pass for the count, the sum and the range: the largest |v − mean| is at the
+        // smallest or the largest v.
+        let (mut n, mut sum, mut lo, mut hi) = (0usize, 0i64, i64::MAX, i64::MIN);
+        for v in vals() {
+            n += 1;
             sum += v;
             lo = lo.min(v);
             hi = hi.max(v);
         }
+        let count = n.max(1) as i64;
         let mean = (sum + count / 2).div_euclid(count);
         let max_dev = if n == 0 {
             0
@@ -206,8 +214,8 @@ impl LnStats {
         };
         let bits = 64 - max_dev.leading_zeros();
         let s2 = bits.saturating_sub(25);
-        let sq: u64 = (0..n)
-            .map(|i| shr_round(at(i) - mean, s2).unsigned_abs().pow(2))
+        let sq: u64 = vals()
+            .map(|v| shr_round(v - mean, s2).unsigned_abs().pow(2))
             .sum();
         // The variance is in Q(64 − 2·s2); ε to that.
         let eps = rescale(i64::from(eps.mant), eps.frac.min(62), 64 - 2 * s2).unsigned_abs();

@@ -639,16 +639,22 @@ pub(crate) fn finish_synaptic_q(
     out: &mut [I8F24],
     c: &mut LayerCounts,
 ) {
-    let bias = |o: usize| {
-        let at = 4 * o;
-        l.b_q.get(at..at + 4).map_or(0, |c| i64::from(i32_at(c)))
-    };
     if l.geom.layer_norm {
-        let n = out.len();
-        let raw: &[I8F24] = out;
+        // The wide (Q32) value of each output from its raw sum, its fractional bits and its
+        // bias, over zipped slices: |acc| < 2^30 shifted left by 32 − frac_o ≤ 32 is exact
+        // and below 2^62 (what `rescale` gives, without its saturation test), the bias
+        // below 2^39.
+        let wide = |v: &I8F24, (&f, b): (&u8, &[u8])| {
+            let sh = WIDE - u32::from(f).min(crate::format::MAX_WEIGHT_FRAC);
+            (i64::from(v.to_bits()) << sh) + (i64::from(i32_at(b)) << (WIDE - FRAC))
+        };
+        let rows = || l.w_frac.iter().zip(l.b_q.chunks_exact(4));
         // Copy-free: the statistics read the sums, the last pass replaces them in order.
-        let stats = LnStats::of(n, |o| wide_syn(l, o, raw, bias(o)), eps);
-        apply_ln(l, &stats, out, |o, acc| wide_syn_acc(l, o, acc, bias(o)));
+        let stats = LnStats::of_values(out.iter().zip(rows()).map(|(v, r)| wide(v, r)), eps);
+        let lns = i32s(l.ln_q.0).zip(i32s(l.ln_q.1));
+        for ((v, r), (g, b)) in out.iter_mut().zip(rows()).zip(lns) {
+            *v = I8F24::from_bits(stats.apply(wide(v, r), g, b));
+        }
         finish_counts(l, out.len(), c);
     } else {
         for (o, (v, b)) in out.iter_mut().zip(i32s(l.b_q)).enumerate() {
@@ -658,20 +664,6 @@ pub(crate) fn finish_synaptic_q(
         }
         finish_q(l, eps, out, c);
     }
-}
-
-/// The wide (Q32) value of output `o` of a synaptic layer from its raw sum in `raw`.
-#[inline(always)]
-fn wide_syn(l: &LayerView<'_>, o: usize, raw: &[I8F24], bias: i64) -> i64 {
-    let acc = raw.get(o).map_or(0, |v| v.to_bits());
-    wide_syn_acc(l, o, acc, bias)
-}
-
-/// |acc| < 2^30 shifted left by 32 − frac_o ≤ 32 (exact, below 2^62; what `rescale`
-/// gives, without its saturation test), plus the bias below 2^39.
-#[inline(always)]
-fn wide_syn_acc(l: &LayerView<'_>, o: usize, acc: i32, bias: i64) -> i64 {
-    (i64::from(acc) << (WIDE - row_frac(l, o))) + (bias << (WIDE - FRAC))
 }
 
 /// The last LayerNorm pass: each `out[o]` replaced by the normalised value of
