@@ -210,7 +210,7 @@ mod tests;
 pub use counts::{EnergyModel, LayerCounts, OpCounts};
 pub use error::{ActError, ModelError, WriteError};
 pub use fixed::types::{I8F24, I16F16};
-pub use format::{F32Source, FORMAT_VERSION, MAGIC, Model, set_sdli_psi};
+pub use format::{F32Source, FORMAT_VERSION, MAGIC, Model, set_sdli_psi, snap_f32_to_weight_grid};
 pub use forward::{ActOptions, NoiseMode, Workspace, WorkspaceSize};
 pub use probe::{NoProbe, Probe};
 pub use spec::{LayerGeom, ModelKind, ModelSpec, SdliParams};

@@ -28,6 +28,11 @@ pub struct CrosscheckArgs {
     /// Sample with DDPM noise instead of the mean path.
     #[arg(long)]
     pub ddpm: bool,
+    /// Put the f32 path's weights on the quantized weights' grid first (q · 2^−frac), so
+    /// that the comparison measures the fixed-point arithmetic alone, without the weight
+    /// rounding (a diagnostic; the model file is not changed).
+    #[arg(long)]
+    pub f32_on_weight_grid: bool,
     /// Print one JSON object as the last line of stdout.
     #[arg(long)]
     pub json: bool,
@@ -82,7 +87,13 @@ pub fn render(r: &Report) -> Result<String> {
 
 /// Runs the cross-check the arguments describe.
 pub fn crosscheck_report(args: &CrosscheckArgs) -> Result<Report> {
-    let blob = args.source.blob(args.seed)?;
+    let mut blob = args.source.blob(args.seed)?;
+    if args.f32_on_weight_grid {
+        // Validate first, so a bad file gets the parser's error naming it.
+        args.source.parse(&blob)?;
+        infer_core::snap_f32_to_weight_grid(&mut blob)
+            .map_err(|e| anyhow::anyhow!("--f32-on-weight-grid: {e}"))?;
+    }
     let model = args.source.parse(&blob)?;
     let opts = Options {
         chunks: args.chunks,
@@ -112,6 +123,32 @@ mod tests {
     use crate::infer_cmds::{Kind, Preset};
 
     #[test]
+    fn on_the_weight_grid_the_paths_agree_more_closely() {
+        let args = |snap| CrosscheckArgs {
+            source: ModelSource {
+                model: None,
+                random: Some(Preset::Cpu),
+                obs_dim: 9,
+                kind: Kind::Snn,
+            },
+            chunks: 3,
+            seed: 4,
+            ddpm: false,
+            f32_on_weight_grid: snap,
+            json: false,
+        };
+        let plain = crosscheck_report(&args(false)).expect("crosscheck");
+        let snapped = crosscheck_report(&args(true)).expect("crosscheck on the grid");
+        assert!(snapped.calls_with_spike_mismatch <= plain.calls_with_spike_mismatch);
+        assert!(
+            snapped.action_err_mean < plain.action_err_mean,
+            "{} vs {}",
+            snapped.action_err_mean,
+            plain.action_err_mean
+        );
+    }
+
+    #[test]
     fn random_cpu_model_reports_every_lif_layer() {
         let args = CrosscheckArgs {
             source: ModelSource {
@@ -123,6 +160,7 @@ mod tests {
             chunks: 2,
             seed: 4,
             ddpm: false,
+            f32_on_weight_grid: false,
             json: true,
         };
         let r = crosscheck_report(&args).expect("crosscheck");

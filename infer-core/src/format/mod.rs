@@ -21,7 +21,7 @@ pub use layout::{
     TensorKind, TensorList, TensorSlot, align_up,
 };
 pub use model::{LayerView, Model};
-pub use rewrite::{F32Source, set_sdli_psi};
+pub use rewrite::{F32Source, set_sdli_psi, snap_f32_to_weight_grid};
 
 /// Fractional bits of every value inside the fixed path (Q8.24: activations, biases,
 /// LayerNorm parameters, the time embedding, header constants).

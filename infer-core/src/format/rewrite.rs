@@ -85,3 +85,82 @@ pub fn set_sdli_psi(bytes: &mut [u8], psi: f32) -> Result<(), ModelError> {
     bytes[total - 4..total].copy_from_slice(&crc.to_le_bytes());
     Model::from_bytes(bytes).map(|_| ())
 }
+
+/// Where one layer's weights sit in a blob: byte offsets of its f32 weights, quantized
+/// weights and row fractional bits, with the geometry that maps an element to its row.
+#[derive(Debug, Clone, Copy, Default)]
+struct WeightPlace {
+    f32_at: usize,
+    q_at: usize,
+    frac_at: usize,
+    len: usize,
+    fan_in: usize,
+    fan_out: usize,
+    synaptic: bool,
+}
+
+/// Replaces every f32 weight of the blob in `bytes` by the value its quantized copy stands
+/// for (q · 2^−frac of its output row; exact in f32), checksum resealed; the quantized
+/// weights, biases and everything else stay. Afterwards the f32 path runs the fixed
+/// path's weights, so a comparison of the two paths (`lsdppo crosscheck
+/// --f32-on-weight-grid`) measures the fixed-point arithmetic alone, without the weight
+/// rounding. Errors when `bytes` is not a valid blob or carries no f32 weights.
+pub fn snap_f32_to_weight_grid(bytes: &mut [u8]) -> Result<(), ModelError> {
+    let mut places = [WeightPlace::default(); 2 * MAX_LAYERS];
+    let (bits8, n, total) = {
+        let m = Model::from_bytes(bytes)?;
+        if !m.spec().has_f32 {
+            return Err(ModelError::BadHeader("the model carries no f32 weights"));
+        }
+        let base = bytes.as_ptr() as usize;
+        let at = |s: &[u8]| (s.as_ptr() as usize).wrapping_sub(base);
+        let count = m.spec().layer_count();
+        let sets = m
+            .layers
+            .iter()
+            .take(count)
+            .chain(m.layers_ft.iter().take(count));
+        let mut n = 0;
+        for (p, v) in places.iter_mut().zip(sets) {
+            *p = WeightPlace {
+                f32_at: at(v.w_f32),
+                q_at: at(v.w_q),
+                frac_at: at(v.w_frac),
+                len: v.w_f32.len() / 4,
+                fan_in: v.geom.fan_in,
+                fan_out: v.geom.fan_out,
+                synaptic: v.geom.synaptic,
+            };
+            n += 1;
+        }
+        (m.spec().weight_bits == 8, n, m.bytes().len())
+    };
+    let size = if bits8 { 1 } else { 2 };
+    for p in places.iter().take(n) {
+        for i in 0..p.len {
+            // The stored layouts: synaptic layers input-major, the others output-major.
+            let o = if p.synaptic {
+                i % p.fan_out.max(1)
+            } else {
+                i / p.fan_in.max(1)
+            };
+            let frac = bytes
+                .get(p.frac_at + o)
+                .map_or(0, |&f| u32::from(f))
+                .min(24);
+            let q = match bytes.get(p.q_at + size * i..p.q_at + size * (i + 1)) {
+                Some([b]) => i32::from(*b as i8),
+                Some([lo, hi]) => i32::from(i16::from_le_bytes([*lo, *hi])),
+                _ => return Err(ModelError::BadHeader("weight tensor out of the blob")),
+            };
+            let v = q as f32 / (1u32 << frac) as f32;
+            let dst = bytes
+                .get_mut(p.f32_at + 4 * i..p.f32_at + 4 * (i + 1))
+                .ok_or(ModelError::BadHeader("weight tensor out of the blob"))?;
+            dst.copy_from_slice(&v.to_le_bytes());
+        }
+    }
+    let crc = crc32(&bytes[..total - 4]);
+    bytes[total - 4..total].copy_from_slice(&crc.to_le_bytes());
+    Model::from_bytes(bytes).map(|_| ())
+}

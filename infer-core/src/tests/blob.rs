@@ -204,3 +204,64 @@ fn bad_inputs_are_errors_not_panics() {
     );
     assert!(blob.len() < synthetic_blob(&spec, 2).len());
 }
+
+#[test]
+fn snapping_puts_the_f32_weights_on_the_quantized_grid_and_leaves_the_fixed_path() {
+    let rd = |b: &[u8], i: usize| {
+        f32::from_le_bytes([b[4 * i], b[4 * i + 1], b[4 * i + 2], b[4 * i + 3]])
+    };
+    for bits in [8u8, 16] {
+        let mut spec = small_spec(false);
+        spec.weight_bits = bits;
+        let orig = synthetic_blob(&spec, 5);
+        let mut snapped = orig.clone();
+        snap_f32_to_weight_grid(&mut snapped).expect("a valid blob with f32 weights");
+        let (a, b) = (
+            Model::from_bytes(&orig).unwrap(),
+            Model::from_bytes(&snapped).unwrap(),
+        );
+        let size = usize::from(bits / 8);
+        let mut moved = 0;
+        for l in 0..spec.layer_count() {
+            let (va, vb) = (a.layer_view(l), b.layer_view(l));
+            assert_eq!(va.w_q, vb.w_q, "layer {l}: quantized weights kept");
+            assert_eq!(va.b_f32, vb.b_f32, "layer {l}: biases kept");
+            let g = va.geom;
+            for i in 0..va.w_f32.len() / 4 {
+                let o = if g.synaptic {
+                    i % g.fan_out
+                } else {
+                    i / g.fan_in
+                };
+                let step = 1.0 / f64::from(1u32 << va.w_frac[o]);
+                let q = match size {
+                    1 => f64::from(va.w_q[i] as i8),
+                    _ => f64::from(i16::from_le_bytes([va.w_q[2 * i], va.w_q[2 * i + 1]])),
+                };
+                let (before, after) = (f64::from(rd(va.w_f32, i)), f64::from(rd(vb.w_f32, i)));
+                assert_eq!(after, q * step, "layer {l}, element {i}: on the grid");
+                assert!(
+                    (after - before).abs() <= 0.5 * step + 1e-12,
+                    "layer {l}, element {i}: the nearest grid point"
+                );
+                moved += usize::from(after != before);
+            }
+        }
+        assert!(
+            moved > 0,
+            "the synthetic weights are not on the grid to begin with"
+        );
+        // The fixed path reads none of the f32 weights: the same chunk to the bit.
+        let obs = to_fixed(&obs_of(&spec, 3));
+        let (ra, rb) = (
+            run(&a, &obs, 9, NoiseMode::MeanPath),
+            run(&b, &obs, 9, NoiseMode::MeanPath),
+        );
+        assert_eq!(ra.out, rb.out);
+    }
+    // A flight blob has no f32 weights to snap.
+    let mut spec = small_spec(false);
+    spec.has_f32 = false;
+    let mut flight = synthetic_blob(&spec, 5);
+    assert!(snap_f32_to_weight_grid(&mut flight).is_err());
+}
