@@ -239,12 +239,16 @@ fn snapping_puts_the_f32_weights_on_the_quantized_grid_and_leaves_the_fixed_path
                     _ => f64::from(i16::from_le_bytes([va.w_q[2 * i], va.w_q[2 * i + 1]])),
                 };
                 let (before, after) = (f64::from(rd(va.w_f32, i)), f64::from(rd(vb.w_f32, i)));
-                assert_eq!(after, q * step, "layer {l}, element {i}: on the grid");
+                assert_eq!(
+                    after.to_bits(),
+                    (q * step).to_bits(),
+                    "layer {l}, element {i}: on the grid"
+                );
                 assert!(
                     (after - before).abs() <= 0.5 * step + 1e-12,
                     "layer {l}, element {i}: the nearest grid point"
                 );
-                moved += usize::from(after != before);
+                moved += usize::from(after.to_bits() != before.to_bits());
             }
         }
         assert!(
