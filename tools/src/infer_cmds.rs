@@ -370,6 +370,10 @@ pub fn bench_infer(args: &BenchInferArgs) -> Result<Value> {
     }
     let cpu = crate::cpu::CpuInfo::detect();
     println!("{}", cpu.line());
+    println!(
+        "infer-core kernels dispatched at SIMD level {}",
+        infer_core::simd::level()
+    );
     let torch = match &args.against_pytorch {
         Some(python) => Some(crate::pytorch::PyTorch::find(python.as_deref())?),
         None => None,
@@ -475,7 +479,10 @@ pub fn bench_infer(args: &BenchInferArgs) -> Result<Value> {
             "\"PyTorch / ours\": the PyTorch chunk's median µs over ours (> 1: ours is faster), same machine, same run"
         );
     }
-    let out = json!({ "configs": rows, "cpu": cpu.json() });
+    // The SIMD level infer-core's kernels dispatched to on this CPU (pulp's name: V4 is
+    // AVX-512, V3 AVX2 + FMA, Scalar the baseline).
+    let out =
+        json!({ "configs": rows, "cpu": cpu.json(), "infer_core_simd": infer_core::simd::level() });
     if args.json {
         println!("{out}");
     }
