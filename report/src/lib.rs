@@ -26,4 +26,4 @@ pub mod tables;
 pub use error::{Error, Result};
 pub use folder::{Report, write_report};
 pub use runs::{Entry, collect, read_entry};
-pub use tables::{Comparison, Table, comparisons, significance, table2, table3};
+pub use tables::{Comparison, Table, comparisons, seeds_table, significance, table2, table3};

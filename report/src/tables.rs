@@ -289,6 +289,79 @@ pub fn significance(entries: &[Entry]) -> Table {
     Table { markdown: md, csv }
 }
 
+/// Training seeds side by side: one column per run folder (`sets`: a label and its
+/// entries, each folder a fine-tuning run of another training seed on the same test
+/// episodes), per task and method the success with its 95 % interval and the one-sided p
+/// against the same folder's first base of [`COMPARISONS`] (SDP for the SDP family, DP for
+/// DPPO), and the mean success over the folders that have the method. The episodes are
+/// not pooled: the seeds are different policies, and a pooled test would hide the spread
+/// between them.
+pub fn seeds_table(sets: &[(String, Vec<Entry>)]) -> Table {
+    let all: Vec<Entry> = sets.iter().flat_map(|(_, e)| e.iter().cloned()).collect();
+    let maps: Vec<Lookup<'_>> = sets.iter().map(|(_, e)| lookup(e)).collect();
+    let base_of = |m: &str| COMPARISONS.iter().find(|(n, _)| *n == m).map(|(_, b)| *b);
+    let mut md = String::from(
+        "### Training seeds — one column per run folder; success [95 % interval] (one-sided \
+         two-proportion p against the same folder's SDP, or DP for DPPO), and the mean over \
+         the folders\n\n| Task | Method |",
+    );
+    let mut csv = String::from("task,method,folder,k,n,sr,p_vs_base\n");
+    for (label, _) in sets {
+        let _ = write!(md, " {label} |");
+    }
+    md += " mean |\n|---|---|";
+    md += &"---|".repeat(sets.len() + 1);
+    md.push('\n');
+    for task in tasks_of(&all) {
+        for m in methods_of(&all, None) {
+            let cells: Vec<Option<(String, f64)>> = sets
+                .iter()
+                .zip(&maps)
+                .map(|((label, _), map)| {
+                    let e = map.get(&(task.as_str(), m.as_str()))?;
+                    let k = successes(e.sr, e.episodes);
+                    let p = base_of(&m)
+                        .and_then(|b| map.get(&(task.as_str(), b)))
+                        .and_then(|b| {
+                            one_sided_two_proportion(
+                                successes(b.sr, b.episodes),
+                                b.episodes,
+                                k,
+                                e.episodes,
+                            )
+                        })
+                        .map(|t| t.p);
+                    let _ = writeln!(
+                        csv,
+                        "{task},{},{label},{k},{},{:.4},{}",
+                        display(&m),
+                        e.episodes,
+                        e.sr,
+                        p.map_or(String::new(), |p| format!("{p:.6}"))
+                    );
+                    let p = p.map_or(String::new(), |p| format!(" (p {})", p_cell(p)));
+                    Some((
+                        format!("{:.3} [{:.3}, {:.3}]{p}", e.sr, e.ci[0], e.ci[1]),
+                        e.sr,
+                    ))
+                })
+                .collect();
+            let have: Vec<f64> = cells.iter().flatten().map(|c| c.1).collect();
+            if have.is_empty() {
+                continue;
+            }
+            let _ = write!(md, "| {task} | {} |", display(&m));
+            for c in &cells {
+                let _ = write!(md, " {} |", c.as_ref().map_or("—", |c| c.0.as_str()));
+            }
+            let mean = have.iter().sum::<f64>() / have.len() as f64;
+            let _ = writeln!(md, " {mean:.3} ({} of {}) |", have.len(), sets.len());
+        }
+    }
+    md.push('\n');
+    Table { markdown: md, csv }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -297,6 +370,34 @@ mod tests {
 
     fn fixture() -> PathBuf {
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/report-runs")
+    }
+
+    #[test]
+    fn seeds_sit_side_by_side_with_their_own_tests() {
+        let entry = |task: &str, method: &str, sr: f64| Entry {
+            task: task.into(),
+            method: method.into(),
+            episodes: 200,
+            sr,
+            ci: [sr - 0.05, sr + 0.05],
+            ec: None,
+            ar: 0.0,
+            ec_paper: None,
+            ec_paper_all_steps: None,
+        };
+        let a = vec![entry("cap", "sdp", 0.665), entry("cap", "sdppo", 0.745)];
+        let b = vec![entry("cap", "sdp", 0.665), entry("cap", "sdppo", 0.665)];
+        let t = seeds_table(&[("seed 0".into(), a), ("seed 1".into(), b)]);
+        // 133/200 vs 149/200: p = 0.040 (the cap row of docs/RESULTS.md); equal counts: 0.5.
+        assert!(t.markdown.contains("| cap | SDPPO | 0.745 [0.695, 0.795] (p 0.040) | 0.665 [0.615, 0.715] (p 0.500) | 0.705 (2 of 2) |"), "{}", t.markdown);
+        assert!(t.markdown.contains(
+            "| cap | SDP | 0.665 [0.615, 0.715] | 0.665 [0.615, 0.715] | 0.665 (2 of 2) |"
+        ));
+        assert!(
+            t.csv.contains("cap,SDPPO,seed 1,133,200,0.6650,0.500000"),
+            "{}",
+            t.csv
+        );
     }
 
     #[test]

@@ -35,6 +35,11 @@ pub struct ReportArgs {
     /// seeded random weights) with the 45 nm FP32 constants.
     #[arg(long)]
     pub paper_widths: bool,
+    /// Run folders of further training seeds (the same layout, the same test episodes;
+    /// repeatable): adds `seeds.md` and `seeds.csv`, one column per folder (`--runs`
+    /// first) with each folder's own tests against its SDP (DP for DPPO).
+    #[arg(long = "seed-runs", value_name = "DIR")]
+    pub seed_runs: Vec<PathBuf>,
     /// Print one JSON object as the last line of stdout.
     #[arg(long)]
     pub json: bool,
@@ -54,7 +59,23 @@ pub fn report(args: &ReportArgs) -> Result<()> {
         "{}{}{}",
         r.table2.markdown, r.table3.markdown, r.significance.markdown
     );
-    println!("wrote {} files to {}", r.files.len(), out.display());
+    let mut files = r.files.clone();
+    if !args.seed_runs.is_empty() {
+        let mut sets = vec![(args.runs.display().to_string(), r.entries.clone())];
+        for dir in &args.seed_runs {
+            sets.push((dir.display().to_string(), collect(dir)?));
+        }
+        let t = report::seeds_table(&sets);
+        print!("{}", t.markdown);
+        for (name, text) in [("seeds.md", &t.markdown), ("seeds.csv", &t.csv)] {
+            let p = out.join(name);
+            let tmp = out.join(format!(".{name}.tmp"));
+            std::fs::write(&tmp, text)?;
+            std::fs::rename(&tmp, &p)?;
+            files.push(p);
+        }
+    }
+    println!("wrote {} files to {}", files.len(), out.display());
     if args.json {
         let rows: Vec<Value> = r
             .entries
@@ -79,7 +100,7 @@ pub fn report(args: &ReportArgs) -> Result<()> {
         println!(
             "{}",
             json!({"out": out.display().to_string(), "entries": rows, "significance": sig,
-                   "files": r.files.iter().map(|p| p.display().to_string()).collect::<Vec<_>>()})
+                   "files": files.iter().map(|p| p.display().to_string()).collect::<Vec<_>>()})
         );
     }
     Ok(())
@@ -98,6 +119,7 @@ mod tests {
             runs: runs.clone(),
             out: Some(out.clone()),
             paper_widths: false,
+            seed_runs: Vec::new(),
             json: true,
         })
         .expect("report");
@@ -115,6 +137,38 @@ mod tests {
                 .replace("\r\n", "\n");
             assert_eq!(got, want, "{name}");
         }
+        let _ = std::fs::remove_dir_all(&out);
+    }
+
+    #[test]
+    fn seed_runs_add_a_table_with_one_column_per_folder() {
+        let runs =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/report-runs");
+        let out = std::env::temp_dir().join(format!("lsdppo-report-seeds-{}", std::process::id()));
+        report(&ReportArgs {
+            runs: runs.clone(),
+            out: Some(out.clone()),
+            paper_widths: false,
+            seed_runs: vec![runs.clone()],
+            json: false,
+        })
+        .expect("report");
+        let md = std::fs::read_to_string(out.join("seeds.md")).expect("seeds.md written");
+        let csv = std::fs::read_to_string(out.join("seeds.csv")).expect("seeds.csv written");
+        // The same folder twice: every row has two equal cells and their mean.
+        assert!(md.contains("| SDPPO |"), "{md}");
+        assert_eq!(
+            csv.lines().count(),
+            1 + 2 * collect(&runs).expect("fixture").len()
+        );
+        let bad = report(&ReportArgs {
+            runs: runs.clone(),
+            out: Some(out.clone()),
+            paper_widths: false,
+            seed_runs: vec![out.join("no-such-folder")],
+            json: false,
+        });
+        assert!(bad.is_err(), "a missing seed folder is an error");
         let _ = std::fs::remove_dir_all(&out);
     }
 }
