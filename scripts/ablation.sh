@@ -18,7 +18,8 @@
 # L-SDPPO first adapts the pretrained network to the SDLI gate at ψ_max (20 epochs of the
 # pretraining loss on the demonstrations, every layer) and then runs at ψ_max.
 # The variables override the configs only when set: ITERS, MINUTES, ENVS, BC (c_b), SEED
-# (the fine-tuning seed; use another OUT per seed), ADAPT (adaptation epochs; ADAPT=0 skips
+# (the fine-tuning seed; use another OUT per seed and `lsdppo report --seed-runs OUT` to put
+# the seeds side by side), ADAPT (adaptation epochs; ADAPT=0 skips
 # it and ramps ψ over a quarter of the iterations instead, as the paper's warm-up) and EXTRA
 # (further finetune flags, given after the config, so they override its keys). Besides
 # the final blob (<method>/) the best-validation blob is evaluated too (<method>-best/).
