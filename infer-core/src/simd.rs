@@ -1,6 +1,6 @@
 //! Runtime SIMD dispatch for the hot kernels, with no std and no `unsafe` of ours.
 //!
-//! What it is for: on x86-64 a kernel body handed to [`widest`] is compiled once per
+//! What it is for: on x86-64 a kernel body handed to `widest` is compiled once per
 //! SIMD level (baseline SSE2, AVX2 + FMA, AVX-512) and the widest one the CPU reports
 //! (cpuid, read by `pulp` without std) runs. On other targets (Cortex-M) the body runs as
 //! compiled for the target. The bodies are integer loops or f32 loops whose order of
