@@ -35,7 +35,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let (mut v, mut s) = (vec![0.0f32; size.values], vec![0u8; size.spikes]);
         let mut ws = Workspace::new(&mut v, &mut s);
         let mut chunk = vec![0.0f32; spec.chunk_len()];
-        let mut st = Overlap::default();
+        // The LIF layers whose spikes feed a block layer: the encoding layer (4) and every
+        // block layer but the last (the last feeds only the residual and the decoder).
+        let mut st = Overlap {
+            last: 4 + 2 * usize::from(spec.blocks),
+            ..Overlap::default()
+        };
         for i in 0..n {
             let o = ActOptions {
                 seed: i as u64,
@@ -105,6 +110,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 #[derive(Default)]
 struct Overlap {
     cur: Vec<(usize, usize, Vec<u8>)>,
+    last: usize,
     sum: u64,
     union: u64,
 }
@@ -119,8 +125,7 @@ impl Overlap {
 
 impl infer_core::Probe<f32> for Overlap {
     fn spikes(&mut self, t: usize, _tau: usize, layer: usize, spikes: &[u8]) {
-        // Layers 4 and 5 feed the two block layers of a one-block model.
-        if layer > 5 {
+        if layer >= self.last {
             return;
         }
         self.sum += spikes.iter().map(|&x| u64::from(x)).sum::<u64>();

@@ -50,20 +50,16 @@ impl WorkspaceSize {
             + spec.z_in_len()
             + 2 * obs
             + spec.cond_hidden as usize
-            + (3 + timesteps(spec)) * h
+            // cur, stat (2·H) and the T current vectors of a layer run layer-major.
+            + (3 + spec.snn_t as usize) * h
             + 2 * h * cache_slots(spec)
             + membranes;
         Self {
             values,
-            spikes: (2 * timesteps(spec) + 1) * h,
+            // T spike vectors of a layer's input and of its output, and the summed counts.
+            spikes: (2 * spec.snn_t as usize + 1) * h,
         }
     }
-}
-
-/// SNN timesteps of a spike-driven layer held at once (layer-major order): T for an SNN,
-/// 1 for an ANN (whose `snn_t` is 1).
-const fn timesteps(spec: &ModelSpec) -> usize {
-    spec.snn_t as usize
 }
 
 /// Slots of the e_s cache: the observation's contribution to the input projection is
@@ -136,11 +132,11 @@ fn carve<'a, V>(spec: &ModelSpec, ws: &'a mut Workspace<'_, V>) -> Option<Parts<
         ch: take(&mut v, spec.cond_hidden as usize),
         cur: take(&mut v, h),
         stat: take(&mut v, 2 * h),
-        tmp: take(&mut v, h * timesteps(spec)),
+        tmp: take(&mut v, h * spec.snn_t as usize),
         es: take(&mut v, 2 * h * cache_slots(spec)),
         mem: v,
-        h: take(&mut b, h * timesteps(spec)),
-        s: take(&mut b, h * timesteps(spec)),
+        h: take(&mut b, h * spec.snn_t as usize),
+        s: take(&mut b, h * spec.snn_t as usize),
         hsum: b,
     })
 }

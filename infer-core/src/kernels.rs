@@ -143,7 +143,7 @@ fn count_synaptic(spikes: &[u8], fan_out: usize, c: &mut LayerCounts) -> u64 {
 }
 
 /// Active rows waiting to be added, per SNN timestep, as input indices (fan-in ≤ 2^12 fits
-/// a u16; 128 bytes of stack where slices would take 512 on a 32-bit target): the
+/// a u16; 144 bytes of stack with the lengths, where slices would take 512 on a 32-bit target): the
 /// spike-driven products add them four at a time (four weight streams in flight, a quarter
 /// of the accumulator loads and stores), and the layer-major order lets one loaded row
 /// serve every timestep it is active in while it is still in the nearest cache.
@@ -245,6 +245,28 @@ fn for_active_rows<'a>(
     }
 }
 
+/// Adds a group of active rows (`size`-byte entries) to `o`, one row after the other per
+/// output: o ← add(…add(add(o, a), b)…), the order a one-row-at-a-time loop has, so the f32
+/// path keeps its bits; four rows go through one pass over `o`.
+#[inline(always)]
+fn add_rows<E: Copy>(o: &mut [E], r: &[&[u8]], size: usize, add: impl Fn(E, &[u8]) -> E) {
+    if let [a, b, c, d] = r {
+        let z = a
+            .chunks_exact(size)
+            .zip(b.chunks_exact(size))
+            .zip(c.chunks_exact(size).zip(d.chunks_exact(size)));
+        for (o, ((a, b), (c, d))) in o.iter_mut().zip(z) {
+            *o = add(add(add(add(*o, a), b), c), d);
+        }
+    } else {
+        for row in r {
+            for (o, w) in o.iter_mut().zip(row.chunks_exact(size)) {
+                *o = add(*o, w);
+            }
+        }
+    }
+}
+
 /// Timestep `tau`'s output of `n` values in `out`, empty past its end.
 fn timestep<V>(out: &mut [V], tau: usize, n: usize) -> &mut [V] {
     out.get_mut(tau * n..(tau + 1) * n).unwrap_or(&mut [])
@@ -292,23 +314,7 @@ pub(crate) fn synaptic_f32(
         #[inline(always)]
         || {
             for_active_rows(l.w_f32, 4 * n, spikes, fi, t, |tau, r| {
-                let o = timestep(out, tau, n);
-                if let [a, b, c, d] = r {
-                    let z = a
-                        .chunks_exact(4)
-                        .zip(b.chunks_exact(4))
-                        .zip(c.chunks_exact(4).zip(d.chunks_exact(4)));
-                    // ((((o + a) + b) + c) + d): the sequential order.
-                    for (o, ((a, b), (c, d))) in o.iter_mut().zip(z) {
-                        *o = *o + f32_at(a) + f32_at(b) + f32_at(c) + f32_at(d);
-                    }
-                } else {
-                    for row in r {
-                        for (o, w) in o.iter_mut().zip(row.chunks_exact(4)) {
-                            *o += f32_at(w);
-                        }
-                    }
-                }
+                add_rows(timestep(out, tau, n), r, 4, |o, w| o + f32_at(w));
             });
         },
     );
@@ -569,25 +575,9 @@ fn synaptic_q_impl<W: WeightBytes>(l: &LayerView<'_>, spikes: &[u8], t: usize, o
         #[inline(always)]
         || {
             for_active_rows(l.w_q, W::SIZE * n, spikes, fi, t, |tau, r| {
-                let o = timestep(out, tau, n);
-                let add =
-                    |o: &mut I8F24, v: i32| *o = I8F24::from_bits(o.to_bits().wrapping_add(v));
-                if let [a, b, c, d] = r {
-                    let z = a
-                        .chunks_exact(W::SIZE)
-                        .zip(b.chunks_exact(W::SIZE))
-                        .zip(c.chunks_exact(W::SIZE).zip(d.chunks_exact(W::SIZE)));
-                    for (o, ((a, b), (c, d))) in o.iter_mut().zip(z) {
-                        let ab = W::get(a).wrapping_add(W::get(b));
-                        add(o, ab.wrapping_add(W::get(c).wrapping_add(W::get(d))));
-                    }
-                } else {
-                    for row in r {
-                        for (o, w) in o.iter_mut().zip(row.chunks_exact(W::SIZE)) {
-                            add(o, W::get(w));
-                        }
-                    }
-                }
+                add_rows(timestep(out, tau, n), r, W::SIZE, |o: I8F24, w| {
+                    I8F24::from_bits(o.to_bits().wrapping_add(W::get(w)))
+                });
             });
         },
     );

@@ -110,19 +110,23 @@ pub fn report(args: &ReportArgs) -> Result<()> {
 mod tests {
     use super::*;
 
+    /// The arguments of a report of `runs` into `out`.
+    fn args(runs: &std::path::Path, out: &std::path::Path, seed_runs: Vec<PathBuf>) -> ReportArgs {
+        ReportArgs {
+            runs: runs.to_path_buf(),
+            out: Some(out.to_path_buf()),
+            paper_widths: false,
+            seed_runs,
+            json: true,
+        }
+    }
+
     #[test]
     fn the_command_writes_the_fixture_tables_byte_for_byte() {
         let runs =
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/report-runs");
         let out = std::env::temp_dir().join(format!("lsdppo-report-cmd-{}", std::process::id()));
-        report(&ReportArgs {
-            runs: runs.clone(),
-            out: Some(out.clone()),
-            paper_widths: false,
-            seed_runs: Vec::new(),
-            json: true,
-        })
-        .expect("report");
+        report(&args(&runs, &out, Vec::new())).expect("report");
         for name in [
             "table2.md",
             "table2.csv",
@@ -145,14 +149,7 @@ mod tests {
         let runs =
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/report-runs");
         let out = std::env::temp_dir().join(format!("lsdppo-report-seeds-{}", std::process::id()));
-        report(&ReportArgs {
-            runs: runs.clone(),
-            out: Some(out.clone()),
-            paper_widths: false,
-            seed_runs: vec![runs.clone()],
-            json: false,
-        })
-        .expect("report");
+        report(&args(&runs, &out, vec![runs.clone()])).expect("report");
         let md = std::fs::read_to_string(out.join("seeds.md")).expect("seeds.md written");
         let csv = std::fs::read_to_string(out.join("seeds.csv")).expect("seeds.csv written");
         // The same folder twice: every row has two equal cells and their mean.
@@ -161,13 +158,7 @@ mod tests {
             csv.lines().count(),
             1 + 2 * collect(&runs).expect("fixture").len()
         );
-        let bad = report(&ReportArgs {
-            runs: runs.clone(),
-            out: Some(out.clone()),
-            paper_widths: false,
-            seed_runs: vec![out.join("no-such-folder")],
-            json: false,
-        });
+        let bad = report(&args(&runs, &out, vec![out.join("no-such-folder")]));
         assert!(bad.is_err(), "a missing seed folder is an error");
         let _ = std::fs::remove_dir_all(&out);
     }
