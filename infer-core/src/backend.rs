@@ -289,17 +289,21 @@ impl Backend for Fixed {
     }
     fn normalize_obs(m: &Model<'_>, raw: &[I16F16], out: &mut [I8F24]) {
         let t = &m.tables;
-        for ((((o, x), lo), scale), &frac) in out
+        for (((((o, x), lo), scale), &frac), off) in out
             .iter_mut()
             .zip(raw)
             .zip(i32s(t.obs_min_q))
             .zip(i32s(t.obs_scale_q))
             .zip(t.obs_scale_frac)
+            .zip(i32s(t.obs_offset_q))
         {
             // |x − lo| < 2^32 (both Q16.16) and 0 < scale < 2^31: the product is below 2^63.
+            // The offset takes back the Q16.16 rounding of lo (in normalised units), so the
+            // result is (x − lo)·scale up to the two Q8.24 roundings.
             let d = i64::from(x.to_bits()) - i64::from(lo);
             let v = rescale(d * i64::from(scale), 16 + u32::from(frac), FRAC);
-            *o = I8F24::from_bits(sat32(v.saturating_sub(i64::from(ONE))));
+            let v = v.saturating_sub(i64::from(ONE) + i64::from(off));
+            *o = I8F24::from_bits(sat32(v));
         }
     }
     fn sdli(m: &Model<'_>, tau1: usize, s: &[I8F24], out: &mut [I8F24]) {

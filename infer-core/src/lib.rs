@@ -82,7 +82,9 @@
 //! Values inside the chain are `I8F24` (Q8.24 in an i32, range ±128): activations,
 //! membranes, x^t, ε̂, biases, LayerNorm gains and shifts, the time embedding, and the
 //! header's LIF and SDLI constants. Observations come in and actions go out as `I16F16`
-//! (Q16.16, raw units), with their minima and the action half-ranges in Q16.16. Weights
+//! (Q16.16, raw units), with their minima and the action half-ranges in Q16.16 (and, per
+//! observation dimension, the Q16.16 rounding of the minimum in normalised units as a
+//! Q8.24 offset, so the normalised state is exact to Q8.24 however narrow the range). Weights
 //! are i8 or i16 with one power-of-two scale per output row (`frac_o` fractional bits,
 //! the most that fit the row's largest weight, at most 24). The sampler rows carry one
 //! fractional-bit count for the table and each observation scale its own (the most that
@@ -97,7 +99,7 @@
 //! | LIF membrane | i64 then i32 | β·u rounded once | saturates |
 //! | sampler | i64 | coefficients and values are i32 ⇒ each product < 2⁶², x0 = c0·x − c1·ε̂ < 2⁶³ | x0 clipped to [−1, 1] before rounding; x saturates |
 //! | Mish, sigmoid | i64 | e^(−\|x\|) in Q2.30 (argument clamped to 32), products < 2⁶² | saturates |
-//! | observation normalisation | i64 | \|x − min\| < 2³² (Q16.16) times a scale < 2³¹ | saturates to ±128 |
+//! | observation normalisation | i64 | \|x − min_q\| < 2³² (Q16.16) times a scale < 2³¹, rounded once to Q8.24, less 1 and the Q8.24 offset | saturates to ±128 |
 //! | spike counts | u8 | ≤ M+1 per timestep, ≤ T·(M+1) ≤ 80 summed | saturating add |
 //!
 //! Mish and the sigmoid are computed from w = e^(−\|x\|) (range reduction by ln 2, an
@@ -108,7 +110,7 @@
 //! its integer square root ([`fixed_math::isqrt`]) and uses a 31-bit reciprocal:
 //! within 2 units of the last place of an f64 LayerNorm (unit tests).
 //!
-//! # The model blob (format version 2)
+//! # The model blob (format version 3)
 //!
 //! All integers little-endian. A blob is a 128-byte header, a table of 16-byte tensor
 //! descriptors, the tensors (each starting at a 16-byte-aligned offset, zero padding
@@ -117,7 +119,7 @@
 //! | bytes | type | field |
 //! |---|---|---|
 //! | 0–7 | `[u8; 8]` | magic `LSDPMODL` |
-//! | 8–9 | u16 | format version (2; other versions are refused with `ModelError::UnsupportedVersion`, naming the version) |
+//! | 8–9 | u16 | format version (3; other versions are refused with `ModelError::UnsupportedVersion`, naming the version) |
 //! | 10–11 | u16 | header length (128) |
 //! | 12–15 | u32 | total blob length, CRC included |
 //! | 16 | u8 | model kind: 1 SNN, 2 ANN |
@@ -155,7 +157,9 @@
 //!    scale 2/(max − min + 10⁻⁶) (each with its own fractional bits, see below), action
 //!    min and half-range (max − min + 10⁻⁶)/2 (Q16.16), sampler rows (the descriptor's
 //!    fractional bits), time embedding (Q8.24); then (i8) the fractional bits of each
-//!    observation scale;
+//!    observation scale; then (i32, Q8.24) the observation offset (min − min_q)·scale_q
+//!    per dimension, with min_q the stored Q16.16 minimum and scale_q the stored scale
+//!    (format 3; the fixed path computes (x − min_q)·scale_q − 1 − offset);
 //! 2. per weighted layer in execution order (time.fc1, time.fc2, cond.fc1, cond.fc2,
 //!    input_proj, block m fc1/fc2 …, decoder; ANN: body.fc1 … instead of input_proj and
 //!    blocks): if flag bit 0, f32 weights, f32 bias and (layers followed by LayerNorm) f32
@@ -166,8 +170,9 @@
 //!    layer indices l + 16 in their ids. The sampler runs it for the last K' steps
 //!    (t < K') and the first set for the others — DPPO's trainable copy and frozen base.
 //!
-//! Tensor ids: tables 0x01–0x08 (f32), 0x11–0x15, 0x18 (fixed point) and 0x19 (the
-//! observation scales' fractional bits) in the order above; layer l, item j: `0x1000 | l
+//! Tensor ids: tables 0x01–0x08 (f32), 0x11–0x15, 0x18 (fixed point), 0x19 (the
+//! observation scales' fractional bits) and 0x1A (the observation offset) in the order
+//! above; layer l, item j: `0x1000 | l
 //! << 4 | j` with j = 0 weight, 1 bias, 2 quantized weight, 3 Q8.24 bias, 4 LN gain, 5 LN
 //! shift, 6 Q8.24 LN gain, 7 Q8.24 LN shift, 8 row fractional bits.
 //!

@@ -91,6 +91,17 @@ fn obs_scale(src: &dyn TensorSource, i: usize) -> f64 {
     2.0 / (hi - lo + 1e-6)
 }
 
+/// The Q16.16 rounding of the observation minimum `lo` (with maximum `hi`) in normalised
+/// units, (lo − lo_q)·scale_q with the stored scale: what the fixed path subtracts after
+/// (x − lo_q)·scale_q so that the result is (x − lo)·scale_q.
+pub(crate) fn obs_offset(lo: f64, hi: f64) -> f64 {
+    let scale = 2.0 / (hi - lo + 1e-6);
+    let frac = table_frac_bits(scale);
+    let scale_q = f64::from(to_q(scale, frac)) / libm::ldexp(1.0, frac as i32);
+    let lo_q = f64::from(to_q(lo, 16)) / 65536.0;
+    (lo - lo_q) * scale_q
+}
+
 /// Writes the blob of `spec` with tensors from `src` into `out` and returns its length.
 /// `out` must hold at least [`blob_len`] bytes; nothing past that length is touched.
 pub fn write_blob(
@@ -139,6 +150,10 @@ fn value(spec: &ModelSpec, src: &dyn TensorSource, kind: TensorKind, i: usize) -
         TensorKind::ActMax => g(SourceTensor::ActMax),
         TensorKind::ObsScaleQ => obs_scale(src, i),
         TensorKind::ObsScaleFracQ => f64::from(table_frac_bits(obs_scale(src, i))),
+        TensorKind::ObsOffsetQ => obs_offset(
+            f64::from(src.get(SourceTensor::ObsMin, i)),
+            f64::from(src.get(SourceTensor::ObsMax, i)),
+        ),
         TensorKind::WeightFracQ(l) => f64::from(weight_frac_bits(
             row_max(spec, src, l as usize, i) as f32,
             spec.weight_bits,
@@ -174,9 +189,11 @@ fn value(spec: &ModelSpec, src: &dyn TensorSource, kind: TensorKind, i: usize) -
 
 fn group_name(kind: TensorKind) -> &'static str {
     match kind {
-        TensorKind::ObsMin | TensorKind::ObsMax | TensorKind::ObsMinQ | TensorKind::ObsScaleQ => {
-            "observation normalization"
-        }
+        TensorKind::ObsMin
+        | TensorKind::ObsMax
+        | TensorKind::ObsMinQ
+        | TensorKind::ObsScaleQ
+        | TensorKind::ObsOffsetQ => "observation normalization",
         TensorKind::ActMin | TensorKind::ActMax | TensorKind::ActMinQ | TensorKind::ActScaleQ => {
             "action normalization"
         }

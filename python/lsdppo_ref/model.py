@@ -178,7 +178,7 @@ class Sdp(nn.Module):
                     raise ValueError(f"{name}: shape {tuple(t.shape)}, expected {tuple(p.shape)}")
                 p.copy_(t.to(torch.float32))
 
-    def _lif(self, currents: list[torch.Tensor]) -> list[torch.Tensor]:
+    def _lif(self, currents: list[torch.Tensor], record: Optional[list] = None) -> list[torch.Tensor]:
         c = self.cfg
         v = torch.zeros_like(currents[0])
         out = []
@@ -187,13 +187,23 @@ class Sdp(nn.Module):
             s = SpikeFn.apply(u, c.lif_threshold, c.surrogate)
             v = u - c.lif_threshold * s
             out.append(s)
+        if record is not None:
+            record.append(out)
         return out
 
-    def forward(self, x: torch.Tensor, k: torch.Tensor, s: torch.Tensor, psi: float = 0.0):
+    def forward(
+        self, x: torch.Tensor, k: torch.Tensor, s: torch.Tensor, psi: float = 0.0,
+        record: Optional[list] = None,
+    ):
         """eps_hat (B, chunk) for noisy chunks `x` (B, chunk) at steps `k` (B,) given
-        normalised states `s` (B, obs); `psi` is the SDLI strength (ignored without SDLI)."""
+        normalised states `s` (B, obs); `psi` is the SDLI strength (ignored without SDLI).
+        With `record` (a list), each LIF layer appends its T spike tensors (B, H), in
+        infer-core's order: the encoding LIF, then each block's fc1 and fc2. The network
+        runs in the dtype of its parameters (`net.double()` for f64; the time embedding,
+        an f32 table in every blob, is widened from f32)."""
         c = self.cfg
-        ek = self._l("time.fc2")(F.mish(self._l("time.fc1")(time_embedding(k, c.time_dim))))
+        temb = time_embedding(k, c.time_dim).to(x.dtype)
+        ek = self._l("time.fc2")(F.mish(self._l("time.fc1")(temb)))
 
         def cond(state):
             return self._l("cond.fc2")(F.mish(self._l("cond.fc1")(state)))
@@ -212,12 +222,12 @@ class Sdp(nn.Module):
             ]
         else:
             currents = [norm(proj(torch.cat([x, ek, cond(s)], dim=1)))] * c.snn_t
-        h = self._lif(currents)
+        h = self._lif(currents, record)
         for m in range(c.blocks):
             fc1, n1 = self._l(f"block{m}.fc1"), self._n(f"block{m}.fc1.norm")
             fc2, n2 = self._l(f"block{m}.fc2"), self._n(f"block{m}.fc2.norm")
-            s1 = self._lif([n1(fc1(ht)) for ht in h])
-            s2 = self._lif([n2(fc2(st)) for st in s1])
+            s1 = self._lif([n1(fc1(ht)) for ht in h], record)
+            s2 = self._lif([n2(fc2(st)) for st in s1], record)
             h = [ht + st for ht, st in zip(h, s2)]
         zbar = torch.stack(h).sum(dim=0) / c.snn_t
         return self._l("decoder")(zbar)

@@ -7,9 +7,10 @@
 use std::fmt::Write as _;
 
 use anyhow::Result;
+use anyhow::{Context, bail};
 use clap::Args;
 use infer_core::NoiseMode;
-use train::crosscheck::{Options, Report, crosscheck};
+use train::crosscheck::{CallDump, Options, Reference, Report, crosscheck_against};
 
 use crate::infer_cmds::ModelSource;
 
@@ -33,6 +34,23 @@ pub struct CrosscheckArgs {
     /// rounding (a diagnostic; the model file is not changed).
     #[arg(long)]
     pub f32_on_weight_grid: bool,
+    /// Also hold infer-core's f32 path against an independent f32 implementation: the
+    /// trainer's forward on the weights of this safetensors file (the sidecar `lsdppo
+    /// export` wrote beside the blob; it must describe the blob exactly). Reported under
+    /// "f32_reference": how often two f32 implementations disagree on a spike.
+    #[arg(
+        long,
+        value_name = "FILE.safetensors",
+        requires = "model",
+        conflicts_with = "f32_on_weight_grid"
+    )]
+    pub reference: Option<std::path::PathBuf>,
+    /// Write every teacher-forced call (observations, x^t, both paths' spikes) to this
+    /// safetensors file, for `python -m lsdppo_ref.spikes` to recompute in PyTorch (f32
+    /// and f64). Written through a temporary file; an existing file is replaced only
+    /// when the new one is complete.
+    #[arg(long, value_name = "FILE.safetensors")]
+    pub dump_calls: Option<std::path::PathBuf>,
     /// Print one JSON object as the last line of stdout.
     #[arg(long)]
     pub json: bool,
@@ -82,6 +100,32 @@ pub fn render(r: &Report) -> Result<String> {
         "executed ACs: f32 {}, fixed {}; action error (free-running chains, raw units): mean {:.6}, max {:.6}",
         r.acs_f32, r.acs_fixed, r.action_err_mean, r.action_err_max
     )?;
+    if let Some(f) = &r.f32_reference {
+        writeln!(
+            t,
+            "infer-core f32 against the {} f32 forward (same weights, same teacher-forced calls):",
+            f.source
+        )?;
+        for l in &f.layers {
+            writeln!(
+                t,
+                "  {:<14} spikes {:>12}, agreement {:>9.5}%",
+                l.name,
+                l.spikes_reference,
+                100.0 * l.agreement
+            )?;
+        }
+        let pct = 100.0 * f.calls_with_spike_mismatch as f64 / r.calls.max(1) as f64;
+        writeln!(
+            t,
+            "  calls with a spike mismatch: {} of {} ({pct:.2}%); max |Δε̂| {:.3e}; action error (free-running): mean {:.6}, max {:.6}",
+            f.calls_with_spike_mismatch,
+            r.calls,
+            f.eps_err_max,
+            f.action_err_mean,
+            f.action_err_max
+        )?;
+    }
     Ok(t)
 }
 
@@ -95,6 +139,30 @@ pub fn crosscheck_report(args: &CrosscheckArgs) -> Result<Report> {
             .map_err(|e| anyhow::anyhow!("--f32-on-weight-grid: {e}"))?;
     }
     let model = args.source.parse(&blob)?;
+    let imported = match &args.reference {
+        Some(path) => {
+            let bytes =
+                std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+            let imp = train::import::read_safetensors(&bytes)
+                .with_context(|| format!("{}", path.display()))?;
+            let rebuilt = imp
+                .blob(imp.options)
+                .with_context(|| format!("{}", path.display()))?;
+            if rebuilt != blob {
+                bail!(
+                    "{} does not describe the model blob: the blob it makes differs (export both from the same checkpoint with the same options; a fine-tuned blob's second weight set is not in a safetensors file)",
+                    path.display()
+                );
+            }
+            Some(imp)
+        }
+        None => None,
+    };
+    let reference = imported.as_ref().map(|imp| Reference {
+        net: &imp.net,
+        params: &imp.params,
+        norm: &imp.norm,
+    });
     let opts = Options {
         chunks: args.chunks,
         seed: args.seed,
@@ -104,7 +172,14 @@ pub fn crosscheck_report(args: &CrosscheckArgs) -> Result<Report> {
             NoiseMode::MeanPath
         },
     };
-    Ok(crosscheck(&model, opts)?)
+    let mut dump = args.dump_calls.as_ref().map(|_| CallDump::default());
+    let report = crosscheck_against(&model, opts, reference, dump.as_mut())?;
+    if let (Some(path), Some(d)) = (&args.dump_calls, &dump) {
+        let bytes = d.to_safetensors()?;
+        train::export::write_atomic(path, &bytes)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(report)
 }
 
 /// `lsdppo crosscheck`.
@@ -135,6 +210,8 @@ mod tests {
             seed: 4,
             ddpm: false,
             f32_on_weight_grid: snap,
+            reference: None,
+            dump_calls: None,
             json: false,
         };
         let plain = crosscheck_report(&args(false)).expect("crosscheck");
@@ -161,6 +238,8 @@ mod tests {
             seed: 4,
             ddpm: false,
             f32_on_weight_grid: false,
+            reference: None,
+            dump_calls: None,
             json: true,
         };
         let r = crosscheck_report(&args).expect("crosscheck");

@@ -13,8 +13,13 @@ use infer_core::{
     act_probed,
 };
 use serde::Serialize;
+use sim::record::Normalization;
 
+use crate::diffusion::{Noise, Schedule, sample};
 use crate::energy::{observation, quantize};
+use crate::export::{normalize_obs, unnormalize_actions};
+use crate::layers::{Mat, ParamSet};
+use crate::sdp::{NetKind, Sdp};
 use crate::{Error, Result};
 
 /// The first spike that differed, in execution order: step K − 1 first; within a step the
@@ -73,6 +78,54 @@ pub struct Report {
     pub first_divergence: Option<Divergence>,
     /// Per LIF layer, in execution order.
     pub layers: Vec<LayerAgreement>,
+    /// infer-core's f32 path against an independent f32 implementation of the same
+    /// weights, when one was given (a key of its own, absent otherwise).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub f32_reference: Option<ReferenceReport>,
+}
+
+/// An independent f32 implementation of the blob's network: the trainer's batched forward
+/// (its own products, summation orders and LayerNorm) on the same f32 weights. Holding
+/// infer-core's f32 path against it measures how often two correct f32 implementations
+/// disagree on a spike, the floor under any fixed-vs-f32 comparison.
+#[derive(Debug, Clone, Copy)]
+pub struct Reference<'a> {
+    /// The wiring.
+    pub net: &'a Sdp,
+    /// The weights (the ones the blob's f32 tensors hold).
+    pub params: &'a ParamSet,
+    /// The normalisation ranges the blob was exported with.
+    pub norm: &'a Normalization,
+}
+
+/// Spike agreement of one LIF layer between infer-core's f32 path and the reference.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ReferenceLayer {
+    /// Layer name, as in [`LayerAgreement::name`].
+    pub name: &'static str,
+    /// Spikes of the reference on the same inputs.
+    pub spikes_reference: u64,
+    /// Fraction of neuron updates whose spike was the same on both.
+    pub agreement: f64,
+}
+
+/// infer-core's f32 path against the reference ([`Reference`]): the same teacher-forced
+/// calls (the reference fed infer-core's f32 x^t) and free-running chains from the same
+/// seeds.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ReferenceReport {
+    /// What the reference is (`trainer`).
+    pub source: &'static str,
+    /// Calls in which at least one spike of the reference differed from infer-core's f32.
+    pub calls_with_spike_mismatch: usize,
+    /// Largest |ε̂_reference − ε̂_f32| over the teacher-forced calls.
+    pub eps_err_max: f64,
+    /// Mean |a_reference − a_f32| over every action entry (raw units, free-running).
+    pub action_err_mean: f64,
+    /// Largest |a_reference − a_f32|.
+    pub action_err_max: f64,
+    /// Per LIF layer, in execution order.
+    pub layers: Vec<ReferenceLayer>,
 }
 
 /// Options of a cross-check.
@@ -128,6 +181,7 @@ impl Slots {
 struct Recorder {
     slots: Slots,
     x: Vec<Vec<f32>>,
+    eps: Vec<Vec<f32>>,
     spikes: Vec<u8>,
 }
 
@@ -141,6 +195,12 @@ impl Probe<f32> for Recorder {
     fn spikes(&mut self, t: usize, tau: usize, layer: usize, spikes: &[u8]) {
         if let Some(dst) = self.spikes.get_mut(self.slots.range(t, tau, layer)) {
             dst.copy_from_slice(spikes);
+        }
+    }
+    fn eps(&mut self, t: usize, eps: &[f32]) {
+        if let Some(slot) = self.eps.get_mut(t) {
+            slot.clear();
+            slot.extend_from_slice(eps);
         }
     }
 }
@@ -160,6 +220,8 @@ struct Forced<'a> {
     tally: &'a mut Tally,
     names: &'a [&'static str],
     call_mismatch: bool,
+    /// The fixed path's spikes of the chunk, in the recorder's slots (when dumping).
+    keep: Option<&'a mut Vec<u8>>,
 }
 
 impl Forced<'_> {
@@ -185,6 +247,13 @@ impl Probe<I8F24> for Forced<'_> {
             .spikes
             .get(self.rec.slots.range(t, tau, layer))
             .unwrap_or(&[]);
+        if let Some(dst) = self
+            .keep
+            .as_deref_mut()
+            .and_then(|k| k.get_mut(self.rec.slots.range(t, tau, layer)))
+        {
+            dst.copy_from_slice(spikes);
+        }
         let j = layer.saturating_sub(4);
         let Some(row) = self.tally.layers.get_mut(j) else {
             return;
@@ -210,6 +279,190 @@ impl Probe<I8F24> for Forced<'_> {
     }
     fn eps(&mut self, _t: usize, _eps: &[I8F24]) {
         self.end_call();
+    }
+}
+
+/// Every teacher-forced call of a cross-check, for an outside reference (the PyTorch
+/// model in f32 or f64) to recompute and compare spike by spike
+/// (`lsdppo crosscheck --dump-calls`). Chunk c, step t, SNN timestep τ, LIF layer j,
+/// neuron n of the spike arrays sit at `((((c·K + t)·T + τ)·L + j)·H + n`.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct CallDump {
+    /// (chunks, K, T, L, H).
+    pub shape: [usize; 5],
+    /// Chunk length (the last dimension of `x`).
+    pub chunk_len: usize,
+    /// Observation length (the last dimension of `obs`).
+    pub obs_dim: usize,
+    /// The raw observation of each chunk (chunks × obs; the Q16.16 value both paths took).
+    pub obs: Vec<f32>,
+    /// x^t that infer-core's f32 path saw before step t (chunks × K × chunk_len); the
+    /// fixed path was fed the same (in Q8.24).
+    pub x: Vec<f32>,
+    /// Spikes of infer-core's f32 path (0/1).
+    pub spikes_f32: Vec<u8>,
+    /// Spikes of the fixed path on the same inputs (0/1).
+    pub spikes_fixed: Vec<u8>,
+}
+
+impl CallDump {
+    /// The dump as a safetensors file: `obs` (chunks, obs) and `x` (chunks, K, chunk) in
+    /// f32, `spikes_f32` and `spikes_fixed` (chunks, K, T, L, H) in u8.
+    pub fn to_safetensors(&self) -> Result<Vec<u8>> {
+        use safetensors::tensor::TensorView;
+        let [c, k, t, l, h] = self.shape;
+        let f32s = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+        let (obs, x) = (f32s(&self.obs), f32s(&self.x));
+        let tensors = [
+            (
+                "obs",
+                safetensors::Dtype::F32,
+                vec![c, self.obs_dim],
+                &obs[..],
+            ),
+            (
+                "x",
+                safetensors::Dtype::F32,
+                vec![c, k, self.chunk_len],
+                &x[..],
+            ),
+            (
+                "spikes_f32",
+                safetensors::Dtype::U8,
+                vec![c, k, t, l, h],
+                &self.spikes_f32[..],
+            ),
+            (
+                "spikes_fixed",
+                safetensors::Dtype::U8,
+                vec![c, k, t, l, h],
+                &self.spikes_fixed[..],
+            ),
+        ];
+        let views = tensors
+            .into_iter()
+            .map(|(n, d, shape, bytes)| TensorView::new(d, shape, bytes).map(|v| (n, v)))
+            .collect::<std::result::Result<Vec<_>, _>>()
+            .map_err(|e| Error::Spec(format!("call dump: {e}")))?;
+        safetensors::serialize(views, None).map_err(|e| Error::Spec(format!("call dump: {e}")))
+    }
+}
+
+/// Running tallies of infer-core's f32 path against the reference.
+#[derive(Debug, Default)]
+struct RefTally {
+    /// Per LIF layer j: (agreeing updates, updates, reference spikes).
+    layers: Vec<(u64, u64, u64)>,
+    mismatched_calls: usize,
+    eps_err_max: f64,
+}
+
+impl Reference<'_> {
+    /// Checks that the reference has the blob's shape, so every index below is in range
+    /// (that its weights are the blob's is the caller's check).
+    fn check(&self, spec: &infer_core::ModelSpec) -> Result<()> {
+        let c = &self.net.config;
+        let n = self.norm;
+        let same = c.obs_dim == usize::from(spec.obs_dim)
+            && c.action_dim == usize::from(spec.action_dim)
+            && c.chunk_len() == spec.chunk_len()
+            && c.k_steps == usize::from(spec.k_steps)
+            && c.hidden == usize::from(spec.hidden)
+            && c.blocks == usize::from(spec.blocks)
+            && c.snn_t == usize::from(spec.snn_t)
+            && (c.kind == NetKind::Snn) == (spec.kind == ModelKind::Snn)
+            && n.obs_min.len() == c.obs_dim
+            && n.obs_max.len() == c.obs_dim
+            && n.action_min.len() == c.action_dim
+            && n.action_max.len() == c.action_dim;
+        if !same {
+            return Err(Error::Spec(
+                "the f32 reference is not a network of the blob's shape".into(),
+            ));
+        }
+        if spec.has_finetuned {
+            return Err(Error::Spec(
+                "the f32 reference holds one weight set; the blob carries a fine-tuned second one"
+                    .into(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// One chunk's K calls in one batch (column t: the x^t infer-core's f32 path saw at
+    /// step t), compared spike by spike with what that path emitted.
+    fn teacher_forced(&self, rec: &Recorder, obs: &[f32], psi: f32, tally: &mut RefTally) {
+        let c = &self.net.config;
+        let (k, a, tt) = (c.k_steps, c.chunk_len(), c.snn_t);
+        let x = Mat::from_fn(a, k, |i, t| {
+            rec.x.get(t).and_then(|x| x.get(i)).copied().unwrap_or(0.0)
+        });
+        let s1 = normalize_obs(self.norm, obs);
+        let s = Mat::from_fn(s1.nrows(), k, |i, _| s1[(i, 0)]);
+        let steps: Vec<usize> = (0..k).collect();
+        let (eps, cache) = self.net.forward(self.params, &x, &steps, &s, psi);
+        for t in 0..k {
+            let want = rec.eps.get(t).map_or(&[][..], Vec::as_slice);
+            for (i, &w) in want.iter().enumerate().take(a) {
+                let e = (f64::from(eps[(i, t)]) - f64::from(w)).abs();
+                tally.eps_err_max = tally.eps_err_max.max(e);
+            }
+        }
+        let thr = c.lif_threshold;
+        let mut mismatch = vec![false; k];
+        for (j, u) in cache.lif_membranes().into_iter().enumerate() {
+            let Some(row) = tally.layers.get_mut(j) else {
+                continue;
+            };
+            let n = u.nrows();
+            for (t, hit) in mismatch.iter_mut().enumerate() {
+                for tau in 0..tt {
+                    let want = rec
+                        .spikes
+                        .get(rec.slots.range(t, tau, 4 + j))
+                        .unwrap_or(&[]);
+                    let col = tau * k + t;
+                    let us = u.as_slice().get(col * n..(col + 1) * n).unwrap_or(&[]);
+                    for (&w, &uu) in want.iter().zip(us) {
+                        let sp = u8::from(uu - thr >= 0.0);
+                        row.1 += 1;
+                        row.2 += u64::from(sp);
+                        if sp == w {
+                            row.0 += 1;
+                        } else {
+                            *hit = true;
+                        }
+                    }
+                }
+            }
+        }
+        tally.mismatched_calls += mismatch.iter().filter(|&&m| m).count();
+    }
+
+    /// The reference's free-running chains for `states` (normalised, one per chunk) from
+    /// `seeds`, in raw action units, one chunk after another.
+    fn chains(
+        &self,
+        states: &[Mat],
+        seeds: &[u64],
+        noise: NoiseMode,
+        psi: f32,
+        std_floor: f32,
+    ) -> Vec<f32> {
+        let c = &self.net.config;
+        let s = Mat::from_fn(c.obs_dim, states.len(), |i, j| states[j][(i, 0)]);
+        let sched = Schedule::new(c.k_steps, std_floor);
+        let noise = match noise {
+            NoiseMode::MeanPath => Noise::MeanPath,
+            _ => Noise::Ddpm,
+        };
+        let x = sample(self.net, self.params, &sched, &s, seeds, noise, psi);
+        (0..states.len())
+            .flat_map(|j| {
+                let col = Mat::from_fn(x.nrows(), 1, |i, _| x[(i, j)]);
+                unnormalize_actions(self.norm, &col, c.action_dim)
+            })
+            .collect()
     }
 }
 
@@ -246,7 +499,22 @@ impl<V: Numeric> Run<V> {
 
 /// Runs the cross-check of `model` (which must carry f32 weights).
 pub fn crosscheck(model: &Model<'_>, opts: Options) -> Result<Report> {
+    crosscheck_against(model, opts, None, None)
+}
+
+/// [`crosscheck`], and with `reference` also infer-core's f32 path against that
+/// independent f32 implementation of the same weights ([`Report::f32_reference`]).
+pub fn crosscheck_against(
+    model: &Model<'_>,
+    opts: Options,
+    reference: Option<Reference<'_>>,
+    mut dump: Option<&mut CallDump>,
+) -> Result<Report> {
     let spec = *model.spec();
+    if let Some(r) = &reference {
+        r.check(&spec)?;
+    }
+    let psi = spec.sdli.map_or(0.0, |p| p.psi);
     if !spec.has_f32 {
         return Err(Error::Infer(
             "the blob carries no f32 weights: export it without --no-f32 to cross-check".into(),
@@ -259,8 +527,23 @@ pub fn crosscheck(model: &Model<'_>, opts: Options) -> Result<Report> {
     let mut rec = Recorder {
         slots,
         x: vec![Vec::new(); k],
+        eps: vec![Vec::new(); k],
         spikes: vec![0; slots.len(k)],
     };
+    let mut ref_tally = RefTally {
+        layers: vec![(0, 0, 0); lifs.len()],
+        ..RefTally::default()
+    };
+    let (mut ref_states, mut ref_seeds, mut f32_outs) = (Vec::new(), Vec::new(), Vec::new());
+    let mut fixed_spikes = vec![0u8; slots.len(k)];
+    if let Some(d) = dump.as_deref_mut() {
+        *d = CallDump {
+            shape: [opts.chunks, k, slots.t_snn, slots.lifs, slots.width],
+            chunk_len: spec.chunk_len(),
+            obs_dim: usize::from(spec.obs_dim),
+            ..CallDump::default()
+        };
+    }
     let mut tally = Tally {
         layers: vec![(0, 0, 0, 0); lifs.len()],
         ..Tally::default()
@@ -284,13 +567,28 @@ pub fn crosscheck(model: &Model<'_>, opts: Options) -> Result<Report> {
             noise: opts.noise,
         };
         f32_run.act(model, &obs, act_opts, &mut c32, &mut rec)?;
+        if let Some(r) = &reference {
+            r.teacher_forced(&rec, &obs, psi, &mut ref_tally);
+            ref_states.push(normalize_obs(r.norm, &obs));
+            ref_seeds.push(seed);
+            f32_outs.extend_from_slice(&f32_run.out);
+        }
         let mut forced = Forced {
             rec: &rec,
             tally: &mut tally,
             names: &names,
             call_mismatch: false,
+            keep: dump.as_ref().map(|_| &mut fixed_spikes),
         };
         fixed_run.act(model, &obs_q, act_opts, &mut scratch, &mut forced)?;
+        if let Some(d) = dump.as_deref_mut() {
+            d.obs.extend_from_slice(&obs);
+            for xt in &rec.x {
+                d.x.extend_from_slice(xt);
+            }
+            d.spikes_f32.extend_from_slice(&rec.spikes);
+            d.spikes_fixed.extend_from_slice(&fixed_spikes);
+        }
         fixed_run.act(model, &obs_q, act_opts, &mut cq, &mut infer_core::NoProbe)?;
         for (a, q) in f32_run.out.iter().zip(&fixed_run.out) {
             let e = (f64::from(*a) - q.to_num::<f64>()).abs();
@@ -316,7 +614,40 @@ pub fn crosscheck(model: &Model<'_>, opts: Options) -> Result<Report> {
             },
         })
         .collect();
+    let f32_reference = reference.map(|r| {
+        let chains = r.chains(&ref_states, &ref_seeds, opts.noise, psi, spec.std_floor);
+        let errs: Vec<f64> = chains
+            .iter()
+            .zip(&f32_outs)
+            .map(|(&a, &b)| (f64::from(a) - f64::from(b)).abs())
+            .collect();
+        ReferenceReport {
+            source: "trainer",
+            calls_with_spike_mismatch: ref_tally.mismatched_calls,
+            eps_err_max: ref_tally.eps_err_max,
+            action_err_mean: if errs.is_empty() {
+                0.0
+            } else {
+                errs.iter().sum::<f64>() / errs.len() as f64
+            },
+            action_err_max: errs.iter().copied().fold(0.0, f64::max),
+            layers: names
+                .iter()
+                .zip(&ref_tally.layers)
+                .map(|(&name, &(same, all, sr))| ReferenceLayer {
+                    name,
+                    spikes_reference: sr,
+                    agreement: if all == 0 {
+                        1.0
+                    } else {
+                        same as f64 / all as f64
+                    },
+                })
+                .collect(),
+        }
+    });
     Ok(Report {
+        f32_reference,
         chunks: opts.chunks,
         calls: opts.chunks * k,
         calls_with_spike_mismatch: tally.mismatched_calls,
@@ -412,6 +743,7 @@ mod tests {
         let mut rec = Recorder {
             slots,
             x: vec![vec![0.25; spec.chunk_len()]; k],
+            eps: vec![Vec::new(); k],
             spikes: vec![0; slots.len(k)],
         };
         let width = usize::from(spec.hidden);
@@ -428,6 +760,7 @@ mod tests {
             tally: &mut tally,
             names: &names,
             call_mismatch: false,
+            keep: None,
         };
         // The forced input is the recorded x^t in Q8.24.
         let mut x = vec![I8F24::ZERO; spec.chunk_len()];
@@ -530,5 +863,108 @@ mod tests {
             r.action_err_mean,
             r.action_err_max
         );
+    }
+
+    /// A trainer network, its normalisation and its exported blob.
+    fn trainer_model(sdli: bool) -> (Sdp, ParamSet, Normalization, Vec<u8>) {
+        let mut cfg = crate::sdp::SdpConfig::cpu_default(9, 3);
+        (cfg.hidden, cfg.cond_hidden, cfg.k_steps, cfg.k_finetune) = (32, 24, 8, 4);
+        cfg.sdli = sdli.then(crate::sdp::SdliConfig::default);
+        let mut ps = ParamSet::new();
+        let net = Sdp::new(cfg, &mut ps, 7);
+        for n in &net.norms {
+            ps.tensors[n.gain] *= 1.5;
+        }
+        let norm = Normalization {
+            obs_min: (0..9).map(|i| -1.0 - 0.1 * i as f32).collect(),
+            obs_max: (0..9).map(|i| 1.0 + 0.05 * i as f32).collect(),
+            action_min: vec![-0.5, -0.6, -0.7],
+            action_max: vec![0.7, 0.8, 0.9],
+        };
+        let blob = crate::export::blob(&net, &ps, &norm, crate::export::ExportOptions::default())
+            .expect("blob");
+        (net, ps, norm, blob)
+    }
+
+    #[test]
+    fn the_trainer_reference_agrees_with_infer_core_f32_and_a_changed_one_does_not() {
+        for sdli in [false, true] {
+            let (net, ps, norm, blob) = trainer_model(sdli);
+            let model = Model::from_bytes(&blob).expect("model");
+            let opts = Options {
+                chunks: 6,
+                seed: 2,
+                noise: NoiseMode::MeanPath,
+            };
+            let same = Reference {
+                net: &net,
+                params: &ps,
+                norm: &norm,
+            };
+            let mut dump = CallDump::default();
+            let r = crosscheck_against(&model, opts, Some(same), Some(&mut dump)).expect("run");
+            let f = r.f32_reference.expect("reference report");
+            assert!(f.layers.iter().any(|l| l.spikes_reference > 0), "it spikes");
+            // The trainer's spiking layers keep infer-core's summation order: every spike
+            // agrees; ε̂ differs by the dense layers' rounding only.
+            assert_eq!(f.calls_with_spike_mismatch, 0, "{f:?}");
+            assert!(f.eps_err_max < 1e-4, "{}", f.eps_err_max);
+            assert!(f.action_err_max < 1e-3, "{}", f.action_err_max);
+            // The dump holds every call of both paths.
+            let [c, k, t, l, h] = dump.shape;
+            assert_eq!((c, k), (6, 8));
+            assert_eq!(dump.spikes_f32.len(), c * k * t * l * h);
+            assert_eq!(dump.spikes_fixed.len(), dump.spikes_f32.len());
+            assert_eq!(dump.x.len(), c * k * dump.chunk_len);
+            assert_eq!(dump.obs.len(), c * dump.obs_dim);
+            let st = dump.to_safetensors().expect("safetensors");
+            let parsed = safetensors::SafeTensors::deserialize(&st).expect("parse");
+            assert_eq!(
+                parsed.tensor("spikes_fixed").expect("t").shape(),
+                [c, k, t, l, h]
+            );
+            // A reference whose encoding currents are shifted (the input projection's
+            // LayerNorm shift; a shift of its bias alone would be normalised away)
+            // disagrees.
+            let mut moved = ps.clone();
+            let shift = net.norms[0].shift;
+            moved.tensors[shift].iter_mut().for_each(|v| *v += 0.5);
+            let other = Reference {
+                net: &net,
+                params: &moved,
+                norm: &norm,
+            };
+            let r = crosscheck_against(&model, opts, Some(other), None).expect("run");
+            let f = r.f32_reference.expect("reference report");
+            assert!(
+                f.calls_with_spike_mismatch > 0 && f.eps_err_max > 1e-3,
+                "{f:?}"
+            );
+            assert!(f.layers.iter().any(|l| l.agreement < 1.0));
+        }
+        // A reference of another shape is an error, not a panic.
+        let (net, ps, norm, _) = trainer_model(false);
+        let (_, _, _, other_blob) = {
+            let mut cfg = crate::sdp::SdpConfig::cpu_default(9, 3);
+            (cfg.hidden, cfg.cond_hidden, cfg.k_steps, cfg.k_finetune) = (16, 24, 8, 4);
+            let mut ps2 = ParamSet::new();
+            let net2 = Sdp::new(cfg, &mut ps2, 1);
+            let b =
+                crate::export::blob(&net2, &ps2, &norm, crate::export::ExportOptions::default())
+                    .expect("blob");
+            (net2, ps2, (), b)
+        };
+        let model = Model::from_bytes(&other_blob).expect("model");
+        let opts = Options {
+            chunks: 1,
+            seed: 0,
+            noise: NoiseMode::MeanPath,
+        };
+        let r = Reference {
+            net: &net,
+            params: &ps,
+            norm: &norm,
+        };
+        assert!(crosscheck_against(&model, opts, Some(r), None).is_err());
     }
 }

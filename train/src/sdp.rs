@@ -46,6 +46,20 @@ impl SdpCache {
     pub fn features(&self) -> &Mat {
         &self.zbar
     }
+
+    /// The pre-reset membranes of every LIF layer in infer-core's order (the encoding
+    /// LIF, then each block's fc1 and fc2), time-stacked (hidden × T·B); empty for an ANN.
+    pub fn lif_membranes(&self) -> Vec<&Mat> {
+        let Some(snn) = &self.snn else {
+            return Vec::new();
+        };
+        let mut out = vec![snn.lif_in.membranes()];
+        for (a, b) in snn.lif1.iter().zip(&snn.lif2) {
+            out.push(a.membranes());
+            out.push(b.membranes());
+        }
+        out
+    }
 }
 
 /// Everything the backward pass needs from one forward pass.

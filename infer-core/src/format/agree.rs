@@ -13,7 +13,7 @@
 use crate::error::ModelError;
 use crate::schedule;
 use crate::spec::ModelSpec;
-use crate::writer::{VALUE_RANGE, table_frac_bits, weight_frac_bits};
+use crate::writer::{VALUE_RANGE, obs_offset, table_frac_bits, weight_frac_bits};
 
 use super::header::{to_q, to_q16, to_q24};
 use super::layout::SCHED_COLS;
@@ -86,7 +86,11 @@ pub(crate) fn check_normalisation(t: &Tables<'_>) -> Result<(), ModelError> {
                 let frac = table_frac_bits(x);
                 u32::from(f) == frac && to_q(x, frac) == q
             });
+    let offsets = f32s(t.obs_min)
+        .zip(f32s(t.obs_max))
+        .map(|(a, b)| obs_offset(f64::from(a), f64::from(b)));
     let agree = q16_of(t.obs_min_q, f32s(t.obs_min).map(f64::from))
+        && q24_of(t.obs_offset_q, offsets)
         && scales_agree
         && t.obs_scale_q.len() == t.obs_scale_frac.len() * 4
         && q16_of(t.act_min_q, f32s(t.act_min).map(f64::from))

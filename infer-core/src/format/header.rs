@@ -11,9 +11,10 @@ use super::{rd_f32, rd_u16, rd_u32};
 
 /// The first eight bytes of every blob.
 pub const MAGIC: [u8; 8] = *b"LSDPMODL";
-/// The format version this build writes and reads (2: Q8.24 values, per-row weight
-/// scales; a version-1 blob is refused with `ModelError::UnsupportedVersion(1)`).
-pub const FORMAT_VERSION: u16 = 2;
+/// The format version this build writes and reads (3: Q8.24 values, per-row weight
+/// scales, and the observation offset that makes up for the Q16.16 rounding of the
+/// observation minima; an older blob is refused with `ModelError::UnsupportedVersion`).
+pub const FORMAT_VERSION: u16 = 3;
 /// Bytes of the fixed header.
 pub const HEADER_LEN: usize = 128;
 

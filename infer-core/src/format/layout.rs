@@ -86,6 +86,11 @@ pub enum TensorKind {
     TimeEmbQ,
     /// Fractional bits of each observation scale (i8, 0 ..= 30).
     ObsScaleFracQ,
+    /// (min − min_q)·scale per observation dimension, Q8.24: the Q16.16 rounding of the
+    /// minimum ([`TensorKind::ObsMinQ`]) in normalised units, which the fixed path
+    /// subtracts after the scale product, so the normalised state equals
+    /// (x − min)·scale up to one Q8.24 rounding (format version 3).
+    ObsOffsetQ,
     /// Layer weights, f32, `[out][in]` (dense) or `[in][out]` (synaptic).
     Weight(u8),
     /// Layer bias, f32.
@@ -130,6 +135,7 @@ impl TensorKind {
             Self::SchedQ => 0x15,
             Self::TimeEmbQ => 0x18,
             Self::ObsScaleFracQ => 0x19,
+            Self::ObsOffsetQ => 0x1A,
             Self::Weight(l) => layer(l, 0),
             Self::Bias(l) => layer(l, 1),
             Self::WeightQ(l) => layer(l, 2),
@@ -157,8 +163,8 @@ pub struct TensorSlot {
     pub len: usize,
 }
 
-/// Most tensors a blob can hold: 15 tables + 9 per layer of two weight sets.
-pub const MAX_TENSORS: usize = 15 + 2 * 9 * MAX_LAYERS;
+/// Most tensors a blob can hold: 16 tables + 9 per layer of two weight sets.
+pub const MAX_TENSORS: usize = 16 + 2 * 9 * MAX_LAYERS;
 
 /// The tensors a spec implies, in blob order (fixed capacity, no allocation).
 #[derive(Debug, Clone, Copy)]
@@ -206,6 +212,7 @@ impl TensorList {
             (TensorKind::SchedQ, DType::I32, k * SCHED_COLS),
             (TensorKind::TimeEmbQ, DType::I32, temb),
             (TensorKind::ObsScaleFracQ, DType::I8, obs),
+            (TensorKind::ObsOffsetQ, DType::I32, obs),
         ];
         for (kind, dtype, len) in tables {
             list.push(kind, dtype, len);

@@ -60,6 +60,7 @@ pub(crate) struct Tables<'a> {
     pub(crate) obs_min_q: &'a [u8],
     pub(crate) obs_scale_q: &'a [u8],
     pub(crate) obs_scale_frac: &'a [u8],
+    pub(crate) obs_offset_q: &'a [u8],
     pub(crate) act_min_q: &'a [u8],
     pub(crate) act_scale_q: &'a [u8],
     pub(crate) sched_q: &'a [u8],
@@ -233,6 +234,7 @@ impl<'a> Model<'a> {
             }
             TensorKind::TimeEmbQ => t.temb_q = data,
             TensorKind::ObsScaleFracQ => t.obs_scale_frac = data,
+            TensorKind::ObsOffsetQ => t.obs_offset_q = data,
             TensorKind::Weight(l) => layers[layer(l)].w_f32 = data,
             TensorKind::Bias(l) => layers[layer(l)].b_f32 = data,
             TensorKind::WeightFracQ(l) => layers[layer(l)].w_frac = data,

@@ -89,11 +89,66 @@ fn a_table_edited_in_one_copy_only_is_rejected() {
         let nudged = f32_at(&blob, at) + 0.01;
         assert_eq!(edited(&blob, at, &nudged.to_le_bytes()), want);
     }
-    for view in [t.obs_min_q, t.act_scale_q, t.sched_q, t.temb_q] {
+    for view in [
+        t.obs_min_q,
+        t.obs_offset_q,
+        t.act_scale_q,
+        t.sched_q,
+        t.temb_q,
+    ] {
         let at = offset(&blob, view);
         let q = i32::from_le_bytes([blob[at], blob[at + 1], blob[at + 2], blob[at + 3]]);
         assert!(edited(&blob, at, &(q - 1).to_le_bytes()).is_some());
     }
+}
+
+/// Narrow observation ranges whose minima are off the Q16.16 grid: the fixed path's
+/// normalised state is (x − min)·scale − 1 within two units of Q8.24 and the scale's own
+/// rounding. Without the offset of format 3 the Q16.16 rounding of the minimum (up to
+/// 2⁻¹⁷ raw) would reach 2⁻¹⁷·scale ≈ 1.5·10⁻³ here; with it, the error is ~10⁻⁷.
+#[test]
+fn observation_normalisation_takes_back_the_rounding_of_the_minimum() {
+    use crate::backend::{Backend, Fixed};
+    use crate::writer::{SourceTensor, TensorSource};
+    struct Narrow(SyntheticSource);
+    impl TensorSource for Narrow {
+        fn get(&self, t: SourceTensor, i: usize) -> f32 {
+            match t {
+                SourceTensor::ObsMin => 0.123_456_7 + 0.031_25 * i as f32,
+                SourceTensor::ObsMax => 0.133_456_7 + 0.031_25 * i as f32,
+                _ => self.0.get(t, i),
+            }
+        }
+    }
+    let spec = small_spec(false);
+    let src = Narrow(SyntheticSource::new(spec, 3));
+    let blob = super::fixtures::blob_of(&spec, &src);
+    let model = Model::from_bytes(&blob).expect("valid");
+    let n = usize::from(spec.obs_dim);
+    let mut worst = 0.0f64;
+    for step in 0..64 {
+        let raw: Vec<I16F16> = (0..n)
+            .map(|i| {
+                let lo = f64::from(src.get(SourceTensor::ObsMin, i));
+                I16F16::from_num(lo + 0.01 * f64::from(step) / 63.0)
+            })
+            .collect();
+        let mut out = vec![I8F24::ZERO; n];
+        Fixed::normalize_obs(&model, &raw, &mut out);
+        for (i, (x, v)) in raw.iter().zip(&out).enumerate() {
+            let (lo, hi) = (
+                f64::from(src.get(SourceTensor::ObsMin, i)),
+                f64::from(src.get(SourceTensor::ObsMax, i)),
+            );
+            let want = (x.to_num::<f64>() - lo) * 2.0 / (hi - lo + 1e-6) - 1.0;
+            worst = worst.max((v.to_num::<f64>() - want).abs());
+        }
+    }
+    // Two roundings to Q8.24 (2⁻²⁵ each) and the scale's 31 significant bits.
+    assert!(
+        worst < 2.0f64.powi(-23),
+        "worst normalisation error {worst:e}"
+    );
 }
 
 #[test]

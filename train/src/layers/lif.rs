@@ -42,6 +42,14 @@ pub struct LifCache {
     u: Mat,
 }
 
+impl LifCache {
+    /// The pre-reset membranes u_τ (time-stacked, `n × t·b`); a neuron spiked at τ
+    /// exactly when u_τ − u_thr ≥ 0 (the Heaviside forward).
+    pub fn membranes(&self) -> &Mat {
+        &self.u
+    }
+}
+
 impl Lif {
     #[inline(always)]
     fn spike(&self, u: f32) -> f32 {
