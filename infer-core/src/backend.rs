@@ -29,12 +29,15 @@ pub(crate) trait Backend {
     fn dense(m: &Model<'_>, l: usize, x: &[Self::V], out: &mut [Self::V], c: &mut LayerCounts);
     /// The spike-driven layer `l` for several SNN timesteps at once: `s` holds one vector
     /// of fan-in counts per timestep and `out` one of fan-out values, τ-major; `acs[τ]`
-    /// grows by the ACs of timestep τ (one entry per timestep).
+    /// grows by the ACs of timestep τ (one entry per timestep). `lo` is scratch for the
+    /// residual plane's sums of a 32-bit blob (as long as `out`; empty otherwise).
+    #[allow(clippy::too_many_arguments)]
     fn synaptic(
         m: &Model<'_>,
         l: usize,
         s: &[u8],
         out: &mut [Self::V],
+        lo: &mut [Self::V],
         c: &mut LayerCounts,
         acs: &mut [u64],
     );
@@ -113,6 +116,7 @@ impl Backend for F32 {
         l: usize,
         s: &[u8],
         out: &mut [f32],
+        _lo: &mut [f32],
         c: &mut LayerCounts,
         acs: &mut [u64],
     ) {
@@ -245,6 +249,7 @@ impl Backend for Fixed {
         l: usize,
         s: &[u8],
         out: &mut [I8F24],
+        lo: &mut [I8F24],
         c: &mut LayerCounts,
         acs: &mut [u64],
     ) {
@@ -254,6 +259,7 @@ impl Backend for Fixed {
             m.fixed.ln_eps,
             s,
             out,
+            lo,
             c,
             acs,
         );

@@ -74,15 +74,26 @@ fn spike_decoder_q_impl<W: WeightBytes>(
     {
         // T ≤ 16 and frac ≤ 24: the divisor is below 2^29.
         let den = (t.max(1) as i64) << row_frac(l, r);
-        let mut acc = 0i64;
-        for (&s, w) in hsum.iter().zip(row.chunks_exact(W::SIZE)) {
-            let w = i64::from(W::get(w));
-            for _ in 0..s {
-                acc += w;
+        let sum = |row: &[u8], size: usize, get: fn(&[u8]) -> i32| {
+            let mut acc = 0i64;
+            for (&s, w) in hsum.iter().zip(row.chunks_exact(size)) {
+                let w = i64::from(get(w));
+                for _ in 0..s {
+                    acc += w;
+                }
             }
-        }
-        // |acc| < 2^34, so acc · 2^24 < 2^58.
-        let q = ((acc << FRAC) + den / 2).div_euclid(den);
+            acc
+        };
+        let acc = sum(row, W::SIZE, W::get);
+        let lo = l.w_lo.get(r * 2 * n..(r + 1) * 2 * n).unwrap_or(&[]);
+        let q = if lo.is_empty() {
+            // |acc| < 2^34, so acc · 2^24 < 2^58.
+            ((acc << FRAC) + den / 2).div_euclid(den)
+        } else {
+            // Both planes in units of 2^−(frac + 15): |total| < 2^50, · 2^9 < 2^59.
+            let total = (acc << 15) + sum(lo, 2, W16::get);
+            ((total << (FRAC - 15)) + den / 2).div_euclid(den)
+        };
         *o = I8F24::from_bits(sat32(q + i64::from(b)));
     }
 }
@@ -102,4 +113,9 @@ pub(crate) fn spike_decoder_q(
         spike_decoder_q_impl::<W16>(l, t, hsum, out);
     }
     count(l, hsum, c);
+    if !l.w_lo.is_empty() {
+        // The residual plane's row additions (a 32-bit blob).
+        let total: u64 = hsum.iter().map(|&s| u64::from(s)).sum();
+        c.acs += total * l.geom.fan_out as u64;
+    }
 }

@@ -53,12 +53,22 @@ impl WorkspaceSize {
             // cur, stat (2·H) and the T current vectors of a layer run layer-major.
             + (3 + spec.snn_t as usize) * h
             + 2 * h * cache_slots(spec)
+            + residual_len(spec)
             + membranes;
         Self {
             values,
             // T spike vectors of a layer's input and of its output, and the summed counts.
             spikes: (2 * spec.snn_t as usize + 1) * h,
         }
+    }
+}
+
+/// Values for a layer's residual-plane sums (T vectors of H; 32-bit blobs only).
+const fn residual_len(spec: &ModelSpec) -> usize {
+    if spec.weight_bits == 32 {
+        spec.snn_t as usize * spec.hidden as usize
+    } else {
+        0
     }
 }
 
@@ -100,6 +110,7 @@ struct Parts<'a, V> {
     stat: &'a mut [V],
     tmp: &'a mut [V],
     es: &'a mut [V],
+    lo: &'a mut [V],
     mem: &'a mut [V],
     h: &'a mut [u8],
     s: &'a mut [u8],
@@ -134,6 +145,7 @@ fn carve<'a, V>(spec: &ModelSpec, ws: &'a mut Workspace<'_, V>) -> Option<Parts<
         stat: take(&mut v, 2 * h),
         tmp: take(&mut v, h * spec.snn_t as usize),
         es: take(&mut v, 2 * h * cache_slots(spec)),
+        lo: take(&mut v, residual_len(spec)),
         mem: v,
         h: take(&mut b, h * spec.snn_t as usize),
         s: take(&mut b, h * spec.snn_t as usize),
@@ -290,13 +302,13 @@ fn denoise<B: Backend>(
                 let (u1, rest) = core::mem::take(&mut blocks).split_at_mut(h);
                 let (u2, rest) = rest.split_at_mut(h);
                 blocks = rest;
-                B::synaptic(m, set + l1, p.h, p.tmp, &mut c.layers[l1], acs);
+                B::synaptic(m, set + l1, p.h, p.tmp, p.lo, &mut c.layers[l1], acs);
                 let per_tau = p.tmp.chunks_exact(h).zip(p.s.chunks_exact_mut(h));
                 for (tau, (i, sv)) in per_tau.enumerate() {
                     B::lif(m, u1, i, sv, &mut c.layers[l1]);
                     probe.spikes(t, tau, l1, sv);
                 }
-                B::synaptic(m, set + l2, p.s, p.tmp, &mut c.layers[l2], acs);
+                B::synaptic(m, set + l2, p.s, p.tmp, p.lo, &mut c.layers[l2], acs);
                 let per_tau = p.tmp.chunks_exact(h).zip(p.s.chunks_exact_mut(h));
                 for (tau, (i, sv)) in per_tau.enumerate() {
                     B::lif(m, u2, i, sv, &mut c.layers[l2]);

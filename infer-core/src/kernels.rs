@@ -436,7 +436,32 @@ fn dense_q_acc<W: WeightBytes>(
         #[inline(always)]
         || dense_q_rows::<W>(l, n, c0, c1, cols, x, &mut emit),
     );
-    c.macs += (rows * cols.len) as u64;
+    c.macs += (rows * cols.len * planes(l)) as u64;
+}
+
+/// Weight planes a layer's products run over: 2 with the residual plane of a 32-bit blob.
+#[inline]
+pub(crate) fn planes(l: &LayerView<'_>) -> usize {
+    if l.w_lo.is_empty() { 1 } else { 2 }
+}
+
+/// Σ x_j·w_j over one row of `W::SIZE`-byte weights, in i64 (exact).
+#[inline(always)]
+fn dot_q<W: WeightBytes>(row: &[u8], x: &[I8F24]) -> i64 {
+    // Eight partial sums in independent lanes, so the loop vectorises.
+    let mut lanes = [0i64; 8];
+    let mut wc = row.chunks_exact(8 * W::SIZE);
+    let mut xc = x.chunks_exact(8);
+    for (w8, x8) in (&mut wc).zip(&mut xc) {
+        for ((l, w), xi) in lanes.iter_mut().zip(w8.chunks_exact(W::SIZE)).zip(x8) {
+            *l += i64::from(xi.to_bits()) * i64::from(W::get(w));
+        }
+    }
+    let mut acc: i64 = lanes.iter().sum();
+    for (w, xi) in wc.remainder().chunks_exact(W::SIZE).zip(xc.remainder()) {
+        acc += i64::from(xi.to_bits()) * i64::from(W::get(w));
+    }
+    acc
 }
 
 /// The rows of [`dense_q_acc`]; returns how many ran.
@@ -451,21 +476,18 @@ fn dense_q_rows<W: WeightBytes>(
     emit: &mut impl FnMut(usize, i64),
 ) -> usize {
     let mut rows = 0;
+    // The residual plane (32-bit blobs) is i16 in the layout of `w_q`.
+    let lo_cols = (2 * (c0 / W::SIZE), 2 * (c1 / W::SIZE));
     for (o, (row, b)) in l.w_q.chunks_exact(W::SIZE * n).zip(i32s(l.b_q)).enumerate() {
         let row = row.get(c0..c1).unwrap_or(&[]);
         // |x| < 2^31, |w| < 2^15, fan-in ≤ 2^12: |acc| < 2^58, plus the bias < 2^55.
-        // Eight partial sums in independent lanes, so the loop vectorises.
-        let mut lanes = [0i64; 8];
-        let mut wc = row.chunks_exact(8 * W::SIZE);
-        let mut xc = x.chunks_exact(8);
-        for (w8, x8) in (&mut wc).zip(&mut xc) {
-            for ((l, w), xi) in lanes.iter_mut().zip(w8.chunks_exact(W::SIZE)).zip(x8) {
-                *l += i64::from(xi.to_bits()) * i64::from(W::get(w));
-            }
-        }
-        let mut acc: i64 = lanes.iter().sum();
-        for (w, xi) in wc.remainder().chunks_exact(W::SIZE).zip(xc.remainder()) {
-            acc += i64::from(xi.to_bits()) * i64::from(W::get(w));
+        let mut acc = dot_q::<W>(row, x);
+        if !l.w_lo.is_empty() {
+            // The residual row is 2^15 finer: |Σ x·r| < 2^31 · 2^14 · 2^12 = 2^57, added
+            // once rounded to the first plane's units.
+            let at = o * 2 * n;
+            let lo = l.w_lo.get(at + lo_cols.0..at + lo_cols.1).unwrap_or(&[]);
+            acc += shr_round(dot_q::<W16>(lo, x), 15);
         }
         if cols.bias {
             acc += i64::from(b) << row_frac(l, o);
@@ -565,7 +587,13 @@ pub(crate) fn dense_q(
 
 /// The raw sums of a spike-driven product over the timesteps of `spikes` (see
 /// [`synaptic_f32`] for the layout), wrapping i32 additions of `W::SIZE`-byte weights.
-fn synaptic_q_impl<W: WeightBytes>(l: &LayerView<'_>, spikes: &[u8], t: usize, out: &mut [I8F24]) {
+fn synaptic_q_impl<W: WeightBytes>(
+    l: &LayerView<'_>,
+    w: &[u8],
+    spikes: &[u8],
+    t: usize,
+    out: &mut [I8F24],
+) {
     let (fi, n) = (l.geom.fan_in, l.geom.fan_out);
     // Accumulate raw weights in i32: fan-in ≤ 2^12 inputs with counts ≤ 5 and |w| < 2^15
     // give |acc| < 6.8·10^8 < 2^30 (MAX_WIDTH, MAX_BLOCKS in `spec`). Integer addition is
@@ -574,7 +602,7 @@ fn synaptic_q_impl<W: WeightBytes>(l: &LayerView<'_>, spikes: &[u8], t: usize, o
     crate::simd::widest(
         #[inline(always)]
         || {
-            for_active_rows(l.w_q, W::SIZE * n, spikes, fi, t, |tau, r| {
+            for_active_rows(w, W::SIZE * n, spikes, fi, t, |tau, r| {
                 add_rows(timestep(out, tau, n), r, W::SIZE, |o: I8F24, w| {
                     I8F24::from_bits(o.to_bits().wrapping_add(W::get(w)))
                 });
@@ -587,21 +615,40 @@ fn synaptic_q_impl<W: WeightBytes>(l: &LayerView<'_>, spikes: &[u8], t: usize, o
 /// `spikes`, spike-driven, integer-only (layout and counting as in [`synaptic_f32`]). The
 /// raw integer sums stay in `out` until the LayerNorm reads them as wide values
 /// (`acc · 2^(32 − frac_o) + b · 2^8`, exact) and overwrites each with its result.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn synaptic_q(
     l: &LayerView<'_>,
     bits8: bool,
     eps: LnEps,
     spikes: &[u8],
     out: &mut [I8F24],
+    lo: &mut [I8F24],
     c: &mut LayerCounts,
     acs: &mut [u64],
 ) {
     let (fi, n) = (l.geom.fan_in, l.geom.fan_out);
     let t = acs.len().min(out.len() / n.max(1)).min(MAX_T);
     if bits8 {
-        synaptic_q_impl::<W8>(l, spikes, t, out);
+        synaptic_q_impl::<W8>(l, l.w_q, spikes, t, out);
     } else {
-        synaptic_q_impl::<W16>(l, spikes, t, out);
+        synaptic_q_impl::<W16>(l, l.w_q, spikes, t, out);
+    }
+    if !l.w_lo.is_empty() {
+        // A 32-bit blob: the residual plane's sums beside the first plane's (`lo` holds
+        // `t` vectors), combined in the wide LayerNorm input.
+        synaptic_q_impl::<W16>(l, l.w_lo, spikes, t, lo);
+        let mut tau = 0;
+        finish_timesteps(spikes, fi, out, n, c, acs, |o, c| {
+            finish_synaptic_planes(l, eps, o, timestep(lo, tau, n), c);
+            tau += 1;
+        });
+        // The residual plane's ACs: the same rows added once more.
+        for (s, a) in spikes.chunks_exact(fi.max(1)).zip(acs.iter_mut()) {
+            let extra = s.iter().map(|&v| u64::from(v)).sum::<u64>() * n as u64;
+            *a += extra;
+            c.acs += extra;
+        }
+        return;
     }
     crate::simd::widest(
         #[inline(always)]
@@ -651,6 +698,35 @@ pub(crate) fn finish_synaptic_q(
             let acc = i64::from(v.to_bits());
             let q = rescale(acc, row_frac(l, o), FRAC);
             *v = I8F24::from_bits(sat32(q + i64::from(b)));
+        }
+        finish_q(l, eps, out, c);
+    }
+}
+
+/// [`finish_synaptic_q`] for a 32-bit blob: output o's wide value is its first plane's sum
+/// `hi · 2^(32 − frac_o)`, plus its residual plane's sum `lo · 2^(32 − frac_o − 15)`
+/// (rounded to Q32), plus the bias.
+pub(crate) fn finish_synaptic_planes(
+    l: &LayerView<'_>,
+    eps: LnEps,
+    out: &mut [I8F24],
+    lo: &[I8F24],
+    c: &mut LayerCounts,
+) {
+    let wide = |o: usize, v: i32| {
+        let f = row_frac(l, o);
+        let r = lo.get(o).map_or(0, |r| i64::from(r.to_bits()));
+        let b = l.b_q.get(4 * o..4 * o + 4).map_or(0, i32_at);
+        (i64::from(v) << (WIDE - f)) + rescale(r, f + 15, WIDE) + (i64::from(b) << (WIDE - FRAC))
+    };
+    if l.geom.layer_norm {
+        let n = out.len();
+        let stats = LnStats::of(n, |o| out.get(o).map_or(0, |v| wide(o, v.to_bits())), eps);
+        apply_ln(l, &stats, out, wide);
+        finish_counts(l, n, c);
+    } else {
+        for (o, v) in out.iter_mut().enumerate() {
+            *v = I8F24::from_bits(sat32(rescale(wide(o, v.to_bits()), WIDE, FRAC)));
         }
         finish_q(l, eps, out, c);
     }

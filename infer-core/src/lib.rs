@@ -86,7 +86,13 @@
 //! observation dimension, the Q16.16 rounding of the minimum in normalised units as a
 //! Q8.24 offset, so the normalised state is exact to Q8.24 however narrow the range). Weights
 //! are i8 or i16 with one power-of-two scale per output row (`frac_o` fractional bits,
-//! the most that fit the row's largest weight, at most 24). The sampler rows carry one
+//! the most that fit the row's largest weight, at most 24), or — weight bits 32 — two i16
+//! planes per weight, the row's i16 rounding q and the residual r = round((w·2^frac_o −
+//! q)·2¹⁵), w ≈ (q + r·2⁻¹⁵)·2^−frac_o: 31 significant bits per row, every product run
+//! once per plane with the accumulators below, the two sums combined exactly before the
+//! one rounding (or in the wide LayerNorm input). The fixed path then agrees with f32 about
+//! as closely as a second f32 implementation does (docs/RESULTS.md), at twice the ACs and
+//! MACs. The sampler rows carry one
 //! fractional-bit count for the table and each observation scale its own (the most that
 //! fit, at most 30); LayerNorm's ε is a 32-bit mantissa with its own count.
 //!
@@ -95,6 +101,7 @@
 //! | dense (MAC) row | i64 | \|x\| < 2³¹, \|w\| < 2¹⁵, fan-in ≤ 2¹² ⇒ \|Σ\| < 2⁵⁸; bias·2^frac_o < 2⁵⁵ | cannot; rounded once to Q8.24, saturated (or kept wide for LayerNorm) |
 //! | SNN decoder row | i64 | Σ counts·w < fan-in · T(M+1) · 2¹⁵ < 2³⁴, ·2²⁴ < 2⁵⁸ | cannot; divided by T·2^frac_o once, saturated |
 //! | synaptic (AC) row | i32 | counts ≤ M+1 ≤ 5, \|w\| < 2¹⁵, fan-in ≤ 2¹² ⇒ \|Σ\| < 6.8·10⁸ < 2³⁰ | cannot; widened exactly for LayerNorm |
+//! | residual plane (weight bits 32) | as its first plane | \|r\| ≤ 2¹⁴: each bound above holds; dense: Σx·r rounded by 2¹⁵ into the row's sum; decoder: (Σ·2¹⁵ + Σr) < 2⁵⁰, ·2⁹ < 2⁵⁹; synaptic: its own i32 sums, added to the wide LayerNorm input as Σr·2^(32 − frac_o − 15) | cannot |
 //! | LayerNorm | i64 / u64 | inputs are the wide sums in Q32, clamped to ±2⁵⁰ ⇒ Σ < 2⁶²; deviations rounded to 25 bits for Σd² < 2⁶², to 31 bits for d·rstd < 2⁶² | cannot; output saturated |
 //! | LIF membrane | i64 then i32 | β·u rounded once | saturates |
 //! | sampler | i64 | coefficients and values are i32 ⇒ each product < 2⁶², x0 = c0·x − c1·ε̂ < 2⁶³ | x0 clipped to [−1, 1] before rounding; x saturates |
@@ -124,7 +131,7 @@
 //! | 12–15 | u32 | total blob length, CRC included |
 //! | 16 | u8 | model kind: 1 SNN, 2 ANN |
 //! | 17 | u8 | task: 0 hatch, 1 stow, 2 cap, 3 panel, 4 drawer, 255 none |
-//! | 18 | u8 | weight bits: 8 or 16 |
+//! | 18 | u8 | weight bits: 8, 16, or 32 (two i16 planes) |
 //! | 19 | u8 | flags: bit 0 f32 weights present, bit 1 SDLI, bit 2 inverted SDLI gate, bit 3 fine-tuned weight set present |
 //! | 20–45 | 13 × u16 | obs_dim, action_dim, horizon, K, K', T, M (ANN: body layers), time_dim, time_hidden, time_out, cond_hidden, cond_out, hidden |
 //! | 46–47 | u16 | number of tensor descriptors |
@@ -164,7 +171,8 @@
 //!    input_proj, block m fc1/fc2 …, decoder; ANN: body.fc1 … instead of input_proj and
 //!    blocks): if flag bit 0, f32 weights, f32 bias and (layers followed by LayerNorm) f32
 //!    gain and shift; then (i8) the fractional bits of each output row, the quantized
-//!    weights (i8/i16), the Q8.24 bias and the Q8.24 gain and shift. Dense weights are `[out][in]`; synaptic (block) weights are `[in][out]` so a
+//!    weights (i8/i16; the first plane with weight bits 32), with weight bits 32 the
+//!    residual plane (i16, same layout), the Q8.24 bias and the Q8.24 gain and shift. Dense weights are `[out][in]`; synaptic (block) weights are `[in][out]` so a
 //!    spike reads one contiguous row;
 //! 3. if flag bit 3: the same layer tensors again for the fine-tuned weight set, with
 //!    layer indices l + 16 in their ids. The sampler runs it for the last K' steps
@@ -174,7 +182,7 @@
 //! observation scales' fractional bits) and 0x1A (the observation offset) in the order
 //! above; layer l, item j: `0x1000 | l
 //! << 4 | j` with j = 0 weight, 1 bias, 2 quantized weight, 3 Q8.24 bias, 4 LN gain, 5 LN
-//! shift, 6 Q8.24 LN gain, 7 Q8.24 LN shift, 8 row fractional bits.
+//! shift, 6 Q8.24 LN gain, 7 Q8.24 LN shift, 8 row fractional bits, 9 residual plane.
 //!
 //! [`Model::from_bytes`] checks the magic, version, lengths, CRC, every header range, the
 //! whole descriptor table against the header's shape, and the stored values (finite

@@ -82,7 +82,9 @@ pub struct ModelSpec {
     pub kind: ModelKind,
     /// Task id 0..=4 (hatch, stow, cap, panel, drawer) or 255 for none.
     pub task: u8,
-    /// Bits of the quantized weights: 8 or 16.
+    /// Bits of the quantized weights: 8, 16, or 32 — two i16 planes per weight, the row's
+    /// i16 rounding and an i16 residual 2⁻¹⁵ below it (31 significant bits; every product
+    /// runs once per plane, so twice the ACs and MACs of 16).
     pub weight_bits: u8,
     /// Whether the blob also carries f32 weights (needed by the f32 path).
     pub has_f32: bool,
@@ -299,8 +301,8 @@ impl ModelSpec {
         if self.task > 4 && self.task != 255 {
             return bad("task id must be 0..=4 or 255");
         }
-        if self.weight_bits != 8 && self.weight_bits != 16 {
-            return bad("weight_bits must be 8 or 16");
+        if !matches!(self.weight_bits, 8 | 16 | 32) {
+            return bad("weight_bits must be 8, 16 or 32");
         }
         if !(w(self.obs_dim) && w(self.action_dim) && w(self.horizon)) {
             return bad("obs_dim, action_dim and horizon must be 1..=4096");

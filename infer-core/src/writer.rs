@@ -51,6 +51,7 @@ pub fn blob_len(spec: &ModelSpec) -> Result<usize, WriteError> {
 
 /// Fractional bits for one output row of weights of largest magnitude `max_abs` in
 /// `bits`-bit integers: the most bits for which `max_abs · 2^frac` still fits (0 ..= 24).
+/// (A 32-bit blob's first plane is i16: the rule of 16.)
 pub fn weight_frac_bits(max_abs: f32, bits: u8) -> u32 {
     let qmax = if bits == 8 { 127.0 } else { 32767.0 };
     let mut frac = MAX_WEIGHT_FRAC;
@@ -89,6 +90,15 @@ fn obs_scale(src: &dyn TensorSource, i: usize) -> f64 {
         f64::from(src.get(SourceTensor::ObsMax, i)),
     );
     2.0 / (hi - lo + 1e-6)
+}
+
+/// The residual plane's entry of weight `v` in a row scaled by `scale` (= 2^frac_o): the
+/// i16 rounding q = round(v·scale) leaves r = v·scale − q (|r| ≤ ½ inside the i16 range),
+/// stored as round(r·2¹⁵) (|·| ≤ 2¹⁴).
+pub(crate) fn weight_residual(v: f64, scale: f64) -> i32 {
+    let x = v * scale;
+    let q = libm::round(x).clamp(-32767.0, 32767.0);
+    libm::round((x - q) * 32768.0).clamp(-32767.0, 32767.0) as i32
 }
 
 /// The Q16.16 rounding of the observation minimum `lo` (with maximum `hi`) in normalised
@@ -171,7 +181,7 @@ fn value(spec: &ModelSpec, src: &dyn TensorSource, kind: TensorKind, i: usize) -
         TensorKind::AlphaBar => schedule::alpha_bar(i, k),
         TensorKind::Beta => schedule::beta(i, k),
         TensorKind::TimeEmb | TensorKind::TimeEmbQ => schedule::time_embedding(i / td, td, i % td),
-        TensorKind::Weight(l) | TensorKind::WeightQ(l) => {
+        TensorKind::Weight(l) | TensorKind::WeightQ(l) | TensorKind::WeightLoQ(l) => {
             let geom = spec.layer(l as usize % crate::spec::MAX_LAYERS);
             // Synaptic layers are stored input-major: element i = (input j, output o).
             let torch_index = if geom.synaptic {
@@ -197,7 +207,9 @@ fn group_name(kind: TensorKind) -> &'static str {
         TensorKind::ActMin | TensorKind::ActMax | TensorKind::ActMinQ | TensorKind::ActScaleQ => {
             "action normalization"
         }
-        TensorKind::Weight(_) | TensorKind::WeightQ(_) => "layer weights",
+        TensorKind::Weight(_) | TensorKind::WeightQ(_) | TensorKind::WeightLoQ(_) => {
+            "layer weights"
+        }
         TensorKind::Bias(_) | TensorKind::BiasQ(_) => "layer bias",
         TensorKind::WeightFracQ(_) => "layer weights",
         _ => "LayerNorm parameters or tables",
@@ -207,7 +219,7 @@ fn group_name(kind: TensorKind) -> &'static str {
 /// The output neuron of element `i` of layer tensor `kind` in its stored layout.
 fn output_of(spec: &ModelSpec, kind: TensorKind, i: usize) -> usize {
     let l = match kind {
-        TensorKind::WeightQ(l) => l as usize,
+        TensorKind::WeightQ(l) | TensorKind::WeightLoQ(l) => l as usize,
         _ => return i,
     };
     let g = spec.layer(l % crate::spec::MAX_LAYERS);
@@ -247,6 +259,7 @@ fn write_tensor(
             slot.kind,
             TensorKind::Weight(_)
                 | TensorKind::WeightQ(_)
+                | TensorKind::WeightLoQ(_)
                 | TensorKind::ObsMin
                 | TensorKind::ObsMax
                 | TensorKind::ActMin
@@ -281,6 +294,7 @@ fn write_tensor(
     out[d + 8..d + 12].copy_from_slice(&(off as u32).to_le_bytes());
     let size = slot.dtype.size();
     let is_weight = matches!(slot.kind, TensorKind::WeightQ(_));
+    let is_residual = matches!(slot.kind, TensorKind::WeightLoQ(_));
     for i in 0..slot.len {
         let v = value(spec, src, slot.kind, i);
         let at = off + i * size;
@@ -295,6 +309,10 @@ fn write_tensor(
             DType::I32 => {
                 let q = to_q(v, i32_frac(slot.kind, src, i, frac));
                 out[at..at + 4].copy_from_slice(&q.to_le_bytes());
+            }
+            DType::I16 if is_residual => {
+                let q = weight_residual(v, row_frac()) as i16;
+                out[at..at + 2].copy_from_slice(&q.to_le_bytes());
             }
             DType::I16 => {
                 let q = libm::round(v * row_frac()).clamp(-32767.0, 32767.0) as i16;

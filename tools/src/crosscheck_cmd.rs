@@ -34,6 +34,10 @@ pub struct CrosscheckArgs {
     /// rounding (a diagnostic; the model file is not changed).
     #[arg(long)]
     pub f32_on_weight_grid: bool,
+    /// Re-quantize the model's f32 weights to these bits first (8, 16, or 32: two i16
+    /// planes) instead of its own; the file is not changed.
+    #[arg(long, value_parser = crate::train_cmds::parse_bits)]
+    pub weight_bits: Option<u8>,
     /// Also hold infer-core's f32 path against an independent f32 implementation: the
     /// trainer's forward on the weights of this safetensors file (the sidecar `lsdppo
     /// export` wrote beside the blob; it must describe the blob exactly). Reported under
@@ -132,6 +136,11 @@ pub fn render(r: &Report) -> Result<String> {
 /// Runs the cross-check the arguments describe.
 pub fn crosscheck_report(args: &CrosscheckArgs) -> Result<Report> {
     let mut blob = args.source.blob(args.seed)?;
+    if args.weight_bits.is_some() {
+        args.source.parse(&blob)?;
+        blob = train::variant::blob_variant(&blob, args.weight_bits, None)
+            .map_err(|e| anyhow::anyhow!("--weight-bits: {e}"))?;
+    }
     if args.f32_on_weight_grid {
         // Validate first, so a bad file gets the parser's error naming it.
         args.source.parse(&blob)?;
@@ -212,6 +221,7 @@ mod tests {
             f32_on_weight_grid: snap,
             reference: None,
             dump_calls: None,
+            weight_bits: None,
             json: false,
         };
         let plain = crosscheck_report(&args(false)).expect("crosscheck");
@@ -240,6 +250,7 @@ mod tests {
             f32_on_weight_grid: false,
             reference: None,
             dump_calls: None,
+            weight_bits: None,
             json: true,
         };
         let r = crosscheck_report(&args).expect("crosscheck");

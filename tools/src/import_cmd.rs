@@ -17,7 +17,7 @@ The file must hold the metadata `format` = `pt` and `sdp_config` (the network co
 JSON), every tensor of that network (`time.fc1.weight` [out, in], `….bias` [out], \
 LayerNorm `….norm.weight` / `….norm.bias` [n]) and `normalization.obs_min|obs_max|\
 action_min|action_max`, all F32. Optional metadata (defaults when missing): `task` \
-(hatch|stow|cap|panel|drawer|none; none), `weight_bits` (8|16; 16), `with_f32` \
+(hatch|stow|cap|panel|drawer|none; none), `weight_bits` (8|16|32; 16), `with_f32` \
 (true|false; true), `std_floor` (0.001). `lsdppo export` writes all of them, so \
 importing its safetensors gives its blob byte for byte.
 

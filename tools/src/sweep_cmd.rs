@@ -132,7 +132,7 @@ fn parse_list<T: PartialEq + Copy>(
     Ok(out)
 }
 
-/// `--weight-bits` as a list of 8 and 16.
+/// `--weight-bits` as a list of 8, 16 and 32.
 pub fn parse_bits_list(text: &str) -> Result<Vec<u8>> {
     parse_list(
         "weight-bits",
@@ -140,9 +140,10 @@ pub fn parse_bits_list(text: &str) -> Result<Vec<u8>> {
         |s| match s {
             "8" => Some(8),
             "16" => Some(16),
+            "32" => Some(32),
             _ => None,
         },
-        "8 or 16",
+        "8, 16 or 32",
     )
 }
 

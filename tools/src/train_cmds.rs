@@ -278,7 +278,9 @@ pub struct ExportArgs {
     /// Output blob (a `.safetensors` file is written beside it).
     #[arg(long)]
     pub out: PathBuf,
-    /// Bits of the quantized weights.
+    /// Bits of the quantized weights: 8, 16, or 32 (two i16 planes, 31 significant bits:
+    /// the fixed path then agrees with f32 about as well as two f32 implementations, at
+    /// twice the ACs and MACs of 16).
     #[arg(long, default_value_t = 16, value_parser = parse_bits)]
     pub weight_bits: u8,
     /// Leave the f32 weights out (a flight blob; infer-core's f32 path then refuses it).
@@ -296,7 +298,8 @@ pub(crate) fn parse_bits(s: &str) -> std::result::Result<u8, String> {
     match s {
         "8" => Ok(8),
         "16" => Ok(16),
-        _ => Err(format!("weight bits must be 8 or 16, not `{s}`")),
+        "32" => Ok(32),
+        _ => Err(format!("weight bits must be 8, 16 or 32, not `{s}`")),
     }
 }
 

@@ -73,7 +73,7 @@ impl TensorSource for SdpSource<'_> {
 pub struct ExportOptions {
     /// Task id (0..=4, 255 none).
     pub task: u8,
-    /// Quantized weight bits: 8 or 16.
+    /// Quantized weight bits: 8, 16 or 32 (two i16 planes).
     pub weight_bits: u8,
     /// Keep f32 weights in the blob (needed by infer-core's f32 path).
     pub with_f32: bool,

@@ -186,7 +186,8 @@ fn options(
     let weight_bits = match option(meta, "weight_bits") {
         "8" => 8,
         "16" => 16,
-        _ => return Err(bad("weight_bits", "8 or 16")),
+        "32" => 32,
+        _ => return Err(bad("weight_bits", "8, 16 or 32")),
     };
     let with_f32 = match option(meta, "with_f32") {
         "true" => true,

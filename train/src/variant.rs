@@ -7,7 +7,7 @@ use infer_core::{Model, set_sdli_psi, write_blob};
 
 use crate::{Error, Result};
 
-/// The blob `blob` with `weight_bits` (8 or 16; `None`: its own) and SDLI gate strength
+/// The blob `blob` with `weight_bits` (8, 16 or 32; `None`: its own) and SDLI gate strength
 /// `psi` (`None`: its own). The bytes come back unchanged when both are the blob's own.
 /// Errors: an invalid blob; other bits for a blob without f32 weights (its quantized
 /// weights are all it has); a ψ for a model without SDLI; ψ outside [0, 1].
@@ -18,8 +18,8 @@ pub fn blob_variant(blob: &[u8], weight_bits: Option<u8>, psi: Option<f32>) -> R
     let mut out = match weight_bits.filter(|b| *b != spec.weight_bits) {
         None => model.bytes().to_vec(),
         Some(bits) => {
-            if bits != 8 && bits != 16 {
-                return Err(Error::Config("weight bits must be 8 or 16"));
+            if !matches!(bits, 8 | 16 | 32) {
+                return Err(Error::Config("weight bits must be 8, 16 or 32"));
             }
             let src = model.f32_source().ok_or_else(|| {
                 Error::Spec(format!(

@@ -13,7 +13,7 @@
 use crate::error::ModelError;
 use crate::schedule;
 use crate::spec::ModelSpec;
-use crate::writer::{VALUE_RANGE, obs_offset, table_frac_bits, weight_frac_bits};
+use crate::writer::{VALUE_RANGE, obs_offset, table_frac_bits, weight_frac_bits, weight_residual};
 
 use super::header::{to_q, to_q16, to_q24};
 use super::layout::SCHED_COLS;
@@ -177,10 +177,18 @@ pub(crate) fn check_layer(l: &LayerView<'_>, weight_bits: u8) -> Result<(), Mode
                 .map(|b| i32::from(i16::from_le_bytes([b[0], b[1]])))
         }
     };
+    let lo_at = |i: usize| -> Option<i32> {
+        l.w_lo
+            .get(2 * i..2 * i + 2)
+            .map(|b| i32::from(i16::from_le_bytes([b[0], b[1]])))
+    };
     let qmax = if weight_bits == 8 { 127.0 } else { 32767.0 };
+    let planes = if weight_bits == 32 { 1 } else { 0 };
+    let q_bytes = if weight_bits == 8 { 1 } else { 2 };
     let sizes_ok = l.w_frac.len() == n_out
         && l.w_f32.len() == 4 * n_in * n_out
-        && l.w_q.len() == usize::from(weight_bits / 8) * n_in * n_out;
+        && l.w_q.len() == q_bytes * n_in * n_out
+        && l.w_lo.len() == planes * 2 * n_in * n_out;
     if !sizes_ok {
         return Err(disagree("quantized weight disagrees with its f32 copy"));
     }
@@ -197,6 +205,7 @@ pub(crate) fn check_layer(l: &LayerView<'_>, weight_bits: u8) -> Result<(), Mode
             let i = stored(o, j);
             let want = libm::round(f64::from(w_at(i)) * scale).clamp(-qmax, qmax) as i32;
             q_at(i) == Some(want)
+                && (planes == 0 || lo_at(i) == Some(weight_residual(f64::from(w_at(i)), scale)))
         });
         if !row_ok {
             return Err(disagree("quantized weight disagrees with its f32 copy"));

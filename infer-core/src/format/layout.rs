@@ -101,6 +101,9 @@ pub enum TensorKind {
     /// Layer weights quantized (i8/i16; output o has the fractional bits of
     /// [`TensorKind::WeightFracQ`] entry o), same layout as f32.
     WeightQ(u8),
+    /// The residual plane of a 32-bit blob's weights (i16, same layout as
+    /// [`TensorKind::WeightQ`]): weight ≈ (q + r·2⁻¹⁵)·2^−frac_o.
+    WeightLoQ(u8),
     /// Layer bias, Q8.24.
     BiasQ(u8),
     /// LayerNorm gain after layer, f32.
@@ -145,6 +148,7 @@ impl TensorKind {
             Self::LnGainQ(l) => layer(l, 6),
             Self::LnShiftQ(l) => layer(l, 7),
             Self::WeightFracQ(l) => layer(l, 8),
+            Self::WeightLoQ(l) => layer(l, 9),
         }
     }
 }
@@ -163,8 +167,8 @@ pub struct TensorSlot {
     pub len: usize,
 }
 
-/// Most tensors a blob can hold: 16 tables + 9 per layer of two weight sets.
-pub const MAX_TENSORS: usize = 16 + 2 * 9 * MAX_LAYERS;
+/// Most tensors a blob can hold: 16 tables + 10 per layer of two weight sets.
+pub const MAX_TENSORS: usize = 16 + 2 * 10 * MAX_LAYERS;
 
 /// The tensors a spec implies, in blob order (fixed capacity, no allocation).
 #[derive(Debug, Clone, Copy)]
@@ -233,6 +237,9 @@ impl TensorList {
             }
             list.push(TensorKind::WeightFracQ(l), DType::I8, g.fan_out);
             list.push(TensorKind::WeightQ(l), wq, g.fan_in * g.fan_out);
+            if spec.weight_bits == 32 {
+                list.push(TensorKind::WeightLoQ(l), DType::I16, g.fan_in * g.fan_out);
+            }
             list.push(TensorKind::BiasQ(l), DType::I32, g.fan_out);
             if g.layer_norm {
                 list.push(TensorKind::LnGainQ(l), DType::I32, g.fan_out);

@@ -28,6 +28,8 @@ pub struct LayerView<'a> {
     pub ln_f32: (&'a [u8], &'a [u8]),
     /// Quantized weights (i8 or i16 little-endian).
     pub w_q: &'a [u8],
+    /// The residual plane of a 32-bit blob (i16; empty otherwise).
+    pub w_lo: &'a [u8],
     /// Fractional bits of each output row of `w_q` (one byte per output, 0 ..= 24).
     pub w_frac: &'a [u8],
     /// Q8.24 bias.
@@ -201,6 +203,7 @@ impl<'a> Model<'a> {
             | TensorKind::Bias(l)
             | TensorKind::WeightFracQ(l)
             | TensorKind::WeightQ(l)
+            | TensorKind::WeightLoQ(l)
             | TensorKind::BiasQ(l)
             | TensorKind::LnGain(l)
             | TensorKind::LnShift(l)
@@ -239,6 +242,7 @@ impl<'a> Model<'a> {
             TensorKind::Bias(l) => layers[layer(l)].b_f32 = data,
             TensorKind::WeightFracQ(l) => layers[layer(l)].w_frac = data,
             TensorKind::WeightQ(l) => layers[layer(l)].w_q = data,
+            TensorKind::WeightLoQ(l) => layers[layer(l)].w_lo = data,
             TensorKind::BiasQ(l) => layers[layer(l)].b_q = data,
             TensorKind::LnGain(l) => layers[layer(l)].ln_f32.0 = data,
             TensorKind::LnShift(l) => layers[layer(l)].ln_f32.1 = data,

@@ -133,6 +133,13 @@ pub fn snap_f32_to_weight_grid(bytes: &mut [u8]) -> Result<(), ModelError> {
             };
             n += 1;
         }
+        if m.spec().weight_bits == 32 {
+            // Two i16 planes hold 31 significant bits per row, more than f32 has: there is
+            // no coarser grid to put the f32 weights on.
+            return Err(ModelError::BadHeader(
+                "a 32-bit blob's weights are finer than f32: nothing to snap",
+            ));
+        }
         (m.spec().weight_bits == 8, n, m.bytes().len())
     };
     let size = if bits8 { 1 } else { 2 };

@@ -153,7 +153,7 @@ fn observation_normalisation_takes_back_the_rounding_of_the_minimum() {
 
 #[test]
 fn a_layer_edited_in_one_copy_only_is_rejected() {
-    for bits in [8u8, 16] {
+    for bits in [8u8, 16, 32] {
         let mut spec = small_spec(false);
         spec.weight_bits = bits;
         let blob = synthetic_blob(&spec, 6);
@@ -176,6 +176,20 @@ fn a_layer_edited_in_one_copy_only_is_rejected() {
             )),
             "{bits}-bit"
         );
+        // A 32-bit blob: one residual-plane entry off by one step.
+        if bits == 32 {
+            assert_eq!(layer.w_lo.len(), layer.w_q.len());
+            let r = offset(&blob, layer.w_lo);
+            let r_edit = (i16::from_le_bytes([blob[r], blob[r + 1]]) + 1).to_le_bytes();
+            assert_eq!(
+                edited(&blob, r, &r_edit),
+                Some(ModelError::BadValue(
+                    "quantized weight disagrees with its f32 copy"
+                ))
+            );
+        } else {
+            assert!(layer.w_lo.is_empty());
+        }
         // The f32 weight moved by a few quantization steps, the quantized copy not.
         // Element 0 belongs to output 0 (in either layout): its row's step.
         let step = 4.0 / (1u32 << layer.w_frac[0]) as f32;

@@ -1,5 +1,6 @@
 //! The fixed path against the f32 path: action error (in normalised units) and per-layer
-//! spike-count difference over random models and seeds, for i8 and i16 weights, with and
+//! spike-count difference over random models and seeds, for i8, i16 and two-plane (32-bit)
+//! weights, with and
 //! without SDLI, on the DDPM sampler and the mean path, each against a stated bound with
 //! the reasoning behind it. Not for the f32 path's own correctness (see `reference`).
 
@@ -68,6 +69,12 @@ fn fixed_vs_f32(weight_bits: u8, sdli: bool, models: u64, noise: NoiseMode) -> (
 /// | i16 | mean path | 0.26 (0.018) | 0.0036 (0.0003) | 0.023 (0.004) |
 /// | i8 | DDPM | 0.28 (0.37) | 0.036 (0.036) | 0.029 (0.046) |
 /// | i8 | mean path | 1.81 (1.25) | 0.112 (0.102) | 0.099 (0.109) |
+/// | 32 (two i16 planes) | DDPM | 2.1e-5 (2.2e-5) | 5.4e-6 (5.5e-6) | 0 (0) |
+/// | 32 (two i16 planes) | mean path | 1.7e-5 (1.9e-5) | 5.4e-6 (5.0e-6) | 0 (0) |
+///
+/// (The 32-bit rows are format 3's, 2026-12-24: at 31 significant bits per row no spike
+/// count differs in these 24 chunks and what is left is the Q16.16 rounding of the
+/// actions at the API, 1.5·10⁻⁵ raw.)
 ///
 /// (Format 1, Q16.16 values and table-driven Mish, measured 2026-12-13: i16 DDPM 0.038
 /// (0.043) / 0.0013 (0.0032) / 0.009 (0.022); i16 mean path 0.26 (0.25) / 0.0037 (0.0078)
@@ -91,6 +98,11 @@ struct Bound {
 
 fn bound(bits: u8, sdli: bool, noise: NoiseMode) -> Bound {
     match (bits, noise) {
+        (32, _) => Bound {
+            mean: 1e-5,
+            worst: 4e-5,
+            spikes: 0.002,
+        },
         // Format 2 moved one chunk of one SDLI model (a spike flip at step 9, after which
         // the noisy chains differ) from 0.043 to 0.111; that cell alone got a wider worst
         // bound, and the one without SDLI (measured 0.020) a tighter one than format 1's
@@ -120,7 +132,7 @@ fn bound(bits: u8, sdli: bool, noise: NoiseMode) -> Bound {
 
 #[test]
 fn fixed_path_agrees_with_f32_within_stated_bounds() {
-    for bits in [16u8, 8] {
+    for bits in [32u8, 16, 8] {
         for sdli in [false, true] {
             for noise in [NoiseMode::Ddpm, NoiseMode::MeanPath] {
                 let (worst, mean, spikes) = fixed_vs_f32(bits, sdli, 6, noise);

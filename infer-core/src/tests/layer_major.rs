@@ -39,7 +39,22 @@ where
     let mut all = vec![B::V::default(); t * n];
     let mut c_all = LayerCounts::default();
     let mut acs_all = vec![0u64; t];
-    B::synaptic(m, layer, &spikes, &mut all, &mut c_all, &mut acs_all);
+    let mut lo = vec![B::V::default(); if m.spec().weight_bits == 32 { t * n } else { 0 }];
+    B::synaptic(
+        m,
+        layer,
+        &spikes,
+        &mut all,
+        &mut lo,
+        &mut c_all,
+        &mut acs_all,
+    );
+    // A 32-bit blob's fixed path adds every active row of both weight planes.
+    let planes = if m.spec().weight_bits == 32 && B::FIXED {
+        2
+    } else {
+        1
+    };
     let mut c_one = LayerCounts::default();
     for tau in 0..t {
         let s = &spikes[tau * fi..(tau + 1) * fi];
@@ -52,8 +67,8 @@ where
         let total: u64 = s.iter().map(|&v| u64::from(v)).sum();
         assert_eq!(
             acs_all[tau],
-            total * n as u64,
-            "ACs of τ {tau} are spikes × fan-out"
+            planes * total * n as u64,
+            "ACs of τ {tau} are spikes × fan-out (per weight plane)"
         );
     }
     assert_eq!(c_all, c_one);
@@ -61,6 +76,8 @@ where
 
 /// The plain loop of one timestep: every active row added on its own, in input order.
 trait Plain: Backend {
+    /// The integer path (whose 32-bit blobs run two weight planes).
+    const FIXED: bool;
     fn plain(m: &Model<'_>, layer: usize, s: &[u8], c: &mut LayerCounts) -> Vec<Self::V>;
 }
 
@@ -72,6 +89,7 @@ fn count(s: &[u8], n: usize, c: &mut LayerCounts) {
 }
 
 impl Plain for F32 {
+    const FIXED: bool = false;
     fn plain(m: &Model<'_>, layer: usize, s: &[u8], c: &mut LayerCounts) -> Vec<f32> {
         let l = m.layer_view(layer);
         let n = l.geom.fan_out;
@@ -93,32 +111,45 @@ impl Plain for F32 {
 }
 
 impl Plain for Fixed {
+    const FIXED: bool = true;
     fn plain(m: &Model<'_>, layer: usize, s: &[u8], c: &mut LayerCounts) -> Vec<I8F24> {
         let l = m.layer_view(layer);
         let n = l.geom.fan_out;
-        let size = usize::from(m.spec().weight_bits / 8);
-        let mut acc = vec![0i32; n];
-        for (&k, row) in s.iter().zip(l.w_q.chunks_exact(size * n)) {
-            for _ in 0..k {
-                for (a, w) in acc.iter_mut().zip(row.chunks_exact(size)) {
-                    *a += match w {
-                        [b] => i32::from(*b as i8),
-                        [lo, hi] => i32::from(i16::from_le_bytes([*lo, *hi])),
-                        _ => unreachable!(),
-                    };
+        let size = if m.spec().weight_bits == 8 { 1 } else { 2 };
+        let sums = |plane: &[u8], size: usize| {
+            let mut acc = vec![0i32; n];
+            for (&k, row) in s.iter().zip(plane.chunks_exact(size * n)) {
+                for _ in 0..k {
+                    for (a, w) in acc.iter_mut().zip(row.chunks_exact(size)) {
+                        *a += match w {
+                            [b] => i32::from(*b as i8),
+                            [lo, hi] => i32::from(i16::from_le_bytes([*lo, *hi])),
+                            _ => unreachable!(),
+                        };
+                    }
                 }
             }
-        }
-        let mut out: Vec<I8F24> = acc.into_iter().map(I8F24::from_bits).collect();
+            acc.into_iter()
+                .map(I8F24::from_bits)
+                .collect::<Vec<I8F24>>()
+        };
+        let mut out = sums(l.w_q, size);
         count(s, n, c);
-        crate::kernels::finish_synaptic_q(l, m.fixed.ln_eps, &mut out, c);
+        if l.w_lo.is_empty() {
+            crate::kernels::finish_synaptic_q(l, m.fixed.ln_eps, &mut out, c);
+        } else {
+            let lo = sums(l.w_lo, 2);
+            crate::kernels::finish_synaptic_planes(l, m.fixed.ln_eps, &mut out, &lo, c);
+            let total: u64 = s.iter().map(|&v| u64::from(v)).sum();
+            c.acs += total * n as u64;
+        }
         out
     }
 }
 
 #[test]
 fn all_timesteps_at_once_equal_one_timestep_at_a_time() {
-    for bits in [8u8, 16] {
+    for bits in [8u8, 16, 32] {
         let mut spec = super::fixtures::small_spec(false);
         spec.weight_bits = bits;
         spec.has_f32 = true;

@@ -76,8 +76,8 @@ fn lists_are_parsed_strictly() {
     assert_eq!(parse_bits_list("8,16").unwrap(), [8, 16]);
     assert_eq!(parse_psi_list("0, 0.1,0.2").unwrap(), [0.0, 0.1, 0.2]);
     for (bad, want) in [
-        ("8,,16", "is not 8 or 16"),
-        ("4", "is not 8 or 16"),
+        ("8,,16", "is not 8, 16 or 32"),
+        ("4", "is not 8, 16 or 32"),
         ("8,8", "twice"),
     ] {
         let e = parse_bits_list(bad).unwrap_err().to_string();

@@ -333,7 +333,7 @@ fn option_keys_default_when_missing_and_are_checked_when_present() {
     let imp = read_safetensors(&p.bytes()).expect("import without option keys");
     assert_eq!(imp.options, ExportOptions::default());
     for (key, value, expected) in [
-        ("weight_bits", "12", "8 or 16"),
+        ("weight_bits", "12", "8, 16 or 32"),
         ("task", "door", "hatch, stow"),
         ("with_f32", "yes", "true or false"),
         ("std_floor", "NaN", "[0, 1]"),
