@@ -207,10 +207,11 @@ impl Target {
     }
 }
 
-/// A small SNN with SDLI and a fine-tuned weight set, so every part of the format and
-/// both weight sets are present.
+/// A small SNN with SDLI, a fine-tuned weight set and two-plane (32-bit) weights, so every
+/// part of the format, both weight sets and the residual plane are present.
 fn tiny_spec() -> ModelSpec {
     let mut s = ModelSpec::cpu_default(9, 7);
+    s.weight_bits = 32;
     s.horizon = 2;
     s.hidden = 16;
     s.cond_hidden = 12;
