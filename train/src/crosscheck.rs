@@ -866,9 +866,9 @@ mod tests {
     }
 
     /// A trainer network, its normalisation and its exported blob.
-    fn trainer_model(sdli: bool) -> (Sdp, ParamSet, Normalization, Vec<u8>) {
+    fn trainer_model(sdli: bool, hidden: usize) -> (Sdp, ParamSet, Normalization, Vec<u8>) {
         let mut cfg = crate::sdp::SdpConfig::cpu_default(9, 3);
-        (cfg.hidden, cfg.cond_hidden, cfg.k_steps, cfg.k_finetune) = (32, 24, 8, 4);
+        (cfg.hidden, cfg.cond_hidden, cfg.k_steps, cfg.k_finetune) = (hidden, 24, 8, 4);
         cfg.sdli = sdli.then(crate::sdp::SdliConfig::default);
         let mut ps = ParamSet::new();
         let net = Sdp::new(cfg, &mut ps, 7);
@@ -888,14 +888,15 @@ mod tests {
 
     #[test]
     fn the_trainer_reference_agrees_with_infer_core_f32_and_a_changed_one_does_not() {
+        let opts = |chunks, seed| Options {
+            chunks,
+            seed,
+            noise: NoiseMode::MeanPath,
+        };
         for sdli in [false, true] {
-            let (net, ps, norm, blob) = trainer_model(sdli);
+            let (net, ps, norm, blob) = trainer_model(sdli, 32);
             let model = Model::from_bytes(&blob).expect("model");
-            let opts = Options {
-                chunks: 6,
-                seed: 2,
-                noise: NoiseMode::MeanPath,
-            };
+            let opts = opts(6, 2);
             let same = Reference {
                 net: &net,
                 params: &ps,
@@ -943,28 +944,14 @@ mod tests {
             assert!(f.layers.iter().any(|l| l.agreement < 1.0));
         }
         // A reference of another shape is an error, not a panic.
-        let (net, ps, norm, _) = trainer_model(false);
-        let (_, _, _, other_blob) = {
-            let mut cfg = crate::sdp::SdpConfig::cpu_default(9, 3);
-            (cfg.hidden, cfg.cond_hidden, cfg.k_steps, cfg.k_finetune) = (16, 24, 8, 4);
-            let mut ps2 = ParamSet::new();
-            let net2 = Sdp::new(cfg, &mut ps2, 1);
-            let b =
-                crate::export::blob(&net2, &ps2, &norm, crate::export::ExportOptions::default())
-                    .expect("blob");
-            (net2, ps2, (), b)
-        };
+        let (net, ps, norm, _) = trainer_model(false, 32);
+        let (_, _, _, other_blob) = trainer_model(false, 16);
         let model = Model::from_bytes(&other_blob).expect("model");
-        let opts = Options {
-            chunks: 1,
-            seed: 0,
-            noise: NoiseMode::MeanPath,
-        };
         let r = Reference {
             net: &net,
             params: &ps,
             norm: &norm,
         };
-        assert!(crosscheck_against(&model, opts, Some(r), None).is_err());
+        assert!(crosscheck_against(&model, opts(1, 0), Some(r), None).is_err());
     }
 }
