@@ -23,12 +23,13 @@ use fixed::types::I8F24;
 use crate::counts::LayerCounts;
 use crate::fixed_math::{FRAC, sat32};
 use crate::format::LayerView;
-use crate::kernels::{W8, W16, WeightBytes, f32s, i32s, row_frac};
+use crate::kernels::{W8, W16, WeightBytes, f32s, i32s, planes, row_frac};
 
 /// Adds the input spike total to the counters of the decoder and counts its call.
-fn count(l: &LayerView<'_>, hsum: &[u8], c: &mut LayerCounts) {
+/// The decoder's counters: every count adds its row once per weight plane (`planes`).
+fn count(l: &LayerView<'_>, hsum: &[u8], planes: usize, c: &mut LayerCounts) {
     let total: u64 = hsum.iter().map(|&s| u64::from(s)).sum();
-    c.acs += total * l.geom.fan_out as u64;
+    c.acs += total * (l.geom.fan_out * planes) as u64;
     c.spikes_in += total;
     c.calls += 1;
 }
@@ -56,7 +57,21 @@ pub(crate) fn spike_decoder_f32(
         }
         *o = acc * inv_t + b;
     }
-    count(l, hsum, c);
+    count(l, hsum, 1, c);
+}
+
+/// Σ_j hsum[j] · w_j over one row of `W::SIZE`-byte weights (each count adds its weight
+/// that many times).
+#[inline(always)]
+fn row_sum<W: WeightBytes>(hsum: &[u8], row: &[u8]) -> i64 {
+    let mut acc = 0i64;
+    for (&s, w) in hsum.iter().zip(row.chunks_exact(W::SIZE)) {
+        let w = i64::from(W::get(w));
+        for _ in 0..s {
+            acc += w;
+        }
+    }
+    acc
 }
 
 fn spike_decoder_q_impl<W: WeightBytes>(
@@ -74,24 +89,14 @@ fn spike_decoder_q_impl<W: WeightBytes>(
     {
         // T ≤ 16 and frac ≤ 24: the divisor is below 2^29.
         let den = (t.max(1) as i64) << row_frac(l, r);
-        let sum = |row: &[u8], size: usize, get: fn(&[u8]) -> i32| {
-            let mut acc = 0i64;
-            for (&s, w) in hsum.iter().zip(row.chunks_exact(size)) {
-                let w = i64::from(get(w));
-                for _ in 0..s {
-                    acc += w;
-                }
-            }
-            acc
-        };
-        let acc = sum(row, W::SIZE, W::get);
+        let acc = row_sum::<W>(hsum, row);
         let lo = l.w_lo.get(r * 2 * n..(r + 1) * 2 * n).unwrap_or(&[]);
         let q = if lo.is_empty() {
             // |acc| < 2^34, so acc · 2^24 < 2^58.
             ((acc << FRAC) + den / 2).div_euclid(den)
         } else {
             // Both planes in units of 2^−(frac + 15): |total| < 2^50, · 2^9 < 2^59.
-            let total = (acc << 15) + sum(lo, 2, W16::get);
+            let total = (acc << 15) + row_sum::<W16>(hsum, lo);
             ((total << (FRAC - 15)) + den / 2).div_euclid(den)
         };
         *o = I8F24::from_bits(sat32(q + i64::from(b)));
@@ -112,10 +117,5 @@ pub(crate) fn spike_decoder_q(
     } else {
         spike_decoder_q_impl::<W16>(l, t, hsum, out);
     }
-    count(l, hsum, c);
-    if !l.w_lo.is_empty() {
-        // The residual plane's row additions (a 32-bit blob).
-        let total: u64 = hsum.iter().map(|&s| u64::from(s)).sum();
-        c.acs += total * l.geom.fan_out as u64;
-    }
+    count(l, hsum, planes(l), c);
 }

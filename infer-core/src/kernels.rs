@@ -131,12 +131,13 @@ fn dot8_f32(row: &[u8], x: &[f32]) -> f32 {
     ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
 }
 
-/// Adds the spike total of `spikes` times `fan_out` to the counters and returns the ACs
-/// it added: a count c on an input adds that input's row c times, c · fan_out accumulates.
+/// Adds the spike total of `spikes` times `per_spike` to the counters and returns the ACs
+/// it added: a count c on an input adds that input's row c times, c · fan_out accumulates
+/// per weight plane, so `per_spike` is fan_out times the planes.
 #[inline(always)]
-fn count_synaptic(spikes: &[u8], fan_out: usize, c: &mut LayerCounts) -> u64 {
+fn count_synaptic(spikes: &[u8], per_spike: usize, c: &mut LayerCounts) -> u64 {
     let total: u64 = spikes.iter().map(|&s| u64::from(s)).sum();
-    let acs = total * fan_out as u64;
+    let acs = total * per_spike as u64;
     c.acs += acs;
     c.spikes_in += total;
     acs
@@ -272,24 +273,27 @@ fn timestep<V>(out: &mut [V], tau: usize, n: usize) -> &mut [V] {
     out.get_mut(tau * n..(tau + 1) * n).unwrap_or(&mut [])
 }
 
-/// Counts the product of every timestep and runs `finish` on its output; `acs[τ]` grows by
-/// the ACs of timestep τ.
+/// Counts the product of every timestep (`planes` weight planes, each adding every active
+/// row) and runs `finish(τ, output, counters)` on its output; `acs[τ]` grows by the ACs of
+/// timestep τ.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn finish_timesteps<V>(
     spikes: &[u8],
     fan_in: usize,
     out: &mut [V],
     fan_out: usize,
+    planes: usize,
     c: &mut LayerCounts,
     acs: &mut [u64],
-    mut finish: impl FnMut(&mut [V], &mut LayerCounts),
+    mut finish: impl FnMut(usize, &mut [V], &mut LayerCounts),
 ) {
     let per_tau = spikes
         .chunks_exact(fan_in)
         .zip(out.chunks_exact_mut(fan_out));
-    for ((s, o), a) in per_tau.zip(acs.iter_mut()) {
-        *a += count_synaptic(s, fan_out, c);
-        finish(o, c);
+    for (tau, ((s, o), a)) in per_tau.zip(acs.iter_mut()).enumerate() {
+        *a += count_synaptic(s, fan_out * planes, c);
+        finish(tau, o, c);
     }
 }
 
@@ -318,7 +322,7 @@ pub(crate) fn synaptic_f32(
             });
         },
     );
-    finish_timesteps(spikes, fi, out, n, c, acs, |o, c| {
+    finish_timesteps(spikes, fi, out, n, 1, c, acs, |_, o, c| {
         for (o, b) in o.iter_mut().zip(f32s(l.b_f32)) {
             *o += b;
         }
@@ -633,22 +637,11 @@ pub(crate) fn synaptic_q(
     } else {
         synaptic_q_impl::<W16>(l, l.w_q, spikes, t, out);
     }
-    if !l.w_lo.is_empty() {
+    let planes = planes(l);
+    if planes == 2 {
         // A 32-bit blob: the residual plane's sums beside the first plane's (`lo` holds
         // `t` vectors), combined in the wide LayerNorm input.
         synaptic_q_impl::<W16>(l, l.w_lo, spikes, t, lo);
-        let mut tau = 0;
-        finish_timesteps(spikes, fi, out, n, c, acs, |o, c| {
-            finish_synaptic_planes(l, eps, o, timestep(lo, tau, n), c);
-            tau += 1;
-        });
-        // The residual plane's ACs: the same rows added once more.
-        for (s, a) in spikes.chunks_exact(fi.max(1)).zip(acs.iter_mut()) {
-            let extra = s.iter().map(|&v| u64::from(v)).sum::<u64>() * n as u64;
-            *a += extra;
-            c.acs += extra;
-        }
-        return;
     }
     crate::simd::widest(
         #[inline(always)]
@@ -658,10 +651,17 @@ pub(crate) fn synaptic_q(
                 fi,
                 out,
                 n,
+                planes,
                 c,
                 acs,
                 #[inline(always)]
-                |o, c| finish_synaptic_q(l, eps, o, c),
+                |tau, o, c| {
+                    if planes == 2 {
+                        finish_synaptic_planes(l, eps, o, timestep(lo, tau, n), c);
+                    } else {
+                        finish_synaptic_q(l, eps, o, c);
+                    }
+                },
             )
         },
     );
@@ -706,6 +706,7 @@ pub(crate) fn finish_synaptic_q(
 /// [`finish_synaptic_q`] for a 32-bit blob: output o's wide value is its first plane's sum
 /// `hi · 2^(32 − frac_o)`, plus its residual plane's sum `lo · 2^(32 − frac_o − 15)`
 /// (rounded to Q32), plus the bias.
+#[inline(always)]
 pub(crate) fn finish_synaptic_planes(
     l: &LayerView<'_>,
     eps: LnEps,

@@ -53,7 +53,7 @@ pub fn blob_len(spec: &ModelSpec) -> Result<usize, WriteError> {
 /// `bits`-bit integers: the most bits for which `max_abs · 2^frac` still fits (0 ..= 24).
 /// (A 32-bit blob's first plane is i16: the rule of 16.)
 pub fn weight_frac_bits(max_abs: f32, bits: u8) -> u32 {
-    let qmax = if bits == 8 { 127.0 } else { 32767.0 };
+    let qmax = weight_qmax(bits);
     let mut frac = MAX_WEIGHT_FRAC;
     while frac > 0 && f64::from(max_abs) * f64::from(1u32 << frac) > qmax {
         frac -= 1;
@@ -83,29 +83,43 @@ fn row_max(spec: &ModelSpec, src: &dyn TensorSource, l: usize, o: usize) -> f64 
     })
 }
 
-/// The observation scale 2/(max − min + 10⁻⁶) of dimension `i`.
+/// The observation scale 2/(max − min + 10⁻⁶) of the range [`lo`, `hi`].
+pub(crate) fn obs_scale_of(lo: f64, hi: f64) -> f64 {
+    2.0 / (hi - lo + 1e-6)
+}
+
+/// The observation scale of dimension `i`.
 fn obs_scale(src: &dyn TensorSource, i: usize) -> f64 {
-    let (lo, hi) = (
+    obs_scale_of(
         f64::from(src.get(SourceTensor::ObsMin, i)),
         f64::from(src.get(SourceTensor::ObsMax, i)),
-    );
-    2.0 / (hi - lo + 1e-6)
+    )
+}
+
+/// Largest |quantized weight| of a `bits`-bit blob (its first plane's, for 32).
+pub(crate) fn weight_qmax(bits: u8) -> f64 {
+    if bits == 8 { 127.0 } else { 32767.0 }
+}
+
+/// The quantized weight of `v` in a row scaled by `scale` (= 2^frac_o): round(v·scale),
+/// saturated at ±`qmax`.
+pub(crate) fn quantize_weight(v: f64, scale: f64, qmax: f64) -> i32 {
+    libm::round(v * scale).clamp(-qmax, qmax) as i32
 }
 
 /// The residual plane's entry of weight `v` in a row scaled by `scale` (= 2^frac_o): the
 /// i16 rounding q = round(v·scale) leaves r = v·scale − q (|r| ≤ ½ inside the i16 range),
 /// stored as round(r·2¹⁵) (|·| ≤ 2¹⁴).
 pub(crate) fn weight_residual(v: f64, scale: f64) -> i32 {
-    let x = v * scale;
-    let q = libm::round(x).clamp(-32767.0, 32767.0);
-    libm::round((x - q) * 32768.0).clamp(-32767.0, 32767.0) as i32
+    let q = f64::from(quantize_weight(v, scale, 32767.0));
+    libm::round((v * scale - q) * 32768.0).clamp(-32767.0, 32767.0) as i32
 }
 
 /// The Q16.16 rounding of the observation minimum `lo` (with maximum `hi`) in normalised
 /// units, (lo − lo_q)·scale_q with the stored scale: what the fixed path subtracts after
 /// (x − lo_q)·scale_q so that the result is (x − lo)·scale_q.
 pub(crate) fn obs_offset(lo: f64, hi: f64) -> f64 {
-    let scale = 2.0 / (hi - lo + 1e-6);
+    let scale = obs_scale_of(lo, hi);
     let frac = table_frac_bits(scale);
     let scale_q = f64::from(to_q(scale, frac)) / libm::ldexp(1.0, frac as i32);
     let lo_q = f64::from(to_q(lo, 16)) / 65536.0;
@@ -315,11 +329,11 @@ fn write_tensor(
                 out[at..at + 2].copy_from_slice(&q.to_le_bytes());
             }
             DType::I16 => {
-                let q = libm::round(v * row_frac()).clamp(-32767.0, 32767.0) as i16;
+                let q = quantize_weight(v, row_frac(), 32767.0) as i16;
                 out[at..at + 2].copy_from_slice(&q.to_le_bytes());
             }
             DType::I8 if is_weight => {
-                let q = libm::round(v * row_frac()).clamp(-127.0, 127.0) as i8;
+                let q = quantize_weight(v, row_frac(), 127.0) as i8;
                 out[at] = q as u8;
             }
             // The fractional-bit tensors: small non-negative integers.

@@ -51,6 +51,8 @@ def reference_spikes(net, calls, lo, hi, batch: int):
     c, k = x.shape[0], x.shape[1]
     # infer-core's f32 normalisation, in f32: ((o - lo) / (hi - lo + 1e-6)) * 2 - 1.
     s = ((obs - lo) / (hi - lo + 1e-6)) * 2.0 - 1.0
+    # The exported blob runs SDLI at psi_max (a blob whose psi was rewritten afterwards,
+    # e.g. by `lsdppo sweep --psi`, no longer matches its safetensors file).
     psi = cfg.sdli.psi_max if cfg.sdli is not None else 0.0
     shape = tuple(calls["spikes_f32"].shape)
     out = torch.zeros(shape, dtype=torch.uint8)

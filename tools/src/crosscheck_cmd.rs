@@ -6,8 +6,7 @@
 
 use std::fmt::Write as _;
 
-use anyhow::Result;
-use anyhow::{Context, bail};
+use anyhow::{Context, Result, bail};
 use clap::Args;
 use infer_core::NoiseMode;
 use train::crosscheck::{CallDump, Options, Reference, Report, crosscheck_against};
@@ -38,10 +37,10 @@ pub struct CrosscheckArgs {
     /// planes) instead of its own; the file is not changed.
     #[arg(long, value_parser = crate::train_cmds::parse_bits)]
     pub weight_bits: Option<u8>,
-    /// Also hold infer-core's f32 path against an independent f32 implementation: the
-    /// trainer's forward on the weights of this safetensors file (the sidecar `lsdppo
-    /// export` wrote beside the blob; it must describe the blob exactly). Reported under
-    /// "f32_reference": how often two f32 implementations disagree on a spike.
+    /// Also hold infer-core's f32 path against the trainer's f32 forward on the weights of
+    /// this safetensors file (the sidecar `lsdppo export` wrote beside the blob; it must
+    /// describe the model file exactly). Reported under "f32_reference": spike parity on
+    /// the teacher-forced calls and how far the two f32 chains drift apart.
     #[arg(
         long,
         value_name = "FILE.safetensors",
@@ -136,6 +135,8 @@ pub fn render(r: &Report) -> Result<String> {
 /// Runs the cross-check the arguments describe.
 pub fn crosscheck_report(args: &CrosscheckArgs) -> Result<Report> {
     let mut blob = args.source.blob(args.seed)?;
+    // The model as given, before any re-quantization: what `--reference` must describe.
+    let given = args.reference.as_ref().map(|_| blob.clone());
     if args.weight_bits.is_some() {
         args.source.parse(&blob)?;
         blob = train::variant::blob_variant(&blob, args.weight_bits, None)
@@ -148,8 +149,8 @@ pub fn crosscheck_report(args: &CrosscheckArgs) -> Result<Report> {
             .map_err(|e| anyhow::anyhow!("--f32-on-weight-grid: {e}"))?;
     }
     let model = args.source.parse(&blob)?;
-    let imported = match &args.reference {
-        Some(path) => {
+    let imported = match (&args.reference, &given) {
+        (Some(path), Some(given)) => {
             let bytes =
                 std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
             let imp = train::import::read_safetensors(&bytes)
@@ -157,7 +158,7 @@ pub fn crosscheck_report(args: &CrosscheckArgs) -> Result<Report> {
             let rebuilt = imp
                 .blob(imp.options)
                 .with_context(|| format!("{}", path.display()))?;
-            if rebuilt != blob {
+            if rebuilt != *given {
                 bail!(
                     "{} does not describe the model blob: the blob it makes differs (export both from the same checkpoint with the same options; a fine-tuned blob's second weight set is not in a safetensors file)",
                     path.display()
@@ -165,7 +166,7 @@ pub fn crosscheck_report(args: &CrosscheckArgs) -> Result<Report> {
             }
             Some(imp)
         }
-        None => None,
+        _ => None,
     };
     let reference = imported.as_ref().map(|imp| Reference {
         net: &imp.net,

@@ -84,10 +84,12 @@ pub struct Report {
     pub f32_reference: Option<ReferenceReport>,
 }
 
-/// An independent f32 implementation of the blob's network: the trainer's batched forward
-/// (its own products, summation orders and LayerNorm) on the same f32 weights. Holding
-/// infer-core's f32 path against it measures how often two correct f32 implementations
-/// disagree on a spike, the floor under any fixed-vs-f32 comparison.
+/// A second f32 implementation of the blob's network: the trainer's batched forward on the
+/// same f32 weights. Its dense layers round differently from infer-core's (other products),
+/// while its spiking layers keep infer-core's summation order (built for bit parity), so
+/// on teacher-forced calls it checks spike parity, and its free-running chains show how far
+/// two f32 implementations drift apart over a chunk. (For exact arithmetic see
+/// `python -m lsdppo_ref.spikes` on a [`CallDump`].)
 #[derive(Debug, Clone, Copy)]
 pub struct Reference<'a> {
     /// The wiring.
@@ -408,7 +410,6 @@ impl Reference<'_> {
                 tally.eps_err_max = tally.eps_err_max.max(e);
             }
         }
-        let thr = c.lif_threshold;
         let mut mismatch = vec![false; k];
         for (j, u) in cache.lif_membranes().into_iter().enumerate() {
             let Some(row) = tally.layers.get_mut(j) else {
@@ -424,7 +425,7 @@ impl Reference<'_> {
                     let col = tau * k + t;
                     let us = u.as_slice().get(col * n..(col + 1) * n).unwrap_or(&[]);
                     for (&w, &uu) in want.iter().zip(us) {
-                        let sp = u8::from(uu - thr >= 0.0);
+                        let sp = u8::from(self.net.fires(uu));
                         row.1 += 1;
                         row.2 += u64::from(sp);
                         if sp == w {

@@ -255,6 +255,12 @@ impl Sdp {
         }
     }
 
+    /// Whether a neuron with pre-reset membrane `u` fires: the forward's spike rule
+    /// (Heaviside: u − u_thr ≥ 0).
+    pub fn fires(&self, u: f32) -> bool {
+        self.lif().spike(u) >= 1.0
+    }
+
     fn lif(&self) -> Lif {
         Lif {
             beta: self.config.lif_beta,

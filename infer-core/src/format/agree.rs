@@ -13,7 +13,10 @@
 use crate::error::ModelError;
 use crate::schedule;
 use crate::spec::ModelSpec;
-use crate::writer::{VALUE_RANGE, obs_offset, table_frac_bits, weight_frac_bits, weight_residual};
+use crate::writer::{
+    VALUE_RANGE, obs_offset, obs_scale_of, quantize_weight, table_frac_bits, weight_frac_bits,
+    weight_qmax, weight_residual,
+};
 
 use super::header::{to_q, to_q16, to_q24};
 use super::layout::SCHED_COLS;
@@ -74,7 +77,7 @@ pub(crate) fn check_normalisation(t: &Tables<'_>) -> Result<(), ModelError> {
     }
     let obs_scale = f32s(t.obs_min)
         .zip(f32s(t.obs_max))
-        .map(|(a, b)| 2.0 / (f64::from(b) - f64::from(a) + 1e-6));
+        .map(|(a, b)| obs_scale_of(f64::from(a), f64::from(b)));
     let act_half = f32s(t.act_min)
         .zip(f32s(t.act_max))
         .map(|(a, b)| (f64::from(b) - f64::from(a) + 1e-6) / 2.0);
@@ -182,13 +185,13 @@ pub(crate) fn check_layer(l: &LayerView<'_>, weight_bits: u8) -> Result<(), Mode
             .get(2 * i..2 * i + 2)
             .map(|b| i32::from(i16::from_le_bytes([b[0], b[1]])))
     };
-    let qmax = if weight_bits == 8 { 127.0 } else { 32767.0 };
-    let planes = if weight_bits == 32 { 1 } else { 0 };
+    let qmax = weight_qmax(weight_bits);
+    let residual = weight_bits == 32;
     let q_bytes = if weight_bits == 8 { 1 } else { 2 };
     let sizes_ok = l.w_frac.len() == n_out
         && l.w_f32.len() == 4 * n_in * n_out
         && l.w_q.len() == q_bytes * n_in * n_out
-        && l.w_lo.len() == planes * 2 * n_in * n_out;
+        && l.w_lo.len() == usize::from(residual) * 2 * n_in * n_out;
     if !sizes_ok {
         return Err(disagree("quantized weight disagrees with its f32 copy"));
     }
@@ -203,9 +206,9 @@ pub(crate) fn check_layer(l: &LayerView<'_>, weight_bits: u8) -> Result<(), Mode
         // The writer's rounding, as an integer (exact: the value is integral and within ±q).
         let row_ok = (0..n_in).all(|j| {
             let i = stored(o, j);
-            let want = libm::round(f64::from(w_at(i)) * scale).clamp(-qmax, qmax) as i32;
-            q_at(i) == Some(want)
-                && (planes == 0 || lo_at(i) == Some(weight_residual(f64::from(w_at(i)), scale)))
+            let w = f64::from(w_at(i));
+            q_at(i) == Some(quantize_weight(w, scale, qmax))
+                && (!residual || lo_at(i) == Some(weight_residual(w, scale)))
         });
         if !row_ok {
             return Err(disagree("quantized weight disagrees with its f32 copy"));

@@ -112,6 +112,13 @@ pub fn snap_f32_to_weight_grid(bytes: &mut [u8]) -> Result<(), ModelError> {
         if !m.spec().has_f32 {
             return Err(ModelError::BadHeader("the model carries no f32 weights"));
         }
+        if m.spec().weight_bits == 32 {
+            // Two i16 planes hold 31 significant bits per row, more than f32 has: there is
+            // no coarser grid to put the f32 weights on.
+            return Err(ModelError::BadHeader(
+                "a 32-bit blob's weights are finer than f32: nothing to snap",
+            ));
+        }
         let base = bytes.as_ptr() as usize;
         let at = |s: &[u8]| (s.as_ptr() as usize).wrapping_sub(base);
         let count = m.spec().layer_count();
@@ -132,13 +139,6 @@ pub fn snap_f32_to_weight_grid(bytes: &mut [u8]) -> Result<(), ModelError> {
                 synaptic: v.geom.synaptic,
             };
             n += 1;
-        }
-        if m.spec().weight_bits == 32 {
-            // Two i16 planes hold 31 significant bits per row, more than f32 has: there is
-            // no coarser grid to put the f32 weights on.
-            return Err(ModelError::BadHeader(
-                "a 32-bit blob's weights are finer than f32: nothing to snap",
-            ));
         }
         (m.spec().weight_bits == 8, n, m.bytes().len())
     };

@@ -268,4 +268,11 @@ fn snapping_puts_the_f32_weights_on_the_quantized_grid_and_leaves_the_fixed_path
     spec.has_f32 = false;
     let mut flight = synthetic_blob(&spec, 5);
     assert!(snap_f32_to_weight_grid(&mut flight).is_err());
+    // A 32-bit blob's two planes are finer than f32: refused, the bytes left as they were.
+    let mut spec = small_spec(false);
+    spec.weight_bits = 32;
+    let wide = synthetic_blob(&spec, 5);
+    let mut copy = wide.clone();
+    assert!(snap_f32_to_weight_grid(&mut copy).is_err());
+    assert_eq!(copy, wide);
 }

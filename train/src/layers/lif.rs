@@ -52,7 +52,7 @@ impl LifCache {
 
 impl Lif {
     #[inline(always)]
-    fn spike(&self, u: f32) -> f32 {
+    pub(crate) fn spike(&self, u: f32) -> f32 {
         let x = u - self.threshold;
         match self.spike {
             SpikeFn::Heaviside => f32::from(u8::from(x >= 0.0)),
