@@ -21,11 +21,13 @@
 # (the fine-tuning seed; use another OUT per seed and `lsdppo report --seed-runs OUT` to put
 # the seeds side by side), ADAPT (adaptation epochs; ADAPT=0 skips
 # it and ramps ψ over a quarter of the iterations instead, as the paper's warm-up) and EXTRA
-# (further finetune flags, given after the config, so they override its keys). Besides
+# (further finetune flags, given after the config, so they override its keys), METHODS
+# (the fine-tuning methods to run, default "sdppo l-sdppo"; the SDP is always evaluated). Besides
 # the final blob (<method>/) the best-validation blob is evaluated too (<method>-best/).
 # The time estimate of what is left is printed first; --dry-run prints only that.
 # Usage: [ITERS=75] [MINUTES=90] [ENVS=32] [BC=0.5] [ADAPT=20] [SEED=0] [EPISODES=200]
-#        [PARALLEL=0] [EXTRA="..."] [OUT=runs/ablation] scripts/ablation.sh [--dry-run] [task ...]
+#        [PARALLEL=0] [EXTRA="..."] [METHODS="sdppo l-sdppo"] [OUT=runs/ablation]
+#        scripts/ablation.sh [--dry-run] [task ...]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 dry=0
@@ -35,6 +37,12 @@ tasks=("$@")
 out=${OUT:-runs/ablation}
 episodes=${EPISODES:-200}
 parallel=${PARALLEL:-0}
+read -r -a methods <<< "${METHODS:-sdppo l-sdppo}"
+for m in "${methods[@]}"; do
+  case $m in sdppo | l-sdppo) ;; *) echo "METHODS: unknown method $m (sdppo l-sdppo)" >&2; exit 1 ;; esac
+done
+evals=(sdp)
+for m in "${methods[@]}"; do evals+=("$m" "$m-best"); done
 # The estimate, from runs of 2026-12-22 on this 2-core machine (H 512 SDPs, 32 envs, alone
 # on the cores): one iteration of 75 ≈ 20 s on cap (13 s rollout), ≈ 42 s on drawer (30 s
 # rollout, its episodes are longer), the others guessed from their episode lengths;
@@ -46,13 +54,13 @@ eval_min() { case $1 in drawer|stow) echo 6 ;; *) echo 3 ;; esac; }
 iters=${ITERS:-75}
 est=0
 for t in "${tasks[@]}"; do
-  for m in sdppo l-sdppo; do
+  for m in "${methods[@]}"; do
     if [ ! -f "$out/$t/$m/finetune.json" ] && [ ! -f "$out/$t/$m/eval.json" ]; then
       est=$((est + $(run_min "$t") * iters / 75))
       [ "$m" = l-sdppo ] && est=$((est + 3))
     fi
   done
-  for m in sdp sdppo l-sdppo sdppo-best l-sdppo-best; do
+  for m in "${evals[@]}"; do
     [ -f "$out/$t/$m/eval.json" ] || est=$((est + $(eval_min "$t") * episodes / 200))
   done
 done
@@ -78,7 +86,7 @@ for t in "${tasks[@]}"; do
   [ -f "$src/pretrain.ckpt" ] || { echo "$t: no $src/pretrain.ckpt; run scripts/pretrain-study.sh $t first" >&2; exit 1; }
   make_recipe_demos "$t"
   pids=()
-  for m in sdppo l-sdppo; do
+  for m in "${methods[@]}"; do
     d=$out/$t/$m
     [ -f "$d/eval.json" ] && continue
     # A finished run (its blob written after the last iteration) is not resumed again.
@@ -104,11 +112,11 @@ for t in "${tasks[@]}"; do
     fi
   done
   for p in "${pids[@]+"${pids[@]}"}"; do wait "$p"; done
-  for m in sdppo l-sdppo; do
+  for m in "${methods[@]}"; do
     d=$out/$t/$m
     [ -f "$d/finetune.json" ] || [ -f "$d/eval.json" ] || tail -1 "$d/finetune.log" > "$d/finetune.json"
   done
-  for m in sdp sdppo l-sdppo sdppo-best l-sdppo-best; do
+  for m in "${evals[@]}"; do
     d=$out/$t/$m
     [ -f "$d/eval.json" ] && continue
     mkdir -p "$d"

@@ -69,26 +69,55 @@ pub fn sum_grads(zeros: Vec<Mat>, parts: impl IntoIterator<Item = Vec<Mat>>) -> 
     grads
 }
 
-/// Splits `0..n` into `chunks` ranges, runs `f(range, grads)` on each in parallel with its
-/// own zeroed gradient buffer (`zeros()`), and returns the per-range outputs in order and
-/// the gradients summed in range order.
+/// Gradient lanes: the ranges of a minibatch are dealt out in [`GRAD_LANES`] contiguous
+/// runs; each lane computes its ranges one after the other, accumulating into one gradient
+/// buffer of its own, and the lanes' buffers are summed in lane order. The bits depend on
+/// the ranges and the lane count only, never on the thread count (with one thread the lanes
+/// run one after the other). Against a buffer per range, summed afterwards, this zeroes
+/// and sums two buffers instead of one per range (the DPPO update has 79 ranges per
+/// minibatch: zeroing them was 3 % of a fine-tuning iteration in the profile) and keeps
+/// two gradients alive instead of all of them.
+pub const GRAD_LANES: usize = 2;
+
+/// `f(k, range, grads)` of every range `k` of `rs`, with `grads` its lane's buffer (see
+/// [`GRAD_LANES`]; `f` adds its gradient into it); returns the outputs in range order and
+/// the lanes' sum (`zeros()` when `rs` is empty).
+pub fn lane_grads<T, Z, F>(rs: &[Range<usize>], zeros: Z, f: F) -> (Vec<T>, Vec<Mat>)
+where
+    T: Send,
+    Z: Fn() -> Vec<Mat> + Sync,
+    F: Fn(usize, Range<usize>, &mut [Mat]) -> T + Sync,
+{
+    let lanes = ranges(rs.len(), GRAD_LANES);
+    let parts: Vec<(Vec<T>, Vec<Mat>)> = par_ranges(&lanes, |_, lane| {
+        let mut g = zeros();
+        let outs = lane.map(|k| f(k, rs[k].clone(), &mut g)).collect();
+        (outs, g)
+    });
+    let mut outs = Vec::with_capacity(rs.len());
+    let mut sum: Option<Vec<Mat>> = None;
+    for (o, g) in parts {
+        outs.extend(o);
+        sum = Some(match sum {
+            None => g,
+            Some(acc) => sum_grads(acc, [g]),
+        });
+    }
+    (outs, sum.unwrap_or_else(zeros))
+}
+
+/// Splits `0..n` into `chunks` ranges, runs `f(range, grads)` on each in parallel,
+/// accumulating into its lane's gradient buffer ([`lane_grads`]), and returns the per-range
+/// outputs in order and the gradients summed in lane order.
 pub fn chunked_grads<T, Z, F>(n: usize, chunks: usize, zeros: Z, f: F) -> (Vec<T>, Vec<Mat>)
 where
     T: Send,
     Z: Fn() -> Vec<Mat> + Sync,
     F: Fn(Range<usize>, &mut [Mat]) -> T + Sync,
 {
-    let rs = ranges(n, chunks);
-    let parts: Vec<(T, Vec<Mat>)> = par_ranges(&rs, |_, r| {
-        let mut g = zeros();
-        let out = f(r, &mut g);
-        (out, g)
-    });
-    let (outs, grads): (Vec<T>, Vec<Vec<Mat>>) = parts.into_iter().unzip();
-    (outs, sum_grads(zeros(), grads))
+    lane_grads(&ranges(n, chunks), zeros, |_, r, g| f(r, g))
 }
 
-/// Runs `f` on a rayon pool of `threads` threads (for the thread-count tests).
 #[cfg(test)]
 pub(crate) fn with_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
     rayon::ThreadPoolBuilder::new()

@@ -178,74 +178,78 @@ impl Finetuner {
                     .collect();
                     step_means(&mus, &t)
                 });
-                // Each chunk in parallel: forward, dL/dμ of its columns (the clipped PPO
-                // term, then the entropy term), dL/dε̂, backward. Its cache is dropped before
-                // the next chunk starts, so the memory of one chunk per core is reused.
-                let parts = chunked::par_ranges(&rs, |_, r| {
-                    let (eps, cache, fmb) = forward(&r);
-                    let (pres, mus) = step(&r, &eps);
-                    let mut deps = Mat::zeros(a, r.len());
-                    let mut cols = Vec::with_capacity(r.len());
-                    for (q, c) in r.clone().enumerate() {
-                        let (j, i) = mb[c];
-                        let stdv = train_std(sched.rows[t[c]][4], cfg.min_std);
-                        let target = &recs[j].chain[i + 1];
-                        let new = gaussian_logprob(target, &mus[q], stdv);
-                        let ratio = (new - recs[j].logp[i]).exp();
-                        let eps_i = clip_eps(i, kf) * cfg.clip_scale;
-                        let adv_n = (advs[c] - mean) / std * denoising_discount(i, kf);
-                        let clipped =
-                            (ratio - 1.0).abs() > eps_i && (ratio - 1.0).signum() == adv_n.signum();
-                        cols.push(ColumnStats {
-                            kl: f64::from((ratio - 1.0) - (new - recs[j].logp[i])),
-                            // The clipped surrogate relative to the rollout policy (0 at ratio 1).
-                            gain: f64::from(
-                                (ratio * adv_n).min(ratio.clamp(1.0 - eps_i, 1.0 + eps_i) * adv_n)
-                                    - adv_n,
-                            ),
-                            outside: f64::from(u8::from((ratio - 1.0).abs() > eps_i)),
-                        });
-                        let mut dmu = vec![0.0f32; a];
-                        // The clipped branch of the PPO min has zero gradient; otherwise
-                        // L = −adv·ratio/B, dL/dlogp = −adv·ratio/B.
-                        if !clipped {
-                            let dl = -adv_n * ratio / b as f32;
-                            let gmu = gaussian_logprob_grad_mu(target, &mus[q], stdv);
-                            for (d, g) in dmu.iter_mut().zip(gmu) {
-                                *d = dl * g;
+                // Each chunk: forward, dL/dμ of its columns (the clipped PPO term, then the
+                // entropy term), dL/dε̂, backward into its lane's gradient (the lanes run in
+                // parallel, see chunked::lane_grads). Its cache is dropped before the next
+                // chunk starts, so the memory of one chunk per core is reused.
+                let (parts, mut ag) = chunked::lane_grads(
+                    &rs,
+                    || self.actor.zeros_like(),
+                    |_, r, g| {
+                        let (eps, cache, fmb) = forward(&r);
+                        let (pres, mus) = step(&r, &eps);
+                        let mut deps = Mat::zeros(a, r.len());
+                        let mut cols = Vec::with_capacity(r.len());
+                        for (q, c) in r.clone().enumerate() {
+                            let (j, i) = mb[c];
+                            let stdv = train_std(sched.rows[t[c]][4], cfg.min_std);
+                            let target = &recs[j].chain[i + 1];
+                            let new = gaussian_logprob(target, &mus[q], stdv);
+                            let ratio = (new - recs[j].logp[i]).exp();
+                            let eps_i = clip_eps(i, kf) * cfg.clip_scale;
+                            let adv_n = (advs[c] - mean) / std * denoising_discount(i, kf);
+                            let clipped = (ratio - 1.0).abs() > eps_i
+                                && (ratio - 1.0).signum() == adv_n.signum();
+                            cols.push(ColumnStats {
+                                kl: f64::from((ratio - 1.0) - (new - recs[j].logp[i])),
+                                // The clipped surrogate relative to the rollout policy (0 at ratio 1).
+                                gain: f64::from(
+                                    (ratio * adv_n)
+                                        .min(ratio.clamp(1.0 - eps_i, 1.0 + eps_i) * adv_n)
+                                        - adv_n,
+                                ),
+                                outside: f64::from(u8::from((ratio - 1.0).abs() > eps_i)),
+                            });
+                            let mut dmu = vec![0.0f32; a];
+                            // The clipped branch of the PPO min has zero gradient; otherwise
+                            // L = −adv·ratio/B, dL/dlogp = −adv·ratio/B.
+                            if !clipped {
+                                let dl = -adv_n * ratio / b as f32;
+                                let gmu = gaussian_logprob_grad_mu(target, &mus[q], stdv);
+                                for (d, g) in dmu.iter_mut().zip(gmu) {
+                                    *d = dl * g;
+                                }
+                            }
+                            if let Some(m) = &means {
+                                entropy_column(
+                                    &mus[q],
+                                    &m[&t[c]],
+                                    cfg.ent_coef,
+                                    b,
+                                    Some(dmu.as_mut_slice()),
+                                );
+                            }
+                            // dμ/dε̂ = −m0·c1 where the x0 prediction was not clipped.
+                            let [_, c1, m0, _, _] = sched.rows[t[c]];
+                            for row in 0..a {
+                                if pres[q][row].abs() < 1.0 {
+                                    deps[(row, q)] = dmu[row] * (-m0 * c1);
+                                }
                             }
                         }
-                        if let Some(m) = &means {
-                            entropy_column(
-                                &mus[q],
-                                &m[&t[c]],
-                                cfg.ent_coef,
-                                b,
-                                Some(dmu.as_mut_slice()),
-                            );
-                        }
-                        // dμ/dε̂ = −m0·c1 where the x0 prediction was not clipped.
-                        let [_, c1, m0, _, _] = sched.rows[t[c]];
-                        for row in 0..a {
-                            if pres[q][row].abs() < 1.0 {
-                                deps[(row, q)] = dmu[row] * (-m0 * c1);
+                        match (&cache, &fmb) {
+                            (Some(cache), _) => self.net.backward(&self.actor, g, cache, &deps),
+                            (None, Some(f)) => {
+                                let _ = self.net.decoder().backward(&self.actor, g, f, &deps);
                             }
+                            _ => {}
                         }
-                    }
-                    let mut g = self.actor.zeros_like();
-                    match (&cache, &fmb) {
-                        (Some(cache), _) => self.net.backward(&self.actor, &mut g, cache, &deps),
-                        (None, Some(f)) => {
-                            let _ = self.net.decoder().backward(&self.actor, &mut g, f, &deps);
-                        }
-                        _ => {}
-                    }
-                    (g, cols, mus)
-                });
-                // Statistics in column order, gradients summed in chunk order.
+                        (cols, mus)
+                    },
+                );
+                // Statistics in column order.
                 let mut mus = Vec::with_capacity(b);
-                let mut grads = Vec::with_capacity(parts.len());
-                for (g, cols, m) in parts {
+                for (cols, m) in parts {
                     for st in cols {
                         kl_sum += st.kl;
                         gain_sum += st.gain;
@@ -253,12 +257,10 @@ impl Finetuner {
                         count += 1;
                     }
                     mus.extend(m);
-                    grads.push(g);
                 }
                 let (omega, n_omega) = entropy_term(&mus, &t, 0.0, None);
                 omega_sum += omega;
                 omega_n += n_omega;
-                let mut ag = chunked::sum_grads(self.actor.zeros_like(), grads);
                 self.bc_grads(sched, p, rng, &mut ag);
                 if cfg.scope == TrainScope::Decoder {
                     let keep = [self.net.decoder().w, self.net.decoder().b];

@@ -162,7 +162,7 @@ fn spike_backend(x: &Mat, spiking: bool, rows: usize) -> Backend {
         Backend::Dense
     } else if sparse_enough(x) {
         Backend::Spikes
-    } else if LUT_ON && rows >= LUT_MIN_ROWS {
+    } else if LUT_ON && lut_shape(rows, x.ncols()) {
         Digits::of(x).map_or(Backend::Dense, Backend::Lut)
     } else {
         Backend::Dense
@@ -173,16 +173,39 @@ fn spike_backend(x: &Mat, spiking: bool, rows: usize) -> Backend {
 /// kernel (`LSDPPO_NO_LUT` set at build time turns it off, for side-by-side benches).
 const LUT_ON: bool = option_env!("LSDPPO_NO_LUT").is_none();
 
-/// Products with fewer output rows stay dense: at H 256 the lookup kernel is faster in
-/// isolation but showed no gain end to end (pretraining and fine-tuning) and slowed the
-/// rollout's narrow products; at H 2048 it bought 1.18× end to end (docs/MATMUL.md).
+/// Spike products with at least this many output rows take the lookup kernel at any
+/// column count: at H 2048 it bought 1.18× end to end (docs/MATMUL.md).
 const LUT_MIN_ROWS: usize = 1024;
+
+/// Narrower spike products (down to [`LUT_WIDE_MIN_ROWS`] rows) take it only over at least
+/// this many batch columns: the update's and pretraining's time-stacked chunks (3 · 128
+/// columns) gain, while the rollout's 3 · 32 columns would pay the table builds for too
+/// few columns (slower on the AVX-512 machine of 2026-12-21). Measured on the AVX2 EPYC
+/// (2026-12-24): a DPPO update at H 256 median 12.7 → 12.1 s (docs/MATMUL.md).
+const LUT_WIDE_MIN_COLS: usize = 256;
+
+/// See [`LUT_WIDE_MIN_COLS`].
+const LUT_WIDE_MIN_ROWS: usize = 256;
+
+/// Whether a spike product with `rows` output rows over `cols` batch columns goes through
+/// the lookup kernel (shape only, never the thread count).
+fn lut_shape(rows: usize, cols: usize) -> bool {
+    rows >= LUT_MIN_ROWS || (rows >= LUT_WIDE_MIN_ROWS && cols >= LUT_WIDE_MIN_COLS)
+}
 
 /// Products with fewer multiply-adds than this stay on nalgebra/matrixmultiply: in the
 /// trainer (two gradient chunks on two cores) faer's per-call setup made the H 256 net
-/// 2.4× slower end to end (docs/MATMUL.md), while at H 2048 its transposed product is
-/// 1.8× matrixmultiply's.
+/// 2.4× slower end to end when it took every product (docs/MATMUL.md), while at H 2048 its
+/// transposed product is 1.8× matrixmultiply's.
 pub const FAER_MIN_MACS: usize = 1 << 26;
+
+/// The transposed product `Wᵀ·dY` goes to faer from this many multiply-adds (H 256 block
+/// layers over a 384-column chunk: 2²⁴·1.5): nalgebra copies W transposed (a strided
+/// scalar loop, 3 % of a fine-tuning iteration in the profile) before its product, and
+/// faer reads the transposed view directly. DPPO update at H 256 on the AVX2 EPYC
+/// (2026-12-24): median 11.5 → 10.8 s (docs/MATMUL.md). The rollout's 96-column products
+/// (2²²·1.5) stay on nalgebra.
+pub const FAER_TN_MIN_MACS: usize = 1 << 24;
 
 /// The forward product `W · X` of a linear layer; `spiking` says that X holds small
 /// non-negative integers (spikes), which may then go through the gather kernel.
@@ -221,11 +244,12 @@ pub fn add_weight_grad(acc: &mut Mat, dy: &Mat, x: &Mat, spiking: bool) {
     }
 }
 
-/// The input gradient `Wᵀ · dY` of a linear layer: faer for large products (nalgebra's
-/// transposed product is its slow case), nalgebra with an explicit transpose otherwise.
+/// The input gradient `Wᵀ · dY` of a linear layer: faer from [`FAER_TN_MIN_MACS`]
+/// (nalgebra's transposed product is its slow case, and its explicit transpose a copy per
+/// call), nalgebra with an explicit transpose below. The choice depends on the shapes only.
 pub fn tn_auto(w: &Mat, dy: &Mat) -> Mat {
     let macs = w.nrows() * w.ncols() * dy.ncols();
-    if macs >= FAER_MIN_MACS {
+    if macs >= FAER_TN_MIN_MACS {
         tn(w, dy, Backend::Dense, auto_par(macs))
     } else {
         w.transpose() * dy
@@ -482,6 +506,28 @@ mod tests {
         // Entries above 3 have no table encoding: dense.
         let big = Mat::from_element(300, n, 4.0);
         assert_eq!(spike_backend(&big, true, h), Backend::Dense);
+        // Narrower layers take it over a wide batch only (the update's chunks, not the
+        // rollout's), and the result still matches the dense product.
+        let (hw, nw) = (LUT_WIDE_MIN_ROWS, LUT_WIDE_MIN_COLS);
+        let x = spikes(200, nw, 0.25, false, 35);
+        assert_eq!(spike_backend(&x, true, hw), Backend::Lut(Digits::Binary));
+        assert_eq!(spike_backend(&x, true, hw - 1), Backend::Dense);
+        let narrow = spikes(200, nw - 1, 0.25, false, 36);
+        assert_eq!(spike_backend(&narrow, true, hw), Backend::Dense);
+        let w = mat(hw, 200, 37);
+        assert!((linear_forward_product(&w, &x, true) - &w * &x).abs().max() < 1e-4);
+    }
+
+    #[test]
+    fn the_transposed_product_agrees_on_both_sides_of_its_threshold() {
+        // 256 × 256 over 256 columns reaches FAER_TN_MIN_MACS (faer), over 255 it does not.
+        assert!(256 * 256 * 256 >= FAER_TN_MIN_MACS && 256 * 256 * 255 < FAER_TN_MIN_MACS);
+        let w = mat(256, 256, 41);
+        for n in [255usize, 256] {
+            let dy = mat(256, n, 42 + n as u64);
+            let want = w.transpose() * &dy;
+            assert!((tn_auto(&w, &dy) - want).abs().max() < 1e-3, "n {n}");
+        }
     }
 
     #[test]
