@@ -5,6 +5,13 @@ use std::process::ExitCode;
 
 use clap::Parser;
 
+/// mimalloc instead of the system allocator: the trainer allocates and frees
+/// multi-megabyte matrices at every step, which glibc's malloc hands back to the kernel and
+/// faults in again (page faults and page zeroing were ≈ 7 % of a paper-width pretraining
+/// step in the profile; docs/MATMUL.md, "Allocator").
+#[global_allocator]
+static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() -> ExitCode {
     let cli = tools::cli::Cli::parse();
     match tools::cli::run(cli) {
