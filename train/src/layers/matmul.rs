@@ -521,7 +521,7 @@ mod tests {
     #[test]
     fn the_transposed_product_agrees_on_both_sides_of_its_threshold() {
         // 256 × 256 over 256 columns reaches FAER_TN_MIN_MACS (faer), over 255 it does not.
-        assert!(256 * 256 * 256 >= FAER_TN_MIN_MACS && 256 * 256 * 255 < FAER_TN_MIN_MACS);
+        const { assert!(256 * 256 * 256 >= FAER_TN_MIN_MACS && 256 * 256 * 255 < FAER_TN_MIN_MACS) };
         let w = mat(256, 256, 41);
         for n in [255usize, 256] {
             let dy = mat(256, n, 42 + n as u64);
