@@ -75,7 +75,7 @@ pub fn sum_grads(zeros: Vec<Mat>, parts: impl IntoIterator<Item = Vec<Mat>>) -> 
 /// the ranges and the lane count only, never on the thread count (with one thread the lanes
 /// run one after the other). Against a buffer per range, summed afterwards, this zeroes
 /// and sums two buffers instead of one per range (the DPPO update has 79 ranges per
-/// minibatch: zeroing them was 3 % of a fine-tuning iteration in the profile) and keeps
+/// minibatch: zeroing them was 2–3 % of a fine-tuning iteration in the profile) and keeps
 /// two gradients alive instead of all of them.
 pub const GRAD_LANES: usize = 2;
 
@@ -94,16 +94,13 @@ where
         let outs = lane.map(|k| f(k, rs[k].clone(), &mut g)).collect();
         (outs, g)
     });
-    let mut outs = Vec::with_capacity(rs.len());
-    let mut sum: Option<Vec<Mat>> = None;
-    for (o, g) in parts {
-        outs.extend(o);
-        sum = Some(match sum {
-            None => g,
-            Some(acc) => sum_grads(acc, [g]),
-        });
-    }
-    (outs, sum.unwrap_or_else(zeros))
+    let (outs, grads): (Vec<Vec<T>>, Vec<Vec<Mat>>) = parts.into_iter().unzip();
+    let mut grads = grads.into_iter();
+    let sum = match grads.next() {
+        Some(first) => sum_grads(first, grads),
+        None => zeros(),
+    };
+    (outs.into_iter().flatten().collect(), sum)
 }
 
 /// Splits `0..n` into `chunks` ranges, runs `f(range, grads)` on each in parallel,
@@ -118,6 +115,7 @@ where
     lane_grads(&ranges(n, chunks), zeros, |_, r, g| f(r, g))
 }
 
+/// Runs `f` on a rayon pool of `threads` threads (for the thread-count tests).
 #[cfg(test)]
 pub(crate) fn with_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
     rayon::ThreadPoolBuilder::new()

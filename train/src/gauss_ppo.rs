@@ -409,17 +409,17 @@ impl GaussPpo {
                     stop = true;
                     continue;
                 }
-                let parts = chunked::par_ranges(&rs, |k, r| {
-                    let mut g = self.params.zeros_like();
-                    let (dmr, dlr) = (
-                        dm.columns(r.start, r.len()).into_owned(),
-                        dl.columns(r.start, r.len()).into_owned(),
-                    );
-                    self.net
-                        .backward(&self.params, &mut g, &fwd[k].2, &dmr, &dlr);
-                    g
-                });
-                let mut g = chunked::sum_grads(self.params.zeros_like(), parts);
+                let (_, mut g) = chunked::lane_grads(
+                    &rs,
+                    || self.params.zeros_like(),
+                    |k, r, g| {
+                        let (dmr, dlr) = (
+                            dm.columns(r.start, r.len()).into_owned(),
+                            dl.columns(r.start, r.len()).into_owned(),
+                        );
+                        self.net.backward(&self.params, g, &fwd[k].2, &dmr, &dlr);
+                    },
+                );
                 clip_norm(&mut g, cfg.max_grad_norm);
                 self.actor_opt.step(&mut self.params, &g, cfg.actor_lr);
             }

@@ -182,71 +182,67 @@ impl Finetuner {
                 // entropy term), dL/dε̂, backward into its lane's gradient (the lanes run in
                 // parallel, see chunked::lane_grads). Its cache is dropped before the next
                 // chunk starts, so the memory of one chunk per core is reused.
-                let (parts, mut ag) = chunked::lane_grads(
-                    &rs,
-                    || self.actor.zeros_like(),
-                    |_, r, g| {
-                        let (eps, cache, fmb) = forward(&r);
-                        let (pres, mus) = step(&r, &eps);
-                        let mut deps = Mat::zeros(a, r.len());
-                        let mut cols = Vec::with_capacity(r.len());
-                        for (q, c) in r.clone().enumerate() {
-                            let (j, i) = mb[c];
-                            let stdv = train_std(sched.rows[t[c]][4], cfg.min_std);
-                            let target = &recs[j].chain[i + 1];
-                            let new = gaussian_logprob(target, &mus[q], stdv);
-                            let ratio = (new - recs[j].logp[i]).exp();
-                            let eps_i = clip_eps(i, kf) * cfg.clip_scale;
-                            let adv_n = (advs[c] - mean) / std * denoising_discount(i, kf);
-                            let clipped = (ratio - 1.0).abs() > eps_i
-                                && (ratio - 1.0).signum() == adv_n.signum();
-                            cols.push(ColumnStats {
-                                kl: f64::from((ratio - 1.0) - (new - recs[j].logp[i])),
-                                // The clipped surrogate relative to the rollout policy (0 at ratio 1).
-                                gain: f64::from(
-                                    (ratio * adv_n)
-                                        .min(ratio.clamp(1.0 - eps_i, 1.0 + eps_i) * adv_n)
-                                        - adv_n,
-                                ),
-                                outside: f64::from(u8::from((ratio - 1.0).abs() > eps_i)),
-                            });
-                            let mut dmu = vec![0.0f32; a];
-                            // The clipped branch of the PPO min has zero gradient; otherwise
-                            // L = −adv·ratio/B, dL/dlogp = −adv·ratio/B.
-                            if !clipped {
-                                let dl = -adv_n * ratio / b as f32;
-                                let gmu = gaussian_logprob_grad_mu(target, &mus[q], stdv);
-                                for (d, g) in dmu.iter_mut().zip(gmu) {
-                                    *d = dl * g;
-                                }
-                            }
-                            if let Some(m) = &means {
-                                entropy_column(
-                                    &mus[q],
-                                    &m[&t[c]],
-                                    cfg.ent_coef,
-                                    b,
-                                    Some(dmu.as_mut_slice()),
-                                );
-                            }
-                            // dμ/dε̂ = −m0·c1 where the x0 prediction was not clipped.
-                            let [_, c1, m0, _, _] = sched.rows[t[c]];
-                            for row in 0..a {
-                                if pres[q][row].abs() < 1.0 {
-                                    deps[(row, q)] = dmu[row] * (-m0 * c1);
-                                }
+                let chunk = |_: usize, r: Range<usize>, g: &mut [Mat]| {
+                    let (eps, cache, fmb) = forward(&r);
+                    let (pres, mus) = step(&r, &eps);
+                    let mut deps = Mat::zeros(a, r.len());
+                    let mut cols = Vec::with_capacity(r.len());
+                    for (q, c) in r.clone().enumerate() {
+                        let (j, i) = mb[c];
+                        let stdv = train_std(sched.rows[t[c]][4], cfg.min_std);
+                        let target = &recs[j].chain[i + 1];
+                        let new = gaussian_logprob(target, &mus[q], stdv);
+                        let ratio = (new - recs[j].logp[i]).exp();
+                        let eps_i = clip_eps(i, kf) * cfg.clip_scale;
+                        let adv_n = (advs[c] - mean) / std * denoising_discount(i, kf);
+                        let clipped =
+                            (ratio - 1.0).abs() > eps_i && (ratio - 1.0).signum() == adv_n.signum();
+                        cols.push(ColumnStats {
+                            kl: f64::from((ratio - 1.0) - (new - recs[j].logp[i])),
+                            // The clipped surrogate relative to the rollout policy (0 at ratio 1).
+                            gain: f64::from(
+                                (ratio * adv_n).min(ratio.clamp(1.0 - eps_i, 1.0 + eps_i) * adv_n)
+                                    - adv_n,
+                            ),
+                            outside: f64::from(u8::from((ratio - 1.0).abs() > eps_i)),
+                        });
+                        let mut dmu = vec![0.0f32; a];
+                        // The clipped branch of the PPO min has zero gradient; otherwise
+                        // L = −adv·ratio/B, dL/dlogp = −adv·ratio/B.
+                        if !clipped {
+                            let dl = -adv_n * ratio / b as f32;
+                            let gmu = gaussian_logprob_grad_mu(target, &mus[q], stdv);
+                            for (d, g) in dmu.iter_mut().zip(gmu) {
+                                *d = dl * g;
                             }
                         }
-                        match (&cache, &fmb) {
-                            (Some(cache), _) => self.net.backward(&self.actor, g, cache, &deps),
-                            (None, Some(f)) => {
-                                let _ = self.net.decoder().backward(&self.actor, g, f, &deps);
-                            }
-                            _ => {}
+                        if let Some(m) = &means {
+                            entropy_column(
+                                &mus[q],
+                                &m[&t[c]],
+                                cfg.ent_coef,
+                                b,
+                                Some(dmu.as_mut_slice()),
+                            );
                         }
-                        (cols, mus)
-                    },
-                );
+                        // dμ/dε̂ = −m0·c1 where the x0 prediction was not clipped.
+                        let [_, c1, m0, _, _] = sched.rows[t[c]];
+                        for row in 0..a {
+                            if pres[q][row].abs() < 1.0 {
+                                deps[(row, q)] = dmu[row] * (-m0 * c1);
+                            }
+                        }
+                    }
+                    match (&cache, &fmb) {
+                        (Some(cache), _) => self.net.backward(&self.actor, g, cache, &deps),
+                        (None, Some(f)) => {
+                            let _ = self.net.decoder().backward(&self.actor, g, f, &deps);
+                        }
+                        _ => {}
+                    }
+                    (cols, mus)
+                };
+                let (parts, mut ag) = chunked::lane_grads(&rs, || self.actor.zeros_like(), chunk);
                 // Statistics in column order.
                 let mut mus = Vec::with_capacity(b);
                 for (cols, m) in parts {
