@@ -34,7 +34,8 @@ for task in ["hatch", "stow", "cap", "panel", "drawer"]:
     (lo, hi), (blo, bhi) = a["success_ci95"], b["success_ci95"]
     na, nb = a["episodes"], b["episodes"]
     sa, sb = round(a["success_rate"] * na), round(b["success_rate"] * nb)
-    inside = lo <= b["success_rate"] <= hi
+    # A small slack: the Wilson bounds of 0 or n successes are 0 and 1 up to rounding.
+    inside = lo - 1e-9 <= b["success_rate"] <= hi + 1e-9
     inside_all &= inside
     ea = a["energy_uj_per_chunk_by_preset"]["int16_45nm"]
     eb = b["energy_uj_per_chunk_by_preset"]["int8_45nm"]
