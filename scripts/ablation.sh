@@ -121,7 +121,10 @@ for t in "${tasks[@]}"; do
     [ -f "$d/eval.json" ] && continue
     mkdir -p "$d"
     case $m in
-      sdp) model=$d/model.sdp; cp "$src/$t.sdp" "$model" ;;
+      # Exported here by the same binary as the fine-tuned blobs, so that all rows of a
+      # task share one blob format and its quantization (the study's blob may be older).
+      sdp) model=$d/model.sdp
+           $bin export --ckpt "$src/pretrain.ckpt" --out "$model" --force --json | tail -1 > "$d/export.json" ;;
       *-best) [ -f "$out/$t/${m%-best}/best.sdp" ] || continue
               model=$d/model.sdp; cp "$out/$t/${m%-best}/best.sdp" "$model"
               cp "$out/$t/${m%-best}/best.json" "$d/best.json" ;;
