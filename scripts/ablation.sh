@@ -10,10 +10,10 @@
 # Resumable: an interrupted fine-tuning continues from its state, finished evaluations
 # are kept. The table: `lsdppo report --runs runs/ablation`.
 # The fine-tuning settings are committed as configs/ablation-sdppo.toml and
-# configs/ablation-l-sdppo.toml: decoder scope, actor lr 1e-4, the paper's clip schedule and
+# configs/ablation-l-sdppo.toml: decoder scope, actor lr 3e-4, the paper's clip schedule × 10 and
 # batch (10,000), 32 envs, sampling-std floor 0.03 on the fine-tuned steps, the BC term of
 # Eq. 23 with c_b = 0.5 on the task's recipe dataset (scripts/recipe.sh), validation every
-# 8 iterations on seeds apart from the test seeds, 75 iterations (a guard stops a run at
+# 8 iterations on seeds apart from the test seeds, 40 iterations (a guard stops a run at
 # 90 min, and --resume continues it).
 # L-SDPPO first adapts the pretrained network to the SDLI gate at ψ_max (20 epochs of the
 # pretraining loss on the demonstrations, every layer) and then runs at ψ_max.
@@ -25,7 +25,7 @@
 # (the fine-tuning methods to run, default "sdppo l-sdppo"; the SDP is always evaluated). Besides
 # the final blob (<method>/) the best-validation blob is evaluated too (<method>-best/).
 # The time estimate of what is left is printed first; --dry-run prints only that.
-# Usage: [ITERS=75] [MINUTES=90] [ENVS=32] [BC=0.5] [ADAPT=20] [SEED=0] [EPISODES=200]
+# Usage: [ITERS=40] [MINUTES=90] [ENVS=32] [BC=0.5] [ADAPT=20] [SEED=0] [EPISODES=200]
 #        [PARALLEL=0] [EXTRA="..."] [METHODS="sdppo l-sdppo"] [OUT=runs/ablation]
 #        scripts/ablation.sh [--dry-run] [task ...]
 set -euo pipefail
@@ -51,7 +51,7 @@ for m in "${methods[@]}"; do evals+=("$m" "$m-best"); done
 # ITERS scales it.
 run_min() { case $1 in cap) echo 26 ;; drawer) echo 55 ;; stow) echo 40 ;; *) echo 20 ;; esac; }
 eval_min() { case $1 in drawer|stow) echo 6 ;; *) echo 3 ;; esac; }
-iters=${ITERS:-75}
+iters=${ITERS:-40}
 est=0
 for t in "${tasks[@]}"; do
   for m in "${methods[@]}"; do

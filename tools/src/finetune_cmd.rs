@@ -44,7 +44,7 @@ pub struct FinetuneArgs {
     /// required, here or in --config).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// PPO iterations [default: 75].
+    /// PPO iterations [default: 40].
     #[arg(long)]
     pub iterations: Option<u32>,
     /// Parallel environments [default: 32].
@@ -63,10 +63,11 @@ pub struct FinetuneArgs {
     /// Demonstrations for the BC term (normalised with the checkpoint's statistics).
     #[arg(long)]
     pub demos: Option<PathBuf>,
-    /// Multiplier of the clip schedule ε_i (1 = the paper's 0.001 … 0.01) [default: 1].
+    /// Multiplier of the clip schedule ε_i (1 = the paper's 0.001 … 0.01; the default 10
+    /// gives 0.01 … 0.1, which lifted success at this project's ≈ 1 M env steps) [default: 10].
     #[arg(long)]
     pub clip_scale: Option<f32>,
-    /// Actor learning rate (AdamW) [default: 1e-4].
+    /// Actor learning rate (AdamW) [default: 3e-4].
     #[arg(long)]
     pub actor_lr: Option<f32>,
     /// Critic learning rate (AdamW) [default: 1e-3].

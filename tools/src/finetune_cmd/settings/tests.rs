@@ -25,7 +25,7 @@ fn temp_file(name: &str, text: &str) -> PathBuf {
 /// flags; the std floor (0.03) comes on top where a test needs it.
 const ABLATION_FLAGS: [&str; 18] = [
     "--iterations",
-    "75",
+    "40",
     "--envs",
     "32",
     "--max-minutes",
@@ -33,9 +33,9 @@ const ABLATION_FLAGS: [&str; 18] = [
     "--train-scope",
     "decoder",
     "--actor-lr",
-    "1e-4",
+    "3e-4",
     "--clip-scale",
-    "1",
+    "10",
     "--minibatch",
     "10000",
     "--eval-every",
@@ -55,8 +55,8 @@ fn without_flags_or_file_the_defaults_are_the_documented_ones() {
         s.minibatch,
         s.critic_warmup,
     );
-    assert_eq!((i, e, u, m, w), (75, 32, 10, 10_000, 2));
-    assert_eq!((s.actor_lr, s.critic_lr, s.clip_scale), (1e-4, 1e-3, 1.0));
+    assert_eq!((i, e, u, m, w), (40, 32, 10, 10_000, 2));
+    assert_eq!((s.actor_lr, s.critic_lr, s.clip_scale), (3e-4, 1e-3, 10.0));
     assert_eq!((s.psi_max, s.sdli_adapt_lr), (0.2, 1e-4));
     assert_eq!((s.eval_every, s.eval_episodes, s.eval_seed), (8, 50, 1000));
     assert_eq!((s.train_scope, s.reward), (Scope::Decoder, RewardArg::Env));
@@ -107,12 +107,12 @@ fn a_config_file_gives_the_run_its_flags_give_and_a_flag_overrides_it() {
 ckpt = "a/pretrain.ckpt"
 method = "l-sdppo"
 out = "runs/x"
-iterations = 75
+iterations = 40
 envs = 32
 max_minutes = 90
 train_scope = "decoder"
-actor_lr = 1e-4
-clip_scale = 1
+actor_lr = 3e-4
+clip_scale = 10
 minibatch = 10000
 eval_every = 8
 bc_coef = 0.5
@@ -143,13 +143,13 @@ min_std = 0.05
         "--config",
         &cfg,
         "--actor-lr",
-        "3e-4",
+        "1e-3",
         "--method",
         "sdppo",
     ]))
     .expect("override");
-    assert_eq!((over.actor_lr, over.method), (3e-4, Some(Method::Sdppo)));
-    assert_eq!((over.iterations, over.minibatch), (75, 10000));
+    assert_eq!((over.actor_lr, over.method), (1e-3, Some(Method::Sdppo)));
+    assert_eq!((over.iterations, over.minibatch), (40, 10000));
     let _ = std::fs::remove_file(&file);
 }
 
@@ -192,7 +192,7 @@ fn demonstrations_bring_the_bc_term_and_the_sdli_adaptation_unless_flags_say_oth
         (off.bc().to_bits(), off.adapt_epochs()),
         (0f32.to_bits(), 0)
     );
-    assert_eq!(off.sdli_config().warmup_iters, 75 / 4);
+    assert_eq!(off.sdli_config().warmup_iters, 40 / 4);
     // The paper's settings stay one file away, and its zeros hold with demonstrations.
     let paper = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/paper-finetune.toml");
     let cfg = paper.display().to_string();
