@@ -30,12 +30,10 @@
 #        scripts/ablation.sh [--dry-run] [task ...]
 set -euo pipefail
 cd "$(dirname "$0")/.."
-dry=0
-if [ "${1:-}" = "--dry-run" ]; then dry=1; shift; fi
-tasks=("$@")
-[ ${#tasks[@]} -gt 0 ] || tasks=(hatch stow cap panel drawer)
+# shellcheck source=scripts/study-args.sh
+source scripts/study-args.sh
+study_args "$@"
 out=${OUT:-runs/ablation}
-episodes=${EPISODES:-200}
 parallel=${PARALLEL:-0}
 read -r -a methods <<< "${METHODS:-sdppo l-sdppo}"
 for m in "${methods[@]}"; do

@@ -7,13 +7,11 @@
 # and a two-sided two-proportion test: python3 scripts/quant-table.py [OUT].
 # Usage: [EPISODES=200] [OUT=runs/quant] scripts/quant-check.sh [--dry-run] [task ...]
 set -euo pipefail
-cd "$(dirname "$0")/.."
-dry=0
-if [ "${1:-}" = "--dry-run" ]; then dry=1; shift; fi
-tasks=("$@")
-[ ${#tasks[@]} -gt 0 ] || tasks=(hatch stow cap panel drawer)
 out=${OUT:-runs/quant}
-episodes=${EPISODES:-200}
+cd "$(dirname "$0")/.."
+# shellcheck source=scripts/study-args.sh
+source scripts/study-args.sh
+study_args "$@"
 # Minutes per 200-episode evaluation alone on the two cores (2026-12-22/24 measurements:
 # ≈ 3 on cap, ≈ 6 on drawer; stow guessed from its episode length, hatch/panel at H 256).
 eval_min() { case $1 in drawer | stow) echo 6 ;; cap) echo 3 ;; *) echo 2 ;; esac; }
