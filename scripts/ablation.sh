@@ -74,11 +74,7 @@ read -r -a extra <<< "${EXTRA:-}"
 cargo build --release -p tools --quiet
 # shellcheck source=scripts/recipe.sh
 source scripts/recipe.sh
-mkdir -p "$out"
-# A private copy, so rebuilding the workspace meanwhile does not touch the running study.
-bin=$out/.lsdppo
-cp target/release/lsdppo "$bin.tmp.$$"
-mv "$bin.tmp.$$" "$bin"
+private_bin "$out"
 for t in "${tasks[@]}"; do
   src=runs/study/$t
   [ -f "$src/pretrain.ckpt" ] || { echo "$t: no $src/pretrain.ckpt; run scripts/pretrain-study.sh $t first" >&2; exit 1; }

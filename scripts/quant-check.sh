@@ -26,10 +26,7 @@ done
 echo "i8 vs i16 of ${tasks[*]} in $out: about $est minutes left on 2 cores"
 [ $dry = 1 ] && exit 0
 cargo build --release -p tools --quiet
-bin=$out/.lsdppo
-mkdir -p "$out"
-cp target/release/lsdppo "$bin.tmp.$$"
-mv "$bin.tmp.$$" "$bin"
+private_bin "$out"
 for t in "${tasks[@]}"; do
   for b in 16 8; do
     d=$out/$t/i$b

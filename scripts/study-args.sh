@@ -9,3 +9,12 @@ study_args() {
   [ ${#tasks[@]} -gt 0 ] || tasks=(hatch stow cap panel drawer)
   episodes=${EPISODES:-200}
 }
+
+# private_bin OUT: copies target/release/lsdppo to OUT/.lsdppo and sets bin to it, so that
+# rebuilding the workspace meanwhile does not touch a running study.
+private_bin() {
+  bin=$1/.lsdppo
+  mkdir -p "$1"
+  cp target/release/lsdppo "$bin.tmp.$$"
+  mv "$bin.tmp.$$" "$bin"
+}

@@ -64,7 +64,8 @@ pub struct FinetuneArgs {
     #[arg(long)]
     pub demos: Option<PathBuf>,
     /// Multiplier of the clip schedule ε_i (1 = the paper's 0.001 … 0.01; the default 10
-    /// gives 0.01 … 0.1, which lifted success at this project's ≈ 1 M env steps) [default: 10].
+    /// gives 0.01 … 0.1, which lifted cap's L-SDPPO on one of two seeds at ≈ 1 M env steps;
+    /// docs/RESULTS.md "Step size") [default: 10].
     #[arg(long)]
     pub clip_scale: Option<f32>,
     /// Actor learning rate (AdamW) [default: 3e-4].
