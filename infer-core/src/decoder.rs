@@ -13,7 +13,8 @@
 //! block synapses do.
 //!
 //! Fixed point: the row sum of raw weights is exact in i64 (|Σ| ≤ fan-in · T(M+1) · 2¹⁵ <
-//! 2³⁴); `Σ · 2²⁴ / (T · 2^frac_o)` (frac_o: the row's fractional bits) is rounded once
+//! 2³⁴); `Σ · m_o · 2²⁴ / (T · 2^frac_o)` (frac_o: the row's fractional bits, with the
+//! multiplier m_o and 7 more bits in an 8-bit blob, m_o = 1 otherwise) is rounded once
 //! (half up, as `shr_round` rounds) and the Q8.24 bias added with saturation. This differs
 //! from a dense product on `z̄` rounded to Q8.24 only by that rounding of `z̄`, which is
 //! avoided.
@@ -23,7 +24,7 @@ use fixed::types::I8F24;
 use crate::counts::LayerCounts;
 use crate::fixed_math::{FRAC, sat32};
 use crate::format::LayerView;
-use crate::kernels::{W8, W16, WeightBytes, f32s, i32s, planes, row_frac};
+use crate::kernels::{W8, W16, WeightBytes, count_row_muls, f32s, i32s, planes, row_frac, row_mul};
 
 /// Adds the input spike total to the counters of the decoder and counts its call.
 /// The decoder's counters: every count adds its row once per weight plane (`planes`).
@@ -87,9 +88,10 @@ fn spike_decoder_q_impl<W: WeightBytes>(
         .zip(i32s(l.b_q))
         .enumerate()
     {
-        // T ≤ 16 and frac ≤ 24: the divisor is below 2^29.
+        // T ≤ 16 and frac ≤ 24 (31 with a row multiplier): the divisor is below 2^36.
         let den = (t.max(1) as i64) << row_frac(l, r);
-        let acc = row_sum::<W>(hsum, row);
+        // i8 weights with a multiplier: |acc| < 2^23 · 2^7, so acc · 2^24 < 2^54.
+        let acc = row_sum::<W>(hsum, row) * row_mul(l, r);
         let lo = l.w_lo.get(r * 2 * n..(r + 1) * 2 * n).unwrap_or(&[]);
         let q = if lo.is_empty() {
             // |acc| < 2^34, so acc · 2^24 < 2^58.
@@ -118,4 +120,5 @@ pub(crate) fn spike_decoder_q(
         spike_decoder_q_impl::<W16>(l, t, hsum, out);
     }
     count(l, hsum, planes(l), c);
+    count_row_muls(l, out.len(), c);
 }

@@ -80,7 +80,7 @@ impl fmt::Display for ModelError {
             Self::UnsupportedVersion(v) => {
                 write!(
                     f,
-                    "model blob format version {v} is not supported (this build reads {}; export the model again from its checkpoint)",
+                    "model blob format version {v} is not supported (this build reads version 3 for 16- and 32-bit weights and version {} for 8-bit weights; export the model again from its checkpoint)",
                     crate::FORMAT_VERSION
                 )
             }

@@ -417,10 +417,27 @@ impl WeightBytes for W16 {
     }
 }
 
-/// Fractional bits of output row `o` of a layer (validated ≤ 24).
+/// Fractional bits of output row `o`'s accumulator once multiplied by [`row_mul`]: the
+/// row's stored count (validated ≤ 24), plus 7 in an 8-bit blob, whose rows carry a
+/// multiplier (so ≤ 31).
 #[inline]
 pub(crate) fn row_frac(l: &LayerView<'_>, o: usize) -> u32 {
-    u32::from(l.w_frac.get(o).copied().unwrap_or(0)).min(crate::format::MAX_WEIGHT_FRAC)
+    let f = u32::from(l.w_frac.get(o).copied().unwrap_or(0)).min(crate::format::MAX_WEIGHT_FRAC);
+    if l.w_mul.is_empty() {
+        f
+    } else {
+        f + crate::format::ROW_MUL_BITS
+    }
+}
+
+/// The multiplier of output row `o` (1 without multipliers; validated 1 ..= 128): the raw
+/// integer sum of a row times this is in units of 2^−[`row_frac`].
+#[inline]
+pub(crate) fn row_mul(l: &LayerView<'_>, o: usize) -> i64 {
+    match l.w_mul.get(2 * o..2 * o + 2) {
+        Some(b) => i64::from(u16::from_le_bytes([b[0], b[1]])),
+        None => 1,
+    }
 }
 
 /// The raw i64 accumulator of every output row of `W[:, cols] x (+ b·2^frac_o)`, in
@@ -441,6 +458,16 @@ fn dense_q_acc<W: WeightBytes>(
         || dense_q_rows::<W>(l, n, c0, c1, cols, x, &mut emit),
     );
     c.macs += (rows * cols.len * planes(l)) as u64;
+    count_row_muls(l, rows, c);
+}
+
+/// One multiply per output row for the row multipliers of an 8-bit blob (counted as MACs,
+/// the operation they are).
+#[inline]
+pub(crate) fn count_row_muls(l: &LayerView<'_>, rows: usize, c: &mut LayerCounts) {
+    if !l.w_mul.is_empty() {
+        c.macs += rows as u64;
+    }
 }
 
 /// Weight planes a layer's products run over: 2 with the residual plane of a 32-bit blob.
@@ -485,7 +512,8 @@ fn dense_q_rows<W: WeightBytes>(
     for (o, (row, b)) in l.w_q.chunks_exact(W::SIZE * n).zip(i32s(l.b_q)).enumerate() {
         let row = row.get(c0..c1).unwrap_or(&[]);
         // |x| < 2^31, |w| < 2^15, fan-in ≤ 2^12: |acc| < 2^58, plus the bias < 2^55.
-        let mut acc = dot_q::<W>(row, x);
+        // i8 weights: |acc| < 2^31 · 2^7 · 2^12 = 2^50, times the row multiplier ≤ 2^7.
+        let mut acc = dot_q::<W>(row, x) * row_mul(l, o);
         if !l.w_lo.is_empty() {
             // The residual row is 2^15 finer: |Σ x·r| < 2^31 · 2^14 · 2^12 = 2^57, added
             // once rounded to the first plane's units.
@@ -677,6 +705,21 @@ pub(crate) fn finish_synaptic_q(
     c: &mut LayerCounts,
 ) {
     if l.geom.layer_norm {
+        if !l.w_mul.is_empty() {
+            // An 8-bit blob: |acc| < 2^22 times m ≤ 2^7, shifted left by 32 − (frac_o + 7)
+            // ≥ 1: below 2^54.
+            let wide = |o: usize, v: i32| {
+                let b = l.b_q.get(4 * o..4 * o + 4).map_or(0, i32_at);
+                ((i64::from(v) * row_mul(l, o)) << (WIDE - row_frac(l, o)))
+                    + (i64::from(b) << (WIDE - FRAC))
+            };
+            let n = out.len();
+            let stats = LnStats::of(n, |o| out.get(o).map_or(0, |v| wide(o, v.to_bits())), eps);
+            apply_ln(l, &stats, out, wide);
+            finish_counts(l, n, c);
+            count_row_muls(l, n, c);
+            return;
+        }
         // The wide (Q32) value of each output from its raw sum, its fractional bits and its
         // bias, over zipped slices: |acc| < 2^30 shifted left by 32 − frac_o ≤ 32 is exact
         // and below 2^62 (what `rescale` gives, without its saturation test), the bias
@@ -695,10 +738,11 @@ pub(crate) fn finish_synaptic_q(
         finish_counts(l, out.len(), c);
     } else {
         for (o, (v, b)) in out.iter_mut().zip(i32s(l.b_q)).enumerate() {
-            let acc = i64::from(v.to_bits());
+            let acc = i64::from(v.to_bits()) * row_mul(l, o);
             let q = rescale(acc, row_frac(l, o), FRAC);
             *v = I8F24::from_bits(sat32(q + i64::from(b)));
         }
+        count_row_muls(l, out.len(), c);
         finish_q(l, eps, out, c);
     }
 }

@@ -85,8 +85,12 @@
 //! (Q16.16, raw units), with their minima and the action half-ranges in Q16.16 (and, per
 //! observation dimension, the Q16.16 rounding of the minimum in normalised units as a
 //! Q8.24 offset, so the normalised state is exact to Q8.24 however narrow the range). Weights
-//! are i8 or i16 with one power-of-two scale per output row (`frac_o` fractional bits,
-//! the most that fit the row's largest weight, at most 24), or — weight bits 32 — two i16
+//! are i16 with one power-of-two scale per output row (`frac_o` fractional bits, the most
+//! that fit the row's largest weight, at most 24); i8 with the same `frac_o` and a row
+//! multiplier m_o in 1 ..= 128, w ≈ q·m_o·2^−(frac_o + 7), m_o the smallest for which the
+//! row's largest weight fits (so it lands at 125–127 instead of anywhere in 64–127, which
+//! lowers the mean rounding error by about a third; the row's integer sum is multiplied
+//! by m_o once, counted as one MAC per row); or — weight bits 32 — two i16
 //! planes per weight, the row's i16 rounding q and the residual r = round((w·2^frac_o −
 //! q)·2¹⁵), w ≈ (q + r·2⁻¹⁵)·2^−frac_o: 31 significant bits per row, every product run
 //! once per plane with the accumulators below, the two sums combined exactly before the
@@ -98,9 +102,9 @@
 //!
 //! | operation | accumulator | overflow argument | on overflow |
 //! |---|---|---|---|
-//! | dense (MAC) row | i64 | \|x\| < 2³¹, \|w\| < 2¹⁵, fan-in ≤ 2¹² ⇒ \|Σ\| < 2⁵⁸; bias·2^frac_o < 2⁵⁵ | cannot; rounded once to Q8.24, saturated (or kept wide for LayerNorm) |
-//! | SNN decoder row | i64 | Σ counts·w < fan-in · T(M+1) · 2¹⁵ < 2³⁴, ·2²⁴ < 2⁵⁸ | cannot; divided by T·2^frac_o once, saturated |
-//! | synaptic (AC) row | i32 | counts ≤ M+1 ≤ 5, \|w\| < 2¹⁵, fan-in ≤ 2¹² ⇒ \|Σ\| < 6.8·10⁸ < 2³⁰ | cannot; widened exactly for LayerNorm |
+//! | dense (MAC) row | i64 | \|x\| < 2³¹, \|w\| < 2¹⁵, fan-in ≤ 2¹² ⇒ \|Σ\| < 2⁵⁸; bias·2^frac_o < 2⁵⁵ (i8: \|Σ\| < 2⁵⁰, ·m_o < 2⁵⁷, bias·2^(frac_o + 7) < 2⁶²) | cannot; rounded once to Q8.24, saturated (or kept wide for LayerNorm) |
+//! | SNN decoder row | i64 | Σ counts·w < fan-in · T(M+1) · 2¹⁵ < 2³⁴, ·2²⁴ < 2⁵⁸ (i8: < 2²⁶, ·m_o·2²⁴ < 2⁵⁷) | cannot; divided by T·2^frac_o (i8: T·2^(frac_o + 7)) once, saturated |
+//! | synaptic (AC) row | i32 | counts ≤ M+1 ≤ 5, \|w\| < 2¹⁵, fan-in ≤ 2¹² ⇒ \|Σ\| < 6.8·10⁸ < 2³⁰ (i8: < 2²², widened and multiplied by m_o in i64) | cannot; widened exactly for LayerNorm |
 //! | residual plane (weight bits 32) | as its first plane | \|r\| ≤ 2¹⁴: each bound above holds; dense: Σx·r rounded by 2¹⁵ into the row's sum; decoder: (Σ·2¹⁵ + Σr) < 2⁵⁰, ·2⁹ < 2⁵⁹; synaptic: its own i32 sums, added to the wide LayerNorm input as Σr·2^(32 − frac_o − 15) | cannot |
 //! | LayerNorm | i64 / u64 | inputs are the wide sums in Q32, clamped to ±2⁵⁰ ⇒ Σ < 2⁶²; deviations rounded to 25 bits for Σd² < 2⁶², to 31 bits for d·rstd < 2⁶² | cannot; output saturated |
 //! | LIF membrane | i64 then i32 | β·u rounded once | saturates |
@@ -117,7 +121,7 @@
 //! its integer square root ([`fixed_math::isqrt`]) and uses a 31-bit reciprocal:
 //! within 2 units of the last place of an f64 LayerNorm (unit tests).
 //!
-//! # The model blob (format version 3)
+//! # The model blob (format versions 3 and 4)
 //!
 //! All integers little-endian. A blob is a 128-byte header, a table of 16-byte tensor
 //! descriptors, the tensors (each starting at a 16-byte-aligned offset, zero padding
@@ -126,7 +130,7 @@
 //! | bytes | type | field |
 //! |---|---|---|
 //! | 0–7 | `[u8; 8]` | magic `LSDPMODL` |
-//! | 8–9 | u16 | format version (3; other versions are refused with `ModelError::UnsupportedVersion`, naming the version) |
+//! | 8–9 | u16 | format version: 4 for weight bits 8 (the row multipliers), 3 for 16 and 32 (their layout did not change, so their blobs are byte for byte those of earlier builds); any other version, or a version that does not match the weight bits, is refused with `ModelError::UnsupportedVersion`, naming the version |
 //! | 10–11 | u16 | header length (128) |
 //! | 12–15 | u32 | total blob length, CRC included |
 //! | 16 | u8 | model kind: 1 SNN, 2 ANN |
@@ -146,7 +150,10 @@
 //! equal what [`format::FixedParams::of`] computes from the f32 fields.
 //! The reader also requires the blob's two numeric copies to describe one network: every
 //! fixed-point table, bias and LayerNorm parameter, every row's fractional bits and every
-//! quantized weight must be exactly what the writer derives from the f32 copy, the
+//! quantized weight must be exactly what the writer derives from the f32 copy (an 8-bit
+//! row: its stored fractional bits and multiplier must round every f32 weight of the row to
+//! its stored i8 without saturating, so a blob whose f32 copy was put on the weight grid
+//! stays valid), the
 //! schedule and time-embedding tables what K, the std floor and the widths imply, every
 //! normalisation bound and f32 weight must lie within ±32767 and every f32 bias and
 //! LayerNorm parameter within ±128 (the fixed path's ranges; the writer refuses others
@@ -170,7 +177,8 @@
 //! 2. per weighted layer in execution order (time.fc1, time.fc2, cond.fc1, cond.fc2,
 //!    input_proj, block m fc1/fc2 …, decoder; ANN: body.fc1 … instead of input_proj and
 //!    blocks): if flag bit 0, f32 weights, f32 bias and (layers followed by LayerNorm) f32
-//!    gain and shift; then (i8) the fractional bits of each output row, the quantized
+//!    gain and shift; then (i8) the fractional bits of each output row, with weight bits
+//!    8 (format 4) the multiplier of each output row (i16, 1 ..= 128), the quantized
 //!    weights (i8/i16; the first plane with weight bits 32), with weight bits 32 the
 //!    residual plane (i16, same layout), the Q8.24 bias and the Q8.24 gain and shift. Dense weights are `[out][in]`; synaptic (block) weights are `[in][out]` so a
 //!    spike reads one contiguous row;
@@ -182,11 +190,13 @@
 //! observation scales' fractional bits) and 0x1A (the observation offset) in the order
 //! above; layer l, item j: `0x1000 | l
 //! << 4 | j` with j = 0 weight, 1 bias, 2 quantized weight, 3 Q8.24 bias, 4 LN gain, 5 LN
-//! shift, 6 Q8.24 LN gain, 7 Q8.24 LN shift, 8 row fractional bits, 9 residual plane.
+//! shift, 6 Q8.24 LN gain, 7 Q8.24 LN shift, 8 row fractional bits, 9 residual plane, 10
+//! row multipliers.
 //!
 //! [`Model::from_bytes`] checks the magic, version, lengths, CRC, every header range, the
 //! whole descriptor table against the header's shape, and the stored values (finite
-//! floats, ordered normalisation ranges, positive scales, fractional-bit counts in range),
+//! floats, ordered normalisation ranges, positive scales, fractional-bit counts and row
+//! multipliers in range),
 //! then borrows every tensor in place; bytes past the stated length are ignored.
 #![no_std]
 #![forbid(unsafe_code)]

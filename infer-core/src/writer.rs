@@ -8,8 +8,8 @@
 use crate::crc::crc32;
 use crate::error::WriteError;
 use crate::format::{
-    DESCRIPTOR_LEN, DType, HEADER_LEN, MAX_TABLE_FRAC, MAX_WEIGHT_FRAC, SCHED_COLS, TensorKind,
-    TensorList, TensorSlot, layout, to_q, write_header,
+    DESCRIPTOR_LEN, DType, HEADER_LEN, MAX_ROW_MUL, MAX_TABLE_FRAC, MAX_WEIGHT_FRAC, ROW_MUL_BITS,
+    SCHED_COLS, TensorKind, TensorList, TensorSlot, layout, to_q, write_header,
 };
 use crate::schedule;
 use crate::spec::ModelSpec;
@@ -59,6 +59,23 @@ pub fn weight_frac_bits(max_abs: f32, bits: u8) -> u32 {
         frac -= 1;
     }
     frac
+}
+
+/// The multiplier of an 8-bit row of largest magnitude `max_abs` with `frac` fractional
+/// bits (see [`weight_frac_bits`]): the smallest m in 1 ..= 128 with
+/// `max_abs · 2^(frac + 7) / m ≤ 127`, so that the row's largest weight lands on the edge
+/// of the i8 range instead of anywhere in its upper half (an all-zero row takes 128).
+pub fn row_mul(max_abs: f64, frac: u32) -> u16 {
+    if max_abs <= 0.0 {
+        return MAX_ROW_MUL;
+    }
+    let scaled = max_abs * libm::ldexp(1.0, (frac + ROW_MUL_BITS) as i32);
+    libm::ceil(scaled / 127.0).clamp(1.0, f64::from(MAX_ROW_MUL)) as u16
+}
+
+/// The factor an 8-bit row's weights are multiplied by before rounding: 2^(frac + 7) / m.
+pub(crate) fn row_scale8(frac: u32, mul: u16) -> f64 {
+    libm::ldexp(1.0, (frac.min(MAX_WEIGHT_FRAC) + ROW_MUL_BITS) as i32) / f64::from(mul.max(1))
 }
 
 /// Fractional bits of a scaled table entry (or table) of largest magnitude `max_abs` in
@@ -143,15 +160,23 @@ pub fn write_blob(
     write_header(spec, list.as_slice().len(), needed, out);
     let mut result = Ok(());
     let mut idx = 0;
-    // Where the row fractional bits of the layer being written start: `WeightFracQ(l)`
-    // directly precedes `WeightQ(l)`, which reads them back.
-    let mut rows_at = 0;
+    // Where the row fractional bits (and, 8-bit, the row multipliers) of the layer being
+    // written start: `WeightFracQ(l)` and `WeightMulQ(l)` precede `WeightQ(l)`, which
+    // reads them back.
+    let mut rows = RowsAt::default();
     layout(&list, |off, slot| {
-        if matches!(slot.kind, TensorKind::WeightFracQ(_)) {
-            rows_at = off;
+        match slot.kind {
+            TensorKind::WeightFracQ(_) => {
+                rows = RowsAt {
+                    frac: off,
+                    mul: None,
+                }
+            }
+            TensorKind::WeightMulQ(_) => rows.mul = Some(off),
+            _ => {}
         }
         if result.is_ok() {
-            result = write_tensor(spec, src, slot, (off, rows_at), idx, out);
+            result = write_tensor(spec, src, slot, (off, rows), idx, out);
         }
         idx += 1;
     });
@@ -159,6 +184,15 @@ pub fn write_blob(
     let crc = crc32(&out[..needed - 4]);
     out[needed - 4..].copy_from_slice(&crc.to_le_bytes());
     Ok(needed)
+}
+
+/// Where the row parameters of the layer being written sit in the blob.
+#[derive(Debug, Clone, Copy, Default)]
+struct RowsAt {
+    /// The layer's `WeightFracQ`.
+    frac: usize,
+    /// The layer's `WeightMulQ` (8-bit blobs).
+    mul: Option<usize>,
 }
 
 /// Value `i` of a tensor kind, in f64, before quantization (`None`: the kind is a table
@@ -182,6 +216,10 @@ fn value(spec: &ModelSpec, src: &dyn TensorSource, kind: TensorKind, i: usize) -
             row_max(spec, src, l as usize, i) as f32,
             spec.weight_bits,
         )),
+        TensorKind::WeightMulQ(l) => {
+            let max_abs = row_max(spec, src, l as usize, i);
+            f64::from(row_mul(max_abs, weight_frac_bits(max_abs as f32, 8)))
+        }
         TensorKind::ActScaleQ => {
             let (lo, hi) = (
                 f64::from(src.get(SourceTensor::ActMin, i)),
@@ -225,7 +263,7 @@ fn group_name(kind: TensorKind) -> &'static str {
             "layer weights"
         }
         TensorKind::Bias(_) | TensorKind::BiasQ(_) => "layer bias",
-        TensorKind::WeightFracQ(_) => "layer weights",
+        TensorKind::WeightFracQ(_) | TensorKind::WeightMulQ(_) => "layer weights",
         _ => "LayerNorm parameters or tables",
     }
 }
@@ -259,7 +297,7 @@ fn write_tensor(
     spec: &ModelSpec,
     src: &dyn TensorSource,
     slot: &TensorSlot,
-    (off, rows_at): (usize, usize),
+    (off, rows): (usize, RowsAt),
     idx: usize,
     out: &mut [u8],
 ) -> Result<(), WriteError> {
@@ -309,14 +347,21 @@ fn write_tensor(
     let size = slot.dtype.size();
     let is_weight = matches!(slot.kind, TensorKind::WeightQ(_));
     let is_residual = matches!(slot.kind, TensorKind::WeightLoQ(_));
+    let is_mul = matches!(slot.kind, TensorKind::WeightMulQ(_));
     for i in 0..slot.len {
         let v = value(spec, src, slot.kind, i);
         let at = off + i * size;
-        // A quantized weight takes the fractional bits of its output row, written just
-        // before this tensor.
-        let row_frac = || {
-            let f = out.get(rows_at + output_of(spec, slot.kind, i)).copied();
-            f64::from(1u32 << u32::from(f.unwrap_or(0)).min(MAX_WEIGHT_FRAC))
+        // A quantized weight takes the fractional bits (and the multiplier) of its output
+        // row, written just before this tensor.
+        let o = output_of(spec, slot.kind, i);
+        let row_f = u32::from(out.get(rows.frac + o).copied().unwrap_or(0)).min(MAX_WEIGHT_FRAC);
+        let row_frac = || f64::from(1u32 << row_f);
+        let row8 = || {
+            let m = rows
+                .mul
+                .and_then(|at| out.get(at + 2 * o..at + 2 * o + 2))
+                .map_or(MAX_ROW_MUL, |b| u16::from_le_bytes([b[0], b[1]]));
+            row_scale8(row_f, m)
         };
         match slot.dtype {
             DType::F32 => out[at..at + 4].copy_from_slice(&(v as f32).to_le_bytes()),
@@ -328,12 +373,13 @@ fn write_tensor(
                 let q = weight_residual(v, row_frac()) as i16;
                 out[at..at + 2].copy_from_slice(&q.to_le_bytes());
             }
+            DType::I16 if is_mul => out[at..at + 2].copy_from_slice(&(v as u16).to_le_bytes()),
             DType::I16 => {
                 let q = quantize_weight(v, row_frac(), 32767.0) as i16;
                 out[at..at + 2].copy_from_slice(&q.to_le_bytes());
             }
             DType::I8 if is_weight => {
-                let q = quantize_weight(v, row_frac(), 127.0) as i8;
+                let q = quantize_weight(v, row8(), 127.0) as i8;
                 out[at] = q as u8;
             }
             // The fractional-bit tensors: small non-negative integers.

@@ -14,8 +14,8 @@ use crate::error::ModelError;
 use crate::schedule;
 use crate::spec::ModelSpec;
 use crate::writer::{
-    VALUE_RANGE, obs_offset, obs_scale_of, quantize_weight, table_frac_bits, weight_frac_bits,
-    weight_qmax, weight_residual,
+    VALUE_RANGE, obs_offset, obs_scale_of, quantize_weight, row_scale8, table_frac_bits,
+    weight_frac_bits, weight_qmax, weight_residual,
 };
 
 use super::header::{to_q, to_q16, to_q24};
@@ -195,14 +195,40 @@ pub(crate) fn check_layer(l: &LayerView<'_>, weight_bits: u8) -> Result<(), Mode
     if !sizes_ok {
         return Err(disagree("quantized weight disagrees with its f32 copy"));
     }
+    let eight = weight_bits == 8;
+    if eight != (l.w_mul.len() == 2 * n_out) {
+        return Err(disagree(
+            "row multipliers missing or present without 8-bit weights",
+        ));
+    }
     for (o, &frac) in l.w_frac.iter().enumerate() {
-        let max_abs = (0..n_in).fold(0.0f64, |m, j| m.max(f64::from(w_at(stored(o, j))).abs()));
-        if weight_frac_bits(max_abs as f32, weight_bits) != u32::from(frac) {
-            return Err(disagree(
-                "fractional bits of a quantized weight row disagree with its f32 copy",
-            ));
-        }
-        let scale = f64::from(1u32 << u32::from(frac).min(24));
+        let scale = if eight {
+            // An 8-bit row's (frac, m) need not be the writer's own choice (a blob whose
+            // f32 copy was put on the weight grid keeps its rows, although its largest
+            // weight may now suggest another pair); the stored pair must reproduce every
+            // stored weight from its f32 copy without saturating.
+            let m = l
+                .w_mul
+                .get(2 * o..2 * o + 2)
+                .map_or(0, |b| u16::from_le_bytes([b[0], b[1]]));
+            let scale = row_scale8(u32::from(frac), m);
+            let fits =
+                (0..n_in).all(|j| libm::round(f64::from(w_at(stored(o, j))).abs() * scale) <= qmax);
+            if !fits {
+                return Err(disagree(
+                    "an 8-bit weight row's scale saturates its f32 copy",
+                ));
+            }
+            scale
+        } else {
+            let max_abs = (0..n_in).fold(0.0f64, |m, j| m.max(f64::from(w_at(stored(o, j))).abs()));
+            if weight_frac_bits(max_abs as f32, weight_bits) != u32::from(frac) {
+                return Err(disagree(
+                    "fractional bits of a quantized weight row disagree with its f32 copy",
+                ));
+            }
+            f64::from(1u32 << u32::from(frac).min(24))
+        };
         // The writer's rounding, as an integer (exact: the value is integral and within ±q).
         let row_ok = (0..n_in).all(|j| {
             let i = stored(o, j);

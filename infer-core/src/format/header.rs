@@ -11,10 +11,19 @@ use super::{rd_f32, rd_u16, rd_u32};
 
 /// The first eight bytes of every blob.
 pub const MAGIC: [u8; 8] = *b"LSDPMODL";
-/// The format version this build writes and reads (3: Q8.24 values, per-row weight
-/// scales, and the observation offset that makes up for the Q16.16 rounding of the
-/// observation minima; an older blob is refused with `ModelError::UnsupportedVersion`).
-pub const FORMAT_VERSION: u16 = 3;
+/// The newest format version this build writes and reads. Version 3: Q8.24 values,
+/// per-row power-of-two weight scales, and the observation offset that makes up for the
+/// Q16.16 rounding of the observation minima. Version 4 adds, for 8-bit weights only, a
+/// multiplier per output row (`TensorKind::WeightMulQ`). A blob carries the oldest
+/// version that describes it ([`version_for`]): 16- and 32-bit blobs stay version 3,
+/// byte for byte, and 8-bit blobs are version 4. Any other pairing (an older 8-bit blob,
+/// a version 2 blob) is refused with `ModelError::UnsupportedVersion`.
+pub const FORMAT_VERSION: u16 = 4;
+
+/// The format version of a blob of `spec`: 4 for 8-bit weights, 3 otherwise.
+pub const fn version_for(spec: &ModelSpec) -> u16 {
+    if spec.weight_bits == 8 { 4 } else { 3 }
+}
 /// Bytes of the fixed header.
 pub const HEADER_LEN: usize = 128;
 
@@ -85,7 +94,7 @@ pub(crate) fn write_header(spec: &ModelSpec, tensor_count: usize, total: usize, 
         }
     };
     put(0, &MAGIC);
-    put(8, &FORMAT_VERSION.to_le_bytes());
+    put(8, &version_for(spec).to_le_bytes());
     put(10, &(HEADER_LEN as u16).to_le_bytes());
     put(12, &(total as u32).to_le_bytes());
     let sdli = spec.sdli.unwrap_or(SdliParams {

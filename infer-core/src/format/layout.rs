@@ -14,6 +14,11 @@ pub const DESCRIPTOR_LEN: usize = 16;
 pub const TENSOR_ALIGN: usize = 16;
 /// Largest fractional-bit count of one output row of quantized weights.
 pub const MAX_WEIGHT_FRAC: u32 = 24;
+/// Fractional bits of an 8-bit blob's row multipliers ([`TensorKind::WeightMulQ`]): row o's
+/// weights stand for q · m_o · 2^−(frac_o + 7), m_o in 1 ..= 128.
+pub const ROW_MUL_BITS: u32 = 7;
+/// Largest row multiplier (2^[`ROW_MUL_BITS`], which makes the row's scale a power of two).
+pub const MAX_ROW_MUL: u16 = 1 << ROW_MUL_BITS;
 /// Largest fractional-bit count of a per-tensor or per-element scaled table (the sampler
 /// rows, the observation scales).
 pub const MAX_TABLE_FRAC: u32 = 30;
@@ -98,8 +103,14 @@ pub enum TensorKind {
     /// Fractional bits of each output row of the quantized weights (i8, 0 ..= 24, one per
     /// output neuron).
     WeightFracQ(u8),
+    /// The multiplier of each output row of an 8-bit blob's quantized weights (i16,
+    /// 1 ..= 128; format version 4): row o stands for q · m_o · 2^−(frac_o + 7), so its
+    /// scale is not limited to powers of two and its largest weight uses the whole i8
+    /// range. Absent from 16- and 32-bit blobs (their rows are q · 2^−frac_o).
+    WeightMulQ(u8),
     /// Layer weights quantized (i8/i16; output o has the fractional bits of
-    /// [`TensorKind::WeightFracQ`] entry o), same layout as f32.
+    /// [`TensorKind::WeightFracQ`] entry o and, in an 8-bit blob, the multiplier of
+    /// [`TensorKind::WeightMulQ`] entry o), same layout as f32.
     WeightQ(u8),
     /// The residual plane of a 32-bit blob's weights (i16, same layout as
     /// [`TensorKind::WeightQ`]): weight ≈ (q + r·2⁻¹⁵)·2^−frac_o.
@@ -149,6 +160,7 @@ impl TensorKind {
             Self::LnShiftQ(l) => layer(l, 7),
             Self::WeightFracQ(l) => layer(l, 8),
             Self::WeightLoQ(l) => layer(l, 9),
+            Self::WeightMulQ(l) => layer(l, 10),
         }
     }
 }
@@ -167,7 +179,8 @@ pub struct TensorSlot {
     pub len: usize,
 }
 
-/// Most tensors a blob can hold: 16 tables + 10 per layer of two weight sets.
+/// Most tensors a blob can hold: 16 tables + 10 per layer of two weight sets (a layer has
+/// the residual plane or the multipliers, never both).
 pub const MAX_TENSORS: usize = 16 + 2 * 10 * MAX_LAYERS;
 
 /// The tensors a spec implies, in blob order (fixed capacity, no allocation).
@@ -236,6 +249,9 @@ impl TensorList {
                 }
             }
             list.push(TensorKind::WeightFracQ(l), DType::I8, g.fan_out);
+            if spec.weight_bits == 8 {
+                list.push(TensorKind::WeightMulQ(l), DType::I16, g.fan_out);
+            }
             list.push(TensorKind::WeightQ(l), wq, g.fan_in * g.fan_out);
             if spec.weight_bits == 32 {
                 list.push(TensorKind::WeightLoQ(l), DType::I16, g.fan_in * g.fan_out);

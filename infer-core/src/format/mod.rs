@@ -14,11 +14,13 @@ mod model;
 mod rewrite;
 
 pub(crate) use header::write_header;
-pub use header::{FORMAT_VERSION, FixedParams, HEADER_LEN, MAGIC, SdliFixed, to_q, to_q16, to_q24};
+pub use header::{
+    FORMAT_VERSION, FixedParams, HEADER_LEN, MAGIC, SdliFixed, to_q, to_q16, to_q24, version_for,
+};
 pub(crate) use layout::layout;
 pub use layout::{
-    DESCRIPTOR_LEN, DType, MAX_TABLE_FRAC, MAX_TENSORS, MAX_WEIGHT_FRAC, SCHED_COLS, TENSOR_ALIGN,
-    TensorKind, TensorList, TensorSlot, align_up,
+    DESCRIPTOR_LEN, DType, MAX_ROW_MUL, MAX_TABLE_FRAC, MAX_TENSORS, MAX_WEIGHT_FRAC, ROW_MUL_BITS,
+    SCHED_COLS, TENSOR_ALIGN, TensorKind, TensorList, TensorSlot, align_up,
 };
 pub use model::{LayerView, Model};
 pub use rewrite::{F32Source, set_sdli_psi, snap_f32_to_weight_grid};

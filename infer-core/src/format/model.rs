@@ -9,9 +9,10 @@ use crate::error::{ModelError, WriteError};
 use crate::spec::{LayerGeom, MAX_LAYERS, ModelSpec};
 
 use super::agree;
-use super::header::{FORMAT_VERSION, FixedParams, HEADER_LEN, MAGIC, parse_header};
+use super::header::{FORMAT_VERSION, FixedParams, HEADER_LEN, MAGIC, parse_header, version_for};
 use super::layout::{
-    DESCRIPTOR_LEN, MAX_TABLE_FRAC, MAX_WEIGHT_FRAC, TensorKind, TensorList, TensorSlot, layout,
+    DESCRIPTOR_LEN, MAX_ROW_MUL, MAX_TABLE_FRAC, MAX_WEIGHT_FRAC, TensorKind, TensorList,
+    TensorSlot, layout,
 };
 use super::{Q, rd_f32, rd_u16, rd_u32};
 
@@ -32,6 +33,9 @@ pub struct LayerView<'a> {
     pub w_lo: &'a [u8],
     /// Fractional bits of each output row of `w_q` (one byte per output, 0 ..= 24).
     pub w_frac: &'a [u8],
+    /// The multiplier of each output row of an 8-bit blob (i16 little-endian, 1 ..= 128;
+    /// empty in 16- and 32-bit blobs): row o's weights are q · m_o · 2^−(frac_o + 7).
+    pub w_mul: &'a [u8],
     /// Q8.24 bias.
     pub b_q: &'a [u8],
     /// LayerNorm gain and shift, Q8.24.
@@ -83,7 +87,7 @@ impl<'a> Model<'a> {
             return Err(ModelError::BadMagic);
         }
         let version = rd_u16(bytes, 8).unwrap_or(0);
-        if version != FORMAT_VERSION {
+        if !(3..=FORMAT_VERSION).contains(&version) {
             return Err(ModelError::UnsupportedVersion(version));
         }
         if rd_u16(bytes, 10) != Some(HEADER_LEN as u16) {
@@ -106,6 +110,9 @@ impl<'a> Model<'a> {
             return Err(ModelError::ChecksumMismatch);
         }
         let spec = parse_header(bytes)?;
+        if version != version_for(&spec) {
+            return Err(ModelError::UnsupportedVersion(version));
+        }
         spec.check().map_err(|e| match e {
             WriteError::BadSpec(what) => ModelError::BadHeader(what),
             _ => ModelError::BadHeader("spec"),
@@ -202,6 +209,7 @@ impl<'a> Model<'a> {
             TensorKind::Weight(l)
             | TensorKind::Bias(l)
             | TensorKind::WeightFracQ(l)
+            | TensorKind::WeightMulQ(l)
             | TensorKind::WeightQ(l)
             | TensorKind::WeightLoQ(l)
             | TensorKind::BiasQ(l)
@@ -241,6 +249,7 @@ impl<'a> Model<'a> {
             TensorKind::Weight(l) => layers[layer(l)].w_f32 = data,
             TensorKind::Bias(l) => layers[layer(l)].b_f32 = data,
             TensorKind::WeightFracQ(l) => layers[layer(l)].w_frac = data,
+            TensorKind::WeightMulQ(l) => layers[layer(l)].w_mul = data,
             TensorKind::WeightQ(l) => layers[layer(l)].w_q = data,
             TensorKind::WeightLoQ(l) => layers[layer(l)].w_lo = data,
             TensorKind::BiasQ(l) => layers[layer(l)].b_q = data,
@@ -295,6 +304,17 @@ impl<'a> Model<'a> {
             .all(|l| fracs_in(l.w_frac, MAX_WEIGHT_FRAC));
         if !rows_ok || !fracs_in(t.obs_scale_frac, MAX_TABLE_FRAC) {
             return Err(ModelError::BadValue("fractional bits of a row or a scale"));
+        }
+        let muls_ok = self.layers[..n]
+            .iter()
+            .chain(&self.layers_ft[..n])
+            .all(|l| {
+                l.w_mul
+                    .chunks_exact(2)
+                    .all(|c| (1..=MAX_ROW_MUL).contains(&u16::from_le_bytes([c[0], c[1]])))
+            });
+        if !muls_ok {
+            return Err(ModelError::BadValue("row multiplier outside 1 ..= 128"));
         }
         if !q_all(t.obs_scale_q, |v| v > 0) || !q_all(t.act_scale_q, |v| v >= 0) {
             return Err(ModelError::BadValue("normalization scale not positive"));

@@ -10,7 +10,7 @@ use crate::spec::MAX_LAYERS;
 use crate::writer::{SourceTensor, TensorSource};
 
 use super::header::{HEADER_LEN, write_header};
-use super::layout::TensorList;
+use super::layout::{ROW_MUL_BITS, TensorList};
 use super::model::Model;
 use super::rd_f32;
 
@@ -93,6 +93,8 @@ struct WeightPlace {
     f32_at: usize,
     q_at: usize,
     frac_at: usize,
+    /// The row multipliers (8-bit blobs; `None` otherwise).
+    mul_at: Option<usize>,
     len: usize,
     fan_in: usize,
     fan_out: usize,
@@ -100,7 +102,8 @@ struct WeightPlace {
 }
 
 /// Replaces every f32 weight of the blob in `bytes` by the value its quantized copy stands
-/// for (q · 2^−frac of its output row; exact in f32), checksum resealed; the quantized
+/// for (q · 2^−frac of its output row, times the row's multiplier · 2^−7 in an 8-bit
+/// blob; exact in f32), checksum resealed; the quantized
 /// weights, biases and everything else stay. Afterwards the f32 path runs the fixed
 /// path's weights, so a comparison of the two paths (`lsdppo crosscheck
 /// --f32-on-weight-grid`) measures the fixed-point arithmetic alone, without the weight
@@ -133,6 +136,7 @@ pub fn snap_f32_to_weight_grid(bytes: &mut [u8]) -> Result<(), ModelError> {
                 f32_at: at(v.w_f32),
                 q_at: at(v.w_q),
                 frac_at: at(v.w_frac),
+                mul_at: (!v.w_mul.is_empty()).then(|| at(v.w_mul)),
                 len: v.w_f32.len() / 4,
                 fan_in: v.geom.fan_in,
                 fan_out: v.geom.fan_out,
@@ -160,7 +164,16 @@ pub fn snap_f32_to_weight_grid(bytes: &mut [u8]) -> Result<(), ModelError> {
                 Some([lo, hi]) => i32::from(i16::from_le_bytes([*lo, *hi])),
                 _ => return Err(ModelError::BadHeader("weight tensor out of the blob")),
             };
-            let v = q as f32 / (1u32 << frac) as f32;
+            // q · m · 2^−(frac + 7) with a multiplier: |q · m| < 2^14, exact in f32.
+            let v = match p.mul_at {
+                Some(at) => {
+                    let m = bytes
+                        .get(at + 2 * o..at + 2 * o + 2)
+                        .map_or(1, |b| i32::from(u16::from_le_bytes([b[0], b[1]])));
+                    (q * m) as f32 / (1u64 << (frac + ROW_MUL_BITS)) as f32
+                }
+                None => q as f32 / (1u32 << frac) as f32,
+            };
             let dst = bytes
                 .get_mut(p.f32_at + 4 * i..p.f32_at + 4 * (i + 1))
                 .ok_or(ModelError::BadHeader("weight tensor out of the blob"))?;

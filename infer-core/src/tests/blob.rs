@@ -233,7 +233,14 @@ fn snapping_puts_the_f32_weights_on_the_quantized_grid_and_leaves_the_fixed_path
                 } else {
                     i / g.fan_in
                 };
-                let step = 1.0 / f64::from(1u32 << va.w_frac[o]);
+                // An 8-bit row's grid step is m · 2^−(frac + 7), a 16-bit row's 2^−frac.
+                let step = match va.w_mul.get(2 * o..2 * o + 2) {
+                    Some(m) => {
+                        f64::from(u16::from_le_bytes([m[0], m[1]]))
+                            / f64::from(1u32 << (va.w_frac[o] + 7))
+                    }
+                    None => 1.0 / f64::from(1u32 << va.w_frac[o]),
+                };
                 let q = match size {
                     1 => f64::from(va.w_q[i] as i8),
                     _ => f64::from(i16::from_le_bytes([va.w_q[2 * i], va.w_q[2 * i + 1]])),
@@ -275,4 +282,111 @@ fn snapping_puts_the_f32_weights_on_the_quantized_grid_and_leaves_the_fixed_path
     let mut copy = wide.clone();
     assert!(snap_f32_to_weight_grid(&mut copy).is_err());
     assert_eq!(copy, wide);
+}
+
+#[test]
+fn eight_bit_rows_use_the_whole_range_and_are_version_4() {
+    let mut spec = small_spec(false);
+    spec.weight_bits = 8;
+    let blob = synthetic_blob(&spec, 4);
+    assert_eq!(u16::from_le_bytes([blob[8], blob[9]]), 4);
+    let m = Model::from_bytes(&blob).expect("valid");
+    let (mut err_mul, mut err_pow2, mut rows) = (0.0f64, 0.0f64, 0);
+    for l in 0..spec.layer_count() {
+        let v = m.layer(l).expect("layer");
+        let g = v.geom;
+        assert_eq!(
+            v.w_mul.len(),
+            2 * g.fan_out,
+            "layer {l}: one multiplier per row"
+        );
+        for o in 0..g.fan_out {
+            let idx = |j: usize| {
+                if g.synaptic {
+                    j * g.fan_out + o
+                } else {
+                    o * g.fan_in + j
+                }
+            };
+            let w = |j: usize| f64::from(crate::kernels::f32s(v.w_f32).nth(idx(j)).unwrap());
+            let a = (0..g.fan_in).fold(0.0f64, |x, j| x.max(w(j).abs()));
+            if a == 0.0 {
+                continue;
+            }
+            let mul = f64::from(u16::from_le_bytes([v.w_mul[2 * o], v.w_mul[2 * o + 1]]));
+            let f = i32::from(v.w_frac[o]);
+            let qmax = (0..g.fan_in)
+                .map(|j| (v.w_q[idx(j)] as i8).unsigned_abs())
+                .max();
+            assert!(
+                qmax >= Some(125),
+                "layer {l} row {o}: largest |q| {qmax:?} of 127"
+            );
+            for j in 0..g.fan_in {
+                let q = f64::from(v.w_q[idx(j)] as i8);
+                err_mul += (q * mul / f64::from(1u32 << (f + 7)) - w(j)).abs();
+                // The power-of-two grid of format 3: round(w · 2^frac).
+                let step = 1.0 / f64::from(1u32 << f);
+                err_pow2 += ((w(j) / step).round() * step - w(j)).abs();
+            }
+            rows += 1;
+        }
+    }
+    assert!(rows > 0);
+    // The multiplier spends the half of the i8 range a power of two leaves unused: the
+    // mean rounding error falls by about a third (uniform weights: 2^−0.5 … 1 of it).
+    assert!(
+        err_mul < 0.85 * err_pow2,
+        "rounding error with multipliers {err_mul:.4e}, powers of two {err_pow2:.4e}"
+    );
+    // 16- and 32-bit blobs stay version 3 without multipliers.
+    for bits in [16u8, 32] {
+        let mut s = small_spec(false);
+        s.weight_bits = bits;
+        let b = synthetic_blob(&s, 4);
+        assert_eq!(u16::from_le_bytes([b[8], b[9]]), 3, "{bits}-bit blob");
+        let m = Model::from_bytes(&b).expect("valid");
+        assert!((0..s.layer_count()).all(|l| m.layer(l).unwrap().w_mul.is_empty()));
+    }
+}
+
+#[test]
+fn a_version_or_row_multiplier_out_of_place_is_refused() {
+    let mut spec = small_spec(false);
+    spec.weight_bits = 8;
+    spec.has_f32 = false;
+    let blob = synthetic_blob(&spec, 6);
+    // An 8-bit blob labelled version 3 (the layout without multipliers).
+    let mut b = blob.clone();
+    b[8..10].copy_from_slice(&3u16.to_le_bytes());
+    reseal(&mut b);
+    assert_eq!(
+        Model::from_bytes(&b).err(),
+        Some(ModelError::UnsupportedVersion(3))
+    );
+    // A 16-bit blob labelled version 4.
+    let mut s16 = spec;
+    s16.weight_bits = 16;
+    let mut b = synthetic_blob(&s16, 6);
+    b[8..10].copy_from_slice(&4u16.to_le_bytes());
+    reseal(&mut b);
+    assert_eq!(
+        Model::from_bytes(&b).err(),
+        Some(ModelError::UnsupportedVersion(4))
+    );
+    // Multipliers 0 and 129 in a flight blob (no f32 copy to check the rows against).
+    let at = {
+        let m = Model::from_bytes(&blob).expect("valid");
+        m.layer(1).unwrap().w_mul.as_ptr() as usize - blob.as_ptr() as usize
+    };
+    for bad in [0u16, 129, u16::MAX] {
+        let mut b = blob.clone();
+        b[at..at + 2].copy_from_slice(&bad.to_le_bytes());
+        reseal(&mut b);
+        assert_eq!(
+            Model::from_bytes(&b).err(),
+            Some(ModelError::BadValue("row multiplier outside 1 ..= 128")),
+            "multiplier {bad}"
+        );
+    }
 }
