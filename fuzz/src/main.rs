@@ -17,7 +17,7 @@ use fuzz::Target;
 #[derive(Debug, Parser)]
 #[command(name = "lsdppo-fuzz", version)]
 struct Args {
-    /// blob, dataset, checkpoint, safetensors or all.
+    /// blob, blob8, dataset, checkpoint, safetensors or all.
     #[arg(long, default_value = "all")]
     target: String,
     /// Cases per target (the budget).
@@ -48,7 +48,7 @@ fn run(args: &Args) -> anyhow::Result<bool> {
     } else {
         vec![Target::of_name(&args.target).ok_or_else(|| {
             anyhow::anyhow!(
-                "unknown target `{}`; valid: blob, dataset, checkpoint, safetensors, all",
+                "unknown target `{}`; valid: blob, blob8, dataset, checkpoint, safetensors, all",
                 args.target
             )
         })?]

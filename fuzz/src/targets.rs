@@ -20,8 +20,12 @@ use crate::Outcome;
 /// An artifact reader under test.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Target {
-    /// `infer_core::Model::from_bytes`, then `act` on the f32 and fixed paths.
+    /// `infer_core::Model::from_bytes`, then `act` on the f32 and fixed paths (a blob with
+    /// two-plane 32-bit weights).
     Blob,
+    /// The same reader on an 8-bit blob (format 4: row multipliers instead of the
+    /// residual plane).
+    Blob8,
     /// `sim::Dataset::read`, then the training windows of the dataset.
     Dataset,
     /// `train::pretrain::Checkpoint::load`, then export of its EMA weights as a blob.
@@ -33,8 +37,9 @@ pub enum Target {
 
 impl Target {
     /// Every target, in the order the command runs them.
-    pub const ALL: [Target; 4] = [
+    pub const ALL: [Target; 5] = [
         Target::Blob,
+        Target::Blob8,
         Target::Dataset,
         Target::Checkpoint,
         Target::Safetensors,
@@ -44,6 +49,7 @@ impl Target {
     pub const fn name(self) -> &'static str {
         match self {
             Self::Blob => "blob",
+            Self::Blob8 => "blob8",
             Self::Dataset => "dataset",
             Self::Checkpoint => "checkpoint",
             Self::Safetensors => "safetensors",
@@ -58,7 +64,7 @@ impl Target {
     /// Bytes at the start that header-aimed mutations edit.
     pub(crate) const fn header_len(self) -> usize {
         match self {
-            Self::Blob => infer_core::format::HEADER_LEN + 64,
+            Self::Blob | Self::Blob8 => infer_core::format::HEADER_LEN + 64,
             Self::Dataset => 400,
             Self::Checkpoint => 64,
             // The length field and the start of the header JSON (the whole header is
@@ -70,8 +76,11 @@ impl Target {
     /// A valid artifact of this kind, small enough that a case takes microseconds.
     pub fn seed_artifact(self) -> anyhow::Result<Vec<u8>> {
         Ok(match self {
-            Self::Blob => {
-                let spec = tiny_spec();
+            Self::Blob | Self::Blob8 => {
+                let mut spec = tiny_spec();
+                if self == Self::Blob8 {
+                    spec.weight_bits = 8;
+                }
                 let mut b = vec![0u8; blob_len(&spec)?];
                 write_blob(&spec, &SyntheticSource::new(spec, 11), &mut b)?;
                 b
@@ -116,7 +125,7 @@ impl Target {
     /// shape to carry one.
     pub(crate) fn reseal(self, b: &mut Vec<u8>) {
         match self {
-            Self::Blob => {
+            Self::Blob | Self::Blob8 => {
                 if b.len() >= 4 {
                     let n = b.len();
                     let crc = infer_core::crc::crc32(&b[..n - 4]);
@@ -166,7 +175,7 @@ impl Target {
     /// folder for readers that take a path.
     pub(crate) fn exercise(self, input: &[u8], scratch: &Path) -> Outcome {
         match self {
-            Self::Blob => exercise_blob(input),
+            Self::Blob | Self::Blob8 => exercise_blob(input),
             Self::Dataset => {
                 let p = scratch.join("case.demos");
                 if std::fs::write(&p, input).is_err() {
