@@ -5,8 +5,9 @@ For every successful episode of a dataset (default: the recipe demonstrations
 data/recipe/<task>.demos), find the last reward peak before the first success step
 and report: the drop from that peak to the lowest reward before success, the steps from
 the peak to success, and whether holding the peak reward until the time limit would
-return more than what the episode earned (its rewards to success, then 1 per step, the
-reward while successful). A large drop means the reward punishes the release that
+return more than what the episode earned (its recorded rewards from the peak on, then 1
+per step up to the time limit if the recording stops earlier: the reward while
+successful). A large drop means the reward punishes the release that
 success needs; "holding beats succeeding" means it prefers never letting go.
 Usage: python3 scripts/reward-dip.py [FILE.demos ...]   (JSON datasets of lsdppo)
 """
@@ -36,7 +37,7 @@ for f in files:
         at = max(i for i, x in enumerate(r[:k]) if x == peak)
         drops.append(peak - min(r[at:k]))
         gaps.append(k - at)
-        earned = sum(r[at:k]) + (horizon - k) * 1.0
+        earned = sum(r[at:]) + (horizon - len(r)) * 1.0
         beats += (horizon - at) * peak > earned
     if n == 0:
         print(f"| {f} | 0 | {horizon} | | | |")

@@ -434,10 +434,7 @@ pub(crate) fn row_frac(l: &LayerView<'_>, o: usize) -> u32 {
 /// integer sum of a row times this is in units of 2^−[`row_frac`].
 #[inline]
 pub(crate) fn row_mul(l: &LayerView<'_>, o: usize) -> i64 {
-    match l.w_mul.get(2 * o..2 * o + 2) {
-        Some(b) => i64::from(u16::from_le_bytes([b[0], b[1]])),
-        None => 1,
-    }
+    l.row_mul(o).map_or(1, i64::from)
 }
 
 /// The raw i64 accumulator of every output row of `W[:, cols] x (+ b·2^frac_o)`, in

@@ -359,8 +359,8 @@ fn write_tensor(
         let row8 = || {
             let m = rows
                 .mul
-                .and_then(|at| out.get(at + 2 * o..at + 2 * o + 2))
-                .map_or(MAX_ROW_MUL, |b| u16::from_le_bytes([b[0], b[1]]));
+                .and_then(|at| crate::format::rd_u16(out, at + 2 * o))
+                .unwrap_or(MAX_ROW_MUL);
             row_scale8(row_f, m)
         };
         match slot.dtype {

@@ -207,11 +207,7 @@ pub(crate) fn check_layer(l: &LayerView<'_>, weight_bits: u8) -> Result<(), Mode
             // f32 copy was put on the weight grid keeps its rows, although its largest
             // weight may now suggest another pair); the stored pair must reproduce every
             // stored weight from its f32 copy without saturating.
-            let m = l
-                .w_mul
-                .get(2 * o..2 * o + 2)
-                .map_or(0, |b| u16::from_le_bytes([b[0], b[1]]));
-            let scale = row_scale8(u32::from(frac), m);
+            let scale = row_scale8(u32::from(frac), l.row_mul(o).unwrap_or(0));
             let fits =
                 (0..n_in).all(|j| libm::round(f64::from(w_at(stored(o, j))).abs() * scale) <= qmax);
             if !fits {

@@ -42,6 +42,15 @@ pub struct LayerView<'a> {
     pub ln_q: (&'a [u8], &'a [u8]),
 }
 
+impl LayerView<'_> {
+    /// The multiplier of output row `o` in an 8-bit blob (validated 1 ..= 128), `None` in
+    /// 16- and 32-bit blobs, whose rows have none.
+    #[inline]
+    pub fn row_mul(&self, o: usize) -> Option<u16> {
+        rd_u16(self.w_mul, 2 * o)
+    }
+}
+
 /// A validated model: the header values and borrowed views of every tensor.
 #[derive(Debug, Clone, Copy)]
 pub struct Model<'a> {

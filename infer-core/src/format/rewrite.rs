@@ -12,7 +12,7 @@ use crate::writer::{SourceTensor, TensorSource};
 use super::header::{HEADER_LEN, write_header};
 use super::layout::{ROW_MUL_BITS, TensorList};
 use super::model::Model;
-use super::rd_f32;
+use super::{rd_f32, rd_u16};
 
 /// The f32 copy of a validated model's tensors, in the layouts [`TensorSource`] asks for
 /// (weights `[out][in]` row-major; the fine-tuned set from `MAX_LAYERS` on). Writing it
@@ -167,9 +167,7 @@ pub fn snap_f32_to_weight_grid(bytes: &mut [u8]) -> Result<(), ModelError> {
             // q · m · 2^−(frac + 7) with a multiplier: |q · m| < 2^14, exact in f32.
             let v = match p.mul_at {
                 Some(at) => {
-                    let m = bytes
-                        .get(at + 2 * o..at + 2 * o + 2)
-                        .map_or(1, |b| i32::from(u16::from_le_bytes([b[0], b[1]])));
+                    let m = rd_u16(bytes, at + 2 * o).map_or(1, i32::from);
                     (q * m) as f32 / (1u64 << (frac + ROW_MUL_BITS)) as f32
                 }
                 None => q as f32 / (1u32 << frac) as f32,

@@ -234,11 +234,8 @@ fn snapping_puts_the_f32_weights_on_the_quantized_grid_and_leaves_the_fixed_path
                     i / g.fan_in
                 };
                 // An 8-bit row's grid step is m · 2^−(frac + 7), a 16-bit row's 2^−frac.
-                let step = match va.w_mul.get(2 * o..2 * o + 2) {
-                    Some(m) => {
-                        f64::from(u16::from_le_bytes([m[0], m[1]]))
-                            / f64::from(1u32 << (va.w_frac[o] + 7))
-                    }
+                let step = match va.row_mul(o) {
+                    Some(m) => f64::from(m) / f64::from(1u32 << (va.w_frac[o] + 7)),
                     None => 1.0 / f64::from(1u32 << va.w_frac[o]),
                 };
                 let q = match size {
@@ -313,7 +310,7 @@ fn eight_bit_rows_use_the_whole_range_and_are_version_4() {
             if a == 0.0 {
                 continue;
             }
-            let mul = f64::from(u16::from_le_bytes([v.w_mul[2 * o], v.w_mul[2 * o + 1]]));
+            let mul = f64::from(v.row_mul(o).expect("an 8-bit row's multiplier"));
             let f = i32::from(v.w_frac[o]);
             let qmax = (0..g.fan_in)
                 .map(|j| (v.w_q[idx(j)] as i8).unsigned_abs())
