@@ -24,9 +24,15 @@
 # (further finetune flags, given after the config, so they override its keys), METHODS
 # (the fine-tuning methods to run, default "sdppo l-sdppo"; the SDP is always evaluated). Besides
 # the final blob (<method>/) the best-validation blob is evaluated too (<method>-best/).
+# SELECT=K (default 0: off) adds a second selection, <method>-sel/: the run keeps every
+# validated policy (--keep-validated), the K best by validation (ties: the later) are
+# evaluated again on SEL_EPISODES (default 200) fresh episodes of seed SEL_SEED (default
+# 2000, apart from the test seed 1 and the validation seed 1000), and the best of those
+# (ties: the later) is tested like the others; select.json says which and why.
 # The time estimate of what is left is printed first; --dry-run prints only that.
 # Usage: [ITERS=40] [MINUTES=90] [ENVS=32] [BC=0.5] [ADAPT=20] [SEED=0] [EPISODES=200]
 #        [PARALLEL=0] [EXTRA="..."] [METHODS="sdppo l-sdppo"] [OUT=runs/ablation]
+#        [SELECT=0] [SEL_EPISODES=200] [SEL_SEED=2000]
 #        scripts/ablation.sh [--dry-run] [task ...]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -39,8 +45,15 @@ read -r -a methods <<< "${METHODS:-sdppo l-sdppo}"
 for m in "${methods[@]}"; do
   case $m in sdppo | l-sdppo) ;; *) echo "METHODS: unknown method $m (sdppo l-sdppo)" >&2; exit 1 ;; esac
 done
+select=${SELECT:-0}
+sel_episodes=${SEL_EPISODES:-200}
+sel_seed=${SEL_SEED:-2000}
+case $select in '' | *[!0-9]*) echo "SELECT: not a number: $select" >&2; exit 1 ;; esac
 evals=(sdp)
-for m in "${methods[@]}"; do evals+=("$m" "$m-best"); done
+for m in "${methods[@]}"; do
+  evals+=("$m" "$m-best")
+  [ "$select" -gt 0 ] && evals+=("$m-sel")
+done
 # The estimate, from runs of 2026-12-22 on this 2-core machine (H 512 SDPs, 32 envs, alone
 # on the cores): one iteration of 75 ≈ 20 s on cap (13 s rollout), ≈ 42 s on drawer (30 s
 # rollout, its episodes are longer), the others guessed from their episode lengths;
@@ -60,6 +73,8 @@ for t in "${tasks[@]}"; do
   done
   for m in "${evals[@]}"; do
     [ -f "$out/$t/$m/eval.json" ] || est=$((est + $(eval_min "$t") * episodes / 200))
+    case $m in *-sel) [ -f "$out/$t/$m/select.json" ] ||
+      est=$((est + $(eval_min "$t") * sel_episodes * select / 200)) ;; esac
   done
 done
 echo "ablation of ${tasks[*]} in $out: about $est minutes left on 2 cores"
@@ -70,7 +85,46 @@ if [ -n "${MINUTES:-}" ]; then flags+=(--max-minutes "$MINUTES"); fi
 if [ -n "${ENVS:-}" ]; then flags+=(--envs "$ENVS"); fi
 if [ -n "${BC:-}" ]; then flags+=(--bc-coef "$BC"); fi
 if [ -n "${SEED:-}" ]; then flags+=(--seed "$SEED"); fi
+if [ "$select" -gt 0 ]; then flags+=(--keep-validated); fi
 read -r -a extra <<< "${EXTRA:-}"
+# select_blob RUN SEL TASK: the second selection of RUN's kept validation blobs into SEL
+# (cand-<iteration>.json per candidate, select.json, model.sdp); fails when none is kept.
+select_blob() {
+  local run=$1 sel=$2 task=$3 i f c
+  mkdir -p "$sel"
+  local cands
+  cands=$(python3 -c '
+import json, os, sys
+run, k = sys.argv[1], int(sys.argv[2])
+rows = [json.loads(l) for l in open(os.path.join(run, "validation.jsonl")) if l.strip()]
+rows = [r for r in rows if os.path.exists(os.path.join(run, "val-%03d.sdp" % r["iteration"]))]
+rows.sort(key=lambda r: (r["val_success_rate"], r["iteration"]), reverse=True)
+print(" ".join(str(r["iteration"]) for r in rows[:k]))' "$run" "$select")
+  [ -n "$cands" ] || { echo "$run: no kept validation blobs (val-*.sdp)" >&2; return 1; }
+  for i in $cands; do
+    f=$run/$(printf 'val-%03d.sdp' "$i")
+    c=$sel/cand-$i.json
+    [ -f "$c" ] && continue
+    $bin eval --model "$f" --task "$task" --episodes "$sel_episodes" --seed "$sel_seed" \
+      --backend fixed --json | tail -1 > "$c.tmp"
+    mv "$c.tmp" "$c"
+    echo "$task: selection candidate $i: $(python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["success_rate"])' "$c")"
+  done
+  python3 -c '
+import json, os, shutil, sys
+run, sel, seed = sys.argv[1], sys.argv[2], int(sys.argv[3])
+its = [int(i) for i in sys.argv[4:]]
+val = {json.loads(l)["iteration"]: json.loads(l) for l in open(os.path.join(run, "validation.jsonl")) if l.strip()}
+c = [{"iteration": i, "val_success_rate": val[i]["val_success_rate"],
+      "sel_success_rate": json.load(open(os.path.join(sel, "cand-%d.json" % i)))["success_rate"]} for i in its]
+best = max(c, key=lambda r: (r["sel_success_rate"], r["iteration"]))
+shutil.copyfile(os.path.join(run, "val-%03d.sdp" % best["iteration"]), os.path.join(sel, "model.sdp.tmp"))
+os.replace(os.path.join(sel, "model.sdp.tmp"), os.path.join(sel, "model.sdp"))
+out = {"chosen": best["iteration"], "sel_seed": seed, "sel_episodes": json.load(open(os.path.join(sel, "cand-%d.json" % best["iteration"])))["episodes"], "candidates": c}
+open(os.path.join(sel, "select.json.tmp"), "w").write(json.dumps(out) + "\n")
+os.replace(os.path.join(sel, "select.json.tmp"), os.path.join(sel, "select.json"))
+print("chose iteration %d" % best["iteration"])' "$run" "$sel" "$sel_seed" $cands
+}
 cargo build --release -p tools --quiet
 # shellcheck source=scripts/recipe.sh
 source scripts/recipe.sh
@@ -119,6 +173,8 @@ for t in "${tasks[@]}"; do
       # task share one blob format and its quantization (the study's blob may be older).
       sdp) model=$d/model.sdp
            $bin export --ckpt "$src/pretrain.ckpt" --out "$model" --force --json | tail -1 > "$d/export.json" ;;
+      *-sel) select_blob "$out/$t/${m%-sel}" "$d" "$t" || continue
+             model=$d/model.sdp ;;
       *-best) [ -f "$out/$t/${m%-best}/best.sdp" ] || continue
               model=$d/model.sdp; cp "$out/$t/${m%-best}/best.sdp" "$model"
               cp "$out/$t/${m%-best}/best.json" "$d/best.json" ;;

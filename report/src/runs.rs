@@ -12,7 +12,7 @@ use serde_json::Value;
 use crate::{Error, Result};
 
 /// Methods in the order of the paper's tables, with their printed names.
-pub const METHODS: [(&str, &str); 13] = [
+pub const METHODS: [(&str, &str); 15] = [
     ("gbc", "GBC"),
     ("gbc-sample", "GBC (sampled actions)"),
     ("ppo", "PPO"),
@@ -26,10 +26,20 @@ pub const METHODS: [(&str, &str); 13] = [
     ("l-sdppo", "L-SDPPO"),
     ("sdppo-best", "SDPPO (best validation)"),
     ("l-sdppo-best", "L-SDPPO (best validation)"),
+    ("sdppo-sel", "SDPPO (second selection)"),
+    ("l-sdppo-sel", "L-SDPPO (second selection)"),
 ];
 
 /// The methods of the ablation (Table III).
-pub const ABLATION: [&str; 5] = ["sdp", "sdppo", "l-sdppo", "sdppo-best", "l-sdppo-best"];
+pub const ABLATION: [&str; 7] = [
+    "sdp",
+    "sdppo",
+    "l-sdppo",
+    "sdppo-best",
+    "l-sdppo-best",
+    "sdppo-sel",
+    "l-sdppo-sel",
+];
 
 /// One evaluated (task, method).
 #[derive(Debug, Clone, PartialEq)]

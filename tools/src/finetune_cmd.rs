@@ -131,6 +131,11 @@ pub struct FinetuneArgs {
     /// [default: 1000].
     #[arg(long)]
     pub eval_seed: Option<u64>,
+    /// Keep every validated policy as val-<iteration>.sdp beside best.sdp, so that a
+    /// second selection on other seeds can choose among them (scripts/ablation.sh with
+    /// SELECT); about 14 MB per blob at H 512.
+    #[arg(long)]
+    pub keep_validated: bool,
     /// Stop after the iteration that passes this many minutes of wall-clock time in this
     /// invocation (the state is saved, the blob exported; `--resume` continues).
     #[arg(long)]
@@ -311,7 +316,13 @@ fn blob_of(ft: &Finetuner, ck: &Checkpoint) -> Result<Vec<u8>> {
     )?)
 }
 
-/// Evaluates the current policy on the validation seeds, logs it and keeps the best.
+/// The file name of the policy validated at `iteration` under --keep-validated.
+pub fn validated_blob(iteration: u32) -> String {
+    format!("val-{iteration:03}.sdp")
+}
+
+/// Evaluates the current policy on the validation seeds, logs it, keeps the best, and with
+/// --keep-validated keeps it as [`validated_blob`] too.
 fn validate(
     run: &FinetuneRun,
     ck: &Checkpoint,
@@ -335,6 +346,9 @@ fn validate(
                       "val_ci95": r.success_ci95, "val_avg_return": r.avg_return,
                       "val_episodes": r.episodes, "val_seed": run.s.eval_seed});
     dir.append_line(VALIDATION, &line)?;
+    if run.s.keep_validated {
+        write_atomic(&dir.path(&validated_blob(ft.iteration)), &bytes)?;
+    }
     best.offer(ft.iteration, r.success_rate, &line, &bytes)?;
     let b = best.get();
     pb.println(format!(

@@ -160,6 +160,8 @@ pub struct FinetuneSettings {
     pub eval_episodes: usize,
     /// Base seed of the validation episodes.
     pub eval_seed: u64,
+    /// Keep every validated policy as its own blob.
+    pub keep_validated: bool,
     /// Wall-clock limit of one invocation, minutes.
     pub max_minutes: Option<f64>,
 }
@@ -194,6 +196,7 @@ impl Default for FinetuneSettings {
             eval_every: 8,
             eval_episodes: 50,
             eval_seed: 1000,
+            keep_validated: false,
             max_minutes: None,
         }
     }
@@ -229,6 +232,7 @@ impl FinetuneSettings {
             ckpt, method, out, max_episode_steps, demos, psi_warmup, max_minutes, bc_coef,
             sdli_adapt_epochs);
         s.sdli_inverted |= args.sdli_inverted;
+        s.keep_validated |= args.keep_validated;
         Ok(s)
     }
 

@@ -51,7 +51,7 @@ fn finetune_resumes_keeps_metrics_consistent_and_refuses_mismatches() {
     text.push_str("{\"iteration\":7,\"success_rate\":0.0,\"avg_return\":0.0}\n");
     std::fs::write(&m, text).expect("write");
     let mut a = args(&ckpt, &out, Method::Sdppo, 2);
-    a.resume = true;
+    (a.resume, a.keep_validated) = (true, true);
     finetune(&a).expect("resume");
     let lines: Vec<serde_json::Value> = std::fs::read_to_string(&m)
         .expect("metrics")
@@ -67,6 +67,14 @@ fn finetune_resumes_keeps_metrics_consistent_and_refuses_mismatches() {
     let val = std::fs::read_to_string(out.join("validation.jsonl")).expect("validation");
     assert_eq!(val.lines().count(), 3);
     assert!(out.join("best.sdp").exists() && out.join("finetuned.sdp").exists());
+    // --keep-validated (given to the resumed run only) kept iteration 2's policy, which
+    // is the final one, and nothing of the iterations validated without it.
+    let kept = std::fs::read(out.join(validated_blob(2))).expect("val-002.sdp");
+    assert_eq!(
+        kept,
+        std::fs::read(out.join("finetuned.sdp")).expect("final")
+    );
+    assert!(!out.join(validated_blob(0)).exists() && !out.join(validated_blob(1)).exists());
     // Resuming with another env count or method is refused with the reason.
     let mut b = args(&ckpt, &out, Method::Sdppo, 3);
     (b.resume, b.envs) = (true, Some(3));
