@@ -131,7 +131,7 @@ pub struct FinetuneArgs {
     /// [default: 1000].
     #[arg(long)]
     pub eval_seed: Option<u64>,
-    /// Keep every validated policy as val-<iteration>.sdp beside best.sdp, so that a
+    /// Keep every validated policy as `val-<iteration>.sdp` beside `best.sdp`, so that a
     /// second selection on other seeds can choose among them (scripts/ablation.sh with
     /// SELECT); about 14 MB per blob at H 512.
     #[arg(long)]
