@@ -29,10 +29,14 @@
 # evaluated again on SEL_EPISODES (default 200) fresh episodes of seed SEL_SEED (default
 # 2000, apart from the test seed 1 and the validation seed 1000), and the best of those
 # (ties: the later) is tested like the others; select.json says which and why.
+# EMA=d (default: off) keeps a running average of the actor weights with decay d beside
+# each run (finetune --actor-ema d; PPO does not see it, the run's own policies stay those
+# of a run without it) and tests it like the actor: <method>-ema/ (the final average),
+# <method>-ema-best/ and, with SELECT, <method>-ema-sel/ (over val-ema-*.sdp).
 # The time estimate of what is left is printed first; --dry-run prints only that.
 # Usage: [ITERS=40] [MINUTES=90] [ENVS=32] [BC=0.5] [ADAPT=20] [SEED=0] [EPISODES=200]
 #        [PARALLEL=0] [EXTRA="..."] [METHODS="sdppo l-sdppo"] [OUT=runs/ablation]
-#        [SELECT=0] [SEL_EPISODES=200] [SEL_SEED=2000]
+#        [SELECT=0] [SEL_EPISODES=200] [SEL_SEED=2000] [EMA=]
 #        scripts/ablation.sh [--dry-run] [task ...]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -49,10 +53,15 @@ select=${SELECT:-0}
 sel_episodes=${SEL_EPISODES:-200}
 sel_seed=${SEL_SEED:-2000}
 case $select in '' | *[!0-9]*) echo "SELECT: not a number: $select" >&2; exit 1 ;; esac
+ema=${EMA:-}
 evals=(sdp)
 for m in "${methods[@]}"; do
   evals+=("$m" "$m-best")
   [ "$select" -gt 0 ] && evals+=("$m-sel")
+  if [ -n "$ema" ]; then
+    evals+=("$m-ema" "$m-ema-best")
+    [ "$select" -gt 0 ] && evals+=("$m-ema-sel")
+  fi
 done
 # The estimate, from runs of 2026-12-22 on this 2-core machine (H 512 SDPs, 32 envs, alone
 # on the cores): one iteration of 75 ≈ 20 s on cap (13 s rollout), ≈ 42 s on drawer (30 s
@@ -86,23 +95,26 @@ if [ -n "${ENVS:-}" ]; then flags+=(--envs "$ENVS"); fi
 if [ -n "${BC:-}" ]; then flags+=(--bc-coef "$BC"); fi
 if [ -n "${SEED:-}" ]; then flags+=(--seed "$SEED"); fi
 if [ "$select" -gt 0 ]; then flags+=(--keep-validated); fi
+if [ -n "$ema" ]; then flags+=(--actor-ema "$ema"); fi
 read -r -a extra <<< "${EXTRA:-}"
-# select_blob RUN SEL TASK: the second selection of RUN's kept validation blobs into SEL
-# (cand-<iteration>.json per candidate, select.json, model.sdp); fails when none is kept.
+# select_blob RUN SEL TASK [PREFIX LOG]: the second selection of RUN's kept validation blobs
+# (PREFIX-<iteration>.sdp, default val; their validation in LOG, default validation.jsonl)
+# into SEL (cand-<iteration>.json per candidate, select.json, model.sdp); fails when none is
+# kept.
 select_blob() {
-  local run=$1 sel=$2 task=$3 i f c
+  local run=$1 sel=$2 task=$3 prefix=${4:-val} log=${5:-validation.jsonl} i f c
   mkdir -p "$sel"
   local cands
   cands=$(python3 -c '
 import json, os, sys
-run, k = sys.argv[1], int(sys.argv[2])
-rows = [json.loads(l) for l in open(os.path.join(run, "validation.jsonl")) if l.strip()]
-rows = [r for r in rows if os.path.exists(os.path.join(run, "val-%03d.sdp" % r["iteration"]))]
+run, k, prefix, log = sys.argv[1], int(sys.argv[2]), sys.argv[3], sys.argv[4]
+rows = [json.loads(l) for l in open(os.path.join(run, log)) if l.strip()]
+rows = [r for r in rows if os.path.exists(os.path.join(run, "%s-%03d.sdp" % (prefix, r["iteration"])))]
 rows.sort(key=lambda r: (r["val_success_rate"], r["iteration"]), reverse=True)
-print(" ".join(str(r["iteration"]) for r in rows[:k]))' "$run" "$select")
-  [ -n "$cands" ] || { echo "$run: no kept validation blobs (val-*.sdp)" >&2; return 1; }
+print(" ".join(str(r["iteration"]) for r in rows[:k]))' "$run" "$select" "$prefix" "$log")
+  [ -n "$cands" ] || { echo "$run: no kept validation blobs ($prefix-*.sdp)" >&2; return 1; }
   for i in $cands; do
-    f=$run/$(printf 'val-%03d.sdp' "$i")
+    f=$run/$(printf '%s-%03d.sdp' "$prefix" "$i")
     c=$sel/cand-$i.json
     [ -f "$c" ] && continue
     $bin eval --model "$f" --task "$task" --episodes "$sel_episodes" --seed "$sel_seed" \
@@ -112,18 +124,18 @@ print(" ".join(str(r["iteration"]) for r in rows[:k]))' "$run" "$select")
   done
   python3 -c '
 import json, os, shutil, sys
-run, sel, seed = sys.argv[1], sys.argv[2], int(sys.argv[3])
-its = [int(i) for i in sys.argv[4:]]
-val = {json.loads(l)["iteration"]: json.loads(l) for l in open(os.path.join(run, "validation.jsonl")) if l.strip()}
+run, sel, seed, prefix, log = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4], sys.argv[5]
+its = [int(i) for i in sys.argv[6:]]
+val = {json.loads(l)["iteration"]: json.loads(l) for l in open(os.path.join(run, log)) if l.strip()}
 c = [{"iteration": i, "val_success_rate": val[i]["val_success_rate"],
       "sel_success_rate": json.load(open(os.path.join(sel, "cand-%d.json" % i)))["success_rate"]} for i in its]
 best = max(c, key=lambda r: (r["sel_success_rate"], r["iteration"]))
-shutil.copyfile(os.path.join(run, "val-%03d.sdp" % best["iteration"]), os.path.join(sel, "model.sdp.tmp"))
+shutil.copyfile(os.path.join(run, "%s-%03d.sdp" % (prefix, best["iteration"])), os.path.join(sel, "model.sdp.tmp"))
 os.replace(os.path.join(sel, "model.sdp.tmp"), os.path.join(sel, "model.sdp"))
 out = {"chosen": best["iteration"], "sel_seed": seed, "sel_episodes": json.load(open(os.path.join(sel, "cand-%d.json" % best["iteration"])))["episodes"], "candidates": c}
 open(os.path.join(sel, "select.json.tmp"), "w").write(json.dumps(out) + "\n")
 os.replace(os.path.join(sel, "select.json.tmp"), os.path.join(sel, "select.json"))
-print("chose iteration %d" % best["iteration"])' "$run" "$sel" "$sel_seed" $cands
+print("chose iteration %d" % best["iteration"])' "$run" "$sel" "$sel_seed" "$prefix" "$log" $cands
 }
 cargo build --release -p tools --quiet
 # shellcheck source=scripts/recipe.sh
@@ -173,11 +185,18 @@ for t in "${tasks[@]}"; do
       # task share one blob format and its quantization (the study's blob may be older).
       sdp) model=$d/model.sdp
            $bin export --ckpt "$src/pretrain.ckpt" --out "$model" --force --json | tail -1 > "$d/export.json" ;;
+      *-ema-sel) select_blob "$out/$t/${m%-ema-sel}" "$d" "$t" val-ema validation-ema.jsonl || continue
+                 model=$d/model.sdp ;;
       *-sel) select_blob "$out/$t/${m%-sel}" "$d" "$t" || continue
              model=$d/model.sdp ;;
+      *-ema-best) [ -f "$out/$t/${m%-ema-best}/best-ema.sdp" ] || continue
+                  model=$d/model.sdp; cp "$out/$t/${m%-ema-best}/best-ema.sdp" "$model"
+                  cp "$out/$t/${m%-ema-best}/best-ema.json" "$d/best.json" ;;
       *-best) [ -f "$out/$t/${m%-best}/best.sdp" ] || continue
               model=$d/model.sdp; cp "$out/$t/${m%-best}/best.sdp" "$model"
               cp "$out/$t/${m%-best}/best.json" "$d/best.json" ;;
+      *-ema) [ -f "$out/$t/${m%-ema}/finetuned-ema.sdp" ] || continue
+             model=$d/model.sdp; cp "$out/$t/${m%-ema}/finetuned-ema.sdp" "$model" ;;
       *) model=$d/finetuned.sdp ;;
     esac
     $bin eval --model "$model" --task "$t" --episodes "$episodes" --seed 1 --backend fixed \

@@ -12,7 +12,7 @@ use serde_json::Value;
 use crate::{Error, Result};
 
 /// Methods in the order of the paper's tables, with their printed names.
-pub const METHODS: [(&str, &str); 15] = [
+pub const METHODS: [(&str, &str); 21] = [
     ("gbc", "GBC"),
     ("gbc-sample", "GBC (sampled actions)"),
     ("ppo", "PPO"),
@@ -28,10 +28,22 @@ pub const METHODS: [(&str, &str); 15] = [
     ("l-sdppo-best", "L-SDPPO (best validation)"),
     ("sdppo-sel", "SDPPO (second selection)"),
     ("l-sdppo-sel", "L-SDPPO (second selection)"),
+    ("sdppo-ema", "SDPPO (weight average)"),
+    ("l-sdppo-ema", "L-SDPPO (weight average)"),
+    ("sdppo-ema-best", "SDPPO (weight average, best validation)"),
+    (
+        "l-sdppo-ema-best",
+        "L-SDPPO (weight average, best validation)",
+    ),
+    ("sdppo-ema-sel", "SDPPO (weight average, second selection)"),
+    (
+        "l-sdppo-ema-sel",
+        "L-SDPPO (weight average, second selection)",
+    ),
 ];
 
 /// The methods of the ablation (Table III).
-pub const ABLATION: [&str; 7] = [
+pub const ABLATION: [&str; 13] = [
     "sdp",
     "sdppo",
     "l-sdppo",
@@ -39,6 +51,12 @@ pub const ABLATION: [&str; 7] = [
     "l-sdppo-best",
     "sdppo-sel",
     "l-sdppo-sel",
+    "sdppo-ema",
+    "l-sdppo-ema",
+    "sdppo-ema-best",
+    "l-sdppo-ema-best",
+    "sdppo-ema-sel",
+    "l-sdppo-ema-sel",
 ];
 
 /// One evaluated (task, method).

@@ -178,14 +178,21 @@ pub fn table3(entries: &[Entry]) -> Table {
 /// The comparisons of the significance table, (new, base): each fine-tuned policy against
 /// the pretrained one it started from, L-SDPPO against SDPPO (does SDLI add to DPPO) and
 /// against DPPO (the paper's Table II claim).
-pub const COMPARISONS: [(&str, &str); 9] = [
+pub const COMPARISONS: [(&str, &str); 16] = [
     ("sdppo", "sdp"),
     ("l-sdppo", "sdp"),
     ("sdppo-best", "sdp"),
     ("l-sdppo-best", "sdp"),
     ("sdppo-sel", "sdp"),
     ("l-sdppo-sel", "sdp"),
+    ("sdppo-ema", "sdp"),
+    ("l-sdppo-ema", "sdp"),
+    ("sdppo-ema-best", "sdp"),
+    ("l-sdppo-ema-best", "sdp"),
+    ("sdppo-ema-sel", "sdp"),
+    ("l-sdppo-ema-sel", "sdp"),
     ("l-sdppo", "sdppo"),
+    ("l-sdppo-ema", "l-sdppo"),
     ("dppo", "dp"),
     ("l-sdppo", "dppo"),
 ];

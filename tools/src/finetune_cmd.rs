@@ -11,8 +11,9 @@ use anyhow::{Result, bail};
 use clap::Args;
 use indicatif::ProgressBar;
 use serde_json::json;
-use train::dppo::Finetuner;
+use train::dppo::{ActorAverage, Finetuner};
 use train::export::{ExportOptions, blob_with, write_atomic};
+use train::layers::ParamSet;
 use train::pretrain::Checkpoint;
 use train::rl::EpisodeTracker;
 use train::run::{BestValidation, Budget, RunDir, VALIDATION};
@@ -23,6 +24,40 @@ pub use settings::{FinetuneRun, FinetuneSettings, Method, RewardArg, Scope};
 
 /// The state file in the run folder.
 const STATE: &str = "finetune.state";
+/// The running average of the actor weights (--actor-ema) in the run folder.
+const AVERAGE: &str = "actor.avg";
+
+/// The files of one validated policy: the actor's or the running average's.
+struct ValFiles {
+    /// What the progress line calls it.
+    label: &'static str,
+    /// The validation log.
+    log: &'static str,
+    /// The prefix of the --keep-validated blobs (`<prefix>-<iteration>.sdp`).
+    keep: &'static str,
+    /// The best validation's record and blob.
+    best: (&'static str, &'static str),
+    /// The blob written at the end.
+    last: &'static str,
+}
+
+/// The actor's files.
+const ACTOR_FILES: ValFiles = ValFiles {
+    label: "validation",
+    log: VALIDATION,
+    keep: "val",
+    best: (train::run::BEST_JSON, train::run::BEST_BLOB),
+    last: "finetuned.sdp",
+};
+
+/// The running average's files.
+const AVERAGE_FILES: ValFiles = ValFiles {
+    label: "validation of the average",
+    log: "validation-ema.jsonl",
+    keep: "val-ema",
+    best: ("best-ema.json", "best-ema.sdp"),
+    last: "finetuned-ema.sdp",
+};
 
 /// Arguments of `lsdppo finetune`. Every flag but --config, --resume and --json may
 /// instead be given as a key of the --config file (the flag's name with `_` for `-`);
@@ -136,6 +171,14 @@ pub struct FinetuneArgs {
     /// SELECT); about 14 MB per blob at H 512.
     #[arg(long)]
     pub keep_validated: bool,
+    /// Keep a running average of the actor weights beside the run, avg ← d·avg + (1 − d)·actor
+    /// after every iteration, with this decay d in (0, 1) (0.8 averages over about the last
+    /// 5 iterations). PPO never reads it, so the run's own policies are those of a run
+    /// without it; the average is validated beside them (validation-ema.jsonl,
+    /// best-ema.sdp, `val-ema-<iteration>.sdp` with --keep-validated) and exported as
+    /// finetuned-ema.sdp. Its state is actor.avg; a resumed run needs the same decay.
+    #[arg(long)]
+    pub actor_ema: Option<f32>,
     /// Stop after the iteration that passes this many minutes of wall-clock time in this
     /// invocation (the state is saved, the blob exported; `--resume` continues).
     #[arg(long)]
@@ -166,8 +209,48 @@ pub fn finetune(args: &FinetuneArgs) -> Result<()> {
     if run.s.adapt_epochs() > 0 && !args.resume {
         adapt_sdli(&run, &ck, &dir, &mut ft)?;
     }
-    let done = train(&run, &ck, &dir, &mut ft, &mut envs, args.resume)?;
-    finish(&run, &ck, &dir, &ft, &done, args.json)
+    let mut avg = actor_average(&run, &dir, &ft, args.resume)?;
+    let done = train(
+        &run,
+        &ck,
+        &dir,
+        &mut ft,
+        avg.as_mut(),
+        &mut envs,
+        args.resume,
+    )?;
+    finish(&run, &ck, &dir, &ft, avg.as_ref(), &done, args.json)
+}
+
+/// The running average of --actor-ema: a new one from the starting actor (saved at once,
+/// so that a crash in the first iteration leaves one to resume), or the saved one of a
+/// resumed run. A resumed run that kept an average and is not given --actor-ema is refused,
+/// as the average would silently fall behind.
+fn actor_average(
+    run: &FinetuneRun,
+    dir: &RunDir,
+    ft: &Finetuner,
+    resume: bool,
+) -> Result<Option<ActorAverage>> {
+    let path = dir.path(AVERAGE);
+    let Some(decay) = run.s.actor_ema else {
+        if resume && path.exists() {
+            bail!(
+                "{} keeps a running average of the actor; resume it with --actor-ema and its decay",
+                run.out.display()
+            );
+        }
+        return Ok(None);
+    };
+    if resume {
+        // Saved again: a catch-up (see ActorAverage::resume) is then on disk too.
+        let avg = ActorAverage::resume(&path, decay, &ft.actor, ft.iteration)?;
+        avg.save(&path)?;
+        return Ok(Some(avg));
+    }
+    let avg = ActorAverage::new(decay, &ft.actor, ft.iteration)?;
+    avg.save(&path)?;
+    Ok(Some(avg))
 }
 
 /// The checkpoint, refused when its kind (SNN or ANN) does not fit the method.
@@ -301,13 +384,14 @@ fn adapt_sdli(run: &FinetuneRun, ck: &Checkpoint, dir: &RunDir, ft: &mut Finetun
     Ok(())
 }
 
-/// The blob of the current policy: frozen base and fine-tuned weights.
-fn blob_of(ft: &Finetuner, ck: &Checkpoint) -> Result<Vec<u8>> {
+/// The blob of a policy: the frozen base and fine-tuned weights `actor` (the run's actor or
+/// its running average).
+fn blob_of(ft: &Finetuner, ck: &Checkpoint, actor: &ParamSet) -> Result<Vec<u8>> {
     let task = train::export::task_id(&ck.task);
     Ok(blob_with(
         &ft.net,
         &ft.base,
-        Some(&ft.actor),
+        Some(actor),
         &ck.normalization,
         ExportOptions {
             task,
@@ -318,20 +402,28 @@ fn blob_of(ft: &Finetuner, ck: &Checkpoint) -> Result<Vec<u8>> {
 
 /// The file name of the policy validated at `iteration` under --keep-validated.
 pub fn validated_blob(iteration: u32) -> String {
-    format!("val-{iteration:03}.sdp")
+    kept_blob("val", iteration)
 }
 
-/// Evaluates the current policy on the validation seeds, logs it, keeps the best, and with
-/// --keep-validated keeps it as [`validated_blob`] too.
+/// The file name of a kept validated blob with `prefix` (`val`, `val-ema`).
+fn kept_blob(prefix: &str, iteration: u32) -> String {
+    format!("{prefix}-{iteration:03}.sdp")
+}
+
+/// Evaluates the policy with fine-tuned weights `actor` on the validation seeds, logs it in
+/// `files.log`, keeps the best, and with --keep-validated keeps it as a blob too.
+#[allow(clippy::too_many_arguments)]
 fn validate(
     run: &FinetuneRun,
     ck: &Checkpoint,
     dir: &RunDir,
     ft: &Finetuner,
+    actor: &ParamSet,
+    files: &ValFiles,
     best: &mut BestValidation,
     pb: &ProgressBar,
 ) -> Result<()> {
-    let bytes = blob_of(ft, ck)?;
+    let bytes = blob_of(ft, ck, actor)?;
     let cfg = train::eval::EvalConfig {
         task: ck.task.clone(),
         episodes: run.s.eval_episodes.max(1),
@@ -345,14 +437,15 @@ fn validate(
     let line = json!({"iteration": ft.iteration, "val_success_rate": r.success_rate,
                       "val_ci95": r.success_ci95, "val_avg_return": r.avg_return,
                       "val_episodes": r.episodes, "val_seed": run.s.eval_seed});
-    dir.append_line(VALIDATION, &line)?;
+    dir.append_line(files.log, &line)?;
     if run.s.keep_validated {
-        write_atomic(&dir.path(&validated_blob(ft.iteration)), &bytes)?;
+        write_atomic(&dir.path(&kept_blob(files.keep, ft.iteration)), &bytes)?;
     }
     best.offer(ft.iteration, r.success_rate, &line, &bytes)?;
     let b = best.get();
     pb.println(format!(
-        "validation at iteration {}: SR {:.2} over {} episodes (best {:.2} at {})",
+        "{} at iteration {}: SR {:.2} over {} episodes (best {:.2} at {})",
+        files.label,
         ft.iteration,
         r.success_rate,
         r.episodes,
@@ -367,6 +460,7 @@ struct Done {
     srs: Vec<f32>,
     rets: Vec<f32>,
     best: Option<(u32, f64)>,
+    best_avg: Option<(u32, f64)>,
     minutes: f64,
 }
 
@@ -377,6 +471,7 @@ fn train(
     ck: &Checkpoint,
     dir: &RunDir,
     ft: &mut Finetuner,
+    mut avg: Option<&mut ActorAverage>,
     envs: &mut [sim::Env],
     resume: bool,
 ) -> Result<Done> {
@@ -395,9 +490,29 @@ fn train(
     );
     pb.set_position(u64::from(ft.iteration));
     let mut best = dir.best(resume)?;
+    let (j, b) = AVERAGE_FILES.best;
+    let mut best_avg = dir.best_as(resume, j, b)?;
     let every = run.s.eval_every;
-    if every > 0 && ft.iteration == 0 && best.get().is_none() {
-        validate(run, ck, dir, ft, &mut best, &pb)?;
+    let first = every > 0 && ft.iteration == 0 && best.get().is_none();
+    // Validates the actor and, when kept, its running average.
+    let mut validate_all = |ft: &Finetuner, avg: Option<&ActorAverage>| -> Result<()> {
+        validate(run, ck, dir, ft, &ft.actor, &ACTOR_FILES, &mut best, &pb)?;
+        if let Some(a) = avg {
+            validate(
+                run,
+                ck,
+                dir,
+                ft,
+                &a.params,
+                &AVERAGE_FILES,
+                &mut best_avg,
+                &pb,
+            )?;
+        }
+        Ok(())
+    };
+    if first {
+        validate_all(ft, avg.as_deref())?;
     }
     let mut tracker = EpisodeTracker::new(run.s.envs);
     let budget = Budget::new(run.s.max_minutes)?;
@@ -420,8 +535,12 @@ fn train(
         srs.push(st.success_rate as f32);
         rets.push(st.avg_return as f32);
         ft.save(&dir.path(STATE))?;
+        if let Some(a) = avg.as_deref_mut() {
+            a.update(&ft.actor, ft.iteration)?;
+            a.save(&dir.path(AVERAGE))?;
+        }
         if every > 0 && ft.iteration.is_multiple_of(every) {
-            validate(run, ck, dir, ft, &mut best, &pb)?;
+            validate_all(ft, avg.as_deref())?;
         }
     }
     pb.finish_and_clear();
@@ -429,6 +548,7 @@ fn train(
         srs,
         rets,
         best: best.get(),
+        best_avg: best_avg.get(),
         minutes: budget.minutes(),
     })
 }
@@ -439,6 +559,7 @@ fn finish(
     ck: &Checkpoint,
     dir: &RunDir,
     ft: &Finetuner,
+    avg: Option<&ActorAverage>,
     done: &Done,
     json: bool,
 ) -> Result<()> {
@@ -454,8 +575,17 @@ fn finish(
         );
         write_atomic(&dir.path(name), svg.as_bytes())?;
     }
-    let blob_path = dir.path("finetuned.sdp");
-    write_atomic(&blob_path, &blob_of(ft, ck)?)?;
+    let blob_path = dir.path(ACTOR_FILES.last);
+    write_atomic(&blob_path, &blob_of(ft, ck, &ft.actor)?)?;
+    let avg_json = match avg {
+        Some(a) => {
+            let path = dir.path(AVERAGE_FILES.last);
+            write_atomic(&path, &blob_of(ft, ck, &a.params)?)?;
+            json!({"decay": a.decay, "blob": path.display().to_string(),
+                   "best_validation": done.best_avg.map(|(i, sr)| json!({"iteration": i, "val_success_rate": sr}))})
+        }
+        None => serde_json::Value::Null,
+    };
     println!(
         "{}: {} iterations of {:?} over {} envs; last SR {:.2}, return {:.1}; blob {}",
         ck.task,
@@ -473,7 +603,7 @@ fn finish(
                    "iterations": ft.iteration, "minutes": done.minutes,
                    "best_validation": done.best.map(|(i, sr)| json!({"iteration": i, "val_success_rate": sr})),
                    "success_rate": done.srs.last(), "avg_return": done.rets.last(),
-                   "blob": blob_path.display().to_string(),
+                   "blob": blob_path.display().to_string(), "actor_ema": avg_json,
                    "run_dir": run.out.display().to_string()})
         );
     }

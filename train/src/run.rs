@@ -149,7 +149,13 @@ impl RunDir {
     /// The best validation so far: read from `best.json` when resuming and it exists,
     /// none otherwise.
     pub fn best(&self, resume: bool) -> Result<BestValidation> {
-        let path = self.path(BEST_JSON);
+        self.best_as(resume, BEST_JSON, BEST_BLOB)
+    }
+
+    /// [`RunDir::best`] kept in the files `json` and `blob` of the folder instead (a second
+    /// series of validations, such as of a running average of the weights).
+    pub fn best_as(&self, resume: bool, json: &str, blob: &str) -> Result<BestValidation> {
+        let path = self.path(json);
         let best = if resume && path.exists() {
             let text = std::fs::read_to_string(&path).map_err(io_err(&path))?;
             let bad = |reason: &str| Error::BadFile {
@@ -166,7 +172,7 @@ impl RunDir {
         };
         Ok(BestValidation {
             json: path,
-            blob: self.path(BEST_BLOB),
+            blob: self.path(blob),
             best,
         })
     }

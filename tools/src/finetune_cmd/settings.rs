@@ -162,6 +162,9 @@ pub struct FinetuneSettings {
     pub eval_seed: u64,
     /// Keep every validated policy as its own blob.
     pub keep_validated: bool,
+    /// Decay of the running average of the actor weights kept beside the run (none: no
+    /// average).
+    pub actor_ema: Option<f32>,
     /// Wall-clock limit of one invocation, minutes.
     pub max_minutes: Option<f64>,
 }
@@ -197,6 +200,7 @@ impl Default for FinetuneSettings {
             eval_episodes: 50,
             eval_seed: 1000,
             keep_validated: false,
+            actor_ema: None,
             max_minutes: None,
         }
     }
@@ -230,7 +234,7 @@ impl FinetuneSettings {
             minibatch, critic_warmup, ent_coef, min_std, psi_max, sdli_adapt_lr,
             train_scope, reward, eval_every, eval_episodes, eval_seed;
             ckpt, method, out, max_episode_steps, demos, psi_warmup, max_minutes, bc_coef,
-            sdli_adapt_epochs);
+            sdli_adapt_epochs, actor_ema);
         s.sdli_inverted |= args.sdli_inverted;
         s.keep_validated |= args.keep_validated;
         Ok(s)
@@ -273,6 +277,11 @@ impl FinetuneSettings {
                 "--eval-episodes must be between 1 and {} when validating",
                 train::eval::MAX_EVAL_EPISODES
             );
+        }
+        if let Some(d) = self.actor_ema
+            && !(d > 0.0 && d < 1.0)
+        {
+            bail!("--actor-ema must be in (0, 1), not {d}");
         }
         if self.bc() != 0.0 && self.demos.is_none() {
             bail!("--bc-coef needs --demos (the BC term trains on them)");

@@ -106,6 +106,39 @@ fn finetune_resumes_keeps_metrics_consistent_and_refuses_mismatches() {
     let log = std::fs::read_to_string(dir.join("a/sdli_adapt.jsonl")).expect("log");
     assert_eq!(log.lines().count(), 2);
     assert!(dir.join("a/finetune.state").exists());
+    // The running average of the actor: validated and exported beside the actor, resumed
+    // only with its decay, caught up when the run stopped between the two state files.
+    let ema = dir.join("ema");
+    let mut g = args(&ckpt, &ema, Method::Sdppo, 1);
+    g.actor_ema = Some(0.5);
+    finetune(&g).expect("average");
+    let avg1 = std::fs::read(ema.join("actor.avg")).expect("actor.avg");
+    g.iterations = Some(2);
+    g.resume = true;
+    finetune(&g).expect("average resumed");
+    let avg2 = std::fs::read(ema.join("actor.avg")).expect("actor.avg");
+    let val = std::fs::read_to_string(ema.join("validation-ema.jsonl")).expect("val");
+    assert_eq!(val.lines().count(), 3);
+    assert!(ema.join("best-ema.sdp").exists());
+    let (raw, avg) = (
+        std::fs::read(ema.join("finetuned.sdp")).expect("final"),
+        std::fs::read(ema.join("finetuned-ema.sdp")).expect("final average"),
+    );
+    assert_eq!(raw.len(), avg.len());
+    assert_ne!(raw, avg, "the average of a moving actor is not the actor");
+    std::fs::write(ema.join("actor.avg"), &avg1).expect("write");
+    finetune(&g).expect("caught up");
+    assert_eq!(
+        std::fs::read(ema.join("actor.avg")).expect("actor.avg"),
+        avg2
+    );
+    for (d, what) in [(None, "--actor-ema"), (Some(0.9), "decay 0.5")] {
+        g.actor_ema = d;
+        let err = finetune(&g).expect_err(what);
+        assert!(format!("{err:#}").contains(what), "{err:#}");
+    }
+    g.actor_ema = Some(1.0);
+    assert!(format!("{:#}", finetune(&g).expect_err("1")).contains("(0, 1)"));
     // DPPO needs an ANN checkpoint.
     let err = finetune(&args(&ckpt, &dir.join("d"), Method::Dppo, 1)).expect_err("kind");
     assert!(format!("{err:#}").contains("ANN"), "{err:#}");

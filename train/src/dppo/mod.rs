@@ -15,10 +15,12 @@
 //! Layout: `config` (hyper-parameters and their checks), `step` (the numbers of one
 //! Gaussian denoising step), `chain` (sampling the chain in the rollouts), `update` (the
 //! PPO update and its [`UpdateStats`]), `terms` (BC and entropy terms), `sdli` (SDLI
-//! adaptation), `trainer` (the state, one iteration, the state file). Not for the
+//! adaptation), `trainer` (the state, one iteration, the state file), `average` (the
+//! running average of the actor weights kept beside a run). Not for the
 //! environments, the rollout buffer, the critic or the reward scaler, which are shared
 //! with Gaussian PPO in [`crate::rl`].
 
+pub mod average;
 mod chain;
 pub mod config;
 mod migrate;
@@ -28,6 +30,7 @@ mod terms;
 mod trainer;
 mod update;
 
+pub use average::ActorAverage;
 pub use chain::ChainRecord;
 pub use config::{FinetuneConfig, RewardMode, TrainScope};
 pub use step::{
