@@ -12,6 +12,7 @@ use clap::Args;
 use indicatif::ProgressBar;
 use serde_json::json;
 use train::dppo::{ActorAverage, Finetuner};
+use train::eval::EvalResult;
 use train::export::{ExportOptions, blob_with, write_atomic};
 use train::layers::ParamSet;
 use train::pretrain::Checkpoint;
@@ -243,6 +244,12 @@ fn actor_average(
         return Ok(None);
     };
     if resume {
+        if !path.exists() {
+            bail!(
+                "{} was started without --actor-ema, so it has no average to resume",
+                run.out.display()
+            );
+        }
         // Saved again: a catch-up (see ActorAverage::resume) is then on disk too.
         let avg = ActorAverage::resume(&path, decay, &ft.actor, ft.iteration)?;
         avg.save(&path)?;
@@ -410,20 +417,8 @@ fn kept_blob(prefix: &str, iteration: u32) -> String {
     format!("{prefix}-{iteration:03}.sdp")
 }
 
-/// Evaluates the policy with fine-tuned weights `actor` on the validation seeds, logs it in
-/// `files.log`, keeps the best, and with --keep-validated keeps it as a blob too.
-#[allow(clippy::too_many_arguments)]
-fn validate(
-    run: &FinetuneRun,
-    ck: &Checkpoint,
-    dir: &RunDir,
-    ft: &Finetuner,
-    actor: &ParamSet,
-    files: &ValFiles,
-    best: &mut BestValidation,
-    pb: &ProgressBar,
-) -> Result<()> {
-    let bytes = blob_of(ft, ck, actor)?;
+/// Evaluates a policy blob on the validation seeds.
+fn evaluate(run: &FinetuneRun, ck: &Checkpoint, bytes: &[u8]) -> Result<EvalResult> {
     let cfg = train::eval::EvalConfig {
         task: ck.task.clone(),
         episodes: run.s.eval_episodes.max(1),
@@ -433,15 +428,30 @@ fn validate(
         end_on_success: false,
         mean_path: false,
     };
-    let r = train::eval::evaluate_blob(&bytes, None, &cfg)?;
+    Ok(train::eval::evaluate_blob(bytes, None, &cfg)?)
+}
+
+/// Logs the validation `r` of the policy `bytes` in `files.log`, keeps the best, and with
+/// --keep-validated keeps the blob too.
+#[allow(clippy::too_many_arguments)]
+fn record(
+    run: &FinetuneRun,
+    dir: &RunDir,
+    ft: &Finetuner,
+    files: &ValFiles,
+    bytes: &[u8],
+    r: &EvalResult,
+    best: &mut BestValidation,
+    pb: &ProgressBar,
+) -> Result<()> {
     let line = json!({"iteration": ft.iteration, "val_success_rate": r.success_rate,
                       "val_ci95": r.success_ci95, "val_avg_return": r.avg_return,
                       "val_episodes": r.episodes, "val_seed": run.s.eval_seed});
     dir.append_line(files.log, &line)?;
     if run.s.keep_validated {
-        write_atomic(&dir.path(&kept_blob(files.keep, ft.iteration)), &bytes)?;
+        write_atomic(&dir.path(&kept_blob(files.keep, ft.iteration)), bytes)?;
     }
-    best.offer(ft.iteration, r.success_rate, &line, &bytes)?;
+    best.offer(ft.iteration, r.success_rate, &line, bytes)?;
     let b = best.get();
     pb.println(format!(
         "{} at iteration {}: SR {:.2} over {} episodes (best {:.2} at {})",
@@ -494,17 +504,26 @@ fn train(
     let mut best_avg = dir.best_as(resume, j, b)?;
     let every = run.s.eval_every;
     let first = every > 0 && ft.iteration == 0 && best.get().is_none();
-    // Validates the actor and, when kept, its running average.
+    // Validates the actor and, when kept, its running average; an average whose blob is
+    // the actor's (as at the start) takes the actor's result instead of a second run.
     let mut validate_all = |ft: &Finetuner, avg: Option<&ActorAverage>| -> Result<()> {
-        validate(run, ck, dir, ft, &ft.actor, &ACTOR_FILES, &mut best, &pb)?;
+        let bytes = blob_of(ft, ck, &ft.actor)?;
+        let r = evaluate(run, ck, &bytes)?;
+        record(run, dir, ft, &ACTOR_FILES, &bytes, &r, &mut best, &pb)?;
         if let Some(a) = avg {
-            validate(
+            let avg_bytes = blob_of(ft, ck, &a.params)?;
+            let avg_r = if avg_bytes == bytes {
+                r
+            } else {
+                evaluate(run, ck, &avg_bytes)?
+            };
+            record(
                 run,
-                ck,
                 dir,
                 ft,
-                &a.params,
                 &AVERAGE_FILES,
+                &avg_bytes,
+                &avg_r,
                 &mut best_avg,
                 &pb,
             )?;

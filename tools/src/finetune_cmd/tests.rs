@@ -89,6 +89,14 @@ fn finetune_resumes_keeps_metrics_consistent_and_refuses_mismatches() {
         format!("{err:#}").contains("--min-std 0.03, not 0.05"),
         "{err:#}"
     );
+    // An average cannot be resumed into a run that was started without one.
+    let mut h = args(&ckpt, &out, Method::Sdppo, 3);
+    (h.resume, h.actor_ema) = (true, Some(0.5));
+    let err = finetune(&h).expect_err("no average to resume");
+    assert!(
+        format!("{err:#}").contains("started without --actor-ema"),
+        "{err:#}"
+    );
     // SDLI adaptation: L-SDPPO only, with demonstrations; it logs every epoch and saves
     // the adapted state before the first iteration.
     let demos = dir.join("hatch.demos");
@@ -119,6 +127,9 @@ fn finetune_resumes_keeps_metrics_consistent_and_refuses_mismatches() {
     let avg2 = std::fs::read(ema.join("actor.avg")).expect("actor.avg");
     let val = std::fs::read_to_string(ema.join("validation-ema.jsonl")).expect("val");
     assert_eq!(val.lines().count(), 3);
+    // At iteration 0 the average is the actor: the same validation line.
+    let actor_val = std::fs::read_to_string(ema.join("validation.jsonl")).expect("val");
+    assert_eq!(val.lines().next(), actor_val.lines().next());
     assert!(ema.join("best-ema.sdp").exists());
     let (raw, avg) = (
         std::fs::read(ema.join("finetuned.sdp")).expect("final"),

@@ -58,7 +58,7 @@ impl ActorAverage {
                 "the actor average takes the iterations in order, one at a time",
             ));
         }
-        if !same_shapes(&self.params, actor) {
+        if !self.params.same_shapes(actor) {
             return Err(Error::Config(
                 "the actor average and the actor have different tensors",
             ));
@@ -94,7 +94,7 @@ impl ActorAverage {
                 avg.decay
             )));
         }
-        if !same_shapes(&avg.params, actor) {
+        if !avg.params.same_shapes(actor) {
             return Err(bad("its tensors are not the actor's".into()));
         }
         if avg.iteration + 1 == iteration {
@@ -108,15 +108,6 @@ impl ActorAverage {
         }
         Ok(avg)
     }
-}
-
-/// Whether two sets hold tensors of the same shapes, in the same order.
-fn same_shapes(a: &ParamSet, b: &ParamSet) -> bool {
-    a.tensors.len() == b.tensors.len()
-        && a.tensors
-            .iter()
-            .zip(&b.tensors)
-            .all(|(x, y)| x.shape() == y.shape())
 }
 
 #[cfg(test)]

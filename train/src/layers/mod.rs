@@ -76,6 +76,16 @@ impl ParamSet {
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
+
+    /// Whether `other` holds tensors of the same shapes, in the same order (names aside).
+    pub fn same_shapes(&self, other: &ParamSet) -> bool {
+        self.tensors.len() == other.tensors.len()
+            && self
+                .tensors
+                .iter()
+                .zip(&other.tensors)
+                .all(|(a, b)| a.shape() == b.shape())
+    }
 }
 
 impl Default for ParamSet {

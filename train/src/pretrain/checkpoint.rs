@@ -250,13 +250,7 @@ impl Checkpoint {
             return Err("network wiring does not match its configuration".to_owned());
         }
         for (what, set) in [("parameter", &self.params), ("EMA", &self.ema)] {
-            let same = set.names == fresh_params.names
-                && set.tensors.len() == fresh_params.tensors.len()
-                && set
-                    .tensors
-                    .iter()
-                    .zip(&fresh_params.tensors)
-                    .all(|(a, b)| a.shape() == b.shape());
+            let same = set.names == fresh_params.names && set.same_shapes(&fresh_params);
             if !same {
                 return Err(format!(
                     "{what} tensors do not have the names and shapes of the configured network"
