@@ -28,7 +28,8 @@
 # validated policy (--keep-validated), the K best by validation (ties: the later) are
 # evaluated again on SEL_EPISODES (default 200) fresh episodes of seed SEL_SEED (default
 # 2000, apart from the test seed 1 and the validation seed 1000), and the best of those
-# (ties: the later) is tested like the others; select.json says which and why.
+# (ties: the later) is tested like the others; select.json says which and why. A K at least
+# the number of validations (e.g. SELECT=99) re-evaluates every kept blob.
 # EMA=d (default: off) keeps a running average of the actor weights with decay d beside
 # each run (finetune --actor-ema d; PPO does not see it, the run's own policies stay those
 # of a run without it) and tests it like the actor: <method>-ema/ (the final average),
@@ -72,6 +73,22 @@ done
 run_min() { case $1 in cap) echo 26 ;; drawer) echo 55 ;; stow) echo 40 ;; *) echo 20 ;; esac; }
 eval_min() { case $1 in drawer|stow) echo 6 ;; *) echo 3 ;; esac; }
 iters=${ITERS:-40}
+# The validation interval of the runs (EXTRA's --eval-every, else the configs' 8): with it, a
+# second selection has at most iters / every + 1 candidates, whatever SELECT says.
+every=8
+read -r -a extra_words <<< "${EXTRA:-}"
+for i in "${!extra_words[@]}"; do
+  [ "${extra_words[$i]}" = --eval-every ] && every=${extra_words[i+1]:-8}
+done
+case $every in '' | 0 | *[!0-9]*) every=8 ;; esac
+# sel_left SEL: the candidates of the selection SEL still to be evaluated.
+sel_left() {
+  local k=$select n=$((iters / every + 1)) have
+  [ "$k" -gt "$n" ] && k=$n
+  have=$(find "$1" -maxdepth 1 -name 'cand-*.json' 2> /dev/null | wc -l)
+  [ "$have" -gt "$k" ] && have=$k
+  echo $((k - have))
+}
 est=0
 for t in "${tasks[@]}"; do
   for m in "${methods[@]}"; do
@@ -83,7 +100,7 @@ for t in "${tasks[@]}"; do
   for m in "${evals[@]}"; do
     [ -f "$out/$t/$m/eval.json" ] || est=$((est + $(eval_min "$t") * episodes / 200))
     case $m in *-sel) [ -f "$out/$t/$m/select.json" ] ||
-      est=$((est + $(eval_min "$t") * sel_episodes * select / 200)) ;; esac
+      est=$((est + $(eval_min "$t") * sel_episodes * $(sel_left "$out/$t/$m") / 200)) ;; esac
   done
 done
 echo "ablation of ${tasks[*]} in $out: about $est minutes left on 2 cores"
