@@ -119,6 +119,11 @@ pub struct FinetuneArgs {
     /// Iterations that train only the critic before the actor moves [default: 2].
     #[arg(long)]
     pub critic_warmup: Option<u32>,
+    /// Early stop of each update on the approximate KL (DPPO's target_kl): the update
+    /// ends at the first actor minibatch whose mean KL, measured before its step, exceeds
+    /// this; metrics.jsonl's `actor_steps` counts the steps taken [default: off].
+    #[arg(long)]
+    pub target_kl: Option<f32>,
     /// Weight c_e of the entropy term (paper Eq. 24) [default: 0].
     #[arg(long)]
     pub ent_coef: Option<f32>,

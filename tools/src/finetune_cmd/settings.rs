@@ -134,6 +134,8 @@ pub struct FinetuneSettings {
     pub minibatch: usize,
     /// Critic-only iterations first.
     pub critic_warmup: u32,
+    /// Early-stop threshold of the approximate KL per actor minibatch (none: off).
+    pub target_kl: Option<f32>,
     /// Weight c_e of the entropy term.
     pub ent_coef: f32,
     /// Std floor of the fine-tuned denoising steps while training.
@@ -187,6 +189,7 @@ impl Default for FinetuneSettings {
             update_epochs: 10,
             minibatch: 10_000,
             critic_warmup: 2,
+            target_kl: None,
             ent_coef: 0.0,
             min_std: DEFAULT_MIN_STD,
             psi_warmup: None,
@@ -234,7 +237,7 @@ impl FinetuneSettings {
             minibatch, critic_warmup, ent_coef, min_std, psi_max, sdli_adapt_lr,
             train_scope, reward, eval_every, eval_episodes, eval_seed;
             ckpt, method, out, max_episode_steps, demos, psi_warmup, max_minutes, bc_coef,
-            sdli_adapt_epochs, actor_ema);
+            sdli_adapt_epochs, actor_ema, target_kl);
         s.sdli_inverted |= args.sdli_inverted;
         s.keep_validated |= args.keep_validated;
         Ok(s)
@@ -330,6 +333,9 @@ impl FinetuneSettings {
             update_epochs: self.update_epochs,
             minibatch: self.minibatch,
             critic_warmup_iters: self.critic_warmup,
+            target_kl: self
+                .target_kl
+                .unwrap_or(FinetuneConfig::default().target_kl),
             reward: match self.reward {
                 RewardArg::Env => RewardMode::Env,
                 RewardArg::Success => RewardMode::Success,

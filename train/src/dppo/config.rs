@@ -29,7 +29,9 @@ pub struct FinetuneConfig {
     pub lambda: f32,
     /// Value-loss coefficient.
     pub vf_coef: f32,
-    /// Early-stop threshold of the approximate KL.
+    /// Early-stop threshold of the approximate KL: the update ends at the first actor
+    /// minibatch whose mean approximate KL (measured before its step) exceeds it. The
+    /// default 1.0 is never reached in practice (per-iteration KLs here are 10⁻⁶–10⁻²).
     pub target_kl: f32,
     /// Iterations that update only the critic.
     pub critic_warmup_iters: u32,
@@ -128,6 +130,9 @@ impl FinetuneConfig {
         if !(self.min_std.is_finite() && self.min_std > 0.0 && self.min_std <= 1.0) {
             return Err(Error::Config("min_std must be in (0, 1]"));
         }
+        if !positive(self.target_kl) {
+            return Err(Error::Config("target_kl must be a positive number"));
+        }
         if self.update_epochs == 0 || self.minibatch == 0 {
             return Err(Error::Config(
                 "update_epochs and minibatch must be at least 1",
@@ -191,6 +196,20 @@ mod tests {
                 "min_std",
                 FinetuneConfig {
                     min_std: f32::NAN,
+                    ..Default::default()
+                },
+            ),
+            (
+                "target_kl",
+                FinetuneConfig {
+                    target_kl: f32::NAN,
+                    ..Default::default()
+                },
+            ),
+            (
+                "target_kl",
+                FinetuneConfig {
+                    target_kl: 0.0,
                     ..Default::default()
                 },
             ),

@@ -176,6 +176,58 @@ fn decoder_scope_moves_only_the_decoder_and_still_learns() {
     );
 }
 
+#[test]
+fn the_kl_target_ends_the_update_early_and_keeps_the_actor_closer() {
+    // Two iterations each (one critic-only, one with actor steps) from the same start:
+    // without a target every (epoch, minibatch) steps; with a small one the update stops
+    // at the first minibatch past it, after at least one step.
+    let run = |target_kl: f32| {
+        let cfg = FinetuneConfig {
+            target_kl,
+            ..reach_config(1e-2, TrainScope::All)
+        };
+        let mut ft = reach_finetuner(cfg);
+        let mut envs: Vec<Reach> = (0..8).map(|_| Reach { t: 0 }).collect();
+        let stats = run_iterations(&mut ft, &mut envs, &mut EpisodeTracker::new(8), 2);
+        let moved: f64 = ft
+            .actor
+            .tensors
+            .iter()
+            .zip(&ft.base.tensors)
+            .flat_map(|(a, b)| {
+                a.iter()
+                    .zip(b.iter())
+                    .map(|(x, y)| f64::from(x - y).powi(2))
+            })
+            .sum();
+        (
+            stats[0].actor_steps,
+            stats[1].actor_steps,
+            moved.sqrt(),
+            stats[1].approx_kl,
+        )
+    };
+    let (warm, full, moved_full, kl_full) = run(FinetuneConfig::default().target_kl);
+    let pairs = 8
+        * 4
+        * reach_finetuner(reach_config(1e-2, TrainScope::All))
+            .net
+            .config
+            .k_finetune;
+    assert_eq!(warm, 0, "the critic warm-up iteration moved the actor");
+    assert_eq!(full, 4 * pairs.div_ceil(32), "steps without a target");
+    let target = (kl_full / 20.0) as f32;
+    let (_, early, moved_early, _) = run(target);
+    assert!(
+        (1..full).contains(&early),
+        "{early} of {full} steps at target {target:e} (KL without it {kl_full:e})"
+    );
+    assert!(
+        moved_early < moved_full,
+        "the actor moved {moved_early:e} with the target, {moved_full:e} without"
+    );
+}
+
 /// Demonstrations of the reach net: the chunk is a fixed function of the state.
 fn reach_windows(n: usize) -> crate::pretrain::Windows {
     let obs = Mat::from_fn(4, n, |i, j| ((i * 7 + j * 3) as f32 * 0.3).sin());
@@ -323,6 +375,7 @@ fn ppo_over_the_denoising_chain_raises_the_return_of_a_reach_task() {
         "surrogate_gain",
         "rollout_s",
         "update_s",
+        "actor_steps",
     ];
     let at: Vec<usize> = keys
         .iter()

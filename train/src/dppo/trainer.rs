@@ -41,6 +41,9 @@ pub struct IterStats {
     pub rollout_s: f64,
     /// Wall-clock seconds spent in the update.
     pub update_s: f64,
+    /// Actor minibatch steps the update took (fewer than update epochs × minibatches when
+    /// the KL target stopped it; 0 while only the critic trains).
+    pub actor_steps: usize,
 }
 
 // Callers read the shared statistics as fields of `IterStats` (`st.success_rate`), as
@@ -192,6 +195,7 @@ impl Finetuner {
             surrogate_gain: stats.surrogate_gain,
             rollout_s,
             update_s,
+            actor_steps: stats.actor_steps,
         })
     }
 }

@@ -35,6 +35,9 @@ pub struct UpdateStats {
     pub action_variance: f64,
     /// Mean clipped surrogate minus its value at the rollout policy.
     pub surrogate_gain: f64,
+    /// Actor minibatch steps taken (update epochs × minibatches unless the KL target
+    /// stopped the update early; 0 while only the critic trains).
+    pub actor_steps: usize,
 }
 
 /// What one actor column contributes to the update's statistics.
@@ -92,6 +95,8 @@ impl Finetuner {
         let critic_mb = rollout.len().div_ceil(n_mb).max(1);
         let (mut kl_last, mut clip_last, mut omega_last) = (0.0f64, 0.0f64, 0.0f64);
         let mut gain_last = 0.0f64;
+        let mut actor_steps = 0usize;
+        let mut stop = false;
         for _ in 0..cfg.update_epochs {
             // Critic: as many steps as actor minibatches, over the distinct states.
             states.shuffle(rng);
@@ -112,6 +117,8 @@ impl Finetuner {
             let mut gain_sum = 0.0f64;
             let (mut omega_sum, mut omega_n) = (0.0f64, 0usize);
             for mb in pairs.chunks(cfg.minibatch.max(1)) {
+                let count_before = count;
+                let kl_before = kl_sum;
                 // The minibatch's pairs in state order: the gradient is a sum over its
                 // pairs, so the order only decides which chunk computes which pair, and
                 // with a state's pairs side by side each chunk runs the condition MLP for
@@ -257,6 +264,15 @@ impl Finetuner {
                 let (omega, n_omega) = entropy_term(&mus, &t, 0.0, None);
                 omega_sum += omega;
                 omega_n += n_omega;
+                // The KL target, checked on each minibatch before its step (DPPO's
+                // target_kl): the ratios above were taken at the weights of the previous
+                // step, so a minibatch whose mean approximate KL is past the target ends the
+                // update without moving the actor further.
+                let mb_kl = (kl_sum - kl_before) / (count - count_before).max(1) as f64;
+                if mb_kl > f64::from(cfg.target_kl) {
+                    stop = true;
+                    break;
+                }
                 self.bc_grads(sched, p, rng, &mut ag);
                 if cfg.scope == TrainScope::Decoder {
                     let keep = [self.net.decoder().w, self.net.decoder().b];
@@ -267,12 +283,13 @@ impl Finetuner {
                     }
                 }
                 self.actor_opt.step(&mut self.actor, &ag, cfg.actor_lr);
+                actor_steps += 1;
             }
             kl_last = kl_sum / count.max(1) as f64;
             clip_last = clip_sum / count.max(1) as f64;
             omega_last = omega_sum / omega_n.max(1) as f64;
             gain_last = gain_sum / count.max(1) as f64;
-            if train_actor && kl_last > f64::from(cfg.target_kl) {
+            if stop {
                 break;
             }
         }
@@ -283,6 +300,7 @@ impl Finetuner {
             explained_variance: explained_variance(ret, &v),
             action_variance: omega_last,
             surrogate_gain: gain_last,
+            actor_steps,
         }
     }
 }

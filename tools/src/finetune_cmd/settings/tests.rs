@@ -71,6 +71,9 @@ fn without_flags_or_file_the_defaults_are_the_documented_ones() {
         (c.gamma, c.lambda, c.vf_coef, c.target_kl),
         (d.gamma, d.lambda, d.vf_coef, d.target_kl)
     );
+    // --target-kl reaches the trainer.
+    let t = FinetuneSettings::of_args(&parse(&["--target-kl", "0.001"])).expect("settings");
+    assert_eq!(t.finetune_config(25).target_kl.to_bits(), 1e-3f32.to_bits());
 }
 
 #[test]
@@ -245,6 +248,8 @@ fn an_unknown_key_is_refused_by_name_and_required_settings_are_asked_for() {
     refused(|t| t.max_episode_steps = Some(0), "--max-episode-steps");
     refused(|t| t.min_std = 0.0, "min_std must be in (0, 1]");
     refused(|t| t.min_std = 1.5, "min_std must be in (0, 1]");
+    refused(|t| t.target_kl = Some(f32::NAN), "target_kl");
+    refused(|t| t.target_kl = Some(-1e-3), "target_kl");
     refused(
         |t| (t.eval_every, t.eval_episodes) = (4, 0),
         "--eval-episodes",
