@@ -69,9 +69,21 @@ done
 # rollout, its episodes are longer), the others guessed from their episode lengths;
 # SDLI adaptation ≈ 3 min; one evaluation of 200 episodes ≈ 3 min on cap, ≈ 6 on drawer.
 # Side by side (PARALLEL=1) the two runs take about as long together as one after the other.
-# ITERS scales it.
-run_min() { case $1 in cap) echo 26 ;; drawer) echo 55 ;; stow) echo 40 ;; *) echo 20 ;; esac; }
-eval_min() { case $1 in drawer|stow) echo 6 ;; *) echo 3 ;; esac; }
+# ITERS scales it. At the full scope (EXTRA with --train-scope all) an update costs 10–15×
+# the decoder's: 75 iterations ≈ 68 min on stow (36.5 min for 40, 2026-12-25), ≈ 100 on
+# drawer (≈ 80 s an iteration), ≈ 95 on cap (22 in 28 min); hatch and panel guessed.
+# Evaluations of 200 episodes measured 2026-12-25 alone on the cores: ≈ 1.1 min on stow,
+# ≈ 2 on drawer (50 validation episodes ≈ 30 s); the estimate rounds them up.
+full_scope=0
+case " ${EXTRA:-} " in *" --train-scope all "*) full_scope=1 ;; esac
+run_min() {
+  if [ "$full_scope" = 1 ]; then
+    case $1 in cap) echo 95 ;; drawer) echo 100 ;; stow) echo 68 ;; *) echo 60 ;; esac
+  else
+    case $1 in cap) echo 26 ;; drawer) echo 55 ;; stow) echo 40 ;; *) echo 20 ;; esac
+  fi
+}
+eval_min() { case $1 in drawer | stow) echo 2 ;; *) echo 3 ;; esac; }
 iters=${ITERS:-40}
 # The validation interval of the runs (EXTRA's --eval-every, else the configs' 8): with it, a
 # second selection has at most iters / every + 1 candidates, whatever SELECT says.
