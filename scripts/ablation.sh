@@ -105,7 +105,10 @@ est=0
 for t in "${tasks[@]}"; do
   for m in "${methods[@]}"; do
     if [ ! -f "$out/$t/$m/finetune.json" ] && [ ! -f "$out/$t/$m/eval.json" ]; then
-      est=$((est + $(run_min "$t") * iters / 75))
+      r=$(($(run_min "$t") * iters / 75))
+      # The guard (MINUTES) stops a run earlier.
+      [ -n "${MINUTES:-}" ] && [ "$MINUTES" -lt "$r" ] 2> /dev/null && r=$MINUTES
+      est=$((est + r))
       [ "$m" = l-sdppo ] && est=$((est + 3))
     fi
   done
