@@ -67,15 +67,26 @@ done
 # The estimate, from runs of 2026-12-22 on this 2-core machine (H 512 SDPs, 32 envs, alone
 # on the cores): one iteration of 75 ≈ 20 s on cap (13 s rollout), ≈ 42 s on drawer (30 s
 # rollout, its episodes are longer), the others guessed from their episode lengths;
-# SDLI adaptation ≈ 3 min; one evaluation of 200 episodes ≈ 3 min on cap, ≈ 6 on drawer.
+# SDLI adaptation ≈ 3 min; one evaluation of 200 episodes ≈ 3 min on cap (2026-12-22).
 # Side by side (PARALLEL=1) the two runs take about as long together as one after the other.
 # ITERS scales it. At the full scope (EXTRA with --train-scope all) an update costs 10–15×
 # the decoder's: 75 iterations ≈ 68 min on stow (36.5 min for 40, 2026-12-25), ≈ 100 on
 # drawer (≈ 80 s an iteration), ≈ 95 on cap (22 in 28 min); hatch and panel guessed.
 # Evaluations of 200 episodes measured 2026-12-25 alone on the cores: ≈ 1.1 min on stow,
-# ≈ 2 on drawer (50 validation episodes ≈ 30 s); the estimate rounds them up.
+# 2.0–2.6 on drawer (50 validation episodes ≈ 30 s); the estimate rounds them up.
+# EXTRA's words, read once: the estimate looks for --train-scope all and --eval-every
+# (else the configs' 8: a second selection has at most iters / every + 1 candidates,
+# whatever SELECT says), and the runs get them as flags.
+read -r -a extra <<< "${EXTRA:-}"
 full_scope=0
-case " ${EXTRA:-} " in *" --train-scope all "*) full_scope=1 ;; esac
+every=8
+for i in "${!extra[@]}"; do
+  case ${extra[$i]} in
+    --train-scope) [ "${extra[i+1]:-}" = all ] && full_scope=1 ;;
+    --eval-every) every=${extra[i+1]:-8} ;;
+  esac
+done
+case $every in '' | 0 | *[!0-9]*) every=8 ;; esac
 run_min() {
   if [ "$full_scope" = 1 ]; then
     case $1 in cap) echo 95 ;; drawer) echo 100 ;; stow) echo 68 ;; *) echo 60 ;; esac
@@ -83,16 +94,8 @@ run_min() {
     case $1 in cap) echo 26 ;; drawer) echo 55 ;; stow) echo 40 ;; *) echo 20 ;; esac
   fi
 }
-eval_min() { case $1 in drawer | stow) echo 2 ;; *) echo 3 ;; esac; }
+eval_min() { case $1 in stow) echo 2 ;; *) echo 3 ;; esac; }
 iters=${ITERS:-40}
-# The validation interval of the runs (EXTRA's --eval-every, else the configs' 8): with it, a
-# second selection has at most iters / every + 1 candidates, whatever SELECT says.
-every=8
-read -r -a extra_words <<< "${EXTRA:-}"
-for i in "${!extra_words[@]}"; do
-  [ "${extra_words[$i]}" = --eval-every ] && every=${extra_words[i+1]:-8}
-done
-case $every in '' | 0 | *[!0-9]*) every=8 ;; esac
 # sel_left SEL: the candidates of the selection SEL still to be evaluated.
 sel_left() {
   local k=$select n=$((iters / every + 1)) have
@@ -128,7 +131,6 @@ if [ -n "${BC:-}" ]; then flags+=(--bc-coef "$BC"); fi
 if [ -n "${SEED:-}" ]; then flags+=(--seed "$SEED"); fi
 if [ "$select" -gt 0 ]; then flags+=(--keep-validated); fi
 if [ -n "$ema" ]; then flags+=(--actor-ema "$ema"); fi
-read -r -a extra <<< "${EXTRA:-}"
 # select_blob RUN SEL TASK [PREFIX LOG]: the second selection of RUN's kept validation blobs
 # (PREFIX-<iteration>.sdp, default val; their validation in LOG, default validation.jsonl)
 # into SEL (cand-<iteration>.json per candidate, select.json, model.sdp); fails when none is

@@ -75,28 +75,19 @@ fn finetune_resumes_keeps_metrics_consistent_and_refuses_mismatches() {
         std::fs::read(out.join("finetuned.sdp")).expect("final")
     );
     assert!(!out.join(validated_blob(0)).exists() && !out.join(validated_blob(1)).exists());
-    // Resuming with another env count or method is refused with the reason.
-    let mut b = args(&ckpt, &out, Method::Sdppo, 3);
-    (b.resume, b.envs) = (true, Some(3));
-    assert!(format!("{:#}", finetune(&b).expect_err("envs")).contains("--envs 2"));
-    let mut c = args(&ckpt, &out, Method::LSdppo, 3);
-    c.resume = true;
-    assert!(format!("{:#}", finetune(&c).expect_err("method")).contains("sdppo"));
-    let mut f = args(&ckpt, &out, Method::Sdppo, 3);
-    (f.resume, f.min_std) = (true, Some(0.05));
-    let err = finetune(&f).expect_err("min std");
-    assert!(
-        format!("{err:#}").contains("--min-std 0.03, not 0.05"),
-        "{err:#}"
-    );
-    // An average cannot be resumed into a run that was started without one.
-    let mut h = args(&ckpt, &out, Method::Sdppo, 3);
-    (h.resume, h.actor_ema) = (true, Some(0.5));
-    let err = finetune(&h).expect_err("no average to resume");
-    assert!(
-        format!("{err:#}").contains("started without --actor-ema"),
-        "{err:#}"
-    );
+    // Resuming with another env count, method or std floor, or with an average the run
+    // never kept, is refused with the reason.
+    let refused = |edit: fn(&mut FinetuneArgs), want: &str| {
+        let mut a = args(&ckpt, &out, Method::Sdppo, 3);
+        a.resume = true;
+        edit(&mut a);
+        let err = finetune(&a).expect_err(want);
+        assert!(format!("{err:#}").contains(want), "{err:#}");
+    };
+    refused(|a| a.envs = Some(3), "--envs 2");
+    refused(|a| a.method = Some(Method::LSdppo), "sdppo");
+    refused(|a| a.min_std = Some(0.05), "--min-std 0.03, not 0.05");
+    refused(|a| a.actor_ema = Some(0.5), "started without --actor-ema");
     // SDLI adaptation: L-SDPPO only, with demonstrations; it logs every epoch and saves
     // the adapted state before the first iteration.
     let demos = dir.join("hatch.demos");

@@ -200,24 +200,15 @@ fn the_kl_target_ends_the_update_early_and_keeps_the_actor_closer() {
                     .map(|(x, y)| f64::from(x - y).powi(2))
             })
             .sum();
-        (
-            stats[0].actor_steps,
-            stats[1].actor_steps,
-            moved.sqrt(),
-            stats[1].approx_kl,
-        )
+        let pairs = 8 * 4 * ft.net.config.k_finetune;
+        let steps = (stats[0].actor_steps, stats[1].actor_steps);
+        (steps, moved.sqrt(), stats[1].approx_kl, pairs)
     };
-    let (warm, full, moved_full, kl_full) = run(FinetuneConfig::default().target_kl);
-    let pairs = 8
-        * 4
-        * reach_finetuner(reach_config(1e-2, TrainScope::All))
-            .net
-            .config
-            .k_finetune;
+    let ((warm, full), moved_full, kl_full, pairs) = run(FinetuneConfig::default().target_kl);
     assert_eq!(warm, 0, "the critic warm-up iteration moved the actor");
     assert_eq!(full, 4 * pairs.div_ceil(32), "steps without a target");
     let target = (kl_full / 20.0) as f32;
-    let (_, early, moved_early, _) = run(target);
+    let ((_, early), moved_early, _, _) = run(target);
     assert!(
         (1..full).contains(&early),
         "{early} of {full} steps at target {target:e} (KL without it {kl_full:e})"
