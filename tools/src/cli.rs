@@ -7,7 +7,7 @@ use clap::{Parser, Subcommand};
 
 use crate::{
     baseline_cmd, bench_finetune, crosscheck_cmd, demo_cmds, finetune_cmd, import_cmd, infer_cmds,
-    quickstart, report_cmd, sim_cmds, sweep_cmd, train_cmds,
+    probe_cmd, quickstart, report_cmd, sim_cmds, sweep_cmd, train_cmds,
 };
 
 /// Low-energy spiking diffusion policies for zero-g manipulation (L-SDPPO).
@@ -50,6 +50,9 @@ pub enum Command {
     /// Run the f32 and fixed-point paths of a blob on the same inputs: spike agreement per
     /// layer, executed ACs, first diverging spike, action errors.
     Crosscheck(crosscheck_cmd::CrosscheckArgs),
+    /// Probe a fine-tuning state's gradient: steps along it per parameter group (decoder,
+    /// spiking body, all), measured with the real forward on its rollouts and on fresh ones.
+    Probe(probe_cmd::ProbeArgs),
     /// Train and evaluate a Gaussian baseline of the paper's Table II: gbc, ppo or gppo (DP and
     /// DPPO are `pretrain --kind ann` and `finetune --method dppo`).
     #[command(subcommand)]
@@ -117,6 +120,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Some(Command::Sweep(args)) => sweep_cmd::sweep(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Energy(args)) => infer_cmds::energy(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Crosscheck(args)) => crosscheck_cmd::run(&args).map(|()| ExitCode::SUCCESS),
+        Some(Command::Probe(args)) => probe_cmd::probe(&args).map(|()| ExitCode::SUCCESS),
         Some(Command::Bench(BenchCommand::ParityRef(args))) => {
             crate::pytorch::parity_ref(&args).map(|()| ExitCode::SUCCESS)
         }

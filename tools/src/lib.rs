@@ -16,6 +16,7 @@ pub mod energy_budget;
 pub mod finetune_cmd;
 pub mod import_cmd;
 pub mod infer_cmds;
+pub mod probe_cmd;
 pub mod pytorch;
 pub mod quickstart;
 pub mod report_cmd;

@@ -16,7 +16,8 @@
 //! Gaussian denoising step), `chain` (sampling the chain in the rollouts), `update` (the
 //! PPO update and its [`UpdateStats`]), `terms` (BC and entropy terms), `sdli` (SDLI
 //! adaptation), `trainer` (the state, one iteration, the state file), `average` (the
-//! running average of the actor weights kept beside a run). Not for the
+//! running average of the actor weights kept beside a run), `probe` (does a step along
+//! the gradient do what the gradient promises, on these rollouts and on fresh ones). Not for the
 //! environments, the rollout buffer, the critic or the reward scaler, which are shared
 //! with Gaussian PPO in [`crate::rl`].
 
@@ -24,6 +25,7 @@ pub mod average;
 mod chain;
 pub mod config;
 mod migrate;
+pub mod probe;
 mod sdli;
 pub mod step;
 mod terms;
@@ -33,9 +35,10 @@ mod update;
 pub use average::ActorAverage;
 pub use chain::ChainRecord;
 pub use config::{FinetuneConfig, RewardMode, TrainScope};
+pub use probe::{ProbeConfig, ProbeGroup, ProbePoint, ProbeReport};
 pub use step::{
     LOGPROB_CLAMP, MIN_STD, clip_eps, denoising_discount, gaussian_logprob,
-    gaussian_logprob_grad_mu, psi, train_std,
+    gaussian_logprob_grad_mu, psi, step_deps, step_mean, train_std,
 };
 pub use trainer::{Finetuner, IterStats};
 pub use update::UpdateStats;

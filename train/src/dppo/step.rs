@@ -48,6 +48,30 @@ pub fn gaussian_logprob_grad_mu(x: &[f32], mu: &[f32], std: f32) -> Vec<f32> {
         .collect()
 }
 
+/// The step mean of one column at a fine-tuned step with schedule row `row`
+/// ([c0, c1, m0, m1, σ]): the pre-clip x0 prediction c0·x − c1·ε̂ and the DDPM posterior
+/// mean μ = m0·clip(x0, ±1) + m1·x. Returns (x0 before the clip, μ).
+pub fn step_mean(row: [f32; 5], x: &[f32], eps: &[f32]) -> (Vec<f32>, Vec<f32>) {
+    let [c0, c1, m0, m1, _] = row;
+    let pre: Vec<f32> = x.iter().zip(eps).map(|(x, e)| c0 * x - c1 * e).collect();
+    let mu = pre
+        .iter()
+        .zip(x)
+        .map(|(p, x)| m0 * p.clamp(-1.0, 1.0) + m1 * x)
+        .collect();
+    (pre, mu)
+}
+
+/// dL/dε̂ of one column from dL/dμ: dμ/dε̂ = −m0·c1 where the x0 prediction `pre` was
+/// inside the clip, 0 where it was clipped.
+pub fn step_deps(row: [f32; 5], pre: &[f32], dmu: &[f32]) -> Vec<f32> {
+    let [_, c1, m0, _, _] = row;
+    pre.iter()
+        .zip(dmu)
+        .map(|(p, d)| if p.abs() < 1.0 { d * (-m0 * c1) } else { 0.0 })
+        .collect()
+}
+
 /// PPO clip range of fine-tuned denoising index `i` (0 = first fine-tuned step) of `k`:
 /// ε_i = 0.001 + 0.009·(e^{3i/(k−1)} − 1)/(e³ − 1).
 pub fn clip_eps(i: usize, k: usize) -> f32 {

@@ -471,3 +471,54 @@ fn a_state_of_the_earlier_format_migrates_and_min_std_survives_a_round_trip() {
     assert_eq!(loaded.to_bits(), 0.04f32.to_bits());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_gradient_probe_confirms_the_exact_decoder_gradient_and_leaves_the_state_alone() {
+    // The decoder is linear in its weights and the log-probability smooth in μ, so a
+    // central difference along its gradient must give what the gradient promises; a
+    // sign or scale slip in the probe's gradient (or the update's shared step helpers)
+    // moves the ratio away from 1.
+    let mut ft = reach_finetuner(reach_config(1e-3, TrainScope::All));
+    let mut envs: Vec<Reach> = (0..8).map(|_| Reach { t: 0 }).collect();
+    let mut tracker = EpisodeTracker::new(envs.len());
+    run_iterations(&mut ft, &mut envs, &mut tracker, 2);
+    let before = state_bits(&ft);
+    let cfg = super::ProbeConfig {
+        rel_steps: vec![1e-3, 1e-2],
+        ..Default::default()
+    };
+    let r = ft.gradient_probe(&mut envs, &cfg, |_| {}).expect("probe");
+    assert_eq!(state_bits(&ft), before, "the probe changed the state");
+    assert_eq!(r.pairs, 8 * 4 * ft.net.config.k_finetune);
+    let names: Vec<&str> = r.groups.iter().map(|g| g.name.as_str()).collect();
+    assert_eq!(names, ["decoder", "body", "all"]);
+    assert_eq!(r.groups[0].params + r.groups[1].params, r.groups[2].params);
+    let dec = &r.groups[0];
+    assert!(dec.grad_norm_a > 0.0, "no decoder gradient");
+    let small = &dec.points[0];
+    assert!(
+        (small.fd_ratio_a - 1.0).abs() < 0.05,
+        "decoder central difference / gradient = {} (gain {} back {} predicted {})",
+        small.fd_ratio_a,
+        small.gain_a,
+        small.gain_a_back,
+        small.predicted_a
+    );
+    assert!(small.gain_a > 0.0 && small.gain_a_back < 0.0);
+    assert!(
+        small.changed_a > 0.5,
+        "a decoder step changes most pairs: {}",
+        small.changed_a
+    );
+    // The same seed gives the same report.
+    let again = ft.gradient_probe(&mut envs, &cfg, |_| {}).expect("probe");
+    assert_eq!(
+        serde_json::to_string(&r).unwrap(),
+        serde_json::to_string(&again).unwrap()
+    );
+    let bad = super::ProbeConfig {
+        rel_steps: vec![f64::NAN],
+        ..Default::default()
+    };
+    assert!(ft.gradient_probe(&mut envs, &bad, |_| {}).is_err());
+}

@@ -12,7 +12,8 @@ use rand_chacha::ChaCha8Rng;
 use super::chain::ChainRecord;
 use super::config::TrainScope;
 use super::step::{
-    clip_eps, denoising_discount, gaussian_logprob, gaussian_logprob_grad_mu, train_std,
+    clip_eps, denoising_discount, gaussian_logprob, gaussian_logprob_grad_mu, step_deps, step_mean,
+    train_std,
 };
 use super::terms::{entropy_column, entropy_term, step_means};
 use super::trainer::Finetuner;
@@ -163,13 +164,9 @@ impl Finetuner {
                     r.clone()
                         .enumerate()
                         .map(|(q, c)| {
-                            let [c0, c1, m0, m1, _] = sched.rows[t[c]];
-                            let pre: Vec<f32> =
-                                (0..a).map(|i| c0 * x[(i, c)] - c1 * eps[(i, q)]).collect();
-                            let mu = (0..a)
-                                .map(|i| m0 * pre[i].clamp(-1.0, 1.0) + m1 * x[(i, c)])
-                                .collect();
-                            (pre, mu)
+                            let xc: Vec<f32> = (0..a).map(|i| x[(i, c)]).collect();
+                            let ec: Vec<f32> = (0..a).map(|i| eps[(i, q)]).collect();
+                            step_mean(sched.rows[t[c]], &xc, &ec)
                         })
                         .unzip()
                 };
@@ -233,11 +230,11 @@ impl Finetuner {
                             );
                         }
                         // dμ/dε̂ = −m0·c1 where the x0 prediction was not clipped.
-                        let [_, c1, m0, _, _] = sched.rows[t[c]];
-                        for row in 0..a {
-                            if pres[q][row].abs() < 1.0 {
-                                deps[(row, q)] = dmu[row] * (-m0 * c1);
-                            }
+                        for (row, d) in step_deps(sched.rows[t[c]], &pres[q], &dmu)
+                            .into_iter()
+                            .enumerate()
+                        {
+                            deps[(row, q)] = d;
                         }
                     }
                     match (&cache, &fmb) {

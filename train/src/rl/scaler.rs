@@ -32,6 +32,18 @@ impl RewardScaler {
         self.ret.len()
     }
 
+    /// The same statistics for `n` environments: the running returns of the first
+    /// min(n, n_envs) environments kept, the others starting at 0 (for rollouts over
+    /// another env count than the scaler was built for, e.g. the gradient probe).
+    pub fn resized(&self, n: usize) -> Self {
+        let mut ret = self.ret.clone();
+        ret.resize(n, 0.0);
+        Self {
+            ret,
+            ..self.clone()
+        }
+    }
+
     /// Scales one reward of env `i`: its running discounted return is updated, the
     /// statistics of all returns seen so far give the std; `done` resets the return after.
     pub fn scale_one(&mut self, i: usize, reward: f32, done: bool) -> f32 {
@@ -75,5 +87,25 @@ mod tests {
         // The discounted return of constant 1s approaches 100 with a small spread late
         // on; the scaled reward is 1/std of the returns seen so far and stays finite.
         assert!(last.is_finite() && last > 0.0 && last <= 10.0, "{last}");
+    }
+
+    #[test]
+    fn a_resized_scaler_keeps_the_statistics_and_scales_every_env() {
+        let mut s = RewardScaler::new(2);
+        for _ in 0..50 {
+            s.scale(&[1.0, 0.5], &[false, false]);
+        }
+        let mut big = s.resized(4);
+        assert_eq!(big.n_envs(), 4);
+        let mut same = s.clone();
+        // Env 1 continues its own running return; env 3 is new and still scaled (an
+        // index past the original count would otherwise pass the reward through).
+        assert_eq!(
+            big.scale_one(1, 0.5, false).to_bits(),
+            same.scale_one(1, 0.5, false).to_bits()
+        );
+        let r = big.scale_one(3, 2.0, false);
+        assert!((r - 2.0).abs() > 1e-3 && r.is_finite(), "{r}");
+        assert_eq!(s.resized(1).n_envs(), 1);
     }
 }

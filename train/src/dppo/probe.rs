@@ -1,0 +1,429 @@
+//! The gradient probe: does the gradient the update follows predict what a step along it
+//! does to the objective, on the rollouts it came from and on fresh ones? Two rollouts of
+//! the current policy (A and B, seeds apart from the training's), their advantages from
+//! the state's critic, the policy-gradient objective J(θ) = mean over (sample, fine-tuned
+//! step) pairs of Â·π_θ/π_θ₀ and its gradient on each rollout; then, per parameter group
+//! (the decoder, the spiking body with everything before it, all), steps of a few sizes
+//! along A's gradient, each evaluated with the real (spiking) forward on A and on B.
+//!
+//! Where the gradient is exact (the decoder reads spike rates linearly) the measured gain
+//! on A approaches the first-order prediction η·‖g_A‖ as η → 0. Behind the spikes the
+//! forward is piecewise constant in the weights and the gradient is the surrogate's, so
+//! the ratio of measured to predicted gain says how much of the surrogate's promise a real
+//! step keeps, and B (which the gradient never saw) says how much of that carries over to
+//! other rollouts. Not an update: the state is not changed.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use super::chain::{ChainPolicy, ChainRecord};
+use super::step::{
+    denoising_discount, gaussian_logprob, gaussian_logprob_grad_mu, step_deps, step_mean, train_std,
+};
+use super::trainer::Finetuner;
+use crate::chunked;
+use crate::diffusion::Schedule;
+use crate::layers::{Mat, ParamSet};
+use crate::rl::{EpisodeTracker, RlEnv, Rollout, collect};
+use crate::{Error, Result};
+
+/// What to probe.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ProbeConfig {
+    /// Seed of the two rollouts (A from it, B from a derived one; keep it apart from the
+    /// training seeds).
+    pub seed: u64,
+    /// Step sizes relative to the norm of each group's weights (η = ρ·‖θ_G‖).
+    pub rel_steps: Vec<f64>,
+    /// Pairs per forward batch (memory, not results: every pair is a column of its own).
+    pub batch: usize,
+}
+
+impl Default for ProbeConfig {
+    fn default() -> Self {
+        Self {
+            seed: 0x9E0B,
+            rel_steps: vec![1e-4, 3e-4, 1e-3, 3e-3, 1e-2],
+            batch: 10_000,
+        }
+    }
+}
+
+/// One step size of one group.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ProbePoint {
+    /// ρ, the step relative to ‖θ_G‖.
+    pub rel_step: f64,
+    /// η, the step length in weight space.
+    pub step: f64,
+    /// J_A(θ + η·u) − J_A(θ), u = g_A,G / ‖g_A,G‖.
+    pub gain_a: f64,
+    /// J_A(θ − η·u) − J_A(θ) (the step against the gradient).
+    pub gain_a_back: f64,
+    /// The first-order prediction of `gain_a`, η·‖g_A,G‖.
+    pub predicted_a: f64,
+    /// (gain_a − gain_a_back) / (2·predicted_a): the central difference over the
+    /// gradient's promise (1 where the gradient is exact and η small).
+    pub fd_ratio_a: f64,
+    /// J_B(θ + η·u) − J_B(θ).
+    pub gain_b: f64,
+    /// J_B(θ − η·u) − J_B(θ).
+    pub gain_b_back: f64,
+    /// η·(g_B · u), what B's own gradient predicts for the same step.
+    pub predicted_b: f64,
+    /// Approximate KL from the rollout policy after the forward step, on A.
+    pub kl_a: f64,
+    /// Fraction of A's pairs whose log-probability changed at all with the forward step
+    /// (behind the spikes: the pairs where at least one spike flipped).
+    pub changed_a: f64,
+}
+
+/// One parameter group.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ProbeGroup {
+    /// "decoder", "body" (every actor tensor but the decoder's) or "all".
+    pub name: String,
+    /// Scalar weights in the group.
+    pub params: usize,
+    /// ‖θ_G‖.
+    pub weight_norm: f64,
+    /// ‖g_A,G‖ and ‖g_B,G‖.
+    pub grad_norm_a: f64,
+    /// See `grad_norm_a`.
+    pub grad_norm_b: f64,
+    /// cos(g_A,G, g_B,G): how far the two rollouts agree on the direction.
+    pub cosine_ab: f64,
+    /// The step sizes, smallest first.
+    pub points: Vec<ProbePoint>,
+}
+
+/// The probe's result.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ProbeReport {
+    /// Fine-tuning iterations the state had done.
+    pub iteration: u32,
+    /// Environments and chunk steps per rollout.
+    pub envs: usize,
+    /// See `envs`.
+    pub steps: usize,
+    /// (sample, fine-tuned step) pairs per rollout.
+    pub pairs: usize,
+    /// Success rate of the episodes that ended in each rollout.
+    pub success_a: f64,
+    /// See `success_a`.
+    pub success_b: f64,
+    /// The groups: decoder, body, all.
+    pub groups: Vec<ProbeGroup>,
+}
+
+/// One rollout as the probe uses it: its pairs in state order and their weighted
+/// advantages (normalised over the rollout, discounted along the chain).
+struct Batch {
+    rollout: Rollout<ChainRecord>,
+    pairs: Vec<(usize, usize)>,
+    adv: Vec<f32>,
+    /// Log-probabilities at the state's own actor (the reference of every ratio).
+    logp0: Vec<f32>,
+}
+
+impl Finetuner {
+    /// Probes the gradient of the current actor (see the module docs); `progress` hears
+    /// what runs. `envs` must be the task's environments (their count need not be the
+    /// state's). Errors: no environments, no step sizes or a non-finite or non-positive one,
+    /// a rollout that fails.
+    pub fn gradient_probe<E: RlEnv>(
+        &self,
+        envs: &mut [E],
+        cfg: &ProbeConfig,
+        mut progress: impl FnMut(&str),
+    ) -> Result<ProbeReport> {
+        if envs.is_empty() {
+            return Err(Error::Config("the probe needs at least one environment"));
+        }
+        if cfg.rel_steps.is_empty() || cfg.rel_steps.iter().any(|r| !(r.is_finite() && *r > 0.0)) {
+            return Err(Error::Config(
+                "probe step sizes must be finite and positive (at least one)",
+            ));
+        }
+        let sched = Schedule::new(self.net.config.k_steps, 1e-3);
+        let p = self.current_psi();
+        let mut batches = Vec::with_capacity(2);
+        let mut success = [0.0f64; 2];
+        for (k, s) in [cfg.seed, cfg.seed ^ 0x5EED_B0B0_0000_0001]
+            .into_iter()
+            .enumerate()
+        {
+            progress(&format!("rollout {}", ["A", "B"][k]));
+            let mut tracker = EpisodeTracker::new(envs.len());
+            let mark = tracker.mark();
+            let mut rng = ChaCha8Rng::seed_from_u64(s);
+            let rollout = collect(
+                &mut ChainPolicy::new(self, &sched, p),
+                envs,
+                self.config.steps_per_iter,
+                self.net.config.action_dim,
+                self.net.config.obs_dim,
+                self.config.reward,
+                &mut rng,
+                &mut tracker,
+            )?;
+            let (episodes, succ, _) = tracker.since(mark);
+            success[k] = if episodes > 0 { succ } else { f64::NAN };
+            let (adv, _) = rollout.advantages(
+                &self.critic,
+                &self.critic_params,
+                &mut self.scaler.resized(envs.len()),
+                self.config.gamma,
+                self.config.lambda,
+            );
+            batches.push(self.probe_batch(rollout, &adv, &sched, p, cfg.batch));
+        }
+        progress("gradients");
+        let ga = self.probe_grad(&self.actor, &batches[0], &sched, p, cfg.batch);
+        let gb = self.probe_grad(&self.actor, &batches[1], &sched, p, cfg.batch);
+        let dec = [self.net.decoder().w, self.net.decoder().b];
+        let n = self.actor.tensors.len();
+        let groups: [(&str, Vec<usize>); 3] = [
+            ("decoder", dec.to_vec()),
+            ("body", (0..n).filter(|k| !dec.contains(k)).collect()),
+            ("all", (0..n).collect()),
+        ];
+        let mut out = Vec::with_capacity(groups.len());
+        for (name, idx) in groups {
+            let dot = |x: &[Mat], y: &[Mat]| -> f64 {
+                idx.iter()
+                    .map(|&k| {
+                        x[k].iter()
+                            .zip(y[k].iter())
+                            .map(|(a, b)| f64::from(*a) * f64::from(*b))
+                            .sum::<f64>()
+                    })
+                    .sum()
+            };
+            let (na, nb) = (dot(&ga, &ga).sqrt(), dot(&gb, &gb).sqrt());
+            let ab = dot(&ga, &gb);
+            let wn = dot(&self.actor.tensors, &self.actor.tensors).sqrt();
+            let mut points = Vec::with_capacity(cfg.rel_steps.len());
+            for &rho in &cfg.rel_steps {
+                progress(&format!("{name}: step {rho:e}"));
+                let eta = rho * wn;
+                let moved = |sign: f64| -> ParamSet {
+                    let mut ps = self.actor.clone();
+                    let f = if na > 0.0 {
+                        (sign * eta / na) as f32
+                    } else {
+                        0.0
+                    };
+                    for &k in &idx {
+                        ps.tensors[k] += &ga[k] * f;
+                    }
+                    ps
+                };
+                let (fwd, back) = (moved(1.0), moved(-1.0));
+                let ja = self.probe_eval(&fwd, &batches[0], &sched, p, cfg.batch);
+                let ja_back = self.probe_eval(&back, &batches[0], &sched, p, cfg.batch);
+                let jb = self.probe_eval(&fwd, &batches[1], &sched, p, cfg.batch);
+                let jb_back = self.probe_eval(&back, &batches[1], &sched, p, cfg.batch);
+                let predicted_a = eta * na;
+                points.push(ProbePoint {
+                    rel_step: rho,
+                    step: eta,
+                    gain_a: ja.gain,
+                    gain_a_back: ja_back.gain,
+                    predicted_a,
+                    fd_ratio_a: (ja.gain - ja_back.gain) / (2.0 * predicted_a),
+                    gain_b: jb.gain,
+                    gain_b_back: jb_back.gain,
+                    predicted_b: if na > 0.0 { eta * ab / na } else { 0.0 },
+                    kl_a: ja.kl,
+                    changed_a: ja.changed,
+                });
+            }
+            out.push(ProbeGroup {
+                name: name.to_string(),
+                params: idx.iter().map(|&k| self.actor.tensors[k].len()).sum(),
+                weight_norm: wn,
+                grad_norm_a: na,
+                grad_norm_b: nb,
+                cosine_ab: if na > 0.0 && nb > 0.0 {
+                    ab / (na * nb)
+                } else {
+                    0.0
+                },
+                points,
+            });
+        }
+        Ok(ProbeReport {
+            iteration: self.iteration,
+            envs: envs.len(),
+            steps: self.config.steps_per_iter,
+            pairs: batches[0].pairs.len(),
+            success_a: success[0],
+            success_b: success[1],
+            groups: out,
+        })
+    }
+
+    /// A rollout's pairs (state order), their weighted advantages and the reference
+    /// log-probabilities at the current actor.
+    fn probe_batch(
+        &self,
+        rollout: Rollout<ChainRecord>,
+        adv: &[f32],
+        sched: &Schedule,
+        p: f32,
+        batch: usize,
+    ) -> Batch {
+        let kf = self.net.config.k_finetune;
+        let n = adv.len().max(1) as f32;
+        let mean = adv.iter().sum::<f32>() / n;
+        let std = (adv.iter().map(|x| (x - mean) * (x - mean)).sum::<f32>() / n)
+            .sqrt()
+            .max(1e-8);
+        let pairs: Vec<(usize, usize)> = (0..rollout.len())
+            .flat_map(|j| (0..kf).map(move |i| (j, i)))
+            .collect();
+        let w = pairs
+            .iter()
+            .map(|&(j, i)| (adv[j] - mean) / std * denoising_discount(i, kf))
+            .collect();
+        let mut b = Batch {
+            rollout,
+            pairs,
+            adv: w,
+            logp0: Vec::new(),
+        };
+        b.logp0 = self.probe_logps(&self.actor, &b, sched, p, batch);
+        b
+    }
+
+    /// Per column of `cols` (pairs of `b`): the fine-tuned step index t, the chain state
+    /// x_t and the normalised state.
+    fn probe_inputs(&self, b: &Batch, cols: &[(usize, usize)]) -> (Vec<usize>, Mat, Mat) {
+        let kf = self.net.config.k_finetune;
+        let (a, od) = (self.net.config.chunk_len(), self.net.config.obs_dim);
+        let (obs, recs) = (&b.rollout.obs, &b.rollout.records);
+        let t = cols.iter().map(|&(_, i)| kf - 1 - i).collect();
+        let x = Mat::from_fn(a, cols.len(), |r, c| recs[cols[c].0].chain[cols[c].1][r]);
+        let s = Mat::from_fn(od, cols.len(), |r, c| obs[cols[c].0][r]);
+        (t, x, s)
+    }
+
+    /// Log-probability of every pair of `b` under `ps`.
+    fn probe_logps(
+        &self,
+        ps: &ParamSet,
+        b: &Batch,
+        sched: &Schedule,
+        p: f32,
+        batch: usize,
+    ) -> Vec<f32> {
+        let a = self.net.config.chunk_len();
+        let mut out = Vec::with_capacity(b.pairs.len());
+        for mb in b.pairs.chunks(batch.max(1)) {
+            let rs = chunked::ranges(mb.len(), chunked::chunks_for(mb.len()));
+            let parts = chunked::par_ranges(&rs, |_, r| {
+                let cols = &mb[r];
+                let (t, x, s) = self.probe_inputs(b, cols);
+                let (eps, _) = self.net.forward(ps, &x, &t, &s, p);
+                (0..cols.len())
+                    .map(|c| {
+                        let row = sched.rows[t[c]];
+                        let xc: Vec<f32> = (0..a).map(|i| x[(i, c)]).collect();
+                        let ec: Vec<f32> = (0..a).map(|i| eps[(i, c)]).collect();
+                        let (_, mu) = step_mean(row, &xc, &ec);
+                        let (j, i) = cols[c];
+                        let std = train_std(row[4], self.config.min_std);
+                        gaussian_logprob(&b.rollout.records[j].chain[i + 1], &mu, std)
+                    })
+                    .collect::<Vec<f32>>()
+            });
+            out.extend(parts.into_iter().flatten());
+        }
+        out
+    }
+
+    /// J(ps) − J(θ₀) on `b`, the approximate KL and the fraction of changed pairs.
+    fn probe_eval(&self, ps: &ParamSet, b: &Batch, sched: &Schedule, p: f32, batch: usize) -> Eval {
+        let lp = self.probe_logps(ps, b, sched, p, batch);
+        let n = lp.len().max(1) as f64;
+        let (mut gain, mut kl, mut changed) = (0.0f64, 0.0f64, 0usize);
+        for ((&l, &l0), &w) in lp.iter().zip(&b.logp0).zip(&b.adv) {
+            let d = f64::from(l) - f64::from(l0);
+            let r = d.exp();
+            gain += f64::from(w) * (r - 1.0);
+            kl += (r - 1.0) - d;
+            changed += usize::from(l.to_bits() != l0.to_bits());
+        }
+        Eval {
+            gain: gain / n,
+            kl: kl / n,
+            changed: changed as f64 / n,
+        }
+    }
+
+    /// ∇J at `ps` on `b` (J as in [`Finetuner::probe_eval`]; the ratios are 1 at the
+    /// reference, so this is the policy gradient the update's first step follows).
+    fn probe_grad(
+        &self,
+        ps: &ParamSet,
+        b: &Batch,
+        sched: &Schedule,
+        p: f32,
+        batch: usize,
+    ) -> Vec<Mat> {
+        let a = self.net.config.chunk_len();
+        let total = b.pairs.len().max(1) as f32;
+        let mut grads = ps.zeros_like();
+        for (m, mb) in b.pairs.chunks(batch.max(1)).enumerate() {
+            let off = m * batch.max(1);
+            let rs = chunked::ranges(mb.len(), chunked::chunks_for(mb.len()));
+            let (_, g) = chunked::lane_grads(
+                &rs,
+                || ps.zeros_like(),
+                |_, r, g| {
+                    let cols = &mb[r.clone()];
+                    let (t, x, s) = self.probe_inputs(b, cols);
+                    let (eps, cache) = self.net.forward(ps, &x, &t, &s, p);
+                    let mut deps = Mat::zeros(a, cols.len());
+                    for (c, &(j, i)) in cols.iter().enumerate() {
+                        let row = sched.rows[t[c]];
+                        let xc: Vec<f32> = (0..a).map(|q| x[(q, c)]).collect();
+                        let ec: Vec<f32> = (0..a).map(|q| eps[(q, c)]).collect();
+                        let (pre, mu) = step_mean(row, &xc, &ec);
+                        let std = train_std(row[4], self.config.min_std);
+                        let target = &b.rollout.records[j].chain[i + 1];
+                        let ratio =
+                            (gaussian_logprob(target, &mu, std) - b.logp0[off + r.start + c]).exp();
+                        // Loss −J: dL/dlogp = −Â·ratio / P.
+                        let dl = -b.adv[off + r.start + c] * ratio / total;
+                        let dmu: Vec<f32> = gaussian_logprob_grad_mu(target, &mu, std)
+                            .into_iter()
+                            .map(|g| dl * g)
+                            .collect();
+                        for (q, d) in step_deps(row, &pre, &dmu).into_iter().enumerate() {
+                            deps[(q, c)] = d;
+                        }
+                    }
+                    self.net.backward(ps, g, &cache, &deps);
+                },
+            );
+            for (acc, gi) in grads.iter_mut().zip(g) {
+                *acc += gi;
+            }
+        }
+        // The ascent direction of J.
+        for g in &mut grads {
+            *g *= -1.0;
+        }
+        grads
+    }
+}
+
+/// One evaluation of the objective.
+struct Eval {
+    gain: f64,
+    kl: f64,
+    changed: f64,
+}
