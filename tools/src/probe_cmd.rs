@@ -31,6 +31,10 @@ pub struct ProbeArgs {
     /// Step sizes relative to each group's weight norm, comma-separated.
     #[arg(long, value_delimiter = ',', default_values_t = ProbeConfig::default().rel_steps)]
     pub steps: Vec<f64>,
+    /// Independent rollouts whose gradients are compared (A and B are the first two);
+    /// 3 or more give the signal estimate a standard error.
+    #[arg(long, default_value_t = 2)]
+    pub rollouts: usize,
     /// Print one JSON object as the last line of stdout.
     #[arg(long)]
     pub json: bool,
@@ -65,6 +69,7 @@ pub fn probe(args: &ProbeArgs) -> Result<()> {
     let cfg = ProbeConfig {
         seed: args.seed,
         rel_steps: args.steps.clone(),
+        rollouts: args.rollouts,
         ..Default::default()
     };
     let cpu = crate::cpu::CpuInfo::detect();
@@ -93,6 +98,22 @@ fn table(r: &ProbeReport) -> String {
             s,
             "\n{} ({} weights, ‖θ‖ {:.3}): ‖g_A‖ {:.3e}, ‖g_B‖ {:.3e}, cos(g_A, g_B) {:.3}",
             g.name, g.params, g.weight_norm, g.grad_norm_a, g.grad_norm_b, g.cosine_ab
+        );
+        let sp = &g.spread;
+        let _ = writeln!(
+            s,
+            "  over {} rollouts: ‖s‖² {:.3e}{}, noise ‖n‖² {:.3e}, cos {:.3} ± {:.3}; pairs for signal = noise: {}",
+            sp.rollouts,
+            sp.signal_sq,
+            sp.signal_sq_se
+                .map_or(String::new(), |e| format!(" ± {e:.1e}")),
+            sp.noise_sq,
+            sp.cosine_mean,
+            sp.cosine_sd,
+            sp.pairs_for_unit_snr
+                .map_or("— (no positive signal)".to_string(), |n| format!(
+                    "{n:.3e}"
+                ))
         );
         let _ = writeln!(
             s,

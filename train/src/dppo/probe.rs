@@ -38,6 +38,10 @@ pub struct ProbeConfig {
     pub rel_steps: Vec<f64>,
     /// Pairs per forward batch (memory, not results: every pair is a column of its own).
     pub batch: usize,
+    /// Independent rollouts whose gradients are compared (at least 2; A and B are the
+    /// first two, the steps are measured on them). With more, the spread of
+    /// [`ProbeGroup::spread`] gets a standard error.
+    pub rollouts: usize,
 }
 
 impl Default for ProbeConfig {
@@ -46,6 +50,7 @@ impl Default for ProbeConfig {
             seed: 0x9E0B,
             rel_steps: vec![1e-4, 3e-4, 1e-3, 3e-3, 1e-2],
             batch: 10_000,
+            rollouts: 2,
         }
     }
 }
@@ -94,8 +99,32 @@ pub struct ProbeGroup {
     pub grad_norm_b: f64,
     /// cos(g_A,G, g_B,G): how far the two rollouts agree on the direction.
     pub cosine_ab: f64,
+    /// Signal and noise of the gradient over all rollouts.
+    pub spread: GradientSpread,
     /// The step sizes, smallest first.
     pub points: Vec<ProbePoint>,
+}
+
+/// How much of one rollout's gradient is shared by the others. With g_r = s + n_r (s the
+/// expected gradient, n_r independent zero-mean noise), g_i · g_j estimates ‖s‖² for
+/// i ≠ j without bias, and ‖g_i‖² − ‖s‖² the noise of one rollout.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct GradientSpread {
+    /// Rollouts compared.
+    pub rollouts: usize,
+    /// ‖s‖², the mean of g_i · g_j over the pairs i ≠ j.
+    pub signal_sq: f64,
+    /// Jackknife standard error of `signal_sq` over the rollouts (3 or more).
+    pub signal_sq_se: Option<f64>,
+    /// E‖n_r‖², the mean ‖g_i‖² minus `signal_sq`.
+    pub noise_sq: f64,
+    /// Mean and standard deviation of cos(g_i, g_j) over the pairs.
+    pub cosine_mean: f64,
+    /// See `cosine_mean`.
+    pub cosine_sd: f64,
+    /// Pairs per rollout at which the noise would equal the signal (E‖n‖² = ‖s‖²):
+    /// today's pairs × noise_sq / signal_sq; null when `signal_sq` is not positive.
+    pub pairs_for_unit_snr: Option<f64>,
 }
 
 /// The probe's result.
@@ -113,6 +142,8 @@ pub struct ProbeReport {
     pub success_a: f64,
     /// See `success_a`.
     pub success_b: f64,
+    /// Success rate of every rollout (A, B, then the others).
+    pub success: Vec<f64>,
     /// The groups: decoder, body, all.
     pub groups: Vec<ProbeGroup>,
 }
@@ -141,20 +172,23 @@ impl Finetuner {
         if envs.is_empty() {
             return Err(Error::Config("the probe needs at least one environment"));
         }
-        if cfg.rel_steps.is_empty() || cfg.rel_steps.iter().any(|r| !(r.is_finite() && *r > 0.0)) {
+        if cfg.rel_steps.iter().any(|r| !(r.is_finite() && *r > 0.0)) {
             return Err(Error::Config(
-                "probe step sizes must be finite and positive (at least one)",
+                "probe step sizes must be finite and positive",
             ));
+        }
+        if cfg.rollouts < 2 {
+            return Err(Error::Config("the probe compares at least 2 rollouts"));
         }
         let sched = Schedule::new(self.net.config.k_steps, 1e-3);
         let p = self.current_psi();
         let mut batches = Vec::with_capacity(2);
-        let mut success = [0.0f64; 2];
-        for (k, s) in [cfg.seed, cfg.seed ^ 0x5EED_B0B0_0000_0001]
-            .into_iter()
-            .enumerate()
-        {
-            progress(&format!("rollout {}", ["A", "B"][k]));
+        let mut grads: Vec<Vec<Mat>> = Vec::with_capacity(cfg.rollouts);
+        let mut success = Vec::with_capacity(cfg.rollouts);
+        for k in 0..cfg.rollouts {
+            // A from the seed itself, B and the others from derived seeds.
+            let s = cfg.seed ^ 0x5EED_B0B0_0000_0001u64.wrapping_mul(k as u64);
+            progress(&format!("rollout {} of {}", k + 1, cfg.rollouts));
             let mut tracker = EpisodeTracker::new(envs.len());
             let mark = tracker.mark();
             let mut rng = ChaCha8Rng::seed_from_u64(s);
@@ -169,7 +203,7 @@ impl Finetuner {
                 &mut tracker,
             )?;
             let (episodes, succ, _) = tracker.since(mark);
-            success[k] = if episodes > 0 { succ } else { f64::NAN };
+            success.push(if episodes > 0 { succ } else { f64::NAN });
             let (adv, _) = rollout.advantages(
                 &self.critic,
                 &self.critic_params,
@@ -177,11 +211,14 @@ impl Finetuner {
                 self.config.gamma,
                 self.config.lambda,
             );
-            batches.push(self.probe_batch(rollout, &adv, &sched, p, cfg.batch));
+            let batch = self.probe_batch(rollout, &adv, &sched, p, cfg.batch);
+            progress(&format!("gradient {} of {}", k + 1, cfg.rollouts));
+            grads.push(self.probe_grad(&self.actor, &batch, &sched, p, cfg.batch));
+            if k < 2 {
+                batches.push(batch);
+            }
         }
-        progress("gradients");
-        let ga = self.probe_grad(&self.actor, &batches[0], &sched, p, cfg.batch);
-        let gb = self.probe_grad(&self.actor, &batches[1], &sched, p, cfg.batch);
+        let (ga, gb) = (&grads[0], &grads[1]);
         let dec = [self.net.decoder().w, self.net.decoder().b];
         let n = self.actor.tensors.len();
         let groups: [(&str, Vec<usize>); 3] = [
@@ -201,8 +238,13 @@ impl Finetuner {
                     })
                     .sum()
             };
-            let (na, nb) = (dot(&ga, &ga).sqrt(), dot(&gb, &gb).sqrt());
-            let ab = dot(&ga, &gb);
+            let (na, nb) = (dot(ga, ga).sqrt(), dot(gb, gb).sqrt());
+            let ab = dot(ga, gb);
+            let gram: Vec<Vec<f64>> = grads
+                .iter()
+                .map(|x| grads.iter().map(|y| dot(x, y)).collect())
+                .collect();
+            let spread = spread(&gram, batches[0].pairs.len());
             let wn = dot(&self.actor.tensors, &self.actor.tensors).sqrt();
             let mut points = Vec::with_capacity(cfg.rel_steps.len());
             for &rho in &cfg.rel_steps {
@@ -251,6 +293,7 @@ impl Finetuner {
                 } else {
                     0.0
                 },
+                spread,
                 points,
             });
         }
@@ -261,6 +304,7 @@ impl Finetuner {
             pairs: batches[0].pairs.len(),
             success_a: success[0],
             success_b: success[1],
+            success,
             groups: out,
         })
     }
@@ -426,4 +470,84 @@ struct Eval {
     gain: f64,
     kl: f64,
     changed: f64,
+}
+
+/// The spread of the gradients whose Gram matrix (g_i · g_j) is `gram`, at `pairs` pairs
+/// per rollout.
+fn spread(gram: &[Vec<f64>], pairs: usize) -> GradientSpread {
+    let r = gram.len();
+    // ‖s‖² from the off-diagonal of the rollouts in `keep`.
+    let signal = |keep: &dyn Fn(usize) -> bool| -> f64 {
+        let (mut sum, mut n) = (0.0f64, 0usize);
+        for i in (0..r).filter(|&i| keep(i)) {
+            for j in (0..r).filter(|&j| j != i && keep(j)) {
+                sum += gram[i][j];
+                n += 1;
+            }
+        }
+        sum / n.max(1) as f64
+    };
+    let signal_sq = signal(&|_| true);
+    let signal_sq_se = (r >= 3).then(|| {
+        let loo: Vec<f64> = (0..r).map(|k| signal(&|i| i != k)).collect();
+        let m = loo.iter().sum::<f64>() / r as f64;
+        ((r - 1) as f64 / r as f64 * loo.iter().map(|x| (x - m) * (x - m)).sum::<f64>()).sqrt()
+    });
+    let mean_sq = (0..r).map(|i| gram[i][i]).sum::<f64>() / r as f64;
+    let noise_sq = mean_sq - signal_sq;
+    let cos: Vec<f64> = (0..r)
+        .flat_map(|i| ((i + 1)..r).map(move |j| (i, j)))
+        .map(|(i, j)| {
+            let d = (gram[i][i] * gram[j][j]).sqrt();
+            if d > 0.0 { gram[i][j] / d } else { 0.0 }
+        })
+        .collect();
+    let n = cos.len().max(1) as f64;
+    let cosine_mean = cos.iter().sum::<f64>() / n;
+    let cosine_sd = (cos.iter().map(|c| (c - cosine_mean).powi(2)).sum::<f64>() / n).sqrt();
+    GradientSpread {
+        rollouts: r,
+        signal_sq,
+        signal_sq_se,
+        noise_sq,
+        cosine_mean,
+        cosine_sd,
+        pairs_for_unit_snr: (signal_sq > 0.0).then(|| pairs as f64 * noise_sq / signal_sq),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::spread;
+
+    #[test]
+    fn the_spread_separates_a_shared_gradient_from_independent_noise() {
+        // g_i = s + n_i with s = e_0 and n_i = 2·e_(i+1): every pair shares ‖s‖² = 1,
+        // each gradient carries noise 4, every cosine is 1/5.
+        let g: Vec<Vec<f64>> = (0..4)
+            .map(|i| {
+                (0..5)
+                    .map(|k| f64::from(u8::from(k == 0)) + if k == i + 1 { 2.0 } else { 0.0 })
+                    .collect()
+            })
+            .collect();
+        let gram: Vec<Vec<f64>> = g
+            .iter()
+            .map(|x| {
+                g.iter()
+                    .map(|y| x.iter().zip(y).map(|(a, b)| a * b).sum())
+                    .collect()
+            })
+            .collect();
+        let s = spread(&gram, 100);
+        assert_eq!(s.rollouts, 4);
+        assert!((s.signal_sq - 1.0).abs() < 1e-12, "{}", s.signal_sq);
+        assert!((s.noise_sq - 4.0).abs() < 1e-12, "{}", s.noise_sq);
+        assert!((s.cosine_mean - 0.2).abs() < 1e-12 && s.cosine_sd < 1e-12);
+        assert!(s.signal_sq_se.expect("se with 4 rollouts") < 1e-12);
+        assert!((s.pairs_for_unit_snr.expect("positive signal") - 400.0).abs() < 1e-9);
+        // Two rollouts: no standard error; a negative estimate: no budget.
+        let two = spread(&[vec![1.0, -0.5], vec![-0.5, 1.0]], 10);
+        assert!(two.signal_sq_se.is_none() && two.pairs_for_unit_snr.is_none());
+    }
 }

@@ -485,6 +485,7 @@ fn the_gradient_probe_confirms_the_exact_decoder_gradient_and_leaves_the_state_a
     let before = state_bits(&ft);
     let cfg = super::ProbeConfig {
         rel_steps: vec![1e-3, 1e-2],
+        rollouts: 3,
         ..Default::default()
     };
     let r = ft.gradient_probe(&mut envs, &cfg, |_| {}).expect("probe");
@@ -493,6 +494,12 @@ fn the_gradient_probe_confirms_the_exact_decoder_gradient_and_leaves_the_state_a
     let names: Vec<&str> = r.groups.iter().map(|g| g.name.as_str()).collect();
     assert_eq!(names, ["decoder", "body", "all"]);
     assert_eq!(r.groups[0].params + r.groups[1].params, r.groups[2].params);
+    assert_eq!(r.success.len(), 3);
+    assert!(
+        r.groups
+            .iter()
+            .all(|g| g.spread.rollouts == 3 && g.spread.signal_sq_se.is_some())
+    );
     let dec = &r.groups[0];
     assert!(dec.grad_norm_a > 0.0, "no decoder gradient");
     let small = &dec.points[0];
@@ -521,4 +528,9 @@ fn the_gradient_probe_confirms_the_exact_decoder_gradient_and_leaves_the_state_a
         ..Default::default()
     };
     assert!(ft.gradient_probe(&mut envs, &bad, |_| {}).is_err());
+    let one = super::ProbeConfig {
+        rollouts: 1,
+        ..Default::default()
+    };
+    assert!(ft.gradient_probe(&mut envs, &one, |_| {}).is_err());
 }
