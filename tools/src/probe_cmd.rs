@@ -148,3 +148,24 @@ fn table(r: &ProbeReport) -> String {
     }
     s
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_missing_state_is_refused_by_name() {
+        let dir = std::env::temp_dir().join(format!("lsdppo-probe-{}", std::process::id()));
+        let args = ProbeArgs {
+            state: dir.join("nothing-here.state"),
+            task: "hatch".into(),
+            envs: None,
+            seed: 0,
+            steps: vec![1e-4],
+            rollouts: 2,
+            json: false,
+        };
+        let e = format!("{:#}", probe(&args).expect_err("no state"));
+        assert!(e.contains("nothing-here.state"), "{e}");
+    }
+}
