@@ -182,6 +182,11 @@ impl Finetuner {
         }
         let sched = Schedule::new(self.net.config.k_steps, 1e-3);
         let p = self.current_psi();
+        let cx = Ctx {
+            sched: &sched,
+            p,
+            batch: cfg.batch.max(1),
+        };
         let mut batches = Vec::with_capacity(2);
         let mut grads: Vec<Vec<Mat>> = Vec::with_capacity(cfg.rollouts);
         let mut success = Vec::with_capacity(cfg.rollouts);
@@ -211,9 +216,9 @@ impl Finetuner {
                 self.config.gamma,
                 self.config.lambda,
             );
-            let batch = self.probe_batch(rollout, &adv, &sched, p, cfg.batch);
+            let batch = self.probe_batch(rollout, &adv, &cx);
             progress(&format!("gradient {} of {}", k + 1, cfg.rollouts));
-            grads.push(self.probe_grad(&self.actor, &batch, &sched, p, cfg.batch));
+            grads.push(self.probe_grad(&self.actor, &batch, &cx));
             if k < 2 {
                 batches.push(batch);
             }
@@ -263,10 +268,10 @@ impl Finetuner {
                     ps
                 };
                 let (fwd, back) = (moved(1.0), moved(-1.0));
-                let ja = self.probe_eval(&fwd, &batches[0], &sched, p, cfg.batch);
-                let ja_back = self.probe_eval(&back, &batches[0], &sched, p, cfg.batch);
-                let jb = self.probe_eval(&fwd, &batches[1], &sched, p, cfg.batch);
-                let jb_back = self.probe_eval(&back, &batches[1], &sched, p, cfg.batch);
+                let ja = self.probe_eval(&fwd, &batches[0], &cx);
+                let ja_back = self.probe_eval(&back, &batches[0], &cx);
+                let jb = self.probe_eval(&fwd, &batches[1], &cx);
+                let jb_back = self.probe_eval(&back, &batches[1], &cx);
                 let predicted_a = eta * na;
                 points.push(ProbePoint {
                     rel_step: rho,
@@ -311,14 +316,7 @@ impl Finetuner {
 
     /// A rollout's pairs (state order), their weighted advantages and the reference
     /// log-probabilities at the current actor.
-    fn probe_batch(
-        &self,
-        rollout: Rollout<ChainRecord>,
-        adv: &[f32],
-        sched: &Schedule,
-        p: f32,
-        batch: usize,
-    ) -> Batch {
+    fn probe_batch(&self, rollout: Rollout<ChainRecord>, adv: &[f32], cx: &Ctx<'_>) -> Batch {
         let kf = self.net.config.k_finetune;
         let n = adv.len().max(1) as f32;
         let mean = adv.iter().sum::<f32>() / n;
@@ -338,7 +336,7 @@ impl Finetuner {
             adv: w,
             logp0: Vec::new(),
         };
-        b.logp0 = self.probe_logps(&self.actor, &b, sched, p, batch);
+        b.logp0 = self.probe_logps(&self.actor, &b, cx);
         b
     }
 
@@ -355,14 +353,8 @@ impl Finetuner {
     }
 
     /// Log-probability of every pair of `b` under `ps`.
-    fn probe_logps(
-        &self,
-        ps: &ParamSet,
-        b: &Batch,
-        sched: &Schedule,
-        p: f32,
-        batch: usize,
-    ) -> Vec<f32> {
+    fn probe_logps(&self, ps: &ParamSet, b: &Batch, cx: &Ctx<'_>) -> Vec<f32> {
+        let Ctx { sched, p, batch } = *cx;
         let a = self.net.config.chunk_len();
         let mut out = Vec::with_capacity(b.pairs.len());
         for mb in b.pairs.chunks(batch.max(1)) {
@@ -389,8 +381,8 @@ impl Finetuner {
     }
 
     /// J(ps) − J(θ₀) on `b`, the approximate KL and the fraction of changed pairs.
-    fn probe_eval(&self, ps: &ParamSet, b: &Batch, sched: &Schedule, p: f32, batch: usize) -> Eval {
-        let lp = self.probe_logps(ps, b, sched, p, batch);
+    fn probe_eval(&self, ps: &ParamSet, b: &Batch, cx: &Ctx<'_>) -> Eval {
+        let lp = self.probe_logps(ps, b, cx);
         let n = lp.len().max(1) as f64;
         let (mut gain, mut kl, mut changed) = (0.0f64, 0.0f64, 0usize);
         for ((&l, &l0), &w) in lp.iter().zip(&b.logp0).zip(&b.adv) {
@@ -409,14 +401,8 @@ impl Finetuner {
 
     /// ∇J at `ps` on `b` (J as in [`Finetuner::probe_eval`]; the ratios are 1 at the
     /// reference, so this is the policy gradient the update's first step follows).
-    fn probe_grad(
-        &self,
-        ps: &ParamSet,
-        b: &Batch,
-        sched: &Schedule,
-        p: f32,
-        batch: usize,
-    ) -> Vec<Mat> {
+    fn probe_grad(&self, ps: &ParamSet, b: &Batch, cx: &Ctx<'_>) -> Vec<Mat> {
+        let Ctx { sched, p, batch } = *cx;
         let a = self.net.config.chunk_len();
         let total = b.pairs.len().max(1) as f32;
         let mut grads = ps.zeros_like();
@@ -463,6 +449,15 @@ impl Finetuner {
         }
         grads
     }
+}
+
+/// What every forward of one probe shares: the schedule, the SDLI strength and the pairs
+/// per forward batch.
+#[derive(Clone, Copy)]
+struct Ctx<'s> {
+    sched: &'s Schedule,
+    p: f32,
+    batch: usize,
 }
 
 /// One evaluation of the objective.
