@@ -35,6 +35,12 @@ pub struct ProbeArgs {
     /// 3 or more give the signal estimate a standard error.
     #[arg(long, default_value_t = 2)]
     pub rollouts: usize,
+    /// Discount of the advantages [default: the state's].
+    #[arg(long)]
+    pub gamma: Option<f32>,
+    /// GAE λ of the advantages [default: the state's].
+    #[arg(long)]
+    pub gae_lambda: Option<f32>,
     /// Print one JSON object as the last line of stdout.
     #[arg(long)]
     pub json: bool,
@@ -70,6 +76,8 @@ pub fn probe(args: &ProbeArgs) -> Result<()> {
         seed: args.seed,
         rel_steps: args.steps.clone(),
         rollouts: args.rollouts,
+        gamma: args.gamma,
+        lambda: args.gae_lambda,
         ..Default::default()
     };
     let cpu = crate::cpu::CpuInfo::detect();
@@ -90,8 +98,8 @@ fn table(r: &ProbeReport) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "iteration {}: {} envs × {} chunk steps per rollout, {} pairs; success A {:.3}, B {:.3}",
-        r.iteration, r.envs, r.steps, r.pairs, r.success_a, r.success_b
+        "iteration {}: {} envs × {} chunk steps per rollout, {} pairs, γ {} λ {}; success A {:.3}, B {:.3}",
+        r.iteration, r.envs, r.steps, r.pairs, r.gamma, r.lambda, r.success_a, r.success_b
     );
     for g in &r.groups {
         let _ = writeln!(
@@ -163,6 +171,8 @@ mod tests {
             seed: 0,
             steps: vec![1e-4],
             rollouts: 2,
+            gamma: None,
+            gae_lambda: None,
             json: false,
         };
         let e = format!("{:#}", probe(&args).expect_err("no state"));

@@ -42,6 +42,11 @@ pub struct ProbeConfig {
     /// first two, the steps are measured on them). With more, the spread of
     /// [`ProbeGroup::spread`] gets a standard error.
     pub rollouts: usize,
+    /// Discount and GAE λ of the advantages, when not the state's own (to compare
+    /// advantage estimators on the same policy and critic).
+    pub gamma: Option<f32>,
+    /// See `gamma`.
+    pub lambda: Option<f32>,
 }
 
 impl Default for ProbeConfig {
@@ -51,6 +56,8 @@ impl Default for ProbeConfig {
             rel_steps: vec![1e-4, 3e-4, 1e-3, 3e-3, 1e-2],
             batch: 10_000,
             rollouts: 2,
+            gamma: None,
+            lambda: None,
         }
     }
 }
@@ -138,6 +145,10 @@ pub struct ProbeReport {
     pub steps: usize,
     /// (sample, fine-tuned step) pairs per rollout.
     pub pairs: usize,
+    /// Discount and GAE λ the advantages used.
+    pub gamma: f32,
+    /// See `gamma`.
+    pub lambda: f32,
     /// Success rate of the episodes that ended in each rollout.
     pub success_a: f64,
     /// See `success_a`.
@@ -177,6 +188,11 @@ impl Finetuner {
                 "probe step sizes must be finite and positive",
             ));
         }
+        let gamma = cfg.gamma.unwrap_or(self.config.gamma);
+        let lambda = cfg.lambda.unwrap_or(self.config.lambda);
+        if !(gamma > 0.0 && gamma <= 1.0 && (0.0..=1.0).contains(&lambda)) {
+            return Err(Error::Config("probe γ must be in (0, 1] and λ in [0, 1]"));
+        }
         if cfg.rollouts < 2 {
             return Err(Error::Config("the probe compares at least 2 rollouts"));
         }
@@ -213,8 +229,8 @@ impl Finetuner {
                 &self.critic,
                 &self.critic_params,
                 &mut self.scaler.resized(envs.len()),
-                self.config.gamma,
-                self.config.lambda,
+                gamma,
+                lambda,
             );
             let batch = self.probe_batch(rollout, &adv, &cx);
             progress(&format!("gradient {} of {}", k + 1, cfg.rollouts));
@@ -307,6 +323,8 @@ impl Finetuner {
             envs: envs.len(),
             steps: self.config.steps_per_iter,
             pairs: batches[0].pairs.len(),
+            gamma,
+            lambda,
             success_a: success[0],
             success_b: success[1],
             success,

@@ -533,4 +533,18 @@ fn the_gradient_probe_confirms_the_exact_decoder_gradient_and_leaves_the_state_a
         ..Default::default()
     };
     assert!(ft.gradient_probe(&mut envs, &one, |_| {}).is_err());
+    let bad_lambda = super::ProbeConfig {
+        lambda: Some(1.5),
+        ..Default::default()
+    };
+    assert!(ft.gradient_probe(&mut envs, &bad_lambda, |_| {}).is_err());
+    // Another λ changes the advantages, hence the gradient, not the rollouts.
+    let other = super::ProbeConfig {
+        lambda: Some(0.5),
+        ..cfg.clone()
+    };
+    let o = ft.gradient_probe(&mut envs, &other, |_| {}).expect("probe");
+    assert_eq!(o.success, r.success);
+    assert!((o.lambda - 0.5).abs() < 1e-6);
+    assert!(o.groups[0].grad_norm_a.to_bits() != r.groups[0].grad_norm_a.to_bits());
 }
