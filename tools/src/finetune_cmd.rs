@@ -124,6 +124,13 @@ pub struct FinetuneArgs {
     /// this; metrics.jsonl's `actor_steps` counts the steps taken [default: off].
     #[arg(long)]
     pub target_kl: Option<f32>,
+    /// Discount γ of the advantages and returns [default: 0.999, DPPO's].
+    #[arg(long)]
+    pub gamma: Option<f32>,
+    /// GAE λ of the advantages (lower: less variance, more of the critic's bias; see
+    /// `lsdppo probe --gae-lambda`) [default: 0.95, DPPO's].
+    #[arg(long)]
+    pub gae_lambda: Option<f32>,
     /// Weight c_e of the entropy term (paper Eq. 24) [default: 0].
     #[arg(long)]
     pub ent_coef: Option<f32>,
@@ -319,6 +326,18 @@ fn resume_state(run: &FinetuneRun, dir: &RunDir) -> Result<Finetuner> {
             path.display(),
             ft.config.min_std,
             run.s.min_std
+        );
+    }
+    if ft.config.gamma.to_bits() != run.s.gamma.to_bits()
+        || ft.config.lambda.to_bits() != run.s.gae_lambda.to_bits()
+    {
+        bail!(
+            "{} was run with --gamma {} --gae-lambda {}, not {} and {}",
+            path.display(),
+            ft.config.gamma,
+            ft.config.lambda,
+            run.s.gamma,
+            run.s.gae_lambda
         );
     }
     if ft.use_sdli != (run.method == Method::LSdppo) {

@@ -136,6 +136,10 @@ pub struct FinetuneSettings {
     pub critic_warmup: u32,
     /// Early-stop threshold of the approximate KL per actor minibatch (none: off).
     pub target_kl: Option<f32>,
+    /// Discount of the advantages and returns.
+    pub gamma: f32,
+    /// GAE λ of the advantages.
+    pub gae_lambda: f32,
     /// Weight c_e of the entropy term.
     pub ent_coef: f32,
     /// Std floor of the fine-tuned denoising steps while training.
@@ -190,6 +194,8 @@ impl Default for FinetuneSettings {
             minibatch: 10_000,
             critic_warmup: 2,
             target_kl: None,
+            gamma: FinetuneConfig::default().gamma,
+            gae_lambda: FinetuneConfig::default().lambda,
             ent_coef: 0.0,
             min_std: DEFAULT_MIN_STD,
             psi_warmup: None,
@@ -234,7 +240,7 @@ impl FinetuneSettings {
         let mut s: Self = config_or_default(args.config.as_deref())?;
         lay_flags!(s, args;
             iterations, envs, seed, clip_scale, actor_lr, critic_lr, update_epochs,
-            minibatch, critic_warmup, ent_coef, min_std, psi_max, sdli_adapt_lr,
+            minibatch, critic_warmup, gamma, gae_lambda, ent_coef, min_std, psi_max, sdli_adapt_lr,
             train_scope, reward, eval_every, eval_episodes, eval_seed;
             ckpt, method, out, max_episode_steps, demos, psi_warmup, max_minutes, bc_coef,
             sdli_adapt_epochs, actor_ema, target_kl);
@@ -336,6 +342,8 @@ impl FinetuneSettings {
             target_kl: self
                 .target_kl
                 .unwrap_or(FinetuneConfig::default().target_kl),
+            gamma: self.gamma,
+            lambda: self.gae_lambda,
             reward: match self.reward {
                 RewardArg::Env => RewardMode::Env,
                 RewardArg::Success => RewardMode::Success,

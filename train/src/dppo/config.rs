@@ -133,6 +133,12 @@ impl FinetuneConfig {
         if !positive(self.target_kl) {
             return Err(Error::Config("target_kl must be a positive number"));
         }
+        if !(self.gamma > 0.0 && self.gamma <= 1.0) {
+            return Err(Error::Config("gamma must be in (0, 1]"));
+        }
+        if !(0.0..=1.0).contains(&self.lambda) {
+            return Err(Error::Config("lambda (GAE) must be in [0, 1]"));
+        }
         if self.update_epochs == 0 || self.minibatch == 0 {
             return Err(Error::Config(
                 "update_epochs and minibatch must be at least 1",
@@ -210,6 +216,27 @@ mod tests {
                 "target_kl",
                 FinetuneConfig {
                     target_kl: 0.0,
+                    ..Default::default()
+                },
+            ),
+            (
+                "gamma",
+                FinetuneConfig {
+                    gamma: 0.0,
+                    ..Default::default()
+                },
+            ),
+            (
+                "lambda",
+                FinetuneConfig {
+                    lambda: f32::NAN,
+                    ..Default::default()
+                },
+            ),
+            (
+                "lambda",
+                FinetuneConfig {
+                    lambda: 1.5,
                     ..Default::default()
                 },
             ),

@@ -74,6 +74,14 @@ fn without_flags_or_file_the_defaults_are_the_documented_ones() {
     // --target-kl reaches the trainer.
     let t = FinetuneSettings::of_args(&parse(&["--target-kl", "0.001"])).expect("settings");
     assert_eq!(t.finetune_config(25).target_kl.to_bits(), 1e-3f32.to_bits());
+    // So do --gamma and --gae-lambda.
+    let g = FinetuneSettings::of_args(&parse(&["--gamma", "0.99", "--gae-lambda", "0.5"]))
+        .expect("settings");
+    let gc = g.finetune_config(25);
+    assert_eq!(
+        (gc.gamma.to_bits(), gc.lambda.to_bits()),
+        (0.99f32.to_bits(), 0.5f32.to_bits())
+    );
 }
 
 #[test]
@@ -250,6 +258,8 @@ fn an_unknown_key_is_refused_by_name_and_required_settings_are_asked_for() {
     refused(|t| t.min_std = 1.5, "min_std must be in (0, 1]");
     refused(|t| t.target_kl = Some(f32::NAN), "target_kl");
     refused(|t| t.target_kl = Some(-1e-3), "target_kl");
+    refused(|t| t.gae_lambda = 1.5, "lambda (GAE) must be in [0, 1]");
+    refused(|t| t.gamma = f32::NAN, "gamma must be in (0, 1]");
     refused(
         |t| (t.eval_every, t.eval_episodes) = (4, 0),
         "--eval-episodes",
