@@ -41,6 +41,11 @@ pub struct ProbeArgs {
     /// GAE λ of the advantages [default: the state's].
     #[arg(long)]
     pub gae_lambda: Option<f32>,
+    /// A second GAE λ: each rollout's gradient is also computed with it, and the report
+    /// says whether the two estimators' expected gradients agree (s_λ·s_λ₂ from cross
+    /// products of different rollouts).
+    #[arg(long)]
+    pub cross_lambda: Option<f32>,
     /// Print one JSON object as the last line of stdout.
     #[arg(long)]
     pub json: bool,
@@ -78,6 +83,7 @@ pub fn probe(args: &ProbeArgs) -> Result<()> {
         rollouts: args.rollouts,
         gamma: args.gamma,
         lambda: args.gae_lambda,
+        cross_lambda: args.cross_lambda,
         ..Default::default()
     };
     let cpu = crate::cpu::CpuInfo::detect();
@@ -123,6 +129,23 @@ fn table(r: &ProbeReport) -> String {
                     "{n:.3e}"
                 ))
         );
+        if let Some(c) = &g.cross {
+            let _ = writeln!(
+                s,
+                "  against λ {}: its ‖s‖² {:.3e}{}, s_λ·s_λ₂ {:.3e}{}, cosine of the expected gradients {}",
+                c.lambda,
+                c.spread.signal_sq,
+                c.spread
+                    .signal_sq_se
+                    .map_or(String::new(), |e| format!(" ± {e:.1e}")),
+                c.dot,
+                c.dot_se.map_or(String::new(), |e| format!(" ± {e:.1e}")),
+                c.cosine
+                    .map_or("— (a signal not positive)".to_string(), |x| format!(
+                        "{x:.3}"
+                    ))
+            );
+        }
         let _ = writeln!(
             s,
             "  {:>8} {:>10} {:>10} {:>10} {:>8} {:>10} {:>10} {:>10} {:>10} {:>8}",
@@ -173,6 +196,7 @@ mod tests {
             rollouts: 2,
             gamma: None,
             gae_lambda: None,
+            cross_lambda: None,
             json: false,
         };
         let e = format!("{:#}", probe(&args).expect_err("no state"));

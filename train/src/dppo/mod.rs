@@ -35,7 +35,7 @@ mod update;
 pub use average::ActorAverage;
 pub use chain::ChainRecord;
 pub use config::{FinetuneConfig, RewardMode, TrainScope};
-pub use probe::{GradientSpread, ProbeConfig, ProbeGroup, ProbePoint, ProbeReport};
+pub use probe::{CrossSpread, GradientSpread, ProbeConfig, ProbeGroup, ProbePoint, ProbeReport};
 pub use step::{
     LOGPROB_CLAMP, MIN_STD, clip_eps, denoising_discount, gaussian_logprob,
     gaussian_logprob_grad_mu, psi, step_deps, step_mean, train_std,

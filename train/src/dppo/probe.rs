@@ -47,6 +47,10 @@ pub struct ProbeConfig {
     pub gamma: Option<f32>,
     /// See `gamma`.
     pub lambda: Option<f32>,
+    /// A second GAE λ to hold the first against: each rollout's gradient is computed with
+    /// both, and g_i(λ)·g_j(λ₂) over i ≠ j estimates s_λ·s_λ₂ without bias — whether the
+    /// two estimators' expected directions agree ([`ProbeGroup::cross`]).
+    pub cross_lambda: Option<f32>,
 }
 
 impl Default for ProbeConfig {
@@ -58,6 +62,7 @@ impl Default for ProbeConfig {
             rollouts: 2,
             gamma: None,
             lambda: None,
+            cross_lambda: None,
         }
     }
 }
@@ -108,8 +113,28 @@ pub struct ProbeGroup {
     pub cosine_ab: f64,
     /// Signal and noise of the gradient over all rollouts.
     pub spread: GradientSpread,
+    /// With [`ProbeConfig::cross_lambda`]: the other estimator's spread and the agreement
+    /// of the two expected gradients.
+    pub cross: Option<CrossSpread>,
     /// The step sizes, smallest first.
     pub points: Vec<ProbePoint>,
+}
+
+/// Two advantage estimators on the same rollouts: s_λ·s_λ₂ from the cross products of
+/// different rollouts (unbiased, as their noises are independent).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct CrossSpread {
+    /// The second λ.
+    pub lambda: f32,
+    /// The spread of the gradients with the second λ.
+    pub spread: GradientSpread,
+    /// s_λ·s_λ₂, the mean of g_i(λ)·g_j(λ₂) over i ≠ j.
+    pub dot: f64,
+    /// Jackknife standard error of `dot` (3 or more rollouts).
+    pub dot_se: Option<f64>,
+    /// dot / √(‖s_λ‖²·‖s_λ₂‖²) when both estimates are positive: the cosine between
+    /// the two expected gradients (noisy; may leave [−1, 1] by chance).
+    pub cosine: Option<f64>,
 }
 
 /// How much of one rollout's gradient is shared by the others. With g_r = s + n_r (s the
@@ -196,6 +221,9 @@ impl Finetuner {
         if cfg.rollouts < 2 {
             return Err(Error::Config("the probe compares at least 2 rollouts"));
         }
+        if cfg.cross_lambda.is_some_and(|l| !(0.0..=1.0).contains(&l)) {
+            return Err(Error::Config("probe cross λ must be in [0, 1]"));
+        }
         let sched = Schedule::new(self.net.config.k_steps, 1e-3);
         let p = self.current_psi();
         let cx = Ctx {
@@ -205,6 +233,7 @@ impl Finetuner {
         };
         let mut batches = Vec::with_capacity(2);
         let mut grads: Vec<Vec<Mat>> = Vec::with_capacity(cfg.rollouts);
+        let mut cross_grads: Vec<Vec<Mat>> = Vec::new();
         let mut success = Vec::with_capacity(cfg.rollouts);
         for k in 0..cfg.rollouts {
             // A from the seed itself, B and the others from derived seeds.
@@ -232,9 +261,25 @@ impl Finetuner {
                 gamma,
                 lambda,
             );
-            let batch = self.probe_batch(rollout, &adv, &cx);
+            let cross_adv = cfg.cross_lambda.map(|l2| {
+                rollout
+                    .advantages(
+                        &self.critic,
+                        &self.critic_params,
+                        &mut self.scaler.resized(envs.len()),
+                        gamma,
+                        l2,
+                    )
+                    .0
+            });
+            let mut batch = self.probe_batch(rollout, &adv, &cx);
             progress(&format!("gradient {} of {}", k + 1, cfg.rollouts));
             grads.push(self.probe_grad(&self.actor, &batch, &cx));
+            if let Some(a2) = cross_adv {
+                let own = std::mem::replace(&mut batch.adv, self.weighted_adv(&batch.pairs, &a2));
+                cross_grads.push(self.probe_grad(&self.actor, &batch, &cx));
+                batch.adv = own;
+            }
             if k < 2 {
                 batches.push(batch);
             }
@@ -265,7 +310,27 @@ impl Finetuner {
                 .iter()
                 .map(|x| grads.iter().map(|y| dot(x, y)).collect())
                 .collect();
-            let spread = spread(&gram, batches[0].pairs.len());
+            let spread = spread_of(&gram, batches[0].pairs.len());
+            let cross = cfg.cross_lambda.map(|l2| {
+                let gram2: Vec<Vec<f64>> = cross_grads
+                    .iter()
+                    .map(|x| cross_grads.iter().map(|y| dot(x, y)).collect())
+                    .collect();
+                let mixed: Vec<Vec<f64>> = grads
+                    .iter()
+                    .map(|x| cross_grads.iter().map(|y| dot(x, y)).collect())
+                    .collect();
+                let other = spread_of(&gram2, batches[0].pairs.len());
+                let (d, se) = off_diagonal(&mixed);
+                CrossSpread {
+                    lambda: l2,
+                    spread: other,
+                    dot: d,
+                    dot_se: se,
+                    cosine: (spread.signal_sq > 0.0 && other.signal_sq > 0.0)
+                        .then(|| d / (spread.signal_sq * other.signal_sq).sqrt()),
+                }
+            });
             let wn = dot(&self.actor.tensors, &self.actor.tensors).sqrt();
             let mut points = Vec::with_capacity(cfg.rel_steps.len());
             for &rho in &cfg.rel_steps {
@@ -315,6 +380,7 @@ impl Finetuner {
                     0.0
                 },
                 spread,
+                cross,
                 points,
             });
         }
@@ -336,18 +402,10 @@ impl Finetuner {
     /// log-probabilities at the current actor.
     fn probe_batch(&self, rollout: Rollout<ChainRecord>, adv: &[f32], cx: &Ctx<'_>) -> Batch {
         let kf = self.net.config.k_finetune;
-        let n = adv.len().max(1) as f32;
-        let mean = adv.iter().sum::<f32>() / n;
-        let std = (adv.iter().map(|x| (x - mean) * (x - mean)).sum::<f32>() / n)
-            .sqrt()
-            .max(1e-8);
         let pairs: Vec<(usize, usize)> = (0..rollout.len())
             .flat_map(|j| (0..kf).map(move |i| (j, i)))
             .collect();
-        let w = pairs
-            .iter()
-            .map(|&(j, i)| (adv[j] - mean) / std * denoising_discount(i, kf))
-            .collect();
+        let w = self.weighted_adv(&pairs, adv);
         let mut b = Batch {
             rollout,
             pairs,
@@ -356,6 +414,21 @@ impl Finetuner {
         };
         b.logp0 = self.probe_logps(&self.actor, &b, cx);
         b
+    }
+
+    /// The advantage of every pair: the sample's advantage normalised over the rollout,
+    /// discounted along the chain.
+    fn weighted_adv(&self, pairs: &[(usize, usize)], adv: &[f32]) -> Vec<f32> {
+        let kf = self.net.config.k_finetune;
+        let n = adv.len().max(1) as f32;
+        let mean = adv.iter().sum::<f32>() / n;
+        let std = (adv.iter().map(|x| (x - mean) * (x - mean)).sum::<f32>() / n)
+            .sqrt()
+            .max(1e-8);
+        pairs
+            .iter()
+            .map(|&(j, i)| (adv[j] - mean) / std * denoising_discount(i, kf))
+            .collect()
     }
 
     /// Per column of `cols` (pairs of `b`): the fine-tuned step index t, the chain state
@@ -485,27 +558,33 @@ struct Eval {
     changed: f64,
 }
 
-/// The spread of the gradients whose Gram matrix (g_i · g_j) is `gram`, at `pairs` pairs
-/// per rollout.
-fn spread(gram: &[Vec<f64>], pairs: usize) -> GradientSpread {
-    let r = gram.len();
-    // ‖s‖² from the off-diagonal of the rollouts in `keep`.
-    let signal = |keep: &dyn Fn(usize) -> bool| -> f64 {
+/// The mean of the off-diagonal entries of the square matrix `m` and, for 3 or more rows,
+/// its jackknife standard error (leaving out one rollout's row and column at a time).
+fn off_diagonal(m: &[Vec<f64>]) -> (f64, Option<f64>) {
+    let r = m.len();
+    let mean = |keep: &dyn Fn(usize) -> bool| -> f64 {
         let (mut sum, mut n) = (0.0f64, 0usize);
         for i in (0..r).filter(|&i| keep(i)) {
             for j in (0..r).filter(|&j| j != i && keep(j)) {
-                sum += gram[i][j];
+                sum += m[i][j];
                 n += 1;
             }
         }
         sum / n.max(1) as f64
     };
-    let signal_sq = signal(&|_| true);
-    let signal_sq_se = (r >= 3).then(|| {
-        let loo: Vec<f64> = (0..r).map(|k| signal(&|i| i != k)).collect();
-        let m = loo.iter().sum::<f64>() / r as f64;
-        ((r - 1) as f64 / r as f64 * loo.iter().map(|x| (x - m) * (x - m)).sum::<f64>()).sqrt()
+    let se = (r >= 3).then(|| {
+        let loo: Vec<f64> = (0..r).map(|k| mean(&|i| i != k)).collect();
+        let c = loo.iter().sum::<f64>() / r as f64;
+        ((r - 1) as f64 / r as f64 * loo.iter().map(|x| (x - c) * (x - c)).sum::<f64>()).sqrt()
     });
+    (mean(&|_| true), se)
+}
+
+/// The spread of the gradients whose Gram matrix (g_i · g_j) is `gram`, at `pairs` pairs
+/// per rollout.
+fn spread_of(gram: &[Vec<f64>], pairs: usize) -> GradientSpread {
+    let r = gram.len();
+    let (signal_sq, signal_sq_se) = off_diagonal(gram);
     let mean_sq = (0..r).map(|i| gram[i][i]).sum::<f64>() / r as f64;
     let noise_sq = mean_sq - signal_sq;
     let cos: Vec<f64> = (0..r)
@@ -531,7 +610,7 @@ fn spread(gram: &[Vec<f64>], pairs: usize) -> GradientSpread {
 
 #[cfg(test)]
 mod tests {
-    use super::spread;
+    use super::spread_of as spread;
 
     #[test]
     fn the_spread_separates_a_shared_gradient_from_independent_noise() {

@@ -533,6 +533,21 @@ fn the_gradient_probe_confirms_the_exact_decoder_gradient_and_leaves_the_state_a
         ..Default::default()
     };
     assert!(ft.gradient_probe(&mut envs, &one, |_| {}).is_err());
+    // Held against its own λ, the cross products are the spread itself.
+    let own = super::ProbeConfig {
+        cross_lambda: Some(ft.config.lambda),
+        ..cfg.clone()
+    };
+    let c = ft.gradient_probe(&mut envs, &own, |_| {}).expect("probe");
+    for g in &c.groups {
+        let x = g.cross.expect("cross");
+        assert_eq!(x.dot.to_bits(), g.spread.signal_sq.to_bits(), "{}", g.name);
+        assert_eq!(x.spread, g.spread);
+        if let Some(cos) = x.cosine {
+            assert!((cos - 1.0).abs() < 1e-9, "{cos}");
+        }
+    }
+    assert!(r.groups.iter().all(|g| g.cross.is_none()));
     let bad_lambda = super::ProbeConfig {
         lambda: Some(1.5),
         ..Default::default()
