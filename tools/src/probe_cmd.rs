@@ -104,8 +104,18 @@ fn table(r: &ProbeReport) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "iteration {}: {} envs × {} chunk steps per rollout, {} pairs, γ {} λ {}; success A {:.3}, B {:.3}",
-        r.iteration, r.envs, r.steps, r.pairs, r.gamma, r.lambda, r.success_a, r.success_b
+        "iteration {}: {} envs × {} chunk steps per rollout, {} pairs, γ {} λ {}; success per rollout (A, B, …) {}",
+        r.iteration,
+        r.envs,
+        r.steps,
+        r.pairs,
+        r.gamma,
+        r.lambda,
+        r.success
+            .iter()
+            .map(|x| format!("{x:.3}"))
+            .collect::<Vec<_>>()
+            .join(" ")
     );
     for g in &r.groups {
         let _ = writeln!(

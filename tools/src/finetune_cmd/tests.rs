@@ -87,6 +87,10 @@ fn finetune_resumes_keeps_metrics_consistent_and_refuses_mismatches() {
     refused(|a| a.envs = Some(3), "--envs 2");
     refused(|a| a.method = Some(Method::LSdppo), "sdppo");
     refused(|a| a.min_std = Some(0.05), "--min-std 0.03, not 0.05");
+    refused(
+        |a| a.gae_lambda = Some(0.5),
+        "--gae-lambda 0.95, not 0.999 and 0.5",
+    );
     refused(|a| a.actor_ema = Some(0.5), "started without --actor-ema");
     // SDLI adaptation: L-SDPPO only, with demonstrations; it logs every epoch and saves
     // the adapted state before the first iteration.

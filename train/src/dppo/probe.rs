@@ -24,7 +24,7 @@ use super::step::{
 use super::trainer::Finetuner;
 use crate::chunked;
 use crate::diffusion::Schedule;
-use crate::layers::{Mat, ParamSet};
+use crate::layers::{Mat, ParamSet, dot_f64};
 use crate::rl::{EpisodeTracker, RlEnv, Rollout, collect};
 use crate::{Error, Result};
 
@@ -174,11 +174,8 @@ pub struct ProbeReport {
     pub gamma: f32,
     /// See `gamma`.
     pub lambda: f32,
-    /// Success rate of the episodes that ended in each rollout.
-    pub success_a: f64,
-    /// See `success_a`.
-    pub success_b: f64,
-    /// Success rate of every rollout (A, B, then the others).
+    /// Success rate of the episodes that ended in each rollout (A, B, then the others;
+    /// null for a rollout in which no episode ended).
     pub success: Vec<f64>,
     /// The groups: decoder, body, all.
     pub groups: Vec<ProbeGroup>,
@@ -197,8 +194,8 @@ struct Batch {
 impl Finetuner {
     /// Probes the gradient of the current actor (see the module docs); `progress` hears
     /// what runs. `envs` must be the task's environments (their count need not be the
-    /// state's). Errors: no environments, no step sizes or a non-finite or non-positive one,
-    /// a rollout that fails.
+    /// state's). Errors: no environments, a non-finite or non-positive step size, fewer
+    /// than 2 rollouts, γ outside (0, 1] or a λ outside [0, 1], a rollout that fails.
     pub fn gradient_probe<E: RlEnv>(
         &self,
         envs: &mut [E],
@@ -254,37 +251,25 @@ impl Finetuner {
             )?;
             let (episodes, succ, _) = tracker.since(mark);
             success.push(if episodes > 0 { succ } else { f64::NAN });
-            let (adv, _) = rollout.advantages(
-                &self.critic,
-                &self.critic_params,
-                &mut self.scaler.resized(envs.len()),
-                gamma,
-                lambda,
-            );
-            let cross_adv = cfg.cross_lambda.map(|l2| {
-                rollout
-                    .advantages(
-                        &self.critic,
-                        &self.critic_params,
-                        &mut self.scaler.resized(envs.len()),
-                        gamma,
-                        l2,
-                    )
-                    .0
-            });
-            let mut batch = self.probe_batch(rollout, &adv, &cx);
+            // Advantages with GAE λ `l`, each from the scaler as the state left it.
+            let advantages = |l: f32| {
+                let mut scaler = self.scaler.resized(envs.len());
+                (rollout.advantages(&self.critic, &self.critic_params, &mut scaler, gamma, l)).0
+            };
+            let adv = advantages(lambda);
+            let cross_adv = cfg.cross_lambda.map(advantages);
+            let batch = self.probe_batch(rollout, &adv, &cx);
             progress(&format!("gradient {} of {}", k + 1, cfg.rollouts));
-            grads.push(self.probe_grad(&self.actor, &batch, &cx));
+            grads.push(self.probe_grad(&batch, &batch.adv, &cx));
             if let Some(a2) = cross_adv {
-                let own = std::mem::replace(&mut batch.adv, self.weighted_adv(&batch.pairs, &a2));
-                cross_grads.push(self.probe_grad(&self.actor, &batch, &cx));
-                batch.adv = own;
+                let cross = self.weighted_adv(&batch.pairs, &a2);
+                cross_grads.push(self.probe_grad(&batch, &cross, &cx));
             }
             if k < 2 {
                 batches.push(batch);
             }
         }
-        let (ga, gb) = (&grads[0], &grads[1]);
+        let ga = &grads[0];
         let dec = [self.net.decoder().w, self.net.decoder().b];
         let n = self.actor.tensors.len();
         let groups: [(&str, Vec<usize>); 3] = [
@@ -294,22 +279,14 @@ impl Finetuner {
         ];
         let mut out = Vec::with_capacity(groups.len());
         for (name, idx) in groups {
-            let dot = |x: &[Mat], y: &[Mat]| -> f64 {
-                idx.iter()
-                    .map(|&k| {
-                        x[k].iter()
-                            .zip(y[k].iter())
-                            .map(|(a, b)| f64::from(*a) * f64::from(*b))
-                            .sum::<f64>()
-                    })
-                    .sum()
-            };
-            let (na, nb) = (dot(ga, ga).sqrt(), dot(gb, gb).sqrt());
-            let ab = dot(ga, gb);
+            let dot =
+                |x: &[Mat], y: &[Mat]| -> f64 { idx.iter().map(|&k| dot_f64(&x[k], &y[k])).sum() };
             let gram: Vec<Vec<f64>> = grads
                 .iter()
                 .map(|x| grads.iter().map(|y| dot(x, y)).collect())
                 .collect();
+            // A and B are the first two rollouts.
+            let (na, nb, ab) = (gram[0][0].sqrt(), gram[1][1].sqrt(), gram[0][1]);
             let spread = spread_of(&gram, batches[0].pairs.len());
             let cross = cfg.cross_lambda.map(|l2| {
                 let gram2: Vec<Vec<f64>> = cross_grads
@@ -391,8 +368,6 @@ impl Finetuner {
             pairs: batches[0].pairs.len(),
             gamma,
             lambda,
-            success_a: success[0],
-            success_b: success[1],
             success,
             groups: out,
         })
@@ -443,26 +418,40 @@ impl Finetuner {
         (t, x, s)
     }
 
+    /// The step of column `c` of a forward over `cols`: the pre-clip x0 prediction, the
+    /// step mean, the std and the recorded next chain state (the log-prob's target).
+    fn probe_column<'b>(
+        &self,
+        b: &'b Batch,
+        cx: &Ctx<'_>,
+        cols: &[(usize, usize)],
+        (t, x, eps): (&[usize], &Mat, &Mat),
+        c: usize,
+    ) -> (Vec<f32>, Vec<f32>, f32, &'b [f32]) {
+        let a = self.net.config.chunk_len();
+        let row = cx.sched.rows[t[c]];
+        let xc: Vec<f32> = (0..a).map(|q| x[(q, c)]).collect();
+        let ec: Vec<f32> = (0..a).map(|q| eps[(q, c)]).collect();
+        let (pre, mu) = step_mean(row, &xc, &ec);
+        let (j, i) = cols[c];
+        let std = train_std(row[4], self.config.min_std);
+        (pre, mu, std, &b.rollout.records[j].chain[i + 1])
+    }
+
     /// Log-probability of every pair of `b` under `ps`.
     fn probe_logps(&self, ps: &ParamSet, b: &Batch, cx: &Ctx<'_>) -> Vec<f32> {
-        let Ctx { sched, p, batch } = *cx;
-        let a = self.net.config.chunk_len();
         let mut out = Vec::with_capacity(b.pairs.len());
-        for mb in b.pairs.chunks(batch.max(1)) {
+        for mb in b.pairs.chunks(cx.batch) {
             let rs = chunked::ranges(mb.len(), chunked::chunks_for(mb.len()));
             let parts = chunked::par_ranges(&rs, |_, r| {
                 let cols = &mb[r];
                 let (t, x, s) = self.probe_inputs(b, cols);
-                let (eps, _) = self.net.forward(ps, &x, &t, &s, p);
+                let (eps, _) = self.net.forward(ps, &x, &t, &s, cx.p);
                 (0..cols.len())
                     .map(|c| {
-                        let row = sched.rows[t[c]];
-                        let xc: Vec<f32> = (0..a).map(|i| x[(i, c)]).collect();
-                        let ec: Vec<f32> = (0..a).map(|i| eps[(i, c)]).collect();
-                        let (_, mu) = step_mean(row, &xc, &ec);
-                        let (j, i) = cols[c];
-                        let std = train_std(row[4], self.config.min_std);
-                        gaussian_logprob(&b.rollout.records[j].chain[i + 1], &mu, std)
+                        let (_, mu, std, target) =
+                            self.probe_column(b, cx, cols, (&t, &x, &eps), c);
+                        gaussian_logprob(target, &mu, std)
                     })
                     .collect::<Vec<f32>>()
             });
@@ -490,15 +479,16 @@ impl Finetuner {
         }
     }
 
-    /// ∇J at `ps` on `b` (J as in [`Finetuner::probe_eval`]; the ratios are 1 at the
-    /// reference, so this is the policy gradient the update's first step follows).
-    fn probe_grad(&self, ps: &ParamSet, b: &Batch, cx: &Ctx<'_>) -> Vec<Mat> {
-        let Ctx { sched, p, batch } = *cx;
+    /// ∇J at the actor on `b`'s pairs with the pair advantages `adv` (J as in
+    /// [`Finetuner::probe_eval`]; every ratio is 1 there, so dJ/dlogp = Â / P: the policy
+    /// gradient the update's first step follows).
+    fn probe_grad(&self, b: &Batch, adv: &[f32], cx: &Ctx<'_>) -> Vec<Mat> {
+        let ps = &self.actor;
         let a = self.net.config.chunk_len();
         let total = b.pairs.len().max(1) as f32;
         let mut grads = ps.zeros_like();
-        for (m, mb) in b.pairs.chunks(batch.max(1)).enumerate() {
-            let off = m * batch.max(1);
+        for (m, mb) in b.pairs.chunks(cx.batch).enumerate() {
+            let off = m * cx.batch;
             let rs = chunked::ranges(mb.len(), chunked::chunks_for(mb.len()));
             let (_, g) = chunked::lane_grads(
                 &rs,
@@ -506,23 +496,18 @@ impl Finetuner {
                 |_, r, g| {
                     let cols = &mb[r.clone()];
                     let (t, x, s) = self.probe_inputs(b, cols);
-                    let (eps, cache) = self.net.forward(ps, &x, &t, &s, p);
+                    let (eps, cache) = self.net.forward(ps, &x, &t, &s, cx.p);
                     let mut deps = Mat::zeros(a, cols.len());
-                    for (c, &(j, i)) in cols.iter().enumerate() {
-                        let row = sched.rows[t[c]];
-                        let xc: Vec<f32> = (0..a).map(|q| x[(q, c)]).collect();
-                        let ec: Vec<f32> = (0..a).map(|q| eps[(q, c)]).collect();
-                        let (pre, mu) = step_mean(row, &xc, &ec);
-                        let std = train_std(row[4], self.config.min_std);
-                        let target = &b.rollout.records[j].chain[i + 1];
-                        let ratio =
-                            (gaussian_logprob(target, &mu, std) - b.logp0[off + r.start + c]).exp();
-                        // Loss −J: dL/dlogp = −Â·ratio / P.
-                        let dl = -b.adv[off + r.start + c] * ratio / total;
+                    for c in 0..cols.len() {
+                        let (pre, mu, std, target) =
+                            self.probe_column(b, cx, cols, (&t, &x, &eps), c);
+                        // Ascent on J, written as descent on −J: dL/dlogp = −Â / P.
+                        let dl = -adv[off + r.start + c] / total;
                         let dmu: Vec<f32> = gaussian_logprob_grad_mu(target, &mu, std)
                             .into_iter()
                             .map(|g| dl * g)
                             .collect();
+                        let row = cx.sched.rows[t[c]];
                         for (q, d) in step_deps(row, &pre, &dmu).into_iter().enumerate() {
                             deps[(q, c)] = d;
                         }

@@ -512,6 +512,9 @@ fn the_gradient_probe_confirms_the_exact_decoder_gradient_and_leaves_the_state_a
         small.predicted_a
     );
     assert!(small.gain_a > 0.0 && small.gain_a_back < 0.0);
+    // Not every pair: where every element's log-density sits at its clamp or every x0
+    // prediction is clipped, the log-prob does not depend on ε̂ (74 % of the pairs change
+    // on this net).
     assert!(
         small.changed_a > 0.5,
         "a decoder step changes most pairs: {}",

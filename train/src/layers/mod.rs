@@ -202,6 +202,14 @@ pub fn mse(pred: &Mat, target: &Mat) -> (f32, Mat) {
     (loss, diff * (2.0 / n))
 }
 
+/// Σ a_ij·b_ij in f64 (a scalar loss with a known gradient, a dot product of gradients).
+pub fn dot_f64(a: &Mat, b: &Mat) -> f64 {
+    a.iter()
+        .zip(b.iter())
+        .map(|(x, y)| f64::from(*x) * f64::from(*y))
+        .sum()
+}
+
 #[cfg(test)]
 pub(crate) mod gradcheck {
     //! Finite-difference gradient checks in f64 arithmetic on f32 code: central
@@ -258,12 +266,7 @@ pub(crate) mod gradcheck {
     }
 
     /// Weighted sum of outputs: a scalar loss with a known gradient `w`.
-    pub(crate) fn dot(y: &Mat, w: &Mat) -> f64 {
-        y.iter()
-            .zip(w.iter())
-            .map(|(a, b)| f64::from(*a) * f64::from(*b))
-            .sum()
-    }
+    pub(crate) use super::dot_f64 as dot;
 }
 
 #[cfg(test)]
